@@ -1,0 +1,1 @@
+"""The ``gins`` command line: a thin click layer over the library."""

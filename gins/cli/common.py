@@ -1,0 +1,86 @@
+"""What every command shares: error reporting, logging, JSON output, topic options."""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import sys
+import traceback
+
+import click
+import numpy as np
+
+from gins.errors import GinsError
+
+log = logging.getLogger("gins")
+
+
+def run_command(fn):
+    """Turn user errors into one line on stderr and exit status 2 (no traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except GinsError as exc:
+            click.echo(f"gins: error: {exc}", err=True)
+            sys.exit(2)
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+            click.echo(f"gins: error: {exc.filename or ''}: {exc.strerror}", err=True)
+            sys.exit(2)
+        except MemoryError:
+            click.echo("gins: error: out of memory", err=True)
+            sys.exit(3)
+        except KeyboardInterrupt:
+            click.echo("gins: interrupted", err=True)
+            sys.exit(130)
+        except Exception as exc:  # a bug: say so in one line, traceback with -v
+            if log.isEnabledFor(logging.DEBUG):
+                traceback.print_exc()
+            click.echo(f"gins: internal error: {type(exc).__name__}: {exc} "
+                       "(run with -v for the traceback, and please report it)", err=True)
+            sys.exit(70)
+
+    return wrapper
+
+
+def _default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def dumps(obj) -> str:
+    """JSON text of an object that may hold numpy scalars and arrays (NaN -> null)."""
+    return json.dumps(_nan_to_none(obj), default=_default, indent=2, allow_nan=False)
+
+
+def _nan_to_none(o):
+    if isinstance(o, dict):
+        return {k: _nan_to_none(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_nan_to_none(v) for v in o]
+    if isinstance(o, float | np.floating) and not np.isfinite(o):
+        return None
+    if isinstance(o, np.ndarray):
+        return _nan_to_none(o.tolist())
+    return o
+
+
+def parse_topics(pairs: tuple[str, ...]) -> dict[str, str]:
+    """``("imu=/imu/data", ...)`` -> ``{"imu": "/imu/data"}``."""
+    out = {}
+    for p in pairs:
+        stream, sep, topic = p.partition("=")
+        if not sep or not stream or not topic:
+            raise click.BadParameter(f"{p!r}: expected STREAM=TOPIC", param_hint="--topic")
+        out[stream] = topic
+    return out
+
+
+topic_option = click.option(
+    "--topic", "topics", multiple=True, metavar="STREAM=TOPIC",
+    help="MCAP topic of a stream, overriding the default (repeatable), e.g. imu=/imu/data.")

@@ -1,0 +1,40 @@
+"""``gins convert``: MCAP <-> Parquet folder, lossless for the streams of DESIGN section 2."""
+
+from __future__ import annotations
+
+import logging
+
+import click
+
+from gins.cli.common import parse_topics, run_command, topic_option
+from gins.io import read_log, write_log
+
+log = logging.getLogger(__name__)
+
+
+@click.command()
+@click.argument("src", metavar="IN", type=click.Path())
+@click.argument("dst", metavar="OUT", type=click.Path())
+@click.option("--to", "fmt", type=click.Choice(["mcap", "parquet"]),
+              help="Output format (default: mcap when OUT ends in .mcap, else a Parquet folder).")
+@click.option("--stream", "streams", multiple=True, help="Only these streams (repeatable).")
+@topic_option
+@run_command
+def convert(src: str, dst: str, fmt: str | None, streams, topics) -> None:
+    """Convert a log between MCAP and a Parquet folder (one <stream>.parquet per stream).
+
+    The output is written atomically and never over the input.
+    """
+    tmap = parse_topics(topics)
+    lg = read_log(src, tmap)
+    if streams:
+        missing = [s for s in streams if s not in lg.streams]
+        if missing:
+            lg.require(missing, "--stream")
+        for s in list(lg.streams):
+            if s not in streams:
+                del lg.streams[s]
+    write_log(lg, dst, fmt, tmap, inputs=[src])
+    n = sum(len(df) for df in lg.streams.values())
+    log.info("wrote %s: %d streams, %d samples", dst, len(lg.streams), n)
+    click.echo(f"{dst}: {len(lg.streams)} streams, {n} samples")

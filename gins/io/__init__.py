@@ -1,0 +1,77 @@
+"""The I/O layer: every file gins reads or writes goes through here.
+
+>>> from gins.io import read_log, write_log
+>>> log = read_log("sample_logs/trolley-rect.mcap")     # MCAP or Parquet folder
+>>> log["imu"].head()                                    # pandas, SI units, t in ns
+>>> write_log(log, "out/trolley")                        # a Parquet folder
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+from gins.errors import InputError
+from gins.io.atomic import atomic_dir, atomic_file, check_not_input
+from gins.io.mcap_file import MAGIC
+from gins.io.mcap_log import read_mcap, write_mcap
+from gins.io.parquet import read_parquet_dir, write_parquet_dir
+from gins.io.streams import STREAMS, Log, StreamSpec
+
+__all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "read_log", "write_log"]
+
+log = logging.getLogger(__name__)
+
+
+def detect_format(path: str | os.PathLike) -> str:
+    """``mcap`` or ``parquet`` for an existing input path; a clear error otherwise."""
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{path}: no such file or folder")
+    if p.is_dir():
+        return "parquet"
+    with open(p, "rb") as fh:
+        head = fh.read(8)
+    if head == MAGIC:
+        return "mcap"
+    if head[:4] == b"PAR1":
+        return "parquet"
+    raise InputError(f"{path}: not an MCAP file or a Parquet folder")
+
+
+def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True) -> Log:
+    """Read a log from an MCAP file or a Parquet folder.
+
+    Parameters
+    ----------
+    path : MCAP file, Parquet folder of ``<stream>.parquet``, or one such file
+    topics : {stream: topic} overrides for MCAP input
+    warn : log the problems found (truncation, skipped topics) as warnings
+    """
+    fmt = detect_format(path)
+    lg = read_mcap(path, topics) if fmt == "mcap" else read_parquet_dir(path)
+    if warn:
+        for p in lg.problems:
+            log.warning(p)
+        for topic, s in lg.skipped.items():
+            log.info("%s: topic %s skipped: %s", path, topic, s["reason"])
+    return lg
+
+
+def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
+              topics: dict[str, str] | None = None, inputs=()) -> None:
+    """Write a log atomically as MCAP (``*.mcap``) or a Parquet folder (anything else).
+
+    ``inputs`` are paths the output must not overwrite.
+    """
+    check_not_input(path, [*inputs, *([lg.source] if lg.source else [])])
+    fmt = fmt or ("mcap" if str(path).endswith(".mcap") else "parquet")
+    if fmt == "mcap":
+        with atomic_file(path) as fh:
+            write_mcap(lg, fh, topics)
+    elif fmt == "parquet":
+        with atomic_dir(path) as tmp:
+            write_parquet_dir(lg, tmp)
+    else:
+        raise ValueError(f"unknown format {fmt!r}")

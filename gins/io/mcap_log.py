@@ -1,0 +1,379 @@
+"""Logs <-> MCAP (ROS 2 profile, CDR): which stream is which message, field by field.
+
+Known streams map to standard message types (DESIGN section 2); any other
+stream of numeric columns is written as a flat ``gins_msgs/msg/<Name>``
+message (a ``std_msgs/Header`` and one field per column), which ROS 2 tools
+decode from its schema text, so that every stream round-trips bit-exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections import defaultdict
+
+import numpy as np
+import pandas as pd
+
+from gins import __version__, frames
+from gins.errors import InputError
+from gins.io import cdr
+from gins.io.mcap_file import MESSAGE_HEADER, MESSAGE_HEADER_SIZE, McapFormatError, McapReader, McapWriter
+from gins.io.ros2_msgs import DEFINITIONS, parse_schema_text, schema_text, short_name
+from gins.io.streams import STREAMS, TIME, Log, default_topic, stream_units
+from gins.units import NS, depth_to_pressure, pressure_to_depth
+
+GENERIC_PACKAGE = "gins_msgs"
+_DTYPE_TO_ROS = {"float64": "float64", "float32": "float32", "int64": "int64", "int32": "int32",
+                 "int16": "int16", "int8": "int8", "uint8": "uint8", "uint16": "uint16",
+                 "uint32": "uint32", "uint64": "uint64", "bool": "bool"}
+
+
+def _stamp_fields(t: np.ndarray) -> dict[str, np.ndarray]:
+    sec = np.floor_divide(t, NS)
+    if sec.size and (sec.min() < -(2**31) or sec.max() >= 2**31):
+        raise InputError("sample times do not fit a ROS 2 stamp (int32 seconds)")
+    return {"header.stamp.sec": sec.astype(np.int32),
+            "header.stamp.nanosec": (t - sec * NS).astype(np.uint32)}
+
+
+def _stamp(values: dict[str, np.ndarray]) -> np.ndarray:
+    return values["header.stamp.sec"].astype(np.int64) * NS + values["header.stamp.nanosec"].astype(np.int64)
+
+
+def _col(df: pd.DataFrame, name: str, default=np.nan) -> np.ndarray:
+    if name in df.columns:
+        return df[name].to_numpy()
+    return np.full(len(df), default)
+
+
+# ------------------------------------------------------------------- codecs
+class Codec:
+    """Maps a stream's columns to one message type's fields and back."""
+
+    msg_type: str
+    fields_wanted: list[str]
+
+    def __init__(self, msg_type: str, definitions: dict[str, str] | None = None):
+        self.msg_type = msg_type
+        self.definitions = definitions or DEFINITIONS
+        self.fields = cdr.flatten(msg_type, self.definitions)
+
+    def encode(self, df: pd.DataFrame) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def decode(self, v: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def schema(self) -> str:
+        return schema_text(self.msg_type, self.definitions)
+
+
+class ImuRatesCodec(Codec):
+    fields_wanted = ["angular_velocity.x", "angular_velocity.y", "angular_velocity.z",
+                     "linear_acceleration.x", "linear_acceleration.y", "linear_acceleration.z"]
+    _cols = ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"]
+
+    def __init__(self):
+        super().__init__("sensor_msgs/msg/Imu")
+
+    def encode(self, df):
+        v = {f: _col(df, c) for f, c in zip(self.fields_wanted, self._cols, strict=True)}
+        cov = np.zeros((len(df), 9))
+        cov[:, 0] = -1.0  # REP-145: orientation not provided
+        v["orientation_covariance"] = cov
+        v["orientation.w"] = np.zeros(len(df))
+        return v
+
+    def decode(self, v):
+        return {c: v[f] for f, c in zip(self.fields_wanted, self._cols, strict=True)}
+
+
+class OrientationCodec(Codec):
+    fields_wanted = ["orientation.x", "orientation.y", "orientation.z", "orientation.w"]
+
+    def __init__(self):
+        super().__init__("sensor_msgs/msg/Imu")
+
+    def encode(self, df):
+        if all(c in df.columns for c in ("qw", "qx", "qy", "qz")):
+            q = df[["qw", "qx", "qy", "qz"]].to_numpy()
+        else:
+            q = frames.euler_to_quat(*(np.radians(_col(df, c)) for c in ("heading", "pitch", "roll")))
+        n = len(df)
+        cov = np.zeros((n, 9))
+        cov[:, 0] = -1.0
+        return {"orientation.w": q[:, 0], "orientation.x": q[:, 1], "orientation.y": q[:, 2],
+                "orientation.z": q[:, 3], "angular_velocity_covariance": cov,
+                "linear_acceleration_covariance": cov}
+
+    def decode(self, v):
+        q = np.stack([v["orientation.w"], v["orientation.x"], v["orientation.y"], v["orientation.z"]], -1)
+        h, p, r = frames.quat_to_euler(q) if len(q) else (np.zeros(0),) * 3
+        return {"heading": np.degrees(h), "pitch": np.degrees(p), "roll": np.degrees(r),
+                "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]}
+
+
+class MagCodec(Codec):
+    fields_wanted = ["magnetic_field.x", "magnetic_field.y", "magnetic_field.z"]
+
+    def __init__(self):
+        super().__init__("sensor_msgs/msg/MagneticField")
+
+    def encode(self, df):
+        return {f: _col(df, c) for f, c in zip(self.fields_wanted, ("mag_x", "mag_y", "mag_z"), strict=True)}
+
+    def decode(self, v):
+        return {c: v[f] for f, c in zip(self.fields_wanted, ("mag_x", "mag_y", "mag_z"), strict=True)}
+
+
+class SpeedCodec(Codec):
+    fields_wanted = ["twist.linear.x"]
+
+    def __init__(self):
+        super().__init__("geometry_msgs/msg/TwistStamped")
+
+    def encode(self, df):
+        return {"twist.linear.x": _col(df, "speed")}
+
+    def decode(self, v):
+        return {"speed": v["twist.linear.x"]}
+
+
+class PressureCodec(Codec):
+    fields_wanted = ["fluid_pressure"]
+
+    def __init__(self):
+        super().__init__("sensor_msgs/msg/FluidPressure")
+
+    def encode(self, df):
+        p = _col(df, "pressure") if "pressure" in df.columns else depth_to_pressure(_col(df, "depth"))
+        return {"fluid_pressure": p}
+
+    def decode(self, v):
+        p = v["fluid_pressure"]
+        return {"depth": pressure_to_depth(p), "pressure": p}
+
+
+class NavSatCodec(Codec):
+    fields_wanted = ["latitude", "longitude", "altitude", "status.status", "position_covariance",
+                     "position_covariance_type"]
+
+    def __init__(self):
+        super().__init__("sensor_msgs/msg/NavSatFix")
+
+    def encode(self, df):
+        n = len(df)
+        hs, vs = _col(df, "h_std"), _col(df, "v_std")
+        known = np.isfinite(hs) & np.isfinite(vs)
+        cov = np.zeros((n, 9))
+        cov[:, 0] = cov[:, 4] = np.where(known, hs * hs, 0.0)
+        cov[:, 8] = np.where(known, vs * vs, 0.0)
+        fix = _col(df, "fix", 0)
+        return {"latitude": _col(df, "lat"), "longitude": _col(df, "lon"), "altitude": _col(df, "alt"),
+                "status.status": fix.astype(np.int8), "status.service": np.ones(n, np.uint16),
+                "position_covariance": cov,
+                "position_covariance_type": np.where(known, 2, 0).astype(np.uint8)}
+
+    def decode(self, v):
+        cov = v["position_covariance"]
+        known = v["position_covariance_type"] > 0
+        return {"lat": v["latitude"], "lon": v["longitude"], "alt": v["altitude"],
+                "fix": v["status.status"].astype(np.int8),
+                "h_std": np.where(known, np.sqrt(np.abs(cov[:, 0])), np.nan),
+                "v_std": np.where(known, np.sqrt(np.abs(cov[:, 8])), np.nan)}
+
+
+def _camel(stream: str) -> str:
+    return "".join(p[:1].upper() + p[1:] for p in re.split(r"[^A-Za-z0-9]+", stream) if p) or "Table"
+
+
+class TableCodec(Codec):
+    """A flat message of numeric columns: any stream without a standard type."""
+
+    def __init__(self, stream: str | None = None, columns: dict[str, np.dtype] | None = None,
+                 msg_type: str | None = None, definitions: dict[str, str] | None = None):
+        if definitions is None:
+            msg_type = f"{GENERIC_PACKAGE}/msg/{_camel(stream or 'table')}"
+            lines = ["std_msgs/Header header"]
+            for c, dt in columns.items():
+                ros = _DTYPE_TO_ROS.get(np.dtype(dt).name)
+                if ros is None or not re.fullmatch(r"[a-z][a-z0-9_]*", c):
+                    raise InputError(f"stream {stream!r}: column {c!r} ({dt}) cannot be written to MCAP")
+                lines.append(f"{ros} {c}")
+            definitions = dict(DEFINITIONS)
+            definitions[short_name(msg_type)] = "\n".join(lines) + "\n"
+        super().__init__(msg_type, definitions)
+        self.fields_wanted = [f.name for f in self.fields if isinstance(f, cdr.Prim)
+                              and not f.name.startswith("header.")]
+
+    def encode(self, df):
+        return {c: df[c].to_numpy() for c in self.fields_wanted}
+
+    def decode(self, v):
+        return {c: (v[c].astype(bool) if self._is_bool(c) else v[c]) for c in self.fields_wanted}
+
+    def _is_bool(self, c: str) -> bool:
+        text = self.definitions[short_name(self.msg_type)]
+        return bool(re.search(rf"^bool {re.escape(c)}$", text, flags=re.M))
+
+
+def codec_for_stream(stream: str, df: pd.DataFrame | None = None) -> Codec:
+    if stream in ("imu", "imu_clean"):
+        return ImuRatesCodec()
+    if stream == "ahrs":
+        return OrientationCodec()
+    if stream == "mag":
+        return MagCodec()
+    if stream == "speed":
+        return SpeedCodec()
+    if stream == "depth":
+        return PressureCodec()
+    if stream == "gps":
+        return NavSatCodec()
+    cols = {c: df[c].dtype for c in df.columns if c not in (TIME, "t_log")}
+    return TableCodec(stream, cols)
+
+
+_TYPE_TO_CODEC = {"sensor_msgs/Imu": ImuRatesCodec, "sensor_msgs/MagneticField": MagCodec,
+                  "geometry_msgs/TwistStamped": SpeedCodec, "sensor_msgs/FluidPressure": PressureCodec,
+                  "sensor_msgs/NavSatFix": NavSatCodec}
+
+
+def _stream_name(topic: str, channel_meta: dict[str, str], topics: dict[str, str]) -> str:
+    for stream, t in topics.items():
+        if t == topic:
+            return stream
+    if "gins.stream" in channel_meta:
+        return channel_meta["gins.stream"]
+    for stream, spec in STREAMS.items():
+        if spec.topic == topic:
+            return stream
+    return re.sub(r"[^A-Za-z0-9]+", "_", topic).strip("_") or "stream"
+
+
+def _codec_for_channel(stream: str, schema) -> Codec | None:
+    name = short_name(schema.name)
+    if name.startswith(GENERIC_PACKAGE + "/"):
+        defs = dict(DEFINITIONS)
+        defs.update(parse_schema_text(schema.name, schema.data.decode("utf-8", "replace")))
+        try:
+            return TableCodec(msg_type=schema.name, definitions=defs)
+        except (ValueError, KeyError):
+            return None
+    if name == "sensor_msgs/Imu" and stream == "ahrs":
+        return OrientationCodec()
+    cls = _TYPE_TO_CODEC.get(name)
+    return cls() if cls else None
+
+
+# ---------------------------------------------------------------- reading
+def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> Log:
+    """Read an MCAP log into streams.
+
+    Parameters
+    ----------
+    path : the MCAP file
+    topics : {stream: topic} overrides of the default topics (DESIGN section 2)
+
+    Topics of types gins does not know are skipped and listed in ``Log.skipped``.
+    A file cut short is read up to its last intact message, with a warning in
+    ``Log.problems``.
+    """
+    path = os.fspath(path)
+    topics = topics or {}
+    reader = McapReader(path)
+    pieces: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
+    codecs: dict[int, tuple[str, Codec | None]] = {}
+    strings: dict[int, dict[str, str]] = {}
+    skipped: dict[str, dict] = {}
+
+    def sink(ch, schema, rec, lt):
+        if ch.id not in codecs:
+            stream = _stream_name(ch.topic, ch.metadata, topics)
+            codec = None
+            reason = ""
+            if schema is None or ch.message_encoding != "cdr":
+                reason = f"encoding {ch.message_encoding!r} is not CDR"
+            else:
+                codec = _codec_for_channel(stream, schema)
+                if codec is None:
+                    reason = f"message type {schema.name} is not one gins reads"
+            codecs[ch.id] = (stream, codec)
+            if codec is None:
+                skipped[ch.topic] = {"type": schema.name if schema else "", "count": 0, "reason": reason}
+        stream, codec = codecs[ch.id]
+        if codec is None:
+            skipped[ch.topic]["count"] += len(rec)
+            return
+        try:
+            v, s = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
+                              ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted])
+        except ValueError as exc:
+            raise InputError(f"{path}: topic {ch.topic}: cannot decode messages ({exc})") from None
+        cols = {TIME: _stamp(v)}
+        cols.update(codec.decode(v))
+        cols["_log_time"] = lt
+        pieces[ch.id].append(cols)
+        strings.setdefault(ch.id, s)
+
+    try:
+        report = reader.read(sink)
+    except McapFormatError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    log = Log(source=path, skipped=skipped)
+    gins_meta = report.metadata.get("gins", {})
+    log.meta.update(gins_meta)
+    for cid, (stream, codec) in codecs.items():
+        if codec is None:
+            continue
+        ch = reader.channels[cid]
+        parts = pieces[cid]
+        cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        lt = cols.pop("_log_time")
+        if not np.array_equal(lt, cols[TIME]):
+            cols["t_log"] = lt
+        if stream in log.streams:  # same stream on two topics: keep the first, say so
+            log.problems.append(f"topic {ch.topic} maps to stream {stream!r} already read; skipped")
+            continue
+        meta = {k[5:]: v for k, v in ch.metadata.items() if k.startswith("gins.") and k != "gins.stream"}
+        meta.update({"topic": ch.topic, "type": reader.schemas[ch.schema_id].name,
+                     "frame_id": strings.get(cid, {}).get("header.frame_id", "")})
+        log.add(stream, pd.DataFrame(cols), **meta)
+    if report.truncated:
+        n = sum(len(df) for df in log.streams.values())
+        log.problems.append(f"{path}: file is truncated ({'; '.join(report.problems)}); "
+                            f"{report.bytes_lost} of {report.file_size} bytes lost, "
+                            f"{n} messages recovered")
+    else:
+        log.problems.extend(f"{path}: {p}" for p in report.problems)
+    return log
+
+
+# ---------------------------------------------------------------- writing
+def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: str = "zstd") -> None:
+    """Write a log's streams as ROS 2 CDR messages to an open binary file ``f``."""
+    topics = topics or {}
+    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression)
+    for stream, df in log.streams.items():
+        codec = codec_for_stream(stream, df)
+        t = df[TIME].to_numpy(dtype=np.int64)
+        values = _stamp_fields(t)
+        values.update(codec.encode(df))
+        meta = log.stream_meta.get(stream, {})
+        frame_id = meta.get("frame_id") or ("map" if stream in ("gps", "truth", "nav") else "base_link")
+        strings = {"header.frame_id": frame_id}
+        rec = cdr.encode(codec.fields, values, len(df), strings, prefix=MESSAGE_HEADER)
+        sid = w.add_schema(codec.msg_type, "ros2msg", codec.schema().encode())
+        chan_meta = {"gins.stream": stream,
+                     "gins.units": json.dumps(stream_units(stream, df.columns))}
+        chan_meta.update({f"gins.{k}": str(v) for k, v in meta.items()
+                          if k not in ("topic", "type", "frame_id", "units")})
+        cid = w.add_channel(topics.get(stream, meta.get("topic") or default_topic(stream)), sid,
+                            "cdr", chan_meta)
+        lt = df["t_log"].to_numpy(dtype=np.int64) if "t_log" in df.columns else t
+        w.add_messages(cid, rec, lt)
+    if log.meta:
+        w.add_metadata("gins", {k: str(v) for k, v in log.meta.items()})
+    w.finish()
