@@ -34,10 +34,11 @@ def cli(verbose: int, quiet: bool) -> None:
 
 
 def _register() -> None:
-    from gins.cli import convert, info
+    from gins.cli import convert, info, simulate
 
     cli.add_command(info.info)
     cli.add_command(convert.convert)
+    cli.add_command(simulate.simulate)
 
 
 _register()

@@ -60,16 +60,18 @@ def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn
 
 
 def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
-              topics: dict[str, str] | None = None, inputs=()) -> None:
+              topics: dict[str, str] | None = None, inputs=(), level: int = 1,
+              message_index: bool = True) -> None:
     """Write a log atomically as MCAP (``*.mcap``) or a Parquet folder (anything else).
 
-    ``inputs`` are paths the output must not overwrite.
+    ``inputs`` are paths the output must not overwrite; ``level`` (zstd) and
+    ``message_index`` apply to MCAP.
     """
     check_not_input(path, [*inputs, *([lg.source] if lg.source else [])])
     fmt = fmt or ("mcap" if str(path).endswith(".mcap") else "parquet")
     if fmt == "mcap":
         with atomic_file(path) as fh:
-            write_mcap(lg, fh, topics)
+            write_mcap(lg, fh, topics, level=level, message_index=message_index)
     elif fmt == "parquet":
         with atomic_dir(path) as tmp:
             write_parquet_dir(lg, tmp)

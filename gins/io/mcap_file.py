@@ -113,15 +113,20 @@ class McapWriter:
     profile : MCAP profile (``ros2``)
     compression : ``zstd``, ``lz4`` or ``""``
     chunk_bytes : target uncompressed chunk size
+    level : zstd level (1 is fast; 19 makes the smallest files, ~100x slower)
+    message_index : write a Message Index after each chunk (optional in the MCAP
+        spec: 16 uncompressed bytes a message; chunk indexes are always written)
     """
 
     def __init__(self, stream: BinaryIO, profile: str = "ros2", library: str = "gins",
-                 compression: str = "zstd", chunk_bytes: int = 1 << 20, level: int = 1):
+                 compression: str = "zstd", chunk_bytes: int = 1 << 20, level: int = 1,
+                 message_index: bool = True):
         if compression not in ("zstd", "lz4", ""):
             raise ValueError(f"unknown compression {compression!r}")
         self.f = stream
         self.compression = compression
         self.chunk_bytes = chunk_bytes
+        self.message_index = message_index
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
         self.channels: dict[int, tuple[int, str, str, dict[str, str]]] = {}
         self.counts: dict[int, int] = {}
@@ -209,6 +214,10 @@ class McapWriter:
         self._write(struct.pack("<BQ", OP_CHUNK, len(body) + len(comp)) + body)
         self._write(comp)
         length = self.f.tell() - offset
+        if not self.message_index:
+            self.chunk_index.append(_ChunkIndex(start, end, offset, length, {}, 0, self.compression,
+                                                len(comp), len(data)))
+            return
         idx = np.empty((len(lt), 2), dtype="<u8")
         idx[:, 0] = lt
         idx[:, 1] = np.arange(len(lt), dtype=np.uint64) * size
@@ -294,7 +303,7 @@ class ReadReport:
     problems: list[str] = field(default_factory=list)
 
 
-MessageSink = Callable[[Channel, Schema | None, np.ndarray, np.ndarray], None]
+MessageSink = Callable[[Channel, Schema | None, np.ndarray, np.ndarray, np.ndarray], None]
 
 
 def _decompressor(compression: str):
@@ -333,9 +342,10 @@ def _partial_decompress(compression: str, data) -> bytes:
 class McapReader:
     """Walk an MCAP file's data section and hand its messages, batched, to a sink.
 
-    ``sink(channel, schema, records, log_time)`` receives, per chunk and channel,
-    ``records`` as a uint8 array (n, L): message records of one length, the
-    31-byte record header followed by the payload.
+    ``sink(channel, schema, records, log_time, order)`` receives, per chunk and
+    channel, ``records`` as a uint8 array (n, L): message records of one length,
+    the 31-byte record header followed by the payload; ``order`` numbers the
+    messages in file order (records of different lengths come in separate calls).
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -343,6 +353,7 @@ class McapReader:
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.report = ReadReport()
+        self._count = 0
 
     def read(self, sink: MessageSink) -> ReadReport:
         with open(self.path, "rb") as fh:
@@ -453,7 +464,9 @@ class McapReader:
                 if (np.all(hdr["_op"] == OP_MESSAGE) and np.all(hdr["_len"] == ln)
                         and np.all(hdr["_channel"] == cid) and cid in self.channels):
                     rec = np.lib.stride_tricks.as_strided(arr, shape=(n, stride), strides=(stride, 1))
-                    self._emit(cid, rec, hdr["_log_time"].astype(np.int64), sink)
+                    self._emit(cid, rec, hdr["_log_time"].astype(np.int64), sink,
+                               np.arange(self._count, self._count + n))
+                    self._count += n
                     return
         # General path: walk the records one by one.
         pos = 0
@@ -481,17 +494,22 @@ class McapReader:
 
     def _dispatch(self, arr: np.ndarray, msgs: list[tuple[int, int, int]], sink: MessageSink) -> None:
         m = np.array(msgs, dtype=np.int64)
+        order = np.arange(self._count, self._count + len(m))
+        self._count += len(m)
         for cid in np.unique(m[:, 0]):
-            sel = m[m[:, 0] == cid]
+            in_ch = m[:, 0] == cid
+            sel, sel_order = m[in_ch], order[in_ch]
             for length in np.unique(sel[:, 2]):
-                rows = sel[sel[:, 2] == length, 1]
+                same = sel[:, 2] == length
+                rows = sel[same, 1]
                 rec = arr[rows[:, None] + np.arange(length)]
                 lt = np.ascontiguousarray(rec[:, 15:23]).view("<u8")[:, 0].astype(np.int64)
-                self._emit(int(cid), rec, lt, sink)
+                self._emit(int(cid), rec, lt, sink, sel_order[same])
 
-    def _emit(self, cid: int, rec: np.ndarray, lt: np.ndarray, sink: MessageSink) -> None:
+    def _emit(self, cid: int, rec: np.ndarray, lt: np.ndarray, sink: MessageSink,
+              order: np.ndarray) -> None:
         ch = self.channels.get(cid)
         if ch is None:
             self.report.problems.append(f"messages on undeclared channel {cid} skipped")
             return
-        sink(ch, self.schemas.get(ch.schema_id), rec, lt)
+        sink(ch, self.schemas.get(ch.schema_id), rec, lt, order)

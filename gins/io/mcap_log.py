@@ -198,7 +198,10 @@ class TableCodec(Codec):
             msg_type = f"{GENERIC_PACKAGE}/msg/{_camel(stream or 'table')}"
             lines = ["std_msgs/Header header"]
             for c, dt in columns.items():
-                ros = _DTYPE_TO_ROS.get(np.dtype(dt).name)
+                try:
+                    ros = _DTYPE_TO_ROS.get(np.dtype(dt).name)
+                except TypeError:
+                    ros = None
                 if ros is None or not re.fullmatch(r"[a-z][a-z0-9_]*", c):
                     raise InputError(f"stream {stream!r}: column {c!r} ({dt}) cannot be written to MCAP")
                 lines.append(f"{ros} {c}")
@@ -289,7 +292,7 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
     strings: dict[int, dict[str, str]] = {}
     skipped: dict[str, dict] = {}
 
-    def sink(ch, schema, rec, lt):
+    def sink(ch, schema, rec, lt, order):
         if ch.id not in codecs:
             stream = _stream_name(ch.topic, ch.metadata, topics)
             codec = None
@@ -315,6 +318,7 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
         cols = {TIME: _stamp(v)}
         cols.update(codec.decode(v))
         cols["_log_time"] = lt
+        cols["_order"] = order
         pieces[ch.id].append(cols)
         strings.setdefault(ch.id, s)
 
@@ -331,6 +335,10 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
         ch = reader.channels[cid]
         parts = pieces[cid]
         cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        order = cols.pop("_order")
+        if np.any(np.diff(order) < 0):  # pieces of different lengths: back to file order
+            idx = np.argsort(order, kind="stable")
+            cols = {k: v[idx] for k, v in cols.items()}
         lt = cols.pop("_log_time")
         if not np.array_equal(lt, cols[TIME]):
             cols["t_log"] = lt
@@ -352,10 +360,16 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
 
 
 # ---------------------------------------------------------------- writing
-def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: str = "zstd") -> None:
-    """Write a log's streams as ROS 2 CDR messages to an open binary file ``f``."""
+def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: str = "zstd",
+               level: int = 1, message_index: bool = True) -> None:
+    """Write a log's streams as ROS 2 CDR messages to an open binary file ``f``.
+
+    ``level`` and ``message_index`` trade writing time and random access for size
+    (see ``McapWriter``).
+    """
     topics = topics or {}
-    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression)
+    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression,
+                   level=level, message_index=message_index)
     for stream, df in log.streams.items():
         codec = codec_for_stream(stream, df)
         t = df[TIME].to_numpy(dtype=np.int64)

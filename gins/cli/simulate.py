@@ -1,0 +1,92 @@
+"""``gins simulate``: realistic logs with ground truth (DESIGN section 9)."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import click
+
+from gins.cli.common import run_command
+from gins.errors import InputError
+from gins.io import write_log
+from gins.profile import load
+from gins.sim import SCENARIOS
+from gins.sim import simulate as run_simulation
+
+log = logging.getLogger(__name__)
+
+
+def _delays(pairs) -> dict[str, float] | None:
+    if not pairs:
+        return None
+    from gins.sim.simulate import DEFAULT_CLOCK_DELAYS
+
+    out = dict(DEFAULT_CLOCK_DELAYS)
+    for p in pairs:
+        k, sep, v = p.partition("=")
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint="--clock-delay") from None
+        if not sep:
+            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint="--clock-delay")
+    return out
+
+
+@click.command()
+@click.argument("scenario", type=click.Choice(SCENARIOS))
+@click.option("-o", "--output", required=True, type=click.Path(), help="Output .mcap file (or Parquet folder).")
+@click.option("--duration", type=float, help="Seconds (default per scenario: bench 7200, tumble 600, "
+              "mag-glider 1800, trolley-line 300, trolley-rect 330, glider 3600).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same bytes).")
+@click.option("--imu-rate", type=float, help="IMU rate [Hz] (default: 1 for the trolleys, as in the "
+              "paper; 100 for bench and tumble; 10 for the glider).")
+@click.option("--profile", "profile_path", type=click.Path(), help="Sensor constants (TOML profile); "
+              "default: the built-in truth, as in calibration/sim-truth.toml.")
+@click.option("--start-lat", type=float, help="Start latitude [deg].")
+@click.option("--start-lon", type=float, help="Start longitude [deg].")
+@click.option("--date", default="2026-06-01", show_default=True, help="Date (YYYY-MM-DD): geomagnetic "
+              "field and log epoch (12:00 UTC).")
+@click.option("--clock-delay", "delays", multiple=True, metavar="STREAM=SECONDS",
+              help="Seconds added to a stream's stamps (default ahrs=0.35, mag=-0.12, gps=0.2); "
+                   "`gins align` should find offset = -delay.")
+@click.option("--dropout", type=float, default=0.0, show_default=True,
+              help="Probability that an aiding sample (mag, ahrs, gps, speed, depth) is lost.")
+@click.option("--truth-rate", type=float, help="Rate of the truth stream [Hz]; must divide the IMU rate "
+              "(default: the IMU rate).")
+@click.option("--no-clean", is_flag=True, help="Do not write the error-free imu_clean and mag_clean streams.")
+@click.option("--aiding-rate", type=float, help="Rate [Hz] of mag and ahrs (default per scenario).")
+@click.option("--zstd-level", type=click.IntRange(1, 22), default=1, show_default=True,
+              help="MCAP chunk compression level (19: smallest files, slow).")
+@click.option("--no-message-index", is_flag=True, help="Omit MCAP message indexes (optional in the "
+              "format; 16 bytes a message). Chunk indexes and the summary are still written.")
+@run_command
+def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat, start_lon, date,
+             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, no_message_index) -> None:
+    """Simulate SCENARIO into a log with ground truth.
+
+    \b
+    static-bench     motionless IMU (for gins calibrate allan)
+    mag-tumble       IMU and magnetometer turned through the sphere (hard/soft iron)
+    mag-glider       the coverage a glider gives: full heading, pitch +-30, roll +-20 deg
+    trolley-line     the paper's straight-line land test, ~0.5 m/s, 1 s sample time
+    trolley-rect     the paper's rectangle test
+    glider-sawtooth  dives to 200 m at +-26 deg, current, GPS at the surface only
+    """
+    if output.endswith((".parquet",)):
+        raise InputError("output is a .mcap file or a folder name, not a .parquet file")
+    prof = load(profile_path) if profile_path else None
+    t0 = time.perf_counter()
+    lg = run_simulation(scenario, duration=duration, seed=seed, imu_rate=imu_rate, profile=prof,
+                        start_lat=start_lat, start_lon=start_lon, date=date,
+                        clock_delays=_delays(delays), dropout=dropout, truth_rate=truth_rate,
+                        clean=not no_clean, aiding_rate=aiding_rate)
+    if profile_path:
+        lg.meta["sim.profile_path"] = str(profile_path)
+    write_log(lg, output, inputs=[profile_path] if profile_path else [], level=zstd_level,
+              message_index=not no_message_index)
+    n = sum(len(df) for df in lg.streams.values())
+    log.info("simulated in %.2f s", time.perf_counter() - t0)
+    click.echo(f"{output}: {scenario}, {float(lg.meta['sim.duration_s']):.0f} s, "
+               f"{len(lg.streams)} streams ({', '.join(lg.streams)}), {n} samples")

@@ -1,0 +1,46 @@
+"""The geomagnetic model behind one function: IGRF-14 (ppigrf), evaluated offline."""
+
+from __future__ import annotations
+
+import datetime as dt
+import warnings
+
+import numpy as np
+
+from gins.errors import InputError
+
+
+def parse_date(date: str | dt.date | dt.datetime) -> dt.datetime:
+    if isinstance(date, dt.datetime):
+        return date
+    if isinstance(date, dt.date):
+        return dt.datetime(date.year, date.month, date.day)
+    try:
+        return dt.datetime.fromisoformat(str(date))
+    except ValueError:
+        raise InputError(f"date {date!r} is not YYYY-MM-DD") from None
+
+
+def field_enu(lat_deg: float, lon_deg: float, h_m: float, date) -> np.ndarray:
+    """Main geomagnetic field [T] in ENU (east, north, up) at a geodetic position and date."""
+    import ppigrf
+
+    d = parse_date(date)
+    if not (1900 <= d.year <= 2030):
+        raise InputError(f"date {d.date()} is outside the IGRF-14 model (1900-2030)")
+    if not (-90 <= lat_deg <= 90):
+        raise InputError(f"latitude {lat_deg} is outside [-90, 90] deg")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        be, bn, bu = ppigrf.igrf(lon_deg, lat_deg, h_m / 1000.0, d)
+    return np.array([float(np.ravel(be)[0]), float(np.ravel(bn)[0]), float(np.ravel(bu)[0])]) * 1e-9
+
+
+def declination_deg(b_enu: np.ndarray) -> float:
+    """Magnetic declination [deg, east positive] of a field vector in ENU."""
+    return float(np.degrees(np.arctan2(b_enu[0], b_enu[1])))
+
+
+def inclination_deg(b_enu: np.ndarray) -> float:
+    """Magnetic inclination (dip) [deg, positive down]."""
+    return float(np.degrees(np.arctan2(-b_enu[2], np.hypot(b_enu[0], b_enu[1]))))

@@ -1,0 +1,71 @@
+"""Conventions (DESIGN section 1) against independent computations."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gins import earth, frames
+
+angles = st.tuples(st.floats(0, 359.99), st.floats(-89, 89), st.floats(-179.9, 179.9))
+
+
+@settings(max_examples=200, deadline=None)
+@given(angles)
+def test_euler_dcm_quat_round_trip(a):
+    h, p, r = np.radians(a)
+    C = frames.euler_to_dcm(h, p, r)
+    assert np.allclose(C @ C.T, np.eye(3), atol=1e-12) and np.isclose(np.linalg.det(C), 1)
+    h2, p2, r2 = frames.dcm_to_euler(C)
+    assert abs(frames.wrap_pi(h2 - h)) < 1e-9 and abs(p2 - p) < 1e-9 and abs(frames.wrap_pi(r2 - r)) < 1e-9
+    q = frames.dcm_to_quat(C)
+    assert np.allclose(frames.quat_to_dcm(q), C, atol=1e-12)
+
+
+def test_convention_by_hand():
+    # heading 90 deg: the bow points east; pitch up: the bow rises; roll positive: starboard down
+    C = frames.euler_to_dcm(np.radians(90), 0.0, 0.0)
+    assert np.allclose(C @ [1, 0, 0], [1, 0, 0], atol=1e-15)
+    C = frames.euler_to_dcm(0.0, np.radians(30), 0.0)
+    assert np.allclose(C @ [1, 0, 0], [0, np.cos(np.radians(30)), 0.5])
+    C = frames.euler_to_dcm(0.0, 0.0, np.radians(10))
+    starboard = C @ [0, -1, 0]  # -y is starboard in FLU
+    assert starboard[2] < 0
+
+
+@settings(max_examples=100, deadline=None)
+@given(angles)
+def test_leveling_and_heading(a):
+    h, p, r = np.radians(a)
+    C = frames.euler_to_dcm(h, p, r)
+    f_b = C.T @ [0, 0, 9.8]
+    p2, r2 = frames.level_from_specific_force(f_b)
+    assert abs(p2 - p) < 1e-9 and abs(frames.wrap_pi(r2 - r)) < 1e-9
+    m_n = np.array([0.0, 2e-5, -4e-5])  # magnetic north, dipping down
+    psi = frames.tilt_compensated_heading(C.T @ m_n, p, r, declination=0.0)
+    assert abs(frames.wrap_pi(psi - h)) < 1e-9
+
+
+def test_quaternion_product_matches_dcm():
+    rng = np.random.default_rng(0)
+    q1, q2 = frames.quat_normalize(rng.standard_normal((2, 4)))
+    assert np.allclose(frames.quat_to_dcm(frames.quat_multiply(q1, q2)),
+                       frames.quat_to_dcm(q1) @ frames.quat_to_dcm(q2))
+    v = np.array([0.1, -0.2, 0.3])
+    R = frames.quat_to_dcm(frames.rotvec_to_quat(v))
+    from scipy.spatial.transform import Rotation
+
+    assert np.allclose(R, Rotation.from_rotvec(v).as_matrix())
+
+
+def test_earth_reference_values():
+    # WGS-84 normal gravity: 9.7803253359 at the equator, 9.8321849378 at the poles
+    assert abs(earth.gravity(0.0, 0.0) - 9.7803253359) < 1e-9
+    assert abs(earth.gravity(np.pi / 2, 0.0) - 9.8321849378) < 1e-9
+    # free-air gradient ~ -3.086e-6 s^-2
+    assert abs((earth.gravity(0.7, 100.0) - earth.gravity(0.7, 0.0)) / 100 + 3.086e-6) < 2e-8
+    rn, re = earth.radii(0.0)
+    assert abs(re - 6378137.0) < 1e-6 and abs(rn - 6335439.327) < 1e-3
+    e = earth.lla_to_enu(np.radians(45.0) + 1e-5, np.radians(10.0), 5.0, np.radians(45.0), np.radians(10.0), 0.0)
+    assert abs(e[1] - 1e-5 * earth.radii(np.radians(45.0))[0]) < 1e-3 and abs(e[2] - 5.0) < 1e-3
