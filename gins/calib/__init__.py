@@ -1,0 +1,1 @@
+"""Sensor calibration: Allan-variance noise constants, magnetometer hard/soft iron."""
