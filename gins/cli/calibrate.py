@@ -69,3 +69,102 @@ def allan(log_path, output, plot, as_json, taus_per_decade, skip, stream, segmen
                    f"{res['duration_s'] / 3600:.2f} h")
         click.echo(imu_noise.datasheet_table(res))
         click.echo(f"profile written: {output}" + (f"; figure: {plot}" if plot else ""))
+
+
+@calibrate.command("mag")
+@click.argument("logs", metavar="LOG...", nargs=-1, required=True, type=click.Path())
+@click.option("-o", "--output", required=True, type=click.Path(),
+              help="Profile TOML to write; an existing one is merged (other sections kept).")
+@click.option("--plot", type=click.Path(), help="Write the calibration figure (PNG) here.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object (SI units).")
+@click.option("--field-norm", type=float, help="Local field norm [T] (default: IGRF-14 at --lat/--lon/--date "
+              "or at the log's first GPS fix and start date).")
+@click.option("--lat", type=float, help="Latitude [deg] for the geomagnetic model.")
+@click.option("--lon", type=float, help="Longitude [deg] for the geomagnetic model.")
+@click.option("--date", help="Date (YYYY-MM-DD) for the geomagnetic model.")
+@click.option("--validate", "validate_logs", multiple=True, type=click.Path(),
+              help="Log with a reference heading (ahrs stream) to check the calibration on (repeatable).")
+@click.option("--no-dip", is_flag=True, help="Do not use the dip-angle constraint even when gravity is known.")
+@click.option("--stream", default="mag", show_default=True)
+@topic_option
+@run_command
+def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_logs, no_dip, stream, topics) -> None:
+    """Hard- and soft-iron calibration of a magnetometer from LOG... (MCAP, Parquet, or Seaglider .nc).
+
+    Model h = W (m - b), W symmetric positive definite, |h| = F. Algebraic
+    ellipsoid start, robust (Huber) refinement with a dip-angle residual when the
+    gravity direction is known (accelerometer, or the ahrs pitch and roll), 5-sigma
+    outlier rejection; the model (symmetric, diagonal, hard iron) chosen from the
+    data. Refuses data that cannot determine the fit.
+    """
+    import numpy as np
+
+    from gins import profile
+    from gins.calib import mag, mag_log
+
+    check_not_input(output, [*logs, *validate_logs])
+    lgs = [_read_any(p, parse_topics(topics)) for p in logs]
+    base = profile.load(output) if Path(output).is_file() else {}
+    mount = base.get("mag", {}).get("mount", "flu")
+    parts = [mag_log.samples(lg, stream, not no_dip, mount) for lg in lgs]
+    tesla = all(p[5] for p in parts)
+    m = np.concatenate([p[1] for p in parts])
+    g = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
+    F, decl, f_src = mag_log.field_and_declination(lgs[0], field_norm, lat, lon, date, base.get("mag"))
+    W_prior = base.get("mag", {}).get("soft_iron")
+    cal = mag.calibrate(m, F, g, np.asarray(W_prior) if W_prior is not None and tesla else None,
+                        source=", ".join(logs), tesla=tesla)
+    res = cal.as_dict()
+    res["field_source"] = f_src
+    res["declination_deg"] = decl
+    res["dip_constraint"] = g is not None
+    res["input_units"] = "T" if tesla else "counts"
+    if validate_logs:
+        vl = [_read_any(p, parse_topics(topics)) for p in validate_logs]
+        res["validation"] = mag_log.validate(cal, vl, mount, decl)
+    update = {"mag": {"mount": mount, "hard_iron_T" if tesla else "hard_iron_counts": cal.hard_iron.tolist(),
+                      "soft_iron": cal.soft_iron.tolist(), "field_norm_T": F, "model": cal.model,
+                      "input_units": res["input_units"], "norm_residual_pct": cal.norm_residual_pct},
+              "provenance": {"mag": {"inputs": list(logs), "field_source": f_src, "coverage": cal.coverage,
+                                     "inliers": cal.inliers, "n": cal.n, "condition_number": cal.condition,
+                                     "tool": "gins calibrate mag"}}}
+    if decl is not None:
+        update["mag"]["declination_deg"] = float(decl)
+    if "validation" in res:
+        update["provenance"]["mag"]["validation_heading_rms_deg"] = res["validation"]["heading_rms_deg"]
+    _write_profile(output, update, [*logs, *validate_logs],
+                   header=f"gins calibration profile; [mag] estimated by gins calibrate mag from {', '.join(logs)}")
+    if plot:
+        from gins.calib.plots import mag_figure
+
+        mag_figure(m, cal, plot, res.get("validation"))
+    if as_json:
+        click.echo(dumps(res))
+        return
+    u = "uT" if tesla else "counts"
+    k = 1e6 if tesla else 1.0
+    click.echo(f"model: {cal.model} ({cal.reason})")
+    click.echo(f"hard iron b [{u}]: " + ", ".join(f"{x * k:.4g}" for x in cal.hard_iron))
+    click.echo("soft iron W:\n" + "\n".join("  " + "  ".join(f"{x:12.5g}" for x in row) for row in cal.soft_iron))
+    d_txt = f"{decl:.2f} deg" if decl is not None else "unknown"
+    click.echo(f"field norm F: {F * 1e6:.3f} uT ({f_src}); declination {d_txt}")
+    click.echo(f"residual |h| - F: {cal.norm_residual_pct:.3f}% of F (std); inliers {cal.inliers}/{cal.n}; "
+               f"coverage {cal.coverage:.0%}; condition {cal.condition:.3g}")
+    if cal.dip_std_deg is not None:
+        click.echo(f"dip angle {cal.dip_deg:.2f} deg, std {cal.dip_std_deg:.3f} deg")
+    for note in cal.notes:
+        click.echo(f"note: {note}")
+    if "validation" in res:
+        v = res["validation"]
+        click.echo(f"validation heading error: RMS {v['heading_rms_deg']:.3f} deg, mean {v['heading_mean_deg']:.3f}, "
+                   f"max {v['heading_max_deg']:.2f} (n={v['n']})")
+    click.echo(f"profile written: {output}" + (f"; figure: {plot}" if plot else ""))
+
+
+def _read_any(path: str, topics):
+    """A log from MCAP, Parquet, or a Seaglider basestation .nc dive."""
+    if str(path).endswith(".nc"):
+        from gins.io.importers.seaglider import read_dive
+
+        return read_dive(path)
+    return read_log(path, topics)

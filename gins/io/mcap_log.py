@@ -381,7 +381,7 @@ def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: s
         rec = cdr.encode(codec.fields, values, len(df), strings, prefix=MESSAGE_HEADER)
         sid = w.add_schema(codec.msg_type, "ros2msg", codec.schema().encode())
         chan_meta = {"gins.stream": stream,
-                     "gins.units": json.dumps(stream_units(stream, df.columns))}
+                     "gins.units": json.dumps(stream_units(stream, df.columns, meta))}
         chan_meta.update({f"gins.{k}": str(v) for k, v in meta.items()
                           if k not in ("topic", "type", "frame_id", "units")})
         cid = w.add_channel(topics.get(stream, meta.get("topic") or default_topic(stream)), sid,

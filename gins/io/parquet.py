@@ -25,7 +25,7 @@ def write_stream(path: str | os.PathLike, name: str, df, meta: dict | None = Non
     """Write one stream table to a Parquet file (not atomic by itself)."""
     arrays = {c: pa.array(np.asarray(df[c].to_numpy())) for c in df.columns}
     table = pa.table(arrays)
-    info = {"stream": name, "units": stream_units(name, df.columns), "meta": meta or {},
+    info = {"stream": name, "units": stream_units(name, df.columns, meta), "meta": meta or {},
             "log": log_meta or {}}
     table = table.replace_schema_metadata({META_KEY: json.dumps(info).encode()})
     pq.write_table(table, path, compression="zstd", use_dictionary=False, write_statistics=True)

@@ -56,11 +56,23 @@ def default_topic(stream: str) -> str:
     return spec.topic if spec else f"/{stream}"
 
 
-def stream_units(stream: str, columns) -> dict[str, str]:
+def stream_units(stream: str, columns, meta: dict | None = None) -> dict[str, str]:
+    """Units of a stream's columns: the data model's, overridden by the stream's own
+    ``units`` metadata (JSON {column: unit}, e.g. raw magnetometer ``counts``)."""
+    import json
+
     spec = STREAMS.get(stream)
     known = spec.columns if spec else {}
     units = {"t": "ns"}
     units.update({c: known[c] for c in columns if c in known})
+    raw = (meta or {}).get("units")
+    if raw:
+        try:
+            given = json.loads(raw) if isinstance(raw, str) else dict(raw)
+        except (ValueError, TypeError):
+            given = {}
+        if isinstance(given, dict):
+            units.update({c: u for c, u in given.items() if c in columns})
     return units
 
 

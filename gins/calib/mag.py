@@ -1,0 +1,239 @@
+"""Magnetometer calibration (DESIGN section 6) and tilt-compensated heading.
+
+``calibrate`` fits the hard-iron offset b and the symmetric positive-definite
+soft-iron matrix W of ``h = W (m - b)`` so that |h| is the local field norm F:
+an algebraic ellipsoid fit (Li and Griffiths 2004) to start, then robust
+nonlinear least squares (Huber, scaled by the MAD) on the norm residual, plus a
+dip-angle residual when the gravity direction is known (accelerometer or
+attitude), dropping points beyond 5 sigma and refitting. The model is chosen
+from the data: full symmetric W, else diagonal W, else hard iron only with a
+prior W, each step down said and explained.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gins import frames
+from gins.calib import ellipsoid_fit as ef
+from gins.errors import InputError
+
+MIN_SAMPLES = 50
+PLANAR_RATIO = 0.08     # smallest/largest spread of the samples below this: one plane only
+MAX_COND = 2e3          # condition number of the scaled Jacobian a model may have
+OUTLIER_SIGMA = 5.0
+
+
+@dataclass
+class MagCalibration:
+    """Result of a magnetometer calibration; ``apply`` maps raw samples to field [T]."""
+
+    hard_iron: np.ndarray
+    soft_iron: np.ndarray
+    field_norm: float
+    model: str
+    reason: str
+    inliers: int
+    n: int
+    norm_residual_pct: float
+    dip_std_deg: float | None
+    dip_deg: float | None
+    coverage: float
+    condition: float
+    covariance: np.ndarray
+    notes: list[str] = field(default_factory=list)
+    inlier_mask: np.ndarray | None = None
+
+    def apply(self, m: np.ndarray) -> np.ndarray:
+        return apply(m, self.hard_iron, self.soft_iron)
+
+    def as_dict(self) -> dict:
+        return {"hard_iron_T": self.hard_iron.tolist(), "soft_iron": self.soft_iron.tolist(),
+                "field_norm_T": self.field_norm, "norm_residual_pct": self.norm_residual_pct,
+                "model": self.model, "model_reason": self.reason, "inliers": self.inliers, "n": self.n,
+                "coverage": self.coverage, "condition_number": self.condition,
+                "dip_std_deg": self.dip_std_deg, "dip_deg": self.dip_deg,
+                "parameter_covariance": self.covariance.tolist(), "notes": self.notes}
+
+
+def apply(m: np.ndarray, hard_iron, soft_iron) -> np.ndarray:
+    """Calibrated field h = W (m - b), row-wise."""
+    return (np.asarray(m, dtype=float) - np.asarray(hard_iron)) @ np.asarray(soft_iron).T
+
+
+def heading(m: np.ndarray, pitch, roll, hard_iron, soft_iron, declination: float = 0.0,
+            mount: np.ndarray | str = "flu") -> np.ndarray:
+    """Tilt-compensated true heading [rad] from raw magnetometer samples.
+
+    m : raw samples in the sensor frame; pitch, roll [rad] (DESIGN section 1);
+    declination [rad, east positive]; mount : sensor-to-body rotation.
+    """
+    h_body = apply(m, hard_iron, soft_iron) @ frames.mount_matrix(mount).T
+    return frames.tilt_compensated_heading(h_body, pitch, roll, declination)
+
+
+def fibonacci_sphere(n: int = 100) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    r = np.sqrt(1 - z * z)
+    phi = np.pi * (3 - np.sqrt(5)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
+
+
+def coverage(h: np.ndarray, cells: int = 100) -> float:
+    """Share of ``cells`` equal-area cells of the sphere that the field directions visit."""
+    u = h / np.linalg.norm(h, axis=1, keepdims=True)
+    c = fibonacci_sphere(cells)
+    idx = np.argmax(u @ c.T, axis=1)
+    return float(len(np.unique(idx)) / cells)
+
+
+def _gravity_dirs(g: np.ndarray | None) -> np.ndarray | None:
+    if g is None:
+        return None
+    g = np.asarray(g, dtype=float)
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
+
+
+def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.ndarray | None = None,
+              source: str = "data", tesla: bool = True) -> MagCalibration:
+    """Fit b and W to magnetometer samples.
+
+    Parameters
+    ----------
+    m : (n, 3) raw samples (sensor frame; tesla, or counts with ``tesla=False``)
+    F : local field norm [T]
+    g : (n, 3) specific force (or gravity-up direction) in the sensor frame, or None
+    W_prior : W for the hard-iron-only model (default: identity scaled to the data)
+    source : name for messages; tesla : whether m is in tesla (enables the norm check)
+    """
+    m = np.asarray(m, dtype=float)
+    ok = np.isfinite(m).all(axis=1)
+    if g is not None:
+        ok &= np.isfinite(g).all(axis=1)
+    n_bad = int((~ok).sum())
+    m = m[ok]
+    g = _gravity_dirs(g[ok]) if g is not None else None
+    n = len(m)
+    notes = [f"{n_bad} samples with NaN skipped"] if n_bad else []
+    if n < MIN_SAMPLES:
+        raise InputError(f"{source}: {n} magnetometer samples; a calibration needs at least {MIN_SAMPLES}")
+    if not (np.isfinite(F) and F > 0):
+        raise InputError(f"{source}: field norm {F} is not a positive number")
+    sv = np.linalg.svd(m - m.mean(axis=0), compute_uv=False)
+    if sv[0] == 0 or sv[-1] / sv[0] < PLANAR_RATIO and g is None:
+        raise InputError(f"{source}: the samples lie in one plane (spread ratio {sv[-1] / max(sv[0], 1e-300):.3f}): "
+                         "the sensor was turned about one axis only; rotate it through pitch and roll too")
+    if sv[-1] / max(sv[0], 1e-300) < PLANAR_RATIO / 4:
+        raise InputError(f"{source}: the samples lie in one plane (spread ratio {sv[-1] / sv[0]:.3f}) even with the "
+                         "gravity constraint: the data cannot determine the fit")
+    # gross outliers first (far off the shell around the median centre), so that they
+    # cannot spoil the algebraic start
+    mu = np.median(m, axis=0)
+    d = np.linalg.norm(m - mu, axis=1)
+    scale = float(np.median(d))
+    shell = np.abs(d - scale) < max(OUTLIER_SIGMA * 1.4826 * np.median(np.abs(d - scale)), 0.05 * scale) * 2
+    if shell.sum() < MIN_SAMPLES:
+        shell[:] = True
+    mask = shell.copy()
+    try:
+        c, M = ef.li_griffiths((m[mask] - mu) / scale)
+        b0 = mu + c * scale
+        W0 = ef.sym_sqrt(M) / scale * F
+    except ValueError:
+        b0 = mu
+        W0 = np.eye(3) * F / scale
+        notes.append("algebraic ellipsoid fit failed; started from a sphere")
+    if W_prior is None:
+        W_prior = np.eye(3) * F / scale
+    r0 = np.linalg.norm((m[mask] - b0) @ W0.T, axis=1) / F - 1
+    f0 = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 1e-6)
+    chosen = None
+    reason = ""
+    for model in ("symmetric", "diagonal", "hard-iron"):
+        Wm = W0 if model == "symmetric" else (np.diag(np.diag(W0)) if model == "diagonal" else W_prior)
+        try:
+            b, W, s, sol = ef.refine(m[mask], F, b0, Wm, model, g[mask] if g is not None else None, f0, W_prior)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        cond = float(np.linalg.cond(sol.jac / np.maximum(np.linalg.norm(sol.jac, axis=0), 1e-300)))
+        if cond < MAX_COND and np.all(np.linalg.eigvalsh((W + W.T) / 2) > 0):
+            chosen = (model, b, W, s, sol, cond)
+            reason = {"symmetric": "full symmetric soft iron: the data determine all 9 parameters",
+                      "diagonal": "diagonal soft iron: the full model was ill-conditioned "
+                                  f"(cond > {MAX_COND:.0f}) for this coverage",
+                      "hard-iron": "hard iron only (soft iron from the prior): neither the full nor the "
+                                   "diagonal model was determined by this coverage"}[model]
+            break
+        notes.append(f"{model} model rejected: condition number {cond:.3g}")
+    if chosen is None:
+        raise InputError(f"{source}: no calibration model is determined by these samples")
+    model, b, W, s, sol, cond = chosen
+    # robust refit: Huber scaled by the MAD, then drop > 5 sigma, refit
+    for _ in range(2):
+        r = sol.fun
+        sig = 1.4826 * np.median(np.abs(r - np.median(r)))
+        sig = max(sig, 1e-12)
+        if g is not None:
+            rn, rd = r[: mask.sum()], r[mask.sum():]
+            keep = (np.abs(rn) < OUTLIER_SIGMA * 1.4826 * max(np.median(np.abs(rn)), 1e-12)) & \
+                   (np.abs(rd) < OUTLIER_SIGMA * 1.4826 * max(np.median(np.abs(rd)), 1e-12))
+        else:
+            keep = np.abs(r) < OUTLIER_SIGMA * sig
+        idx = np.flatnonzero(mask)
+        mask[idx[~keep]] = False
+        # noise across the field direction lengthens |h| on average by sigma^2/F: aim at
+        # that mean so the noise does not leak into the scale of W and, with partial
+        # coverage, into the hard iron along the poorly seen axis
+        hn = np.linalg.norm((m[mask] - b) @ W.T, axis=1)
+        sig_r = 1.4826 * float(np.median(np.abs(hn - np.median(hn))))
+        F_target = F + sig_r**2 / F
+        b, W, s, sol = ef.refine(m[mask], F_target, b, W, model, g[mask] if g is not None else None, sig, W_prior)
+        W = W * (F / F_target)  # back to the true norm
+    W = (W + W.T) / 2
+    if np.linalg.det(W) <= 0:
+        raise InputError(f"{source}: the fit gave a soft-iron matrix with non-positive determinant")
+    h = (m - b) @ W.T
+    nh = np.linalg.norm(h, axis=1)
+    res_pct = float(np.std(nh[mask] / F - 1) * 100)
+    dip_std = dip = None
+    if g is not None:
+        sd = np.einsum("ij,ij->i", h, g)[mask] / nh[mask]
+        ang = np.degrees(np.arcsin(np.clip(sd, -1, 1)))
+        dip_std, dip = float(np.std(ang)), float(np.degrees(np.arcsin(np.clip(s, -1, 1))))
+    if tesla:
+        sc = float(np.cbrt(np.linalg.det(W)))
+        if not 0.6 < sc < 1.6:
+            raise InputError(f"{source}: field norm {F * 1e6:.2f} uT is inconsistent with the data "
+                             f"(median |m| {np.median(np.linalg.norm(m, axis=1)) * 1e6:.2f} uT, "
+                             f"fitted scale {sc:.2f}): "
+                             "wrong units, wrong place/date, or give --field-norm")
+    nres = int(mask.sum())
+    J = sol.jac
+    dof = max(len(sol.fun) - J.shape[1], 1)
+    sigma2 = float(np.sum(sol.fun**2) / dof)
+    try:
+        cov = np.linalg.pinv(J.T @ J) * sigma2
+    except np.linalg.LinAlgError:
+        cov = np.full((J.shape[1], J.shape[1]), np.nan)
+    # parameters were b/F (3) and W entries: report b in tesla
+    cov[:3, :] *= F
+    cov[:, :3] *= F
+    return MagCalibration(hard_iron=b, soft_iron=W, field_norm=float(F), model=model, reason=reason,
+                          inliers=nres, n=n, norm_residual_pct=res_pct, dip_std_deg=dip_std, dip_deg=dip,
+                          coverage=coverage(h[mask]), condition=cond, covariance=cov, notes=notes,
+                          inlier_mask=mask)
+
+
+def heading_errors(psi_est: np.ndarray, psi_ref: np.ndarray) -> dict:
+    """Heading error statistics [deg] and the deviation curve (mean error per 30 deg of heading)."""
+    e = frames.wrap_180(np.degrees(psi_est) - np.degrees(psi_ref))
+    ref = frames.wrap_360(np.degrees(psi_ref))
+    bins = np.arange(0, 361, 30)
+    k = np.digitize(ref, bins) - 1
+    curve = [float(np.mean(e[k == i])) if np.any(k == i) else None for i in range(12)]
+    return {"heading_rms_deg": float(np.sqrt(np.mean(e**2))), "heading_mean_deg": float(np.mean(e)),
+            "heading_max_deg": float(np.max(np.abs(e))), "n": int(len(e)),
+            "deviation_curve": {"heading_deg": (bins[:-1] + 15).tolist(), "mean_error_deg": curve}}

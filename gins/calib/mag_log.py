@@ -1,0 +1,111 @@
+"""``calibrate mag`` on logs: pick the samples, the gravity direction, F and declination."""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+
+import numpy as np
+
+from gins import frames, geomag
+from gins.calib import mag
+from gins.errors import InputError
+from gins.io.streams import Log, stream_units
+from gins.units import DEG, NS
+
+log = logging.getLogger(__name__)
+
+
+def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu"):
+    """Magnetometer samples (sensor frame) and the gravity-up direction at their times.
+
+    The gravity direction comes from the IMU's specific force (interpolated), else
+    from the ``ahrs`` pitch and roll; None if neither is there or ``use_dip`` is off.
+    Returns (t [ns], m (n, 3), g (n, 3) or None, pitch, roll [rad] or None, tesla?).
+    """
+    lg.require([stream], "calibrate mag")
+    df = lg[stream]
+    t = df["t"].to_numpy()
+    m = df[["mag_x", "mag_y", "mag_z"]].to_numpy(dtype=float)
+    tesla = stream_units(stream, df.columns, lg.stream_meta.get(stream)).get("mag_x", "T") != "counts"
+    R = frames.mount_matrix(mount)
+    g_body = pitch = roll = None
+    if "imu" in lg and len(lg["imu"]) > 1:
+        imu = lg["imu"]
+        ti = imu["t"].to_numpy()
+        f = np.stack([np.interp(t, ti, imu[f"accel_{a}"].to_numpy(), left=np.nan, right=np.nan) for a in "xyz"], -1)
+        g_body = f
+        pitch, roll = frames.level_from_specific_force(f)
+    elif "ahrs" in lg and len(lg["ahrs"]) > 1:
+        a = lg["ahrs"]
+        ta = a["t"].to_numpy()
+        pitch = np.interp(t, ta, np.radians(a["pitch"].to_numpy()), left=np.nan, right=np.nan)
+        roll = np.radians(_interp_angle(t, ta, a["roll"].to_numpy()))
+        g_body = np.stack([np.sin(pitch), np.sin(roll) * np.cos(pitch), np.cos(roll) * np.cos(pitch)], -1)
+    g = g_body @ R if (g_body is not None and use_dip) else None
+    return t, m, g, pitch, roll, tesla
+
+
+def _interp_angle(t, tr, deg):
+    u = np.unwrap(np.radians(deg))
+    return np.degrees(frames.wrap_pi(np.interp(t, tr, u, left=np.nan, right=np.nan)))
+
+
+def place_and_date(lg: Log, lat=None, lon=None, date=None):
+    """Position [deg] and date for the geomagnetic model: given, else the log's first GPS fix."""
+    if date is None:
+        date = dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC).replace(tzinfo=None)
+    if lat is None or lon is None:
+        if "gps" in lg and len(lg["gps"]):
+            g = lg["gps"]
+            ok = np.isfinite(g["lat"]) & np.isfinite(g["lon"])
+            if ok.any():
+                lat = float(g["lat"][ok].iloc[0]) if lat is None else lat
+                lon = float(g["lon"][ok].iloc[0]) if lon is None else lon
+    if lat is None or lon is None:
+        return None
+    return lat, lon, geomag.parse_date(date)
+
+
+def field_and_declination(lg: Log, field_norm=None, lat=None, lon=None, date=None, prof_mag=None):
+    """(F [T], declination [deg], where they came from)."""
+    where = place_and_date(lg, lat, lon, date)
+    decl = None
+    if "declination_deg" in lg.meta:
+        decl = float(lg.meta["declination_deg"])
+    if field_norm is not None:
+        F, src = float(field_norm), "given"
+        if where and decl is None:
+            decl = geomag.declination_deg(geomag.field_enu(where[0], where[1], 0.0, where[2]))
+        return F, decl, src
+    if where:
+        B = geomag.field_enu(where[0], where[1], 0.0, where[2])
+        if decl is None:
+            decl = geomag.declination_deg(B)
+        return float(np.linalg.norm(B)), decl, f"IGRF-14 at {where[0]:.4f}, {where[1]:.4f} on {where[2].date()}"
+    if prof_mag and "field_norm_T" in prof_mag:
+        return float(prof_mag["field_norm_T"]), prof_mag.get("declination_deg", decl), "profile"
+    raise InputError(f"{lg.source}: no field norm: give --field-norm TESLA or --lat/--lon/--date "
+                     "(the log has no GPS fix)")
+
+
+def validate(cal: mag.MagCalibration, logs: list[Log], mount="flu", decl_default=None) -> dict:
+    """Heading error of the calibration on logs with a reference heading (``ahrs``)."""
+    errs_est, errs_ref = [], []
+    for lg in logs:
+        lg.require(["mag", "ahrs"], "--validate")
+        t, m, _, pitch, roll, _ = samples(lg, use_dip=False, mount=mount)
+        a = lg["ahrs"]
+        ref = np.radians(_interp_angle(t, a["t"].to_numpy(), a["heading"].to_numpy()))
+        decl = float(lg.meta["declination_deg"]) if "declination_deg" in lg.meta else decl_default
+        if decl is None:
+            where = place_and_date(lg)
+            decl = geomag.declination_deg(geomag.field_enu(where[0], where[1], 0.0, where[2])) if where else 0.0
+        psi = mag.heading(m, pitch, roll, cal.hard_iron, cal.soft_iron, decl * DEG, mount)
+        ok = np.isfinite(psi) & np.isfinite(ref)
+        errs_est.append(psi[ok])
+        errs_ref.append(ref[ok])
+    est, ref = np.concatenate(errs_est), np.concatenate(errs_ref)
+    if len(est) == 0:
+        raise InputError("--validate: no samples with both a magnetometer and a reference heading")
+    return mag.heading_errors(est, ref)

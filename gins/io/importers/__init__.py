@@ -1,0 +1,1 @@
+"""Importers of vendors' glider and autopilot logs into gins streams."""

@@ -1,0 +1,162 @@
+"""Magnetometer calibration on simulated tumbles, refusals, and the real Seaglider SG167."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gins import frames
+from gins.calib import mag
+from gins.errors import InputError
+from gins.io import write_log
+from gins.sim import simulate
+from gins.sim.defaults import SIM_TRUTH
+
+
+def _tumble(scenario: str, noise_frac=0.01, outlier_frac=0.02, seed=0, duration=600):
+    prof = json.loads(json.dumps(SIM_TRUTH))
+    lg0 = simulate(scenario, duration=10, seed=seed)
+    F = json.loads(lg0.meta["sim.mag"])["field_norm_T"]
+    prof["mag"]["noise_T"] = noise_frac * F
+    prof["mag"]["lsb_T"] = 0.0
+    lg = simulate(scenario, duration=duration, seed=seed, profile=prof, clock_delays={})
+    rng = np.random.default_rng(seed + 100)
+    df = lg["mag"].copy()
+    k = rng.choice(len(df), int(outlier_frac * len(df)), replace=False)
+    df.loc[k, ["mag_x", "mag_y", "mag_z"]] = rng.uniform(-3, 3, (len(k), 3)) * F
+    lg.add("mag", df)
+    return lg, F
+
+
+def _truth_check(lg, cal):
+    W = np.array(SIM_TRUTH["mag"]["soft_iron"])
+    b = np.array(SIM_TRUTH["mag"]["hard_iron_T"])
+    clean = lg["mag_clean"][["mag_x", "mag_y", "mag_z"]].to_numpy()
+    meas = clean @ np.linalg.inv(W).T + b  # the distorted field without noise
+    tr = lg["truth"]
+    t = lg["mag_clean"]["t"].to_numpy()
+    idx = np.searchsorted(tr["t"].to_numpy(), t)
+    p, r, h = (np.radians(tr[c].to_numpy()[idx]) for c in ("pitch", "roll", "heading"))
+    decl = np.radians(json.loads(lg.meta["sim.mag"])["declination_deg"])
+    psi = mag.heading(meas, p, r, cal.hard_iron, cal.soft_iron, decl)
+    err = frames.wrap_180(np.degrees(psi - h))
+    return np.abs(cal.hard_iron - b).max(), np.sqrt(np.mean(err**2))
+
+
+@pytest.mark.parametrize(("scenario", "use_dip"), [("mag-tumble", False), ("mag-tumble", True), ("mag-glider", True)])
+def test_simulated_tumbles_recover_truth(scenario, use_dip):
+    from gins.calib import mag_log
+
+    lg, F = _tumble(scenario, duration=1800 if scenario == "mag-glider" else 600)  # default durations
+    _, m, g, _, _, _ = mag_log.samples(lg, use_dip=use_dip)
+    cal = mag.calibrate(m, F, g)
+    b_err, h_rms = _truth_check(lg, cal)
+    print(f"{scenario} dip={use_dip}: b error {b_err * 1e6:.3f} uT, heading {h_rms:.3f} deg RMS, {cal.model}")
+    assert cal.model == "symmetric", cal.reason
+    # Glider coverage (pitch +-30, roll +-20 deg) sees the vertical axis poorly: at 1% noise a
+    # noise-induced bias of ~0.1 uT remains in b_z (it falls as noise^2: 0.02 uT at 0.3%);
+    # the heading is unaffected.
+    assert b_err < (0.15e-6 if scenario == "mag-glider" else 0.1e-6), f"hard iron off by {b_err * 1e6:.3f} uT"
+    assert h_rms < 0.1, f"heading {h_rms:.3f} deg RMS"
+    assert cal.n - cal.inliers >= 0.015 * cal.n  # the outliers were found
+    assert abs(cal.norm_residual_pct - 100 * 0.01 / np.sqrt(1)) < 0.5
+
+
+def test_glider_coverage_needs_the_dip_constraint_or_steps_down():
+    from gins.calib import mag_log
+
+    lg, F = _tumble("mag-glider", noise_frac=0.003, outlier_frac=0.0)
+    _, m, g, _, _, _ = mag_log.samples(lg, use_dip=True)
+    with_dip = mag.calibrate(m, F, g)
+    assert with_dip.coverage < 0.8 and with_dip.dip_std_deg is not None
+    b_err, h_rms = _truth_check(lg, with_dip)
+    assert b_err < 0.1e-6 and h_rms < 0.1
+
+
+def test_refusals(tmp_path, run):
+    rng = np.random.default_rng(0)
+    F = 50e-6
+    # rotation about z only: the samples lie in a plane
+    a = rng.uniform(0, 2 * np.pi, 500)
+    planar = np.stack([F * 0.5 * np.cos(a), F * 0.5 * np.sin(a), np.full_like(a, -F * 0.86)], -1)
+    planar += rng.standard_normal(planar.shape) * 1e-8
+    with pytest.raises(InputError, match="one plane"):
+        mag.calibrate(planar, F)
+    with pytest.raises(InputError, match="at least"):
+        mag.calibrate(planar[:20], F)
+    u = rng.standard_normal((500, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    with pytest.raises(InputError, match="inconsistent"):
+        mag.calibrate(u * F * 10, F)   # data ten times the field: wrong units
+    lg, F = _tumble("mag-tumble", duration=60)
+    write_log(lg, tmp_path / "t.mcap")
+    code, _, err = run("calibrate", "mag", tmp_path / "t.mcap", "-o", tmp_path / "p.toml", "--field-norm", F * 3)
+    assert code == 2 and "inconsistent" in err
+    code, _, err = run("calibrate", "mag", tmp_path / "nothere.mcap", "-o", tmp_path / "p.toml")
+    assert code == 2 and "nothere" in err
+
+
+def test_cli_json_profile_and_validation(tmp_path, run):
+    lg, F = _tumble("mag-tumble", duration=300)
+    write_log(lg, tmp_path / "tumble.mcap")
+    val = simulate("trolley-rect", duration=330, seed=9, clock_delays={})
+    write_log(val, tmp_path / "val.mcap")
+    out = tmp_path / "prof.toml"
+    start = json.loads(lg.meta["sim.start"])
+    code, stdout, err = run("calibrate", "mag", tmp_path / "tumble.mcap", "-o", out, "--json",
+                            "--lat", start["lat_deg"], "--lon", start["lon_deg"], "--date", lg.meta["sim.date"],
+                            "--validate", tmp_path / "val.mcap", "--plot", tmp_path / "m.png")
+    assert code == 0, err
+    d = json.loads(stdout)
+    assert set(d) >= {"hard_iron_T", "soft_iron", "field_norm_T", "norm_residual_pct", "model", "inliers",
+                      "coverage", "validation"}
+    assert np.allclose(d["hard_iron_T"], SIM_TRUTH["mag"]["hard_iron_T"], atol=1e-7)
+    assert d["validation"]["n"] > 300 and d["validation"]["heading_rms_deg"] < 1.2  # AHRS itself: 0.7 deg RMS
+    assert (tmp_path / "m.png").stat().st_size > 10_000
+    from gins import profile
+
+    p = profile.load(out)
+    assert p["mag"]["model"] == "symmetric" and len(p["mag"]["soft_iron"]) == 3
+
+
+def test_real_seaglider(realdata, run, tmp_path):
+    """Calibrate on SG167 dives 93-95, validate on 96-97 against the glider's own compass."""
+    d = realdata / "seaglider-sg167"
+    cal_files = [d / f"p16700{n}.nc" for n in (93, 94, 95)]
+    val_files = [d / f"p16700{n}.nc" for n in (96, 97)]
+    args = ["calibrate", "mag", *cal_files, "-o", tmp_path / "sg.toml", "--json"]
+    for v in val_files:
+        args += ["--validate", v]
+    code, stdout, err = run(*args)
+    assert code == 0, err
+    res = json.loads(stdout)
+    rms = res["validation"]["heading_rms_deg"]
+    print(f"SG167 validation heading RMS {rms:.3f} deg, mean {res['validation']['heading_mean_deg']:.3f}")
+    assert rms < 0.5
+    # the uncalibrated heading (raw counts as they are) is several degrees off
+    from gins.calib import mag_log
+    from gins.io.importers.seaglider import read_dives
+
+    lv = read_dives(val_files)
+    t, m, _, p, r, _ = mag_log.samples(lv, use_dip=False)
+    psi = mag.heading(m, p, r, np.zeros(3), np.eye(3), np.radians(float(lv.meta["declination_deg"])))
+    raw = mag.heading_errors(psi, np.radians(lv["ahrs"]["heading"].to_numpy()))
+    assert raw["heading_rms_deg"] > 2.0
+
+
+def test_import_seaglider(realdata, run, tmp_path):
+    d = realdata / "seaglider-sg167"
+    code, out, err = run("import", "seaglider", d / "p1670093.nc", d / "p1670094.nc", "-o", tmp_path / "sg.mcap")
+    assert code == 0, err
+    from gins.io import read_log
+
+    lg = read_log(tmp_path / "sg.mcap")
+    assert {"mag", "ahrs", "depth", "gps", "speed", "dr"} <= set(lg.streams)
+    assert json.loads(lg.stream_meta["mag"]["units"])["mag_x"] == "counts"
+    assert np.all(np.diff(lg["mag"]["t"].to_numpy()) > 0)
+    bad = tmp_path / "x.nc"
+    bad.write_bytes(b"CDF\x01garbage")
+    code, _, err = run("import", "seaglider", bad, "-o", tmp_path / "y.mcap")
+    assert code == 2 and "x.nc" in err
