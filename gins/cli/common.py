@@ -23,6 +23,8 @@ def run_command(fn):
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except click.exceptions.ClickException:
+            raise  # usage errors: click prints them (exit 2)
         except GinsError as exc:
             click.echo(f"gins: error: {exc}", err=True)
             sys.exit(2)

@@ -27,3 +27,21 @@ def seaglider(files, output) -> None:
     write_log(lg, output, inputs=list(files))
     n = sum(len(df) for df in lg.streams.values())
     click.echo(f"{output}: {len(files)} dive(s), streams {', '.join(sorted(lg.streams))}, {n} samples")
+
+
+@import_group.command()
+@click.argument("files", metavar="FILE...", nargs=-1, required=True, type=click.Path())
+@click.option("-o", "--output", required=True, type=click.Path(), help="Output .mcap file or Parquet folder.")
+@click.option("--cache", type=click.Path(),
+              help="Folder of the .cac sensor-list cache (default: cac/ beside the files).")
+@run_command
+def slocum(files, output, cache) -> None:
+    """Teledyne Slocum .dbd/.ebd files (through dbdreader) into streams: ahrs (m_heading, m_pitch,
+    m_roll), depth, gps (surface fixes), dr (the glider's own dead reckoning) and ctd (the science
+    record time with the CTD's own clock as t_instrument, a second clock for gins align)."""
+    from gins.io.importers.slocum import read_files
+
+    lg = read_files(files, cache)
+    write_log(lg, output, inputs=list(files))
+    n = sum(len(df) for df in lg.streams.values())
+    click.echo(f"{output}: {len(files)} file(s), streams {', '.join(sorted(lg.streams))}, {n} samples")

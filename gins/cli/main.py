@@ -34,13 +34,14 @@ def cli(verbose: int, quiet: bool) -> None:
 
 
 def _register() -> None:
-    from gins.cli import calibrate, convert, importers, info, simulate
+    from gins.cli import align, calibrate, convert, importers, info, simulate
 
     cli.add_command(info.info)
     cli.add_command(convert.convert)
     cli.add_command(simulate.simulate)
     cli.add_command(calibrate.calibrate)
     cli.add_command(importers.import_group)
+    cli.add_command(align.align)
 
 
 _register()
