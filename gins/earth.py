@@ -65,3 +65,11 @@ def lla_to_enu(lat, lon, h, lat0, lon0, h0):
     """Geodetic positions to a local ENU frame [m] at (lat0, lon0, h0); angles in rad."""
     d = lla_to_ecef(lat, lon, h) - lla_to_ecef(lat0, lon0, h0)
     return d @ ecef_to_enu_matrix(lat0, lon0).T
+
+
+def lla_difference_enu(lat, lon, h, lat_ref, lon_ref, h_ref):
+    """Small position differences (lat, lon, h) - (ref) as local east, north, up [m]; element-wise."""
+    rn, re = radii(lat_ref)
+    dlon = (np.asarray(lon) - lon_ref + np.pi) % (2 * np.pi) - np.pi
+    return np.stack([dlon * (re + h_ref) * np.cos(lat_ref), (np.asarray(lat) - lat_ref) * (rn + h_ref),
+                     np.asarray(h) - h_ref], -1)

@@ -1,0 +1,1 @@
+"""INS/DR integrated navigation: mechanization, error model, measurements, the three filters."""
