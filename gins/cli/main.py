@@ -34,7 +34,7 @@ def cli(verbose: int, quiet: bool) -> None:
 
 
 def _register() -> None:
-    from gins.cli import align, calibrate, convert, importers, info, simulate
+    from gins.cli import align, calibrate, convert, importers, info, process, simulate
 
     cli.add_command(info.info)
     cli.add_command(convert.convert)
@@ -42,6 +42,7 @@ def _register() -> None:
     cli.add_command(calibrate.calibrate)
     cli.add_command(importers.import_group)
     cli.add_command(align.align)
+    cli.add_command(process.process)
 
 
 _register()

@@ -185,6 +185,23 @@ class NavSatCodec(Codec):
                 "v_std": np.where(known, np.sqrt(np.abs(cov[:, 8])), np.nan)}
 
 
+class OdometryCodec(Codec):
+    _map = {"x": "pose.pose.position.x", "y": "pose.pose.position.y", "z": "pose.pose.position.z",
+            "qw": "pose.pose.orientation.w", "qx": "pose.pose.orientation.x", "qy": "pose.pose.orientation.y",
+            "qz": "pose.pose.orientation.z", "vx": "twist.twist.linear.x", "vy": "twist.twist.linear.y",
+            "vz": "twist.twist.linear.z"}
+    fields_wanted = list(_map.values())
+
+    def __init__(self):
+        super().__init__("nav_msgs/msg/Odometry")
+
+    def encode(self, df):
+        return {f: _col(df, c) for c, f in self._map.items()}
+
+    def decode(self, v):
+        return {c: v[f] for c, f in self._map.items()}
+
+
 def _camel(stream: str) -> str:
     return "".join(p[:1].upper() + p[1:] for p in re.split(r"[^A-Za-z0-9]+", stream) if p) or "Table"
 
@@ -233,15 +250,17 @@ def codec_for_stream(stream: str, df: pd.DataFrame | None = None) -> Codec:
         return SpeedCodec()
     if stream == "depth":
         return PressureCodec()
-    if stream == "gps":
+    if stream in ("gps", "nav_fix"):
         return NavSatCodec()
+    if stream == "nav_odom":
+        return OdometryCodec()
     cols = {c: df[c].dtype for c in df.columns if c not in (TIME, "t_log")}
     return TableCodec(stream, cols)
 
 
 _TYPE_TO_CODEC = {"sensor_msgs/Imu": ImuRatesCodec, "sensor_msgs/MagneticField": MagCodec,
                   "geometry_msgs/TwistStamped": SpeedCodec, "sensor_msgs/FluidPressure": PressureCodec,
-                  "sensor_msgs/NavSatFix": NavSatCodec}
+                  "sensor_msgs/NavSatFix": NavSatCodec, "nav_msgs/Odometry": OdometryCodec}
 
 
 def _stream_name(topic: str, channel_meta: dict[str, str], topics: dict[str, str]) -> str:
@@ -376,8 +395,9 @@ def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: s
         values = _stamp_fields(t)
         values.update(codec.encode(df))
         meta = log.stream_meta.get(stream, {})
-        frame_id = meta.get("frame_id") or ("map" if stream in ("gps", "truth", "nav") else "base_link")
-        strings = {"header.frame_id": frame_id}
+        frame_id = meta.get("frame_id") or ("map" if stream in ("gps", "truth", "nav", "nav_fix", "nav_odom")
+                                            else "base_link")
+        strings = {"header.frame_id": frame_id, "child_frame_id": "base_link"}
         rec = cdr.encode(codec.fields, values, len(df), strings, prefix=MESSAGE_HEADER)
         sid = w.add_schema(codec.msg_type, "ros2msg", codec.schema().encode())
         chan_meta = {"gins.stream": stream,

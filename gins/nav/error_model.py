@@ -70,8 +70,7 @@ def system_matrix(x, accel, T_a, T_g, n_states):
     F[3:6, 6:9] = skew(f_n)
     F[3:6, 3:6] = -skew(2.0 * wie + wen) + Vx @ dwen_dv
     F[3:6, 0:3] = Vx @ (2.0 * dwie_dp + dwen_dp)
-    g = gravity(lat, h)
-    F[5, 2] += 2.0 * g / (re + h)  # vertical gravity gradient: the unstable channel
+    F[5, 2] -= (gravity(lat, h + 1.0) - gravity(lat, h - 1.0)) / 2.0  # free-air gradient: the unstable channel
     F[5, 1] -= (gravity(lat + 1e-6, h) - gravity(lat - 1e-6, h)) / 2e-6 / RN  # its latitude dependence
     F[3:6, 9:12] = -C
     # attitude error

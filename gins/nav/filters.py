@@ -100,7 +100,7 @@ def _noise(prof: dict, opts: Options, rate: float):
 def _mag_heading(lg: Log, prof: dict, t_imu, accel, decl_rad, band):
     """True magnetic heading [rad] at each mag sample, tilt from the averaged accelerometer."""
     if "mag" not in lg or len(lg["mag"]) == 0:
-        return None, None
+        return None, None, None
     mg = lg["mag"]
     mp = prof.get("mag", {})
     units = stream_units("mag", mg.columns, lg.stream_meta.get("mag")).get("mag_x", "T")
@@ -115,8 +115,8 @@ def _mag_heading(lg: Log, prof: dict, t_imu, accel, decl_rad, band):
     pitch, roll = frames.level_from_specific_force(f)
     psi = frames.tilt_compensated_heading(h_body, pitch, roll, decl_rad)
     psi = np.where(np.abs(g / 9.80665 - 1) < band, psi, np.nan)
-    ok = np.isfinite(psi) & np.isfinite(h_body).all(axis=1)
-    return t[ok], psi[ok]
+    ok = np.isfinite(h_body).all(axis=1)
+    return t[ok], psi[ok], h_body[ok]
 
 
 def _interval(t):
@@ -135,6 +135,30 @@ def _mean_force_at(t_imu, accel, t, width_ns):
     hi = np.minimum(hi, len(t_imu))
     n = (hi - lo)[:, None]
     return (c[hi] - c[lo]) / np.maximum(n, 1)
+
+
+def _speed_at(lg: Log, t) -> np.ndarray:
+    """Speed [m/s] at times t from the speed stream (nearest earlier sample), 0 without one."""
+    if "speed" not in lg or len(lg["speed"]) == 0:
+        return np.zeros(len(t))
+    sp = lg["speed"]
+    ts = sp["t"].to_numpy()
+    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
+    v = np.abs(sp["speed"].to_numpy(dtype=float)[i])
+    return np.where(np.isfinite(v), v, 0.0)
+
+
+def _heading_noise(lg: Log, prof: dict, lat, lon, sig_f: float) -> float:
+    """Magnetic heading noise [rad] from the sensor model: field noise over the horizontal field
+    and a 0.1 deg calibration floor (the tilt comes from the filter, whose error is in H)."""
+    date = dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC).replace(tzinfo=None)
+    try:
+        B = geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, date)
+    except InputError:
+        return 1.0 * DEG
+    bh = float(np.hypot(B[0], B[1]))
+    noise = float(prof.get("mag", {}).get("noise_T", 1e-7))
+    return float(np.sqrt((noise / bh) ** 2 + (0.1 * DEG) ** 2))
 
 
 def _declination(lg: Log, prof: dict, lat, lon):
@@ -199,29 +223,39 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
     band = opts.tilt_band_g
     # --- measurements
     rows = []  # (t_ns, kind, z(3), R(3x3))
-    t_mag, psi_mag = _mag_heading(lg, prof, t_ns, accel, decl, band)
-    sig_h = (opts.heading_std_deg if opts.heading_std_deg is not None else aid.get("heading_std_deg", 1.0)) * DEG
-    if t_mag is not None and "heading" in opts.use:
-        for tt, p in zip(t_mag, psi_mag, strict=True):
-            rows.append((tt, kernel.HEADING, (p, 0.0, 0.0), np.diag([sig_h**2, 1.0, 1.0])))
-    # tilt: the mean specific force over each aiding interval (mag epochs, else 1 Hz)
-    t_tilt = t_mag if t_mag is not None and len(t_mag) > 1 else t_ns[0] + np.arange(0, int(t[-1]) + 1) * NS
-    width = _interval(t_tilt) if len(t_tilt) > 1 else NS
-    f_mean = _mean_force_at(t_ns, accel, t_tilt, width)
-    n_in = np.maximum(np.round(width / (med * NS)), 1)
+    t_mag, psi_mag, h_mag = _mag_heading(lg, prof, t_ns, accel, decl, band)
     K3a = nz["a"][3]
     sig_dyn = opts.tilt_dynamic_std if opts.tilt_dynamic_std is not None else aid.get("tilt_dynamic_std", 0.03)
+    t_tilt = t_mag if t_mag is not None and len(t_mag) > 1 else t_ns[0] + np.arange(0, int(t[-1]) + 1) * NS
+    width = _interval(t_tilt) if len(t_tilt) > 1 else NS
+    n_in = max(round(width / (med * NS)), 1)
+    sig_f = np.sqrt(np.mean(K3a**2) * rate / n_in + sig_dyn**2)  # specific force noise of one tilt sample
+    if opts.heading_std_deg is not None:
+        sig_h = opts.heading_std_deg * DEG
+    elif "heading_std_deg" in aid:
+        sig_h = float(aid["heading_std_deg"]) * DEG
+    else:
+        sig_h = _heading_noise(lg, prof, lat0, lon0, sig_f)
+    if t_mag is not None and "heading" in opts.use:
+        for tt, hb in zip(t_mag, h_mag, strict=True):
+            rows.append((tt, kernel.HEADING, tuple(hb), np.diag([sig_h**2, 1.0, 1.0])))
+    # tilt: the mean specific force over each aiding interval (mag epochs, else 1 Hz); the
+    # centripetal acceleration of a turn (rate x speed) is no gravity: it widens the noise
+    f_mean = _mean_force_at(t_ns, accel, t_tilt, width)
+    w_mean = _mean_force_at(t_ns, gyro, t_tilt, width)
+    spd = _speed_at(lg, t_tilt)
     if "tilt" in opts.use:
-        for tt, f in zip(t_tilt, f_mean, strict=True):
+        for tt, f, w, u in zip(t_tilt, f_mean, w_mean, spd, strict=True):
             if abs(np.linalg.norm(f) / 9.80665 - 1) < band:
-                R = np.diag(K3a**2 * rate / n_in + sig_dyn**2)
+                R = np.diag(K3a**2 * rate / n_in + sig_dyn**2 + (np.linalg.norm(w) * u) ** 2)
                 rows.append((tt, kernel.GRAVITY, tuple(f), R))
     if "speed" in lg and "dr_velocity" in opts.use and t_mag is not None and len(t_mag) > 1:
         sp = lg["speed"]
         ts = sp["t"].to_numpy()
         s = sp["speed"].to_numpy(dtype=float)
-        u = np.unwrap(psi_mag)
-        psi_s = np.interp(ts, t_mag, u, left=np.nan, right=np.nan)
+        okp = np.isfinite(psi_mag)
+        u = np.unwrap(psi_mag[okp])
+        psi_s = np.interp(ts, t_mag[okp], u, left=np.nan, right=np.nan)
         f_s = _mean_force_at(t_ns, accel, ts, width)
         th_s, _ = frames.level_from_specific_force(f_s)
         sig_s = opts.speed_std if opts.speed_std is not None else aid.get("speed_std", 0.02)
@@ -294,7 +328,7 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
     gates = chi2.ppf(opts.gate_probability, [1, 2, 3])
     states, pdiag, nis, accepted, covs = kernel.run(
         t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, Ta.astype(float), Tg.astype(float),
-        FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates, ns, bool(opts.keep_cov))
+        FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates, ns, bool(opts.keep_cov), float(decl))
     nav = _nav_table(t_ns, states, pdiag, ns)
     counts = {}
     for kcode, name in KIND_NAMES.items():

@@ -9,8 +9,10 @@ the table says:
   and updated linearized about it; the output is the INS corrected by the
   estimated errors (eqs. 38-43). RK4 prediction and covariance as ekf-rk4.
 
-Measurement kinds: 0 heading [rad], 1 specific force at rest (3) [m/s^2],
-2 DR velocity (3) [m/s], 3 height [m]. Innovations are predicted minus measured.
+Measurement kinds: 0 magnetic heading, given as the calibrated field in the body
+frame (3) [T] and tilt-compensated with the filter's own pitch and roll (the
+Jacobian carries that dependence); 1 specific force at rest (3) [m/s^2]; 2 DR
+velocity (3) [m/s]; 3 height [m]. Innovations are predicted minus measured.
 """
 
 from __future__ import annotations
@@ -93,16 +95,33 @@ def _feedback(x, dx, n):
 
 
 @jit
-def _measure(x, dx, kind, z, n):
+def _mag_heading(m_b, pitch, roll, decl):
+    """atan2 of the levelled field + declination: DESIGN section 1."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    # Rx(roll) m
+    y1 = cr * m_b[1] - sr * m_b[2]
+    z1 = sr * m_b[1] + cr * m_b[2]
+    # Ry(-pitch)
+    xh = cp * m_b[0] - sp * z1
+    return np.arctan2(y1, xh) + decl
+
+
+@jit
+def _measure(x, dx, kind, z, n, decl):
     """Innovation (predicted - measured) and H for one measurement; (y, H, dim)."""
     C = quat_to_dcm(x[0:4])
     H = np.zeros((3, n))
     y = np.zeros(3)
     if kind == HEADING:
-        psi, _, _ = euler_of(C)
+        psi, th, ph = euler_of(C)
         J = euler_jacobian(C)
-        H[0, 6:9] = J[0]
-        d = psi - z[0]
+        e = 1e-6
+        psi_m = _mag_heading(z, th, ph, decl)
+        dth = (_mag_heading(z, th + e, ph, decl) - _mag_heading(z, th - e, ph, decl)) / (2 * e)
+        dph = (_mag_heading(z, th, ph + e, decl) - _mag_heading(z, th, ph - e, decl)) / (2 * e)
+        H[0, 6:9] = J[0] - dth * J[1] - dph * J[2]
+        d = psi - psi_m
         y[0] = (d + np.pi) % (2 * np.pi) - np.pi
         dim = 1
     elif kind == GRAVITY:
@@ -134,7 +153,7 @@ def _inv_small(S, dim):
 
 @jit
 def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, mode, n_sub, cov_dt, gates,
-        n_states, keep_cov):
+        n_states, keep_cov, decl):
     """The filter over all IMU samples and measurements (both sorted by time).
 
     Returns (states (n, 16) corrected, P diagonals (n, n_states), nis (m,), accepted (m,) int8,
@@ -167,6 +186,18 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, mode, n_
     while j < m and t_m[j] <= t[0]:
         j += 1  # before the first IMU sample: nothing to predict from
     for k in range(n - 1):
+        # the IMU is interpolated linearly between samples: the curvature it misses (second
+        # difference over 12, per interval) is added to the covariance as model noise; it
+        # matters at the paper's 1 s sample time in turns, and vanishes at 100 Hz
+        if 0 < k < n - 1:
+            dtk = t[k + 1] - t[k]
+            d2g = gyro[k + 1] - 2.0 * gyro[k] + gyro[k - 1]
+            d2a = accel[k + 1] - 2.0 * accel[k] + accel[k - 1]
+            eg = (d2g[0] ** 2 + d2g[1] ** 2 + d2g[2] ** 2) * (dtk / 12.0) ** 2 / 3.0
+            ea = (d2a[0] ** 2 + d2a[1] ** 2 + d2a[2] ** 2) * (dtk / 12.0) ** 2 / 3.0
+            for i in range(3):
+                P[6 + i, 6 + i] += eg
+                P[3 + i, 3 + i] += ea
         ta = t[k]
         ga = gyro[k].copy()
         aa = accel[k].copy()
@@ -198,7 +229,7 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, mode, n_
             if not is_meas:
                 break
             # --- update with measurement j
-            y, H, dim = _measure(x, dx, kind_m[j], z_m[j], ns)
+            y, H, dim = _measure(x, dx, kind_m[j], z_m[j], ns, decl)
             Hd = H[:dim]
             S = Hd @ P @ Hd.T + np.ascontiguousarray(R_m[j, :dim, :dim])
             Si = _inv_small(S, dim)

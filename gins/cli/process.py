@@ -1,0 +1,109 @@
+"""``gins process``: the INS/DR integrated navigation filter (EKF/RK4, EKF, KF/RK4)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import click
+
+from gins.cli.common import dumps, parse_topics, run_command, topic_option
+
+log = logging.getLogger(__name__)
+
+
+def load_aligned(path: str, topics=None):
+    """A log ready for the filter: aligned by ``gins align``, or aligned with its defaults now."""
+    from gins.align import align
+    from gins.io import read_log
+
+    lg = read_log(path, topics)
+    if "align" not in lg.meta:
+        log.info("%s is not aligned yet: aligning with the defaults (sort, drop duplicates)", path)
+        lg = align(lg).log
+    return lg
+
+
+def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs) -> dict:
+    """Run each filter, write OUT[/filter]/nav.parquet (and the MCAP views); return a summary."""
+    from gins.io import write_log
+    from gins.nav.filters import run_filter
+    from gins.nav.output import solution_log
+
+    summary = {}
+    for f in filters:
+        t0 = time.perf_counter()
+        res = run_filter(lg, prof, f, opts)
+        for w in res.warnings:
+            log.warning("%s: %s", f, w)
+        sub = Path(out_dir) / f if len(filters) > 1 else Path(out_dir)
+        sol = solution_log(res.nav, res.meta)
+        write_log(sol, sub, inputs=inputs)
+        if mcap:
+            m = mcap if len(filters) == 1 else str(Path(mcap).with_suffix("")) + f"-{f}.mcap"
+            write_log(solution_log(res.nav, res.meta, ros_views=True), m, inputs=inputs)
+        last = res.nav.iloc[-1]
+        summary[f] = {"output": str(sub / "nav.parquet"), "epochs": len(res.nav), "counts": res.counts,
+                      "warnings": res.warnings, "seconds": time.perf_counter() - t0,
+                      "final_std": {k: float(last[k]) for k in ("lat_std", "lon_std", "heading_std")},
+                      "initial": res.meta["initial"]}
+    return summary
+
+
+@click.command()
+@click.argument("aligned", metavar="ALIGNED", type=click.Path())
+@click.option("-p", "--profile", "profile_path", required=True, type=click.Path(), help="Calibration profile (TOML).")
+@click.option("-o", "--output", required=True, type=click.Path(),
+              help="Output Parquet folder (nav.parquet; with --filter all one sub-folder per filter).")
+@click.option("--filter", "filt", type=click.Choice(["ekf-rk4", "ekf", "kf-rk4", "all"]), default="ekf-rk4",
+              show_default=True)
+@click.option("--substeps", type=click.IntRange(1, 100), default=1, show_default=True,
+              help="RK4 (or Euler) sub-steps per IMU interval.")
+@click.option("--states", type=click.Choice(["15", "21"]), default="15", show_default=True,
+              help="15: one Gauss-Markov bias per axis; 21: Gauss-Markov and random-walk parts apart.")
+@click.option("--init-lat", type=float, help="Initial latitude [deg] (default: the first GPS fix).")
+@click.option("--init-lon", type=float, help="Initial longitude [deg].")
+@click.option("--init-heading", type=float, help="Initial heading [deg] (default: from the magnetometer).")
+@click.option("--heading-std", type=float, help="Magnetic heading noise [deg] (default: profile or 1).")
+@click.option("--speed-std", type=float, help="Speed noise [m/s] (default: profile or 0.02).")
+@click.option("--tilt-band", type=float, default=0.05, show_default=True,
+              help="Use accelerometer tilt only while |f| is within this fraction of g.")
+@click.option("--gate", type=float, default=0.9999, show_default=True, help="Chi-square gate probability.")
+@click.option("--mcap", type=click.Path(), help="Also write the solution as MCAP (/nav, /nav/fix, /nav/odom).")
+@click.option("--json", "as_json", is_flag=True, help="Print a summary as one JSON object.")
+@topic_option
+@run_command
+def process(aligned, profile_path, output, filt, substeps, states, init_lat, init_lon, init_heading, heading_std,
+            speed_std, tilt_band, gate, mcap, as_json, topics) -> None:
+    """Run the INS/DR filter on ALIGNED (the output of gins align, or any log).
+
+    Strapdown mechanization in ENU with RK4 (or Euler) prediction, the 15- or
+    21-state error model, magnetometer heading, accelerometer tilt, DR velocity
+    (speed and the measured attitude) and depth updates with chi-square gating,
+    Joseph-form covariance update, closed-loop feedback (ekf, ekf-rk4) or an
+    open-loop INS corrected at the output (kf-rk4).
+    """
+    from gins import profile
+    from gins.io.atomic import check_not_input
+    from gins.nav.filters import Options
+
+    check_not_input(output, [aligned, profile_path])
+    if mcap:
+        check_not_input(mcap, [aligned, profile_path])
+    prof = profile.load(profile_path)
+    lg = load_aligned(aligned, parse_topics(topics))
+    opts = Options(substeps=substeps, states=int(states), init_lat=init_lat, init_lon=init_lon,
+                   init_heading=init_heading, heading_std_deg=heading_std, speed_std=speed_std,
+                   tilt_band_g=tilt_band, gate_probability=gate)
+    filters = ["ekf-rk4", "ekf", "kf-rk4"] if filt == "all" else [filt]
+    summary = run_filters(lg, prof, filters, opts, output, mcap, [aligned, profile_path])
+    if as_json:
+        click.echo(dumps(summary))
+        return
+    for f, s in summary.items():
+        c = s["counts"]
+        used = ", ".join(f"{k} {v['used']}/{v['total']}" + (f" ({v['rejected']} gated)" if v["rejected"] else "")
+                         for k, v in c.items() if v["total"])
+        click.echo(f"{f}: {s['epochs']} epochs in {s['seconds']:.1f} s -> {s['output']}; measurements: {used}")
+

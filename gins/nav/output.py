@@ -1,0 +1,32 @@
+"""The solution as streams: ``nav`` (everything), and ``nav_fix`` / ``nav_odom`` for ROS 2 tools."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from gins import earth, frames
+from gins.io.streams import Log
+
+
+def solution_log(nav: pd.DataFrame, meta: dict, ros_views: bool = False) -> Log:
+    """A Log holding the solution; with ``ros_views`` also /nav/fix and /nav/odom."""
+    lg = Log()
+    lg.add("nav", nav, frame_id="map")
+    lg.meta["nav"] = json.dumps(meta, default=float)
+    if ros_views:
+        lg.add("nav_fix", pd.DataFrame({"t": nav["t"], "lat": nav["lat"], "lon": nav["lon"], "alt": nav["alt"],
+                                        "fix": np.zeros(len(nav), np.int8),
+                                        "h_std": np.hypot(nav["lat_std"], nav["lon_std"]) / np.sqrt(2),
+                                        "v_std": nav["alt_std"]}), frame_id="map")
+        lat, lon, h = np.radians(nav["lat"].to_numpy()), np.radians(nav["lon"].to_numpy()), nav["alt"].to_numpy()
+        enu = earth.lla_to_enu(lat, lon, h, lat[0], lon[0], h[0])
+        q = frames.euler_to_quat(*(np.radians(nav[c].to_numpy()) for c in ("heading", "pitch", "roll")))
+        C = frames.quat_to_dcm(q)
+        v_b = np.einsum("nji,nj->ni", C, nav[["v_e", "v_n", "v_u"]].to_numpy())
+        lg.add("nav_odom", pd.DataFrame({"t": nav["t"], "x": enu[:, 0], "y": enu[:, 1], "z": enu[:, 2],
+                                         "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3],
+                                         "vx": v_b[:, 0], "vy": v_b[:, 1], "vz": v_b[:, 2]}), frame_id="map")
+    return lg

@@ -1,0 +1,139 @@
+"""The three filters end to end: bounded on the trolley logs, consistent, robust to bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from gins import earth, frames
+from gins.align import align
+from gins.errors import InputError
+from gins.io import read_log, write_log
+from gins.nav.filters import Options, run_filter
+from gins.sim import simulate
+from gins.sim.defaults import SIM_TRUTH
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _errors(nav, tr):
+    idx = np.searchsorted(tr["t"].to_numpy(), nav["t"].to_numpy())
+    idx = np.clip(idx, 0, len(tr) - 1)
+    e = np.zeros((len(nav), 9))
+    e[:, 0:3] = earth.lla_difference_enu(np.radians(nav.lat), np.radians(nav.lon), nav.alt,
+                                         np.radians(tr.lat.to_numpy()[idx]), np.radians(tr.lon.to_numpy()[idx]),
+                                         tr.alt.to_numpy()[idx])
+    e[:, 3:6] = nav[["v_e", "v_n", "v_u"]].to_numpy() - tr[["v_e", "v_n", "v_u"]].to_numpy()[idx]
+    Ce = frames.euler_to_dcm(*(np.radians(nav[c].to_numpy()) for c in ("heading", "pitch", "roll")))
+    Ct = frames.euler_to_dcm(*(np.radians(tr[c].to_numpy()[idx]) for c in ("heading", "pitch", "roll")))
+    e[:, 6:9] = -Rotation.from_matrix(Ce @ np.transpose(Ct, (0, 2, 1))).as_rotvec()
+    return e
+
+
+@pytest.mark.parametrize("name", ["trolley-line", "trolley-rect"])
+def test_three_filters_bounded_on_sample_logs(name):
+    lg = read_log(ROOT / "sample_logs" / f"{name}.mcap")
+    al = align(lg, estimate=True).log
+    for filt in ("ekf-rk4", "ekf", "kf-rk4"):
+        res = run_filter(al, SIM_TRUTH, filt)
+        nav = res.nav
+        assert len(nav) == len(lg["imu"]) and np.isfinite(nav[["lat", "lon", "heading"]].to_numpy()).all()
+        e = _errors(nav, lg["truth"])
+        rms = np.sqrt(np.mean(e**2, axis=0))
+        print(f"{name} {filt}: E {rms[0]:.2f} m, N {rms[1]:.2f} m, heading {np.degrees(rms[8]):.3f} deg, "
+              f"tilt {np.degrees(rms[6]):.3f}/{np.degrees(rms[7]):.3f} deg")
+        assert np.hypot(rms[0], rms[1]) < 20 and np.degrees(rms[6:9]).max() < 5
+
+
+def test_nees_consistency_over_20_seeds():
+    """Time-averaged NEES of ekf-rk4 (9 navigation states) inside the two-sided 95% band of 20 runs."""
+    seeds = range(300, 320)
+    means = []
+    for seed in seeds:
+        lg = simulate("trolley-rect", seed=seed)
+        al = align(lg, offsets=json.loads(lg.meta["sim.true_offsets_s"])).log
+        res = run_filter(al, SIM_TRUTH, "ekf-rk4", Options(keep_cov=True))
+        e = _errors(res.nav, al["truth"])
+        nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(res.covariances), e)
+        means.append(nees[10:])
+    avg = float(np.mean(means))
+    n = len(seeds)
+    lo, hi = chi2.ppf([0.025, 0.975], 9 * n) / n
+    assert lo <= avg <= hi, f"time-averaged NEES {avg:.2f} outside [{lo:.2f}, {hi:.2f}]"
+
+
+def test_21_states_and_substeps():
+    lg = simulate("trolley-rect", seed=8)
+    al = align(lg, offsets=json.loads(lg.meta["sim.true_offsets_s"])).log
+    r15 = run_filter(al, SIM_TRUTH, "ekf-rk4")
+    r21 = run_filter(al, SIM_TRUTH, "ekf-rk4", Options(states=21, substeps=4))
+    for r in (r15, r21):
+        e = _errors(r.nav, al["truth"])
+        assert np.degrees(np.sqrt(np.mean(e[:, 8] ** 2))) < 0.5
+    assert {"ba_x", "bg_z", "bg_z_std", "nis_heading", "accepted_heading"} <= set(r21.nav.columns)
+
+
+def test_bad_input():
+    lg = simulate("trolley-rect", duration=120, seed=1)
+    al = align(lg).log
+    bad = al.streams.copy()
+    # NaN and out-of-range IMU samples: skipped and counted
+    imu = al["imu"].copy()
+    imu.loc[10:14, "gyro_x"] = np.nan
+    imu.loc[20, "accel_z"] = 1e6
+    al.add("imu", imu)
+    res = run_filter(al, SIM_TRUTH)
+    assert any("6 IMU samples" in w for w in res.warnings)
+    # a gap in the IMU: propagated across and said
+    al.add("imu", imu.drop(index=range(50, 60)).dropna())
+    res = run_filter(al, SIM_TRUTH)
+    assert any("gap" in w for w in res.warnings) and np.isfinite(res.nav["lat"]).all()
+    # no initial position
+    al.streams = {k: v for k, v in bad.items() if k != "gps"}
+    with pytest.raises(InputError, match="init-lat"):
+        run_filter(al, SIM_TRUTH)
+    assert np.isfinite(run_filter(al, SIM_TRUTH, opts=Options(init_lat=45.78, init_lon=126.68)).nav["lat"]).all()
+    # missing streams
+    al.streams = {"imu": bad["imu"], "gps": bad["gps"]}
+    with pytest.raises(InputError, match="mag"):
+        run_filter(al, SIM_TRUTH)
+    with pytest.raises(InputError, match="imu"):
+        al.streams = {"mag": bad["mag"]}
+        run_filter(al, SIM_TRUTH)
+    with pytest.raises(InputError):
+        run_filter(align(lg).log, {"meta": {}})  # a profile without noise constants
+
+
+def test_cli_process(tmp_path, run):
+    lg = simulate("trolley-line", duration=150, seed=2)
+    write_log(lg, tmp_path / "raw.mcap")
+    code, out, err = run("align", tmp_path / "raw.mcap", "-o", tmp_path / "al", "--estimate-offsets")
+    assert code == 0, err
+    prof = ROOT / "calibration" / "sim-truth.toml"
+    code, out, err = run("process", tmp_path / "al", "-p", prof, "-o", tmp_path / "nav", "--filter", "all",
+                         "--mcap", tmp_path / "nav.mcap", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert set(d) == {"ekf-rk4", "ekf", "kf-rk4"}
+    for f in d:
+        nav = pd.read_parquet(tmp_path / "nav" / f / "nav.parquet")
+        need = {"t", "lat", "lon", "alt", "v_e", "v_n", "v_u", "heading", "pitch", "roll", "lat_std", "lon_std",
+                "alt_std", "v_e_std", "heading_std", "pitch_std", "roll_std", "ba_x", "bg_x", "nis_heading",
+                "accepted_dr_velocity"}
+        assert need <= set(nav.columns) and nav["t"].dtype == np.int64
+        m = read_log(tmp_path / f"nav-{f}.mcap")
+        assert {"nav", "nav_fix", "nav_odom"} <= set(m.streams)
+        assert m.stream_meta["nav_fix"]["topic"] == "/nav/fix" and m.stream_meta["nav_odom"]["topic"] == "/nav/odom"
+    # a log not aligned yet is aligned with the defaults first
+    code, out, err = run("process", tmp_path / "raw.mcap", "-p", prof, "-o", tmp_path / "nav2")
+    assert code == 0, err and (tmp_path / "nav2" / "nav.parquet").is_file()
+    code, _, err = run("process", tmp_path / "raw.mcap", "-p", tmp_path / "none.toml", "-o", tmp_path / "n3")
+    assert code == 2 and "none.toml" in err
+    code, _, err = run("process", tmp_path / "raw.mcap", "-p", prof, "-o", tmp_path / "raw.mcap")
+    assert code == 2 and "overwrite" in err
