@@ -34,7 +34,7 @@ def cli(verbose: int, quiet: bool) -> None:
 
 
 def _register() -> None:
-    from gins.cli import align, calibrate, convert, importers, info, process, simulate
+    from gins.cli import align, calibrate, convert, importers, info, process, report, simulate
 
     cli.add_command(info.info)
     cli.add_command(convert.convert)
@@ -43,6 +43,8 @@ def _register() -> None:
     cli.add_command(importers.import_group)
     cli.add_command(align.align)
     cli.add_command(process.process)
+    cli.add_command(report.report)
+    cli.add_command(report.pipeline)
 
 
 _register()

@@ -89,10 +89,15 @@ def _noise(prof: dict, opts: Options, rate: float):
         g, a = prof["imu"]["gyro"], prof["imu"]["accel"]
     except (KeyError, TypeError):
         raise InputError("profile lacks [imu.gyro] / [imu.accel] noise constants") from None
+    from gins.sim.defaults import DEFAULT_MEMS
+
     vals = {}
-    for name, sec in (("g", g), ("a", a)):
+    for name, sec, key in (("g", g, "gyro"), ("a", a, "accel")):
         T, K1, K2, K3 = (np.array(axis_values(sec, k)) for k in ("T", "K1", "K2", "K3"))
-        b0 = np.array(axis_values(sec, "bias_init_std", (K1 / np.sqrt(2 * T)).tolist()))
+        if "bias_init_std" not in sec:
+            # an Allan fit says nothing of the turn-on bias (it changes from run to run)
+            log.info("profile has no imu.%s.bias_init_std: using the default MEMS prior", key)
+        b0 = np.array(axis_values(sec, "bias_init_std", DEFAULT_MEMS["imu"][key]["bias_init_std"]))
         vals[name] = (T, K1, K2, K3, b0)
     return vals
 

@@ -1,0 +1,149 @@
+"""``gins report`` and ``gins pipeline``: the paper's tables and figures, and the one-command main job."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from gins.cli.common import dumps, parse_topics, run_command, topic_option
+from gins.errors import InputError
+
+log = logging.getLogger(__name__)
+
+
+def _show(m: dict) -> None:
+    from gins.report.render import ROWS, TRUTH_ROWS, terminal_table
+
+    styled = sys.stdout.isatty()
+    for rows, title in ((ROWS, "Accuracy against the references (as the paper's Tables 3-4)"),
+                        (TRUTH_ROWS, "Accuracy against the simulator's truth")):
+        t = terminal_table(m, title, rows, styled)
+        if t:
+            click.echo(t)
+
+
+@click.command()
+@click.argument("navs", metavar="NAV...", nargs=-1, required=True, type=click.Path())
+@click.option("--reference", "reference", required=True, type=click.Path(),
+              help="Log with the references: ahrs, gps (and truth for simulated logs).")
+@click.option("-o", "--output", type=click.Path(), help="Folder for metrics.json, the figures and report.html.")
+@click.option("--json", "as_json", is_flag=True, help="Print metrics.json on stdout instead of the table.")
+@topic_option
+@run_command
+def report(navs, reference, output, as_json, topics) -> None:
+    """Accuracy of navigation solutions (nav.parquet files or folders, one per filter) against the
+    AHRS, GPS and, for simulated logs, the truth: RMSE, mean, std, max, 95th percentile; NIS/NEES."""
+    from gins.io import read_log
+    from gins.io.atomic import check_not_input
+    from gins.report.build import build_report, load_solution
+
+    if output:
+        check_not_input(output, [*navs, reference])
+    sols = {}
+    for p in navs:
+        name, df = load_solution(p)
+        if name in sols:  # the same filter twice (e.g. two profiles): name them by their folders
+            name = Path(p).name if Path(p).is_dir() else Path(p).parent.name
+        while name in sols:
+            name = f"{name}-{len(sols)}"
+        sols[name] = df
+    ref = read_log(reference, parse_topics(topics))
+    m = build_report(sols, ref, output)
+    m.pop("_figures", None)
+    if as_json:
+        click.echo(dumps(m))
+    else:
+        _show(m)
+        if output:
+            click.echo(f"report: {Path(output) / 'report.html'}")
+
+
+class _Progress:
+    """Step messages with elapsed time on stderr, for steps over a second, when stderr is a terminal."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+
+    def step(self, i: int, n: int, what: str):
+        self.t0 = time.perf_counter()
+        self.what = f"[{i}/{n}] {what}"
+        if self.enabled:
+            click.echo(f"{self.what} ...", err=True)
+
+    def done(self):
+        el = time.perf_counter() - self.t0
+        if self.enabled and el > 1.0:
+            click.echo(f"{self.what}: done in {el:.1f} s", err=True)
+
+
+def _default(path: str, what: str) -> str:
+    p = Path(path)
+    if p.exists():
+        return str(p)
+    import gins
+
+    alt = Path(gins.__file__).resolve().parents[1] / path
+    if alt.exists():
+        return str(alt)
+    raise InputError(f"no {what} given and the bundled {path} is not here: run from the gins checkout "
+                     f"or pass LOG and -p PROFILE")
+
+
+@click.command()
+@click.argument("log_path", metavar="[LOG]", required=False, type=click.Path())
+@click.option("-p", "--profile", "profile_path", type=click.Path(),
+              help="Calibration profile (default: calibration/estimated.toml).")
+@click.option("-o", "--output", default="out", show_default=True, type=click.Path(), help="Output folder.")
+@click.option("--filters", default="ekf-rk4,ekf,kf-rk4", show_default=True, help="Comma-separated filters.")
+@click.option("--estimate-offsets/--no-estimate-offsets", default=True, show_default=True)
+@topic_option
+@click.pass_context
+@run_command
+def pipeline(ctx, log_path, profile_path, output, filters, estimate_offsets, topics) -> None:
+    """Align, process with all three filters, report: the main job, in one command.
+
+    Without arguments: the bundled sample_logs/trolley-rect.mcap with
+    calibration/estimated.toml, into out/ (aligned/, nav/<filter>/nav.parquet,
+    report/report.html, report/metrics.json, report/*.png).
+    """
+    from gins import profile
+    from gins.align import align
+    from gins.cli.process import run_filters
+    from gins.io import read_log, write_log
+    from gins.io.atomic import check_not_input
+    from gins.nav.filters import Options
+    from gins.report.build import build_report, load_solution
+
+    log_path = log_path or _default("sample_logs/trolley-rect.mcap", "LOG")
+    profile_path = profile_path or _default("calibration/estimated.toml", "profile")
+    check_not_input(output, [log_path, profile_path])
+    names = [f.strip() for f in filters.split(",") if f.strip()]
+    bad = [f for f in names if f not in ("ekf-rk4", "ekf", "kf-rk4")]
+    if bad or not names:
+        raise click.BadParameter(f"unknown filter(s) {', '.join(bad) or '(none)'}", param_hint="--filters")
+    quiet = logging.getLogger("gins").level >= logging.ERROR
+    pr = _Progress(sys.stderr.isatty() and not quiet)
+    out = Path(output)
+    prof = profile.load(profile_path)
+    pr.step(1, 3, f"aligning {log_path}")
+    lg = read_log(log_path, parse_topics(topics))
+    res = align(lg, estimate=estimate_offsets)
+    write_log(res.log, out / "aligned", inputs=[log_path])
+    pr.done()
+    pr.step(2, 3, f"processing with {', '.join(names)}")
+    run_filters(res.log, prof, names, Options(), str(out / "nav"), None, [log_path, profile_path])
+    if len(names) == 1:  # keep the layout nav/<filter>/nav.parquet for one filter too
+        (out / "nav" / names[0]).mkdir(parents=True, exist_ok=True)
+        (out / "nav" / "nav.parquet").replace(out / "nav" / names[0] / "nav.parquet")
+    pr.done()
+    pr.step(3, 3, "reporting")
+    sols = dict(load_solution(str(out / "nav" / f)) for f in names)
+    m = build_report(sols, res.log, str(out / "report"), title=f"gins pipeline: {Path(log_path).name}")
+    pr.done()
+    m.pop("_figures", None)
+    _show(m)
+    click.echo(f"report: {out / 'report' / 'report.html'}")

@@ -1,0 +1,72 @@
+"""``report`` as a library call: solutions + reference log -> metrics.json, figures, report.html."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from gins.errors import InputError
+from gins.io.atomic import atomic_file
+from gins.io.parquet import read_stream
+from gins.io.streams import Log
+from gins.report import figures, metrics, render
+
+
+def load_solution(path: str) -> tuple[str, pd.DataFrame]:
+    """A nav solution: a nav.parquet file or a folder holding one; its name from its metadata."""
+    p = Path(path)
+    f = p / "nav.parquet" if p.is_dir() else p
+    if not f.is_file():
+        raise InputError(f"{path}: no nav.parquet here")
+    _, df, _, log_meta = read_stream(f)
+    need = {"t", "lat", "lon", "heading", "pitch", "roll"}
+    if not need <= set(df.columns):
+        raise InputError(f"{f}: not a navigation solution (lacks {', '.join(sorted(need - set(df.columns)))})")
+    name = None
+    if "nav" in log_meta:
+        try:
+            name = json.loads(log_meta["nav"]).get("filter")
+        except (ValueError, AttributeError):
+            name = None
+    return name or (p.name if p.is_dir() else p.parent.name), df
+
+
+def build_report(solutions: dict[str, pd.DataFrame], reference: Log, out_dir: str | None,
+                 title: str = "gins accuracy report") -> dict:
+    """Compute the metrics; with ``out_dir`` also write metrics.json, the figures and report.html."""
+    if not any(s in reference.streams for s in ("ahrs", "gps", "truth")):
+        raise InputError(f"{reference.source}: the reference log has no ahrs, gps or truth stream")
+    m, series = metrics.metrics(solutions, reference)
+    if out_dir is None:
+        return m
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = min(int(df["t"].iloc[0]) for df in solutions.values())
+    figs = []
+    for ref in ("ahrs", "gps", "truth"):
+        for q in ("heading", "pitch", "roll", "east", "north", "up"):
+            p = out / f"{ref}_{q}_error.png"
+            if figures.error_figure(q, ref, series, solutions, t0, str(p)):
+                figs.append(str(p))
+    origin = metrics.local_origin(reference.streams.get("gps"), next(iter(solutions.values())))
+    figures.track_figure(solutions, reference, origin, str(out / "track.png"))
+    figs.insert(0, str(out / "track.png"))
+    with atomic_file(out / "metrics.json", "w") as f:
+        json.dump(_clean(m), f, indent=2)
+    with atomic_file(out / "report.html", "w") as f:
+        f.write(render.html_report(m, figs, title, str(reference.source)))
+    m["_figures"] = figs
+    return m
+
+
+def _clean(o):
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items() if not k.startswith("_")}
+    if isinstance(o, list):
+        return [_clean(v) for v in o]
+    if isinstance(o, float) and not np.isfinite(o):
+        return None
+    return o
