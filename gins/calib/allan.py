@@ -216,34 +216,25 @@ def fit_axis(tau: np.ndarray, avar: np.ndarray, n_samples: int, tau0: float,
     # taus per statistically independent estimate: overlapping AVARs at nearby taus share
     # most of their data (their correlation decays about as sqrt(tau1/tau2))
     per_oct = max(1.0, len(tau) / max(np.log10(tau[-1] / tau[0]), 1.0) / INDEPENDENT_PER_DECADE)
-    # first pass: white-noise EDF everywhere
+    def scan(Ts, w):
+        res = [_solve_linear(tau, avar, w, T) for T in Ts]
+        return np.array([r[1] for r in res]), [r[0] for r in res]
+
+    # weights: white-noise EDF first, then the EDF of the noise the fit says dominates
     w = edf_simple(n_phase, m, 0.0) / 2 / per_oct
-    best = None
     for _ in range(2):
-        costs, sols = [], []
-        for T in T_grid:
-            c, cost, sol = _solve_linear(tau, avar, w, T)
-            costs.append(cost)
-            sols.append((c, sol))
-        costs = np.asarray(costs)
+        costs, cs = scan(T_grid, w)
         i = int(np.argmin(costs))
-        best = (T_grid[i], sols[i][0])
-        K3, K2, K1 = np.sqrt(np.maximum(best[1], 0))
-        alpha = _dominant_alpha(tau, K1, K2, K3, best[0])
-        w = edf_simple(n_phase, m, alpha) / 2 / per_oct
+        K3, K2, K1 = np.sqrt(np.maximum(cs[i], 0))
+        w = edf_simple(n_phase, m, _dominant_alpha(tau, K1, K2, K3, T_grid[i])) / 2 / per_oct
+    costs, cs = scan(T_grid, w)  # the coarse scan with the final weights
     # refine T around the minimum on a finer grid
     i = int(np.argmin(costs))
     lo_i, hi_i = max(i - 2, 0), min(i + 2, len(T_grid) - 1)
     fine = np.logspace(np.log10(T_grid[lo_i]), np.log10(T_grid[hi_i]), 41)
-    fcosts = []
-    fsols = []
-    for T in fine:
-        c, cost, sol = _solve_linear(tau, avar, w, T)
-        fcosts.append(cost)
-        fsols.append((c, sol))
-    fcosts = np.asarray(fcosts)
+    fcosts, fcs = scan(fine, w)
     j = int(np.argmin(fcosts))
-    T_hat, c_hat = fine[j], fsols[j][0]
+    T_hat, c_hat = fine[j], fcs[j]
     cost_min = fcosts[j]
     # profile interval of T over both grids
     allT = np.concatenate([T_grid, fine])

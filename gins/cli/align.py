@@ -4,22 +4,9 @@ from __future__ import annotations
 
 import click
 
-from gins.cli.common import dumps, parse_topics, run_command, topic_option
+from gins.cli.common import dumps, parse_seconds, parse_topics, run_command, topic_option
 from gins.errors import InputError
 from gins.io import Log, read_log, write_log
-
-
-def _parse_offsets(pairs) -> dict[str, float]:
-    out = {}
-    for p in pairs:
-        k, sep, v = p.partition("=")
-        try:
-            out[k] = float(v)
-        except ValueError:
-            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint="--offset") from None
-        if not sep or not k:
-            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint="--offset")
-    return out
 
 
 def merge_logs(logs: list[Log]) -> Log:
@@ -71,7 +58,8 @@ def align(logs, output, reference, offsets, estimate_offsets, drift, max_gap, in
         raise InputError("--max-gap must be positive")
     tmap = parse_topics(topics)
     lg = merge_logs([read_log(p, tmap) for p in logs])
-    res = run_align(lg, reference, _parse_offsets(offsets), estimate_offsets, drift, max_gap, tuple(interpolate))
+    given = parse_seconds(offsets, "--offset")
+    res = run_align(lg, reference, given, estimate_offsets, drift, max_gap, tuple(interpolate))
     write_log(res.log, output, inputs=list(logs))
     s = res.summary
     if as_json:

@@ -83,6 +83,20 @@ def parse_topics(pairs: tuple[str, ...]) -> dict[str, str]:
     return out
 
 
+def parse_seconds(pairs: tuple[str, ...], option: str) -> dict[str, float]:
+    """``("ahrs=-0.35", ...)`` -> ``{"ahrs": -0.35}``; a usage error naming ``option`` otherwise."""
+    out = {}
+    for p in pairs:
+        k, sep, v = p.partition("=")
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint=option) from None
+        if not sep or not k:
+            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint=option)
+    return out
+
+
 topic_option = click.option(
     "--topic", "topics", multiple=True, metavar="STREAM=TOPIC",
     help="MCAP topic of a stream, overriding the default (repeatable), e.g. imu=/imu/data.")

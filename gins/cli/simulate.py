@@ -7,7 +7,7 @@ import time
 
 import click
 
-from gins.cli.common import run_command
+from gins.cli.common import parse_seconds, run_command
 from gins.errors import InputError
 from gins.io import write_log
 from gins.profile import load
@@ -22,16 +22,7 @@ def _delays(pairs) -> dict[str, float] | None:
         return None
     from gins.sim.simulate import DEFAULT_CLOCK_DELAYS
 
-    out = dict(DEFAULT_CLOCK_DELAYS)
-    for p in pairs:
-        k, sep, v = p.partition("=")
-        try:
-            out[k] = float(v)
-        except ValueError:
-            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint="--clock-delay") from None
-        if not sep:
-            raise click.BadParameter(f"{p!r}: expected STREAM=SECONDS", param_hint="--clock-delay")
-    return out
+    return {**DEFAULT_CLOCK_DELAYS, **parse_seconds(pairs, "--clock-delay")}
 
 
 @click.command()
