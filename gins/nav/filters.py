@@ -226,8 +226,18 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
     nz = _noise(prof, opts, rate)
     aid = prof.get("aiding", {})
     band = opts.tilt_band_g
-    # --- measurements
-    rows = []  # (t_ns, kind, z(3), R(3x3))
+    # --- measurements, one block of arrays per kind: (t_ns, z (k, 3), R (k, 3, 3))
+    blocks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def add(kind, tt, z, R):
+        if len(tt):
+            blocks.append((kind, np.asarray(tt, dtype=np.int64), np.asarray(z, dtype=float), np.asarray(R, float)))
+
+    def diag3(v, k):
+        R = np.zeros((k, 3, 3))
+        R[:, 0, 0], R[:, 1, 1], R[:, 2, 2] = v[:, 0], v[:, 1], v[:, 2]
+        return R
+
     t_mag, psi_mag, h_mag = _mag_heading(lg, prof, t_ns, accel, decl, band)
     K3a = nz["a"][3]
     sig_dyn = opts.tilt_dynamic_std if opts.tilt_dynamic_std is not None else aid.get("tilt_dynamic_std", 0.03)
@@ -242,51 +252,52 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
     else:
         sig_h = _heading_noise(lg, prof, lat0, lon0, sig_f)
     if t_mag is not None and "heading" in opts.use:
-        for tt, hb in zip(t_mag, h_mag, strict=True):
-            rows.append((tt, kernel.HEADING, tuple(hb), np.diag([sig_h**2, 1.0, 1.0])))
+        k = len(t_mag)
+        add(kernel.HEADING, t_mag, h_mag, diag3(np.tile([sig_h**2, 1.0, 1.0], (k, 1)), k))
     # tilt: the mean specific force over each aiding interval (mag epochs, else 1 Hz); the
     # centripetal acceleration of a turn (rate x speed) is no gravity: it widens the noise
-    f_mean = _mean_force_at(t_ns, accel, t_tilt, width)
-    w_mean = _mean_force_at(t_ns, gyro, t_tilt, width)
-    spd = _speed_at(lg, t_tilt)
     if "tilt" in opts.use:
-        for tt, f, w, u in zip(t_tilt, f_mean, w_mean, spd, strict=True):
-            if abs(np.linalg.norm(f) / 9.80665 - 1) < band:
-                R = np.diag(K3a**2 * rate / n_in + sig_dyn**2 + (np.linalg.norm(w) * u) ** 2)
-                rows.append((tt, kernel.GRAVITY, tuple(f), R))
-    if "speed" in lg and "dr_velocity" in opts.use and t_mag is not None and len(t_mag) > 1:
+        f_mean = _mean_force_at(t_ns, accel, t_tilt, width)
+        w_mean = _mean_force_at(t_ns, gyro, t_tilt, width)
+        spd = _speed_at(lg, t_tilt)
+        ok = np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < band
+        var = K3a**2 * rate / n_in + sig_dyn**2 + ((np.linalg.norm(w_mean, axis=1) * spd) ** 2)[:, None]
+        add(kernel.GRAVITY, t_tilt[ok], f_mean[ok], diag3(var[ok], int(ok.sum())))
+    if "speed" in lg and "dr_velocity" in opts.use and t_mag is not None and np.isfinite(psi_mag).sum() > 1:
         sp = lg["speed"]
         ts = sp["t"].to_numpy()
-        s = sp["speed"].to_numpy(dtype=float)
+        sv = sp["speed"].to_numpy(dtype=float)
         okp = np.isfinite(psi_mag)
-        u = np.unwrap(psi_mag[okp])
-        psi_s = np.interp(ts, t_mag[okp], u, left=np.nan, right=np.nan)
-        f_s = _mean_force_at(t_ns, accel, ts, width)
-        th_s, _ = frames.level_from_specific_force(f_s)
+        ps = np.interp(ts, t_mag[okp], np.unwrap(psi_mag[okp]), left=np.nan, right=np.nan)
+        th, _ = frames.level_from_specific_force(_mean_force_at(t_ns, accel, ts, width))
         sig_s = opts.speed_std if opts.speed_std is not None else aid.get("speed_std", 0.02)
-        sig_th = 0.5 * DEG
-        for tt, sv, ps, th in zip(ts, s, psi_s, th_s, strict=True):
-            if not (np.isfinite(sv) and np.isfinite(ps) and np.isfinite(th)) or sv < 0 or sv > 10:
-                continue
-            v = sv * np.array([np.cos(th) * np.sin(ps), np.cos(th) * np.cos(ps), np.sin(th)])
-            J = np.array([[np.cos(th) * np.sin(ps), sv * np.cos(th) * np.cos(ps), -sv * np.sin(th) * np.sin(ps)],
-                          [np.cos(th) * np.cos(ps), -sv * np.cos(th) * np.sin(ps), -sv * np.sin(th) * np.cos(ps)],
-                          [np.sin(th), 0.0, sv * np.cos(th)]])
-            R = J @ np.diag([sig_s**2, sig_h**2, sig_th**2]) @ J.T + np.eye(3) * 1e-6
-            rows.append((tt, kernel.DR_VELOCITY, tuple(v), R))
+        ok = np.isfinite(sv) & np.isfinite(ps) & np.isfinite(th) & (sv >= 0) & (sv <= 10)
+        sv, ps, th, ts = sv[ok], ps[ok], th[ok], ts[ok]
+        ct, st, cp, spp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+        v = sv[:, None] * np.stack([ct * spp, ct * cp, st], -1)
+        J = np.zeros((len(sv), 3, 3))  # d(V_dr)/d(speed, heading, pitch)
+        J[:, 0] = np.stack([ct * spp, sv * ct * cp, -sv * st * spp], -1)
+        J[:, 1] = np.stack([ct * cp, -sv * ct * spp, -sv * st * cp], -1)
+        J[:, 2] = np.stack([st, np.zeros_like(sv), sv * ct], -1)
+        R = J @ np.diag([sig_s**2, sig_h**2, (0.5 * DEG) ** 2]) @ np.transpose(J, (0, 2, 1)) + np.eye(3) * 1e-6
+        add(kernel.DR_VELOCITY, ts, v, R)
     if "depth" in lg and "depth" in opts.use:
         dp = lg["depth"]
         sig_d = opts.depth_std if opts.depth_std is not None else aid.get("depth_std", 0.05)
-        for tt, dv in zip(dp["t"].to_numpy(), dp["depth"].to_numpy(dtype=float), strict=True):
-            if np.isfinite(dv):
-                rows.append((tt, kernel.HEIGHT, (-dv, 0.0, 0.0), np.diag([sig_d**2, 1.0, 1.0])))
-    if not rows:
+        d = dp["depth"].to_numpy(dtype=float)
+        ok = np.isfinite(d)
+        k = int(ok.sum())
+        z = np.zeros((k, 3))
+        z[:, 0] = -d[ok]
+        add(kernel.HEIGHT, dp["t"].to_numpy()[ok], z, diag3(np.tile([sig_d**2, 1.0, 1.0], (k, 1)), k))
+    if not blocks:
         raise InputError(f"{lg.source}: no usable aiding measurements (mag heading, tilt, DR speed, depth)")
-    rows.sort(key=lambda r: r[0])
-    t_m = (np.array([r[0] for r in rows], dtype=np.int64) - t0) / NS
-    kind_m = np.array([r[1] for r in rows], dtype=np.int64)
-    z_m = np.array([r[2] for r in rows], dtype=float)
-    R_m = np.array([r[3] for r in rows], dtype=float)
+    t_all = np.concatenate([b[1] for b in blocks])
+    order = np.argsort(t_all, kind="stable")
+    t_m = (t_all[order] - t0) / NS
+    kind_m = np.concatenate([np.full(len(b[1]), b[0], dtype=np.int64) for b in blocks])[order]
+    z_m = np.ascontiguousarray(np.concatenate([b[2] for b in blocks])[order])
+    R_m = np.ascontiguousarray(np.concatenate([b[3] for b in blocks])[order])
     # --- initial state
     w = t_ns <= t_ns[0] + opts.align_s * NS
     pitch0, roll0 = coarse_level(accel[w])
