@@ -34,7 +34,7 @@ def heading_rate_from_imu(t_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     psi_dot = -(sin(phi) w_y + cos(phi) w_z) / cos(theta) for C = Rz(pi/2-psi) Ry(-theta) Rx(phi).
     """
     dt = np.median(np.diff(t_ns)) / NS
-    k = max(1, int(round(smooth_s / dt)))
+    k = max(1, int(round(smooth_s / dt))) | 1  # odd: centred
     kern = np.ones(k) / k
     f = np.stack([np.convolve(accel[:, i], kern, mode="same") for i in range(3)], -1)
     theta, phi = frames.level_from_specific_force(f)
@@ -79,7 +79,7 @@ def _uniform(t_ref_ns, x_ref, t_ns, x, step):
 
 def _highpass(x: np.ndarray, step: float, window_s: float = 20.0) -> np.ndarray:
     """Columns of x less their moving mean over ``window_s``."""
-    k = int(round(window_s / step))
+    k = int(round(window_s / step)) | 1  # odd: centred
     x2 = x.reshape(len(x), -1)
     if k < 3 or len(x2) < 3 * k:
         return (x2 - x2.mean(axis=0)).reshape(x.shape)

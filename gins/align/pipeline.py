@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gins import frames
 from gins.align import offsets as off
 from gins.align.clean import clean_stream
 from gins.align.resample import resample, tag_epochs
@@ -38,6 +39,12 @@ def _sphere_centre(m: np.ndarray) -> np.ndarray:
     return sol[:3]
 
 
+def _smooth(x: np.ndarray, k: int) -> np.ndarray:
+    """Centred moving mean (an odd length, so that it shifts nothing)."""
+    k = k | 1
+    return np.convolve(x, np.ones(k) / k, mode="same") if k > 1 and len(x) > 3 * k else x
+
+
 def _step(dt: float) -> float:
     return min(dt, 0.1) if dt < 1 else dt / 4
 
@@ -50,7 +57,7 @@ def _keep(out: dict, name: str, est, lg: Log) -> None:
 
 
 def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_lag_s: float = 5.0) -> dict:
-    """Clock offsets of ahrs and mag against the IMU's gyro heading rate (where present)."""
+    """Clock offsets against the IMU: ahrs (body rates), mag (field rate), depth (vertical motion)."""
     if reference not in lg:
         raise InputError(f"{lg.source}: reference stream {reference!r} not in the log")
     ref = lg[reference]
@@ -92,6 +99,30 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
                 break
             shift = est.offset_s
         _keep(out, "mag", est, lg)
+    if "depth" in lg and "speed" in lg and len(lg["depth"]) >= 20 and len(lg["speed"]) >= 20:
+        # vertical motion: the through-water speed along the IMU's own pitch (eq. 15's up
+        # component) against the depth rate; slow signals, so a long high-pass
+        acc = ref[["accel_x", "accel_y", "accel_z"]].to_numpy()
+        k = max(1, int(round(1.0 / dt_ref)))
+        f = np.stack([_smooth(acc[:, i], k) for i in range(3)], -1)
+        pitch, _ = frames.level_from_specific_force(f)
+        sp = lg["speed"]
+        u = np.interp(t_ref, sp["t"].to_numpy(), sp["speed"].to_numpy(dtype=float))
+        w = u * np.sin(pitch)
+        dp = lg["depth"]
+        td = dp["t"].to_numpy()
+        dtd = np.diff(td).astype(np.float64) / NS
+        okd = dtd > 0
+        mid = ((td[1:].astype(np.float64) + td[:-1]) / 2).astype(np.int64)[okd]
+        climb = -np.diff(dp["depth"].to_numpy(dtype=float))[okd] / dtd[okd]
+        dt = max(float(np.median(dtd[okd])), dt_ref)
+        # the same 10 s smoothing on both sides (no relative lag): the depth rate is noisy
+        sm = 10.0
+        w_s = _smooth(w, max(1, int(round(sm / dt_ref))))
+        c_s = _smooth(climb, max(1, int(round(sm / dt))))
+        est = off.estimate_offset(t_ref, w_s, mid, c_s, _step(dt), max_lag_s, drift=drift, highpass_s=600.0,
+                                  method=f"vertical motion: speed x {reference} pitch vs depth rate")
+        _keep(out, "depth", est, lg)
     return out
 
 

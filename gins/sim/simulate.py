@@ -47,7 +47,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     imu_rate : Hz (scenario default if None: 1 Hz for the trolley, as in the paper)
     profile : sensor constants (DESIGN section 3); the built-in ``SIM_TRUTH`` if None
     start_lat, start_lon : deg; date : YYYY-MM-DD (geomagnetic field, log epoch)
-    clock_delays : {stream: s} added to the stamps of ahrs, mag, gps (default
+    clock_delays : {stream: s} added to the stamps of ahrs, mag, gps, speed, depth (default
         ``DEFAULT_CLOCK_DELAYS``); the offset that aligns a stream is minus its delay
     dropout : probability that any aiding sample is lost
     truth_rate : Hz of the truth stream (default: the IMU rate; must divide it)
@@ -189,7 +189,8 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         u, _ = traj.speed(ts)
         meas = u + float(aid.get("speed_std", 0.01)) * rngs["speed"].standard_normal(len(ts))
         keep = _kept(len(ts), dropout, rngs["dropout"])
-        lg.add("speed", pd.DataFrame({"t": t0_ns + seconds_to_ns(ts[keep]), "speed": meas[keep]}),
+        lg.add("speed", pd.DataFrame({"t": t0_ns + seconds_to_ns(ts[keep] + delays.get("speed", 0.0)),
+                                      "speed": meas[keep]}),
                frame_id="base_link")
     if sc.has_depth:
         td = _epochs(T, sc.rates["depth"])
@@ -197,7 +198,8 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         meas = depth + float(aid.get("depth_std", 0.02)) * rngs["depth"].standard_normal(len(td))
         p = depth_to_pressure(meas)
         keep = _kept(len(td), dropout, rngs["dropout"])
-        lg.add("depth", pd.DataFrame({"t": t0_ns + seconds_to_ns(td[keep]), "pressure": p[keep],
+        lg.add("depth", pd.DataFrame({"t": t0_ns + seconds_to_ns(td[keep] + delays.get("depth", 0.0)),
+                                      "pressure": p[keep],
                                       "depth": meas[keep]}), frame_id="base_link")
 
     lg.meta.update({

@@ -125,3 +125,13 @@ def test_real_slocum_clocks(realdata, run, tmp_path):
     bad.write_bytes(b"nonsense")
     code, _, err = run("import", "slocum", bad, "-o", tmp_path / "y.mcap")
     assert code == 2 and "x.dbd" in err
+
+
+def test_depth_offset_from_vertical_motion():
+    """Depth stamped 0.8 s late on a glider: the depth rate against speed x IMU pitch finds it."""
+    lg = simulate("glider-sawtooth", duration=7200, seed=4,
+                  clock_delays={"ahrs": 0.35, "mag": -0.12, "gps": 0.2, "depth": 0.8})
+    r = align(lg, estimate=True)
+    est, std = r.summary["offsets_s"]["depth"], r.summary["offset_std_s"]["depth"]
+    assert abs(est + 0.8) < 3 * std and std < 1.0, (est, std)
+    assert "vertical motion" in r.summary["offset_methods"]["depth"]
