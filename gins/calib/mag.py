@@ -97,8 +97,35 @@ def _gravity_dirs(g: np.ndarray | None) -> np.ndarray | None:
     return g / np.linalg.norm(g, axis=1, keepdims=True)
 
 
+def _bootstrap_bias(m, g, F, b, W, model, f_scale, W_prior, k: int):
+    """Remove the estimator's noise bias (errors in variables) by a parametric bootstrap.
+
+    Noise-free samples on the fitted ellipsoid at the fitted field directions, plus
+    isotropic noise of the fitted level, are refitted ``k`` times; the mean shift of
+    (b, W) is the bias, subtracted once. It matters with partial coverage, where the
+    noise otherwise leaks into the poorly seen axis (0.1 uT at 1% noise for glider
+    coverage, falling as the noise squared).
+    """
+    A = np.linalg.inv(W)
+    h = (m - b) @ W.T
+    nh = np.linalg.norm(h, axis=1)
+    clean = (F * h / nh[:, None]) @ A.T + b
+    sig_r = 1.4826 * float(np.median(np.abs(nh - np.median(nh))))
+    sig_m = sig_r * float(np.cbrt(abs(np.linalg.det(A))))
+    rng = np.random.default_rng(12345)
+    db = np.zeros(3)
+    dW = np.zeros((3, 3))
+    for _ in range(k):
+        mk = clean + sig_m * rng.standard_normal(clean.shape)
+        bk, Wk, _, _ = ef.refine(mk, F + sig_r**2 / F, b, W, model, g, f_scale, W_prior)
+        Wk = Wk * (F / (F + sig_r**2 / F))
+        db += bk - b
+        dW += (Wk + Wk.T) / 2 - W
+    return b - db / k, W - dW / k
+
+
 def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.ndarray | None = None,
-              source: str = "data", tesla: bool = True) -> MagCalibration:
+              source: str = "data", tesla: bool = True, bootstrap: int = 8) -> MagCalibration:
     """Fit b and W to magnetometer samples.
 
     Parameters
@@ -108,6 +135,7 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
     g : (n, 3) specific force (or gravity-up direction) in the sensor frame, or None
     W_prior : W for the hard-iron-only model (default: identity scaled to the data)
     source : name for messages; tesla : whether m is in tesla (enables the norm check)
+    bootstrap : refits of the parametric-bootstrap bias correction (0: none)
     """
     m = np.asarray(m, dtype=float)
     ok = np.isfinite(m).all(axis=1)
@@ -195,6 +223,10 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
     W = (W + W.T) / 2
     if np.linalg.det(W) <= 0:
         raise InputError(f"{source}: the fit gave a soft-iron matrix with non-positive determinant")
+    if bootstrap > 0 and model != "hard-iron":
+        b, W = _bootstrap_bias(m[mask], g[mask] if g is not None else None, F, b, W, model, sig, W_prior,
+                               bootstrap)
+        notes.append(f"noise bias removed by a parametric bootstrap of {bootstrap} refits")
     h = (m - b) @ W.T
     nh = np.linalg.norm(h, axis=1)
     res_pct = float(np.std(nh[mask] / F - 1) * 100)

@@ -55,10 +55,9 @@ def test_simulated_tumbles_recover_truth(scenario, use_dip):
     b_err, h_rms = _truth_check(lg, cal)
     print(f"{scenario} dip={use_dip}: b error {b_err * 1e6:.3f} uT, heading {h_rms:.3f} deg RMS, {cal.model}")
     assert cal.model == "symmetric", cal.reason
-    # Glider coverage (pitch +-30, roll +-20 deg) sees the vertical axis poorly: at 1% noise a
-    # noise-induced bias of ~0.1 uT remains in b_z (it falls as noise^2: 0.02 uT at 0.3%);
-    # the heading is unaffected.
-    assert b_err < (0.15e-6 if scenario == "mag-glider" else 0.1e-6), f"hard iron off by {b_err * 1e6:.3f} uT"
+    # glider coverage (pitch +-30, roll +-20 deg) sees the vertical axis poorly: without the
+    # bootstrap bias correction the 1% noise leaves ~0.1 uT in b_z
+    assert b_err < 0.1e-6, f"hard iron off by {b_err * 1e6:.3f} uT"
     assert h_rms < 0.1, f"heading {h_rms:.3f} deg RMS"
     assert cal.n - cal.inliers >= 0.015 * cal.n  # the outliers were found
     assert abs(cal.norm_residual_pct - 100 * 0.01 / np.sqrt(1)) < 0.5
