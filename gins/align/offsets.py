@@ -27,20 +27,6 @@ class OffsetEstimate:
     drift_std_ppm: float | None = None
 
 
-def heading_rate_from_imu(t_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-                          smooth_s: float = 1.0) -> np.ndarray:
-    """Heading rate [rad/s] from body rates, levelled by the (smoothed) specific force.
-
-    psi_dot = -(sin(phi) w_y + cos(phi) w_z) / cos(theta) for C = Rz(pi/2-psi) Ry(-theta) Rx(phi).
-    """
-    dt = np.median(np.diff(t_ns)) / NS
-    k = max(1, int(round(smooth_s / dt))) | 1  # odd: centred
-    kern = np.ones(k) / k
-    f = np.stack([np.convolve(accel[:, i], kern, mode="same") for i in range(3)], -1)
-    theta, phi = frames.level_from_specific_force(f)
-    return -(np.sin(phi) * gyro[:, 1] + np.cos(phi) * gyro[:, 2]) / np.cos(theta)
-
-
 def body_rates_from_quaternions(t_ns: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Body angular rate omega_nb^b [rad/s] at mid-interval times from attitude quaternions [w,x,y,z]."""
     q = frames.quat_normalize(q)
@@ -51,16 +37,6 @@ def body_rates_from_quaternions(t_ns: np.ndarray, q: np.ndarray) -> tuple[np.nda
     w = 2 * dq[:, 1:] / np.where(ok, dt, 1)[:, None]
     mid = ((t_ns[1:].astype(np.float64) + t_ns[:-1]) / 2).astype(np.int64)
     return mid[ok], w[ok]
-
-
-def heading_rate_from_angles(t_ns: np.ndarray, heading_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Heading rate [rad/s] at mid-interval times from a heading series in degrees."""
-    u = np.unwrap(np.radians(heading_deg))
-    t = t_ns.astype(np.float64)
-    dt = np.diff(t) / NS
-    ok = dt > 0
-    mid = (t[1:] + t[:-1]) / 2
-    return mid[ok].astype(np.int64), (np.diff(u)[ok] / dt[ok])
 
 
 def _uniform(t_ref_ns, x_ref, t_ns, x, step):

@@ -23,8 +23,7 @@ from gins.errors import InputError
 from gins.io.streams import Log, stream_units
 from gins.nav import kernel
 from gins.nav.initial_alignment import circular_mean, coarse_level
-from gins.nav.measurements import euler_jacobian
-from gins.nav.mechanization import gravity as gravity_fn
+from gins.nav.measurements import euler_jacobian, euler_jacobians
 from gins.profile import axis_values
 from gins.units import DEG, NS
 
@@ -84,7 +83,7 @@ def _imu_arrays(lg: Log):
     return t[keep], x[keep, :3], x[keep, 3:], dropped
 
 
-def _noise(prof: dict, opts: Options, rate: float):
+def _noise(prof: dict):
     try:
         g, a = prof["imu"]["gyro"], prof["imu"]["accel"]
     except (KeyError, TypeError):
@@ -115,7 +114,7 @@ def _mag_heading(lg: Log, prof: dict, t_imu, accel, decl_rad, band):
     t = mg["t"].to_numpy()
     m = mg[["mag_x", "mag_y", "mag_z"]].to_numpy(dtype=float)
     h_body = magcal.apply(m, b, W) @ mount.T
-    f = _mean_force_at(t_imu, accel, t, _interval(t))
+    f = _window_mean(t_imu, accel, t, _interval(t))
     g = np.linalg.norm(f, axis=1)
     pitch, roll = frames.level_from_specific_force(f)
     psi = frames.tilt_compensated_heading(h_body, pitch, roll, decl_rad)
@@ -130,8 +129,8 @@ def _interval(t):
     return med
 
 
-def _mean_force_at(t_imu, accel, t, width_ns):
-    """Mean IMU specific force over a window of ``width_ns`` centred on each time t."""
+def _window_mean(t_imu, accel, t, width_ns):
+    """Mean of IMU samples (specific force or rate) over a window of ``width_ns`` centred on each t."""
     c = np.concatenate([[np.zeros(3)], np.cumsum(accel, axis=0)])
     lo = np.searchsorted(t_imu, t - width_ns / 2, side="left")
     hi = np.searchsorted(t_imu, t + width_ns / 2, side="right")
@@ -153,7 +152,7 @@ def _speed_at(lg: Log, t) -> np.ndarray:
     return np.where(np.isfinite(v), v, 0.0)
 
 
-def _heading_noise(lg: Log, prof: dict, lat, lon, sig_f: float) -> float:
+def _heading_noise(lg: Log, prof: dict, lat, lon) -> float:
     """Magnetic heading noise [rad] from the sensor model: field noise over the horizontal field
     and a 0.1 deg calibration floor (the tilt comes from the filter, whose error is in H)."""
     date = dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC).replace(tzinfo=None)
@@ -223,7 +222,7 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
         warnings.append(f"IMU gap of {d[i]:.2f} s at t = {t[i]:.1f} s: propagated across it")
     lat0, lon0, h0, pos_std = _initial_position(lg, opts)
     decl = _declination(lg, prof, lat0, lon0)
-    nz = _noise(prof, opts, rate)
+    nz = _noise(prof)
     aid = prof.get("aiding", {})
     band = opts.tilt_band_g
     # --- measurements, one block of arrays per kind: (t_ns, z (k, 3), R (k, 3, 3))
@@ -244,21 +243,20 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
     t_tilt = t_mag if t_mag is not None and len(t_mag) > 1 else t_ns[0] + np.arange(0, int(t[-1]) + 1) * NS
     width = _interval(t_tilt) if len(t_tilt) > 1 else NS
     n_in = max(round(width / (med * NS)), 1)
-    sig_f = np.sqrt(np.mean(K3a**2) * rate / n_in + sig_dyn**2)  # specific force noise of one tilt sample
     if opts.heading_std_deg is not None:
         sig_h = opts.heading_std_deg * DEG
     elif "heading_std_deg" in aid:
         sig_h = float(aid["heading_std_deg"]) * DEG
     else:
-        sig_h = _heading_noise(lg, prof, lat0, lon0, sig_f)
+        sig_h = _heading_noise(lg, prof, lat0, lon0)
     if t_mag is not None and "heading" in opts.use:
         k = len(t_mag)
         add(kernel.HEADING, t_mag, h_mag, diag3(np.tile([sig_h**2, 1.0, 1.0], (k, 1)), k))
     # tilt: the mean specific force over each aiding interval (mag epochs, else 1 Hz); the
     # centripetal acceleration of a turn (rate x speed) is no gravity: it widens the noise
     if "tilt" in opts.use:
-        f_mean = _mean_force_at(t_ns, accel, t_tilt, width)
-        w_mean = _mean_force_at(t_ns, gyro, t_tilt, width)
+        f_mean = _window_mean(t_ns, accel, t_tilt, width)
+        w_mean = _window_mean(t_ns, gyro, t_tilt, width)
         spd = _speed_at(lg, t_tilt)
         ok = np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < band
         var = K3a**2 * rate / n_in + sig_dyn**2 + ((np.linalg.norm(w_mean, axis=1) * spd) ** 2)[:, None]
@@ -269,7 +267,7 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
         sv = sp["speed"].to_numpy(dtype=float)
         okp = np.isfinite(psi_mag)
         ps = np.interp(ts, t_mag[okp], np.unwrap(psi_mag[okp]), left=np.nan, right=np.nan)
-        th, _ = frames.level_from_specific_force(_mean_force_at(t_ns, accel, ts, width))
+        th, _ = frames.level_from_specific_force(_window_mean(t_ns, accel, ts, width))
         sig_s = opts.speed_std if opts.speed_std is not None else aid.get("speed_std", 0.02)
         ok = np.isfinite(sv) & np.isfinite(ps) & np.isfinite(th) & (sv >= 0) & (sv <= 10)
         sv, ps, th, ts = sv[ok], ps[ok], th[ok], ts[ok]
@@ -403,7 +401,7 @@ def _nav_table(t_ns, states, pdiag, ns) -> pd.DataFrame:
               "v_e_std": sd[:, 3], "v_n_std": sd[:, 4], "v_u_std": sd[:, 5]})
     # Euler-angle std through the exact Jacobian (diagonal of phi covariance: an approximation)
     C = frames.quat_to_dcm(q)
-    J = _euler_jacobians(C)
+    J = euler_jacobians(np.ascontiguousarray(C))
     var_phi = pdiag[:, 6:9]
     var_e = np.einsum("nij,nj->ni", J**2, var_phi)
     d.update({"heading_std": np.degrees(np.sqrt(var_e[:, 0])), "pitch_std": np.degrees(np.sqrt(var_e[:, 1])),
@@ -416,21 +414,3 @@ def _nav_table(t_ns, states, pdiag, ns) -> pd.DataFrame:
     return pd.DataFrame(d)
 
 
-def _euler_jacobians(C):
-    """Vectorized d(heading, pitch, roll)/d(phi), as gins.nav.measurements.euler_jacobian."""
-    a, b = C[:, 0, 0], C[:, 1, 0]
-    c0 = C[:, :, 0]
-    z = np.zeros_like(a)
-    da = np.stack([z, -c0[:, 2], c0[:, 1]], -1)
-    db = np.stack([c0[:, 2], z, -c0[:, 0]], -1)
-    r = (a * a + b * b)[:, None]
-    J0 = (b[:, None] * da - a[:, None] * db) / r
-    cp = np.sqrt(C[:, 2, 1] ** 2 + C[:, 2, 2] ** 2)[:, None]
-    J1 = np.stack([-C[:, 1, 0], C[:, 0, 0], z], -1) / cp
-    d21 = np.stack([-C[:, 1, 1], C[:, 0, 1], z], -1)
-    d22 = np.stack([-C[:, 1, 2], C[:, 0, 2], z], -1)
-    J2 = (C[:, 2, 2][:, None] * d21 - C[:, 2, 1][:, None] * d22) / (cp**2)
-    return np.stack([J0, J1, J2], 1)
-
-
-_ = gravity_fn  # re-exported for callers that need the model's gravity

@@ -22,7 +22,7 @@ import numpy as np
 
 from gins.nav.error_model import skew, system_matrix
 from gins.nav.measurements import euler_jacobian, euler_of
-from gins.nav.mechanization import euler_step, gravity, quat_mul, quat_to_dcm, radii, rk4_step
+from gins.nav.mechanization import _imu_at, euler_step, gravity, quat_mul, quat_to_dcm, radii, rk4_step
 
 MODE_EKF_RK4, MODE_EKF, MODE_KF_RK4 = 0, 1, 2
 HEADING, GRAVITY, DR_VELOCITY, HEIGHT = 0, 1, 2, 3
@@ -210,8 +210,7 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, mode, n_
                 tb = t_end
             dt = tb - ta
             fb = (tb - t[k]) / span if span > 0 else 1.0
-            gb = gyro[k] + fb * (gyro[k + 1] - gyro[k])
-            ab = accel[k] + fb * (accel[k + 1] - accel[k])
+            gb, ab = _imu_at(gyro[k], accel[k], gyro[k + 1], accel[k + 1], fb)
             if dt > 0:
                 if use_rk4:
                     x = rk4_step(x, ga, aa, gb, ab, dt, n_sub)

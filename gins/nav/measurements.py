@@ -43,3 +43,12 @@ def euler_jacobian(C):
     J[1] = d20 / cp
     J[2] = (C[2, 2] * d21 - C[2, 1] * d22) / (C[2, 1] ** 2 + C[2, 2] ** 2)
     return J
+
+
+@jit
+def euler_jacobians(C):
+    """``euler_jacobian`` for each of (n, 3, 3) DCMs."""
+    out = np.empty((C.shape[0], 3, 3))
+    for i in range(C.shape[0]):
+        out[i] = euler_jacobian(np.ascontiguousarray(C[i]))
+    return out

@@ -105,16 +105,19 @@ def _normalize(x):
 
 
 @jit
+def _imu_at(g0, a0, g1, a1, s):
+    """The IMU linearly interpolated at fraction s of the interval."""
+    return g0 + s * (g1 - g0), a0 + s * (a1 - a0)
+
+
+@jit
 def rk4_step(x, g0, a0, g1, a1, dt, n_sub):
     """RK4 over [0, dt] in n_sub sub-steps, IMU interpolated linearly from (g0, a0) to (g1, a1)."""
     h = dt / n_sub
     for k in range(n_sub):
-        s0 = k / n_sub
-        sm = (k + 0.5) / n_sub
-        s1 = (k + 1.0) / n_sub
-        gs, as_ = g0 + s0 * (g1 - g0), a0 + s0 * (a1 - a0)
-        gm, am = g0 + sm * (g1 - g0), a0 + sm * (a1 - a0)
-        ge, ae = g0 + s1 * (g1 - g0), a0 + s1 * (a1 - a0)
+        gs, as_ = _imu_at(g0, a0, g1, a1, k / n_sub)
+        gm, am = _imu_at(g0, a0, g1, a1, (k + 0.5) / n_sub)
+        ge, ae = _imu_at(g0, a0, g1, a1, (k + 1.0) / n_sub)
         k1 = derivative(x, gs, as_)
         k2 = derivative(x + 0.5 * h * k1, gm, am)
         k3 = derivative(x + 0.5 * h * k2, gm, am)
@@ -129,8 +132,8 @@ def euler_step(x, g0, a0, g1, a1, dt, n_sub):
     """First-order (Euler) step with the IMU at the start of each sub-step."""
     h = dt / n_sub
     for k in range(n_sub):
-        s0 = k / n_sub
-        x = x + h * derivative(x, g0 + s0 * (g1 - g0), a0 + s0 * (a1 - a0))
+        gs, as_ = _imu_at(g0, a0, g1, a1, k / n_sub)
+        x = x + h * derivative(x, gs, as_)
         x = _normalize(x)
     return x
 
