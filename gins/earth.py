@@ -1,6 +1,8 @@
 """WGS-84 Earth model: radii of curvature, normal gravity, Earth rate, ENU frames.
 
 Latitudes and longitudes are in radians here; heights in metres above the ellipsoid.
+``radii`` and ``gravity`` are written so that numba compiles them as they are: the
+mechanization's compiled versions are these functions (one home for each formula).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ def gravity(lat, h):
     """Normal gravity magnitude [m/s^2]: Somigliana with the free-air height term."""
     s2 = np.sin(lat) ** 2
     g0 = GAMMA_E * (1 + K_SOMIGLIANA * s2) / np.sqrt(1 - E2 * s2)
-    return g0 * (1 - 2 / A * (1 + F + M_RATIO - 2 * F * s2) * h + 3 / A**2 * np.asarray(h) ** 2)
+    return g0 * (1 - 2 / A * (1 + F + M_RATIO - 2 * F * s2) * h + 3 / A**2 * h * h)
 
 
 def earth_rate_n(lat):

@@ -10,6 +10,7 @@ accelerometer bias errors enter as ``d omega_ib = -d b_g``, ``d f = -d b_a``:
 
 with dw_ie, dw_en, dg linear in the position and velocity errors (Savage;
 Titterton and Weston ch. 12; Groves ch. 14), written here for ENU and metres.
+Blocks are placed by the error layout ``le`` (``gins.nav.state``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numba
 import numpy as np
 
 from gins.nav.mechanization import OMEGA, gravity, quat_to_dcm, radii, rates
+from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -28,31 +30,32 @@ def skew(v):
 
 
 @jit
-def system_matrix(x, accel, T_a, T_g, n_states):
-    """F (n, n) at nominal x for the raw specific force ``accel`` (3,); T_a, T_g (3,) [s]."""
-    F = np.zeros((n_states, n_states))
-    C = quat_to_dcm(x[0:4])
-    v = x[4:7]
-    lat, h = x[7], x[9]
+def put(M, le, row, col, block):
+    """Write a 3x3 ``block`` into M at the error-state blocks (row, col)."""
+    r, c = le[row], le[col]
+    M[r:r + 3, c:c + 3] = block
+
+
+@jit
+def add(M, le, row, col, block):
+    r, c = le[row], le[col]
+    M[r:r + 3, c:c + 3] += block
+
+
+@jit
+def position_jacobians(lat, h, v):
+    """d(dp)/dt w.r.t. dp, and the partials of w_ie, w_en w.r.t. (dE, dN, dU) and dv (3x3 each)."""
     rn, re = radii(lat)
     RN, RE = rn + h, re + h
-    wie, wen = rates(lat, h, v)
-    win = wie + wen
-    f_n = C @ (accel - x[10:13])
     tl = np.tan(lat)
     sec2 = 1.0 / np.cos(lat) ** 2
     ve, vn, vu = v[0], v[1], v[2]
-    # position error dp = (dE, dN, dU): dlat = dN/RN, dh = dU
-    # d(dp)/dt
-    F[0, 3] = 1.0
-    F[1, 4] = 1.0
-    F[2, 5] = 1.0
-    F[0, 0] = vu / RE - vn * tl / RN
-    F[0, 1] = ve * tl / RN
-    F[0, 2] = -ve / RE
-    F[1, 1] = vu / RN
-    F[1, 2] = -vn / RN
-    # partials of w_ie and w_en with respect to (dE, dN, dU) and dv
+    Fpp = np.zeros((3, 3))
+    Fpp[0, 0] = vu / RE - vn * tl / RN
+    Fpp[0, 1] = ve * tl / RN
+    Fpp[0, 2] = -ve / RE
+    Fpp[1, 1] = vu / RN
+    Fpp[1, 2] = -vn / RN
     dwie_dp = np.zeros((3, 3))
     dwie_dp[1, 1] = -OMEGA * np.sin(lat) / RN
     dwie_dp[2, 1] = OMEGA * np.cos(lat) / RN
@@ -65,23 +68,41 @@ def system_matrix(x, accel, T_a, T_g, n_states):
     dwen_dv[0, 1] = -1.0 / RN
     dwen_dv[1, 0] = 1.0 / RE
     dwen_dv[2, 0] = tl / RE
-    # velocity error
-    Vx = skew(v)
-    F[3:6, 6:9] = skew(f_n)
-    F[3:6, 3:6] = -skew(2.0 * wie + wen) + Vx @ dwen_dv
-    F[3:6, 0:3] = Vx @ (2.0 * dwie_dp + dwen_dp)
-    F[5, 2] -= (gravity(lat, h + 1.0) - gravity(lat, h - 1.0)) / 2.0  # free-air gradient: the unstable channel
-    F[5, 1] -= (gravity(lat + 1e-6, h) - gravity(lat - 1e-6, h)) / 2e-6 / RN  # its latitude dependence
-    F[3:6, 9:12] = -C
-    # attitude error
-    F[6:9, 6:9] = -skew(win)
-    F[6:9, 0:3] = dwie_dp + dwen_dp
-    F[6:9, 3:6] = dwen_dv
-    F[6:9, 12:15] = C
+    return Fpp, dwie_dp, dwen_dp, dwen_dv
+
+
+@jit
+def system_matrix(xc, accel, T_a, T_g, le, n):
+    """F (n, n) at the INS core state xc (16: q, v, lat/lon/h, total accel and gyro biases) for the raw
+    specific force ``accel`` (3,); T_a, T_g (3,) [s] the Gauss-Markov time constants."""
+    F = np.zeros((n, n))
+    C = quat_to_dcm(xc[0:4])
+    v = xc[4:7]
+    lat, h = xc[7], xc[9]
+    rn, _ = radii(lat)
+    wie, wen = rates(lat, h, v)
+    f_n = C @ (accel - xc[10:13])
+    Fpp, dwie_dp, dwen_dp, dwen_dv = position_jacobians(lat, h, v)
+    eye = np.eye(3)
+    put(F, le, POS, POS, Fpp)
+    put(F, le, POS, VEL, eye)
+    put(F, le, VEL, ATT, skew(f_n))
+    put(F, le, VEL, VEL, -skew(2.0 * wie + wen) + skew(v) @ dwen_dv)
+    dv_dp = skew(v) @ (2.0 * dwie_dp + dwen_dp)
+    # the free-air gradient (the unstable vertical channel) and its latitude dependence
+    dv_dp[2, 2] -= (gravity(lat, h + 1.0) - gravity(lat, h - 1.0)) / 2.0
+    dv_dp[2, 1] -= (gravity(lat + 1e-6, h) - gravity(lat - 1e-6, h)) / 2e-6 / (rn + h)
+    put(F, le, VEL, POS, dv_dp)
+    put(F, le, VEL, BA, -C)
+    put(F, le, ATT, ATT, -skew(wie + wen))
+    put(F, le, ATT, POS, dwie_dp + dwen_dp)
+    put(F, le, ATT, VEL, dwen_dv)
+    put(F, le, ATT, BG, C)
+    a, g = le[BA], le[BG]
     for i in range(3):
-        F[9 + i, 9 + i] = -1.0 / T_a[i]
-        F[12 + i, 12 + i] = -1.0 / T_g[i]
-    if n_states == 21:
-        F[3:6, 15:18] = -C
-        F[6:9, 18:21] = C
+        F[a + i, a + i] = -1.0 / T_a[i]
+        F[g + i, g + i] = -1.0 / T_g[i]
+    if le[BA_RW] >= 0:
+        put(F, le, VEL, BA_RW, -C)
+        put(F, le, ATT, BG_RW, C)
     return F

@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import logging
 from dataclasses import dataclass, field
 
@@ -18,20 +17,21 @@ import pandas as pd
 from scipy.stats import chi2
 
 from gins import frames, geomag
-from gins.calib import mag as magcal
 from gins.errors import InputError
-from gins.io.streams import Log, stream_units
-from gins.nav import kernel
+from gins.io.streams import Log
+from gins.nav import engine
+from gins.nav.aiding import AidingData, interval_ns, log_date
+from gins.nav.attitude import euler_jacobian, euler_jacobians
 from gins.nav.initial_alignment import circular_mean, coarse_level
-from gins.nav.measurements import euler_jacobian, euler_jacobians
+from gins.nav.measurements import BY_CODE, REGISTRY, Measurements
+from gins.nav.measurements.base import MP_DECLINATION, MP_SIZE
+from gins.nav.state import StateLayout, ins_layout
 from gins.profile import axis_values
 from gins.units import DEG, NS
 
 log = logging.getLogger(__name__)
 
-FILTERS = {"ekf-rk4": kernel.MODE_EKF_RK4, "ekf": kernel.MODE_EKF, "kf-rk4": kernel.MODE_KF_RK4}
-KIND_NAMES = {kernel.HEADING: "heading", kernel.GRAVITY: "tilt", kernel.DR_VELOCITY: "dr_velocity",
-              kernel.HEIGHT: "depth"}
+FILTERS = {"ekf-rk4": engine.MODE_EKF_RK4, "ekf": engine.MODE_EKF, "kf-rk4": engine.MODE_KF_RK4}
 
 
 @dataclass
@@ -101,78 +101,13 @@ def _noise(prof: dict):
     return vals
 
 
-def _mag_heading(lg: Log, prof: dict, t_imu, accel, decl_rad, band):
-    """True magnetic heading [rad] at each mag sample, tilt from the averaged accelerometer."""
-    if "mag" not in lg or len(lg["mag"]) == 0:
-        return None, None, None
-    mg = lg["mag"]
-    mp = prof.get("mag", {})
-    units = stream_units("mag", mg.columns, lg.stream_meta.get("mag")).get("mag_x", "T")
-    b = mp.get("hard_iron_counts" if units == "counts" else "hard_iron_T", [0.0, 0.0, 0.0])
-    W = np.asarray(mp.get("soft_iron", np.eye(3)), dtype=float)
-    mount = frames.mount_matrix(mp.get("mount", "flu"))
-    t = mg["t"].to_numpy()
-    m = mg[["mag_x", "mag_y", "mag_z"]].to_numpy(dtype=float)
-    h_body = magcal.apply(m, b, W) @ mount.T
-    f = _window_mean(t_imu, accel, t, _interval(t))
-    g = np.linalg.norm(f, axis=1)
-    pitch, roll = frames.level_from_specific_force(f)
-    psi = frames.tilt_compensated_heading(h_body, pitch, roll, decl_rad)
-    psi = np.where(np.abs(g / 9.80665 - 1) < band, psi, np.nan)
-    ok = np.isfinite(h_body).all(axis=1)
-    return t[ok], psi[ok], h_body[ok]
-
-
-def _interval(t):
-    d = np.diff(t)
-    med = float(np.median(d)) if len(d) else NS
-    return med
-
-
-def _window_mean(t_imu, accel, t, width_ns):
-    """Mean of IMU samples (specific force or rate) over a window of ``width_ns`` centred on each t."""
-    c = np.concatenate([[np.zeros(3)], np.cumsum(accel, axis=0)])
-    lo = np.searchsorted(t_imu, t - width_ns / 2, side="left")
-    hi = np.searchsorted(t_imu, t + width_ns / 2, side="right")
-    hi = np.maximum(hi, lo + 1)
-    lo = np.minimum(lo, len(t_imu) - 1)
-    hi = np.minimum(hi, len(t_imu))
-    n = (hi - lo)[:, None]
-    return (c[hi] - c[lo]) / np.maximum(n, 1)
-
-
-def _speed_at(lg: Log, t) -> np.ndarray:
-    """Speed [m/s] at times t from the speed stream (nearest earlier sample), 0 without one."""
-    if "speed" not in lg or len(lg["speed"]) == 0:
-        return np.zeros(len(t))
-    sp = lg["speed"]
-    ts = sp["t"].to_numpy()
-    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
-    v = np.abs(sp["speed"].to_numpy(dtype=float)[i])
-    return np.where(np.isfinite(v), v, 0.0)
-
-
-def _heading_noise(lg: Log, prof: dict, lat, lon) -> float:
-    """Magnetic heading noise [rad] from the sensor model: field noise over the horizontal field
-    and a 0.1 deg calibration floor (the tilt comes from the filter, whose error is in H)."""
-    date = dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC).replace(tzinfo=None)
-    try:
-        B = geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, date)
-    except InputError:
-        return 1.0 * DEG
-    bh = float(np.hypot(B[0], B[1]))
-    noise = float(prof.get("mag", {}).get("noise_T", 1e-7))
-    return float(np.sqrt((noise / bh) ** 2 + (0.1 * DEG) ** 2))
-
-
 def _declination(lg: Log, prof: dict, lat, lon):
     mp = prof.get("mag", {})
     if "declination_deg" in mp:
         return float(mp["declination_deg"]) * DEG
     if "declination_deg" in lg.meta:
         return float(lg.meta["declination_deg"]) * DEG
-    date = dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC).replace(tzinfo=None)
-    return geomag.declination_deg(geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, date)) * DEG
+    return geomag.declination_deg(geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, log_date(lg))) * DEG
 
 
 def _initial_position(lg: Log, opts: Options):
@@ -196,6 +131,69 @@ def _initial_position(lg: Log, opts: Options):
     raise InputError(f"{lg.source}: no initial position: the log has no GPS fix; give --init-lat and --init-lon")
 
 
+def _measurements(aiding: AidingData, use) -> list[tuple[int, Measurements]]:
+    """Each registered model's measurements, for the models in ``use``."""
+    out = []
+    for model in REGISTRY:
+        if model.name in use:
+            ms = model.prepare(aiding)
+            if ms is not None and len(ms.t):
+                out.append((model.code, ms))
+    return out
+
+
+def _merge(blocks: list[tuple[int, Measurements]], t0: int):
+    """All measurements in time order: (t [s from t0], kind, z, R)."""
+    t_all = np.concatenate([ms.t for _, ms in blocks])
+    order = np.argsort(t_all, kind="stable")
+    t_m = (t_all[order] - t0) / NS
+    kind = np.concatenate([np.full(len(ms.t), code, dtype=np.int64) for code, ms in blocks])[order]
+    z = np.ascontiguousarray(np.concatenate([ms.z for _, ms in blocks])[order])
+    R = np.ascontiguousarray(np.concatenate([ms.R for _, ms in blocks])[order])
+    return t_m, kind, z, R
+
+
+def _initial_state(lay: StateLayout, psi0, pitch0, roll0, lat0, lon0, h0) -> np.ndarray:
+    x0 = np.zeros(lay.n_nom)
+    x0[lay.n("ATT")] = frames.euler_to_quat(psi0, pitch0, roll0)
+    x0[lay.n("POS")] = lat0, lon0, h0
+    return x0
+
+
+def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, pos_std, C0) -> tuple[np.ndarray, np.ndarray]:
+    """P0 and the continuous noise densities q (per error state) of each block."""
+    Ta, K1a, K2a, K3a, b0a = nz["a"]
+    Tg, K1g, K2g, K3g, b0g = nz["g"]
+    n = lay.n_err
+    P0 = np.zeros((n, n))
+    q = np.zeros(n)
+    e = lay.e
+    P0[e("POS"), e("POS")] = np.diag([pos_std**2, pos_std**2, max(pos_std, 1.0) ** 2])
+    P0[e("VEL"), e("VEL")] = np.eye(3) * opts.init_vel_std**2
+    # attitude prior in Euler terms, mapped to phi through the inverse Jacobian
+    Jinv = np.linalg.inv(euler_jacobian(C0))
+    Pe = np.diag([(opts.init_heading_std_deg * DEG) ** 2, (opts.init_tilt_std_deg * DEG) ** 2,
+                  (opts.init_tilt_std_deg * DEG) ** 2])
+    P0[e("ATT"), e("ATT")] = Jinv @ Pe @ Jinv.T
+    q[e("VEL")] = K3a**2
+    q[e("ATT")] = K3g**2
+    if lay.has("BA_RW"):
+        P0[e("BA"), e("BA")] = np.diag(K1a**2 / (2 * Ta))
+        P0[e("BG"), e("BG")] = np.diag(K1g**2 / (2 * Tg))
+        P0[e("BA_RW"), e("BA_RW")] = np.diag(b0a**2)
+        P0[e("BG_RW"), e("BG_RW")] = np.diag(b0g**2)
+        q[e("BA")] = (K1a / Ta) ** 2
+        q[e("BG")] = (K1g / Tg) ** 2
+        q[e("BA_RW")] = K2a**2
+        q[e("BG_RW")] = K2g**2
+    else:
+        P0[e("BA"), e("BA")] = np.diag(b0a**2 + K1a**2 / (2 * Ta))
+        P0[e("BG"), e("BG")] = np.diag(b0g**2 + K1g**2 / (2 * Tg))
+        q[e("BA")] = (K1a / Ta) ** 2 + K2a**2
+        q[e("BG")] = (K1g / Tg) ** 2 + K2g**2
+    return P0, q
+
+
 def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None = None) -> NavResult:
     """Run ``filt`` (ekf-rk4 | ekf | kf-rk4) on an aligned log with a calibration profile."""
     opts = opts or Options()
@@ -216,161 +214,66 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
     t = (t_ns - t0) / NS
     d = np.diff(t)
     med = float(np.median(d))
-    rate = 1.0 / med
-    gaps = np.flatnonzero(d > 5 * med)
-    for i in gaps[:5]:
+    for i in np.flatnonzero(d > 5 * med)[:5]:
         warnings.append(f"IMU gap of {d[i]:.2f} s at t = {t[i]:.1f} s: propagated across it")
     lat0, lon0, h0, pos_std = _initial_position(lg, opts)
     decl = _declination(lg, prof, lat0, lon0)
     nz = _noise(prof)
-    aid = prof.get("aiding", {})
-    band = opts.tilt_band_g
-    # --- measurements, one block of arrays per kind: (t_ns, z (k, 3), R (k, 3, 3))
-    blocks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
-
-    def add(kind, tt, z, R):
-        if len(tt):
-            blocks.append((kind, np.asarray(tt, dtype=np.int64), np.asarray(z, dtype=float), np.asarray(R, float)))
-
-    def diag3(v, k):
-        R = np.zeros((k, 3, 3))
-        R[:, 0, 0], R[:, 1, 1], R[:, 2, 2] = v[:, 0], v[:, 1], v[:, 2]
-        return R
-
-    t_mag, psi_mag, h_mag = _mag_heading(lg, prof, t_ns, accel, decl, band)
-    K3a = nz["a"][3]
-    sig_dyn = opts.tilt_dynamic_std if opts.tilt_dynamic_std is not None else aid.get("tilt_dynamic_std", 0.03)
-    t_tilt = t_mag if t_mag is not None and len(t_mag) > 1 else t_ns[0] + np.arange(0, int(t[-1]) + 1) * NS
-    width = _interval(t_tilt) if len(t_tilt) > 1 else NS
-    n_in = max(round(width / (med * NS)), 1)
-    if opts.heading_std_deg is not None:
-        sig_h = opts.heading_std_deg * DEG
-    elif "heading_std_deg" in aid:
-        sig_h = float(aid["heading_std_deg"]) * DEG
-    else:
-        sig_h = _heading_noise(lg, prof, lat0, lon0)
-    if t_mag is not None and "heading" in opts.use:
-        k = len(t_mag)
-        add(kernel.HEADING, t_mag, h_mag, diag3(np.tile([sig_h**2, 1.0, 1.0], (k, 1)), k))
-    # tilt: the mean specific force over each aiding interval (mag epochs, else 1 Hz); the
-    # centripetal acceleration of a turn (rate x speed) is no gravity: it widens the noise
-    if "tilt" in opts.use:
-        f_mean = _window_mean(t_ns, accel, t_tilt, width)
-        w_mean = _window_mean(t_ns, gyro, t_tilt, width)
-        spd = _speed_at(lg, t_tilt)
-        ok = np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < band
-        var = K3a**2 * rate / n_in + sig_dyn**2 + ((np.linalg.norm(w_mean, axis=1) * spd) ** 2)[:, None]
-        add(kernel.GRAVITY, t_tilt[ok], f_mean[ok], diag3(var[ok], int(ok.sum())))
-    if "speed" in lg and "dr_velocity" in opts.use and t_mag is not None and np.isfinite(psi_mag).sum() > 1:
-        sp = lg["speed"]
-        ts = sp["t"].to_numpy()
-        sv = sp["speed"].to_numpy(dtype=float)
-        okp = np.isfinite(psi_mag)
-        ps = np.interp(ts, t_mag[okp], np.unwrap(psi_mag[okp]), left=np.nan, right=np.nan)
-        th, _ = frames.level_from_specific_force(_window_mean(t_ns, accel, ts, width))
-        sig_s = opts.speed_std if opts.speed_std is not None else aid.get("speed_std", 0.02)
-        ok = np.isfinite(sv) & np.isfinite(ps) & np.isfinite(th) & (sv >= 0) & (sv <= 10)
-        sv, ps, th, ts = sv[ok], ps[ok], th[ok], ts[ok]
-        ct, st, cp, spp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-        v = sv[:, None] * np.stack([ct * spp, ct * cp, st], -1)
-        J = np.zeros((len(sv), 3, 3))  # d(V_dr)/d(speed, heading, pitch)
-        J[:, 0] = np.stack([ct * spp, sv * ct * cp, -sv * st * spp], -1)
-        J[:, 1] = np.stack([ct * cp, -sv * ct * spp, -sv * st * cp], -1)
-        J[:, 2] = np.stack([st, np.zeros_like(sv), sv * ct], -1)
-        R = J @ np.diag([sig_s**2, sig_h**2, (0.5 * DEG) ** 2]) @ np.transpose(J, (0, 2, 1)) + np.eye(3) * 1e-6
-        add(kernel.DR_VELOCITY, ts, v, R)
-    if "depth" in lg and "depth" in opts.use:
-        dp = lg["depth"]
-        sig_d = opts.depth_std if opts.depth_std is not None else aid.get("depth_std", 0.05)
-        d = dp["depth"].to_numpy(dtype=float)
-        ok = np.isfinite(d)
-        k = int(ok.sum())
-        z = np.zeros((k, 3))
-        z[:, 0] = -d[ok]
-        add(kernel.HEIGHT, dp["t"].to_numpy()[ok], z, diag3(np.tile([sig_d**2, 1.0, 1.0], (k, 1)), k))
+    aiding = AidingData(lg, prof, opts, t_ns, gyro, accel, decl, lat0, lon0, nz["a"][3])
+    blocks = _measurements(aiding, opts.use)
     if not blocks:
         raise InputError(f"{lg.source}: no usable aiding measurements (mag heading, tilt, DR speed, depth)")
-    t_all = np.concatenate([b[1] for b in blocks])
-    order = np.argsort(t_all, kind="stable")
-    t_m = (t_all[order] - t0) / NS
-    kind_m = np.concatenate([np.full(len(b[1]), b[0], dtype=np.int64) for b in blocks])[order]
-    z_m = np.ascontiguousarray(np.concatenate([b[2] for b in blocks])[order])
-    R_m = np.ascontiguousarray(np.concatenate([b[3] for b in blocks])[order])
+    t_m, kind_m, z_m, R_m = _merge(blocks, t0)
     # --- initial state
     w = t_ns <= t_ns[0] + opts.align_s * NS
     pitch0, roll0 = coarse_level(accel[w])
+    mh = aiding.mag_heading()
     if opts.init_heading is not None:
         psi0 = opts.init_heading * DEG
     else:
-        if t_mag is None:
+        if mh is None:
             raise InputError(f"{lg.source}: no magnetometer for the initial heading; give --init-heading")
-        sel = t_mag <= t_ns[0] + max(opts.align_s, 3 * _interval(t_mag) / NS) * NS
-        psi0 = circular_mean(psi_mag[sel] if sel.any() else psi_mag[:1])
-    ns = opts.states
-    x0 = np.zeros(16)
-    x0[0:4] = frames.euler_to_quat(psi0, pitch0, roll0)
-    x0[7], x0[8], x0[9] = lat0, lon0, h0
-    Ta, K1a, K2a, K3a, b0a = nz["a"]
-    Tg, K1g, K2g, K3g, b0g = nz["g"]
-    P0 = np.zeros((ns, ns))
-    P0[0:2, 0:2] = np.eye(2) * pos_std**2
-    P0[2, 2] = max(pos_std, 1.0) ** 2
-    P0[3:6, 3:6] = np.eye(3) * opts.init_vel_std**2
-    C0 = frames.euler_to_dcm(psi0, pitch0, roll0)
-    # attitude prior in Euler terms, mapped to phi through the inverse Jacobian
-    Jinv = np.linalg.inv(euler_jacobian(C0))
-    Pe = np.diag([(opts.init_heading_std_deg * DEG) ** 2, (opts.init_tilt_std_deg * DEG) ** 2,
-                  (opts.init_tilt_std_deg * DEG) ** 2])
-    P0[6:9, 6:9] = Jinv @ Pe @ Jinv.T
-    q_psd = np.zeros(ns)
-    q_psd[3:6] = K3a**2
-    q_psd[6:9] = K3g**2
-    if ns == 15:
-        P0[9:12, 9:12] = np.diag(b0a**2 + K1a**2 / (2 * Ta))
-        P0[12:15, 12:15] = np.diag(b0g**2 + K1g**2 / (2 * Tg))
-        q_psd[9:12] = (K1a / Ta) ** 2 + K2a**2
-        q_psd[12:15] = (K1g / Tg) ** 2 + K2g**2
-    else:
-        P0[9:12, 9:12] = np.diag(K1a**2 / (2 * Ta))
-        P0[12:15, 12:15] = np.diag(K1g**2 / (2 * Tg))
-        P0[15:18, 15:18] = np.diag(b0a**2)
-        P0[18:21, 18:21] = np.diag(b0g**2)
-        q_psd[9:12] = (K1a / Ta) ** 2
-        q_psd[12:15] = (K1g / Tg) ** 2
-        q_psd[15:18] = K2a**2
-        q_psd[18:21] = K2g**2
+        sel = mh.t <= t_ns[0] + max(opts.align_s, 3 * interval_ns(mh.t) / NS) * NS
+        psi0 = circular_mean(mh.psi[sel] if sel.any() else mh.psi[:1])
+    lay = ins_layout(opts.states)
+    x0 = _initial_state(lay, psi0, pitch0, roll0, lat0, lon0, h0)
+    P0, q_psd = _prior_and_noise(lay, nz, opts, pos_std, frames.euler_to_dcm(psi0, pitch0, roll0))
     gates = chi2.ppf(opts.gate_probability, [1, 2, 3])
-    states, pdiag, nis, accepted, covs = kernel.run(
-        t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, Ta.astype(float), Tg.astype(float),
-        FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates, ns, bool(opts.keep_cov), float(decl))
-    nav = _nav_table(t_ns, states, pdiag, ns)
+    mp = np.zeros(MP_SIZE)
+    mp[MP_DECLINATION] = decl
+    states, pdiag, nis, accepted, covs = engine.run(
+        t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, nz["a"][0].astype(float), nz["g"][0].astype(float),
+        lay.nom, lay.err, FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates, bool(opts.keep_cov), mp)
+    nav = _nav_table(t_ns, states, pdiag, lay)
     counts = {}
-    for kcode, name in KIND_NAMES.items():
-        sel = kind_m == kcode
-        counts[name] = {"used": int((accepted[sel] == 1).sum()), "rejected": int((accepted[sel] == 0).sum()),
-                        "total": int(sel.sum())}
-    # per-epoch NIS and accepted flags: the last measurement of each kind within the epoch
     ep = np.clip(np.searchsorted(t, t_m, side="left"), 0, len(t) - 1)
-    for kcode, name in KIND_NAMES.items():
+    for model in REGISTRY:
+        sel = kind_m == model.code
+        counts[model.name] = {"used": int((accepted[sel] == 1).sum()), "rejected": int((accepted[sel] == 0).sum()),
+                              "total": int(sel.sum())}
+        # per-epoch NIS and accepted flags: the last measurement of each kind within the epoch
         col = np.full(len(t), np.nan)
         flag = np.full(len(t), -1, dtype=np.int8)
-        sel = kind_m == kcode
         col[ep[sel]] = nis[sel]
         flag[ep[sel]] = accepted[sel]
-        nav[f"nis_{name}"] = col
-        nav[f"accepted_{name}"] = flag
-    warnings += _divergence(t, t_m, kind_m, nis)
-    meta = {"filter": filt, "states": ns, "substeps": opts.substeps, "declination_deg": decl / DEG,
+        nav[f"nis_{model.name}"] = col
+        nav[f"accepted_{model.name}"] = flag
+    warnings += _divergence(t_m, kind_m, nis)
+    meta = {"filter": filt, "states": opts.states, "substeps": opts.substeps, "declination_deg": decl / DEG,
             "initial": {"lat_deg": lat0 / DEG, "lon_deg": lon0 / DEG, "h_m": h0, "heading_deg": psi0 / DEG,
                         "pitch_deg": pitch0 / DEG, "roll_deg": roll0 / DEG}, "counts": counts,
-            "imu_rate_hz": rate}
-    return NavResult(nav, counts, warnings, covs if opts.keep_cov else None, meta)
+            "imu_rate_hz": 1.0 / med, "blocks": list(lay.blocks)}
+    nav_cov = None
+    if opts.keep_cov:
+        nine = np.r_[lay.e("POS"), lay.e("VEL"), lay.e("ATT")]
+        nav_cov = covs[:, nine][:, :, nine]
+    return NavResult(nav, counts, warnings, nav_cov, meta)
 
 
-def _divergence(t, t_m, kind_m, nis, window_s: float = 60.0) -> list[str]:
+def _divergence(t_m, kind_m, nis, window_s: float = 60.0) -> list[str]:
     """Spans where the mean NIS per degree of freedom stays above its 99.9% band."""
     out = []
-    dof = np.where(kind_m == kernel.GRAVITY, 3, np.where(kind_m == kernel.DR_VELOCITY, 3, 1))
+    dof = np.array([BY_CODE[k].dof for k in range(len(BY_CODE))])[kind_m]
     ok = np.isfinite(nis)
     if ok.sum() < 10:
         return out
@@ -390,27 +293,35 @@ def _divergence(t, t_m, kind_m, nis, window_s: float = 60.0) -> list[str]:
     return out
 
 
-def _nav_table(t_ns, states, pdiag, ns) -> pd.DataFrame:
-    q = states[:, 0:4]
+def _nav_table(t_ns, states, pdiag, lay: StateLayout) -> pd.DataFrame:
+    q = states[:, lay.n("ATT")]
+    pos = states[:, lay.n("POS")]
+    vel = states[:, lay.n("VEL")]
     h, p, r = frames.quat_to_euler(q)
-    d = {"t": t_ns, "lat": np.degrees(states[:, 7]), "lon": np.degrees(states[:, 8]), "alt": states[:, 9],
-         "v_e": states[:, 4], "v_n": states[:, 5], "v_u": states[:, 6],
+    d = {"t": t_ns, "lat": np.degrees(pos[:, 0]), "lon": np.degrees(pos[:, 1]), "alt": pos[:, 2],
+         "v_e": vel[:, 0], "v_n": vel[:, 1], "v_u": vel[:, 2],
          "heading": np.degrees(h), "pitch": np.degrees(p), "roll": np.degrees(r)}
     sd = np.sqrt(np.maximum(pdiag, 0))
-    d.update({"lat_std": sd[:, 1], "lon_std": sd[:, 0], "alt_std": sd[:, 2],
-              "v_e_std": sd[:, 3], "v_n_std": sd[:, 4], "v_u_std": sd[:, 5]})
+    sp, sv = sd[:, lay.e("POS")], sd[:, lay.e("VEL")]
+    d.update({"lat_std": sp[:, 1], "lon_std": sp[:, 0], "alt_std": sp[:, 2],
+              "v_e_std": sv[:, 0], "v_n_std": sv[:, 1], "v_u_std": sv[:, 2]})
     # Euler-angle std through the exact Jacobian (diagonal of phi covariance: an approximation)
     C = frames.quat_to_dcm(q)
     J = euler_jacobians(np.ascontiguousarray(C))
-    var_phi = pdiag[:, 6:9]
+    var_phi = pdiag[:, lay.e("ATT")]
     var_e = np.einsum("nij,nj->ni", J**2, var_phi)
     d.update({"heading_std": np.degrees(np.sqrt(var_e[:, 0])), "pitch_std": np.degrees(np.sqrt(var_e[:, 1])),
               "roll_std": np.degrees(np.sqrt(var_e[:, 2]))})
+    ba, bg = states[:, lay.n("BA")], states[:, lay.n("BG")]
+    sba, sbg = sd[:, lay.e("BA")], sd[:, lay.e("BG")]
+    if lay.has("BA_RW"):
+        ba = ba + states[:, lay.n("BA_RW")]
+        bg = bg + states[:, lay.n("BG_RW")]
+        sba = np.hypot(sba, sd[:, lay.e("BA_RW")])
+        sbg = np.hypot(sbg, sd[:, lay.e("BG_RW")])
     for i, a in enumerate("xyz"):
-        d[f"ba_{a}"] = states[:, 10 + i]
-        d[f"bg_{a}"] = states[:, 13 + i]
-        d[f"ba_{a}_std"] = sd[:, 9 + i] if ns == 15 else np.hypot(sd[:, 9 + i], sd[:, 15 + i])
-        d[f"bg_{a}_std"] = sd[:, 12 + i] if ns == 15 else np.hypot(sd[:, 12 + i], sd[:, 18 + i])
+        d[f"ba_{a}"] = ba[:, i]
+        d[f"bg_{a}"] = bg[:, i]
+        d[f"ba_{a}_std"] = sba[:, i]
+        d[f"bg_{a}_std"] = sbg[:, i]
     return pd.DataFrame(d)
-
-

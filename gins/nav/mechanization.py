@@ -16,24 +16,13 @@ import numpy as np
 
 from gins import earth
 
-A_WGS, E2_WGS, OMEGA = earth.A, earth.E2, earth.OMEGA_IE
-F_WGS, GE, KS, M_R = earth.F, earth.GAMMA_E, earth.K_SOMIGLIANA, earth.M_RATIO
+OMEGA = earth.OMEGA_IE
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 
-@jit
-def radii(lat):
-    s2 = np.sin(lat) ** 2
-    w = np.sqrt(1.0 - E2_WGS * s2)
-    return A_WGS * (1.0 - E2_WGS) / (w * w * w), A_WGS / w
-
-
-@jit
-def gravity(lat, h):
-    s2 = np.sin(lat) ** 2
-    g0 = GE * (1.0 + KS * s2) / np.sqrt(1.0 - E2_WGS * s2)
-    return g0 * (1.0 - 2.0 / A_WGS * (1.0 + F_WGS + M_R - 2.0 * F_WGS * s2) * h + 3.0 / A_WGS**2 * h * h)
+radii = jit(earth.radii)
+gravity = jit(earth.gravity)
 
 
 @jit

@@ -99,7 +99,7 @@ def truth_errors(nav: pd.DataFrame, truth: pd.DataFrame, origin) -> pd.DataFrame
 def consistency(nav: pd.DataFrame, err: pd.DataFrame | None) -> dict:
     """NIS per sensor against its chi-square band; NEES (diagonal) against truth when given."""
     out = {"nis": {}}
-    dof = {"heading": 1, "tilt": 3, "dr_velocity": 3, "depth": 1}
+    from gins.nav.measurements import DOF as dof
     for c in nav.columns:
         if c.startswith("nis_"):
             name = c[4:]

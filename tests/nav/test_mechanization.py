@@ -8,7 +8,8 @@ import pytest
 from gins import earth, frames
 from gins.nav import error_model as em
 from gins.nav import mechanization as mech
-from gins.nav.measurements import euler_jacobian, euler_of
+from gins.nav.attitude import euler_jacobian, euler_of
+from gins.nav.state import ins_layout
 from gins.sim import simulate
 from tests.nav.helpers import fd_system_matrix
 
@@ -70,7 +71,7 @@ def test_F_equals_finite_difference_jacobian(seed):
     x = _random_state(rng)
     gyro, acc = rng.normal(0, 0.1, 3), rng.normal(0, 1, 3) + [0, 0, 9.8]
     big = np.full(3, 1e12)
-    F = em.system_matrix(x, acc, big, big, 15)
+    F = em.system_matrix(x, acc, big, big, ins_layout(15).err, 15)
     Ffd = fd_system_matrix(x, gyro, acc)
     for i in range(5):
         for j in range(5):
@@ -86,8 +87,8 @@ def test_F_bias_and_21_state_blocks():
     rng = np.random.default_rng(5)
     x = _random_state(rng)
     T = np.array([50.0, 100.0, 200.0])
-    F15 = em.system_matrix(x, np.array([0, 0, 9.8]), T, T * 2, 15)
-    F21 = em.system_matrix(x, np.array([0, 0, 9.8]), T, T * 2, 21)
+    F15 = em.system_matrix(x, np.array([0, 0, 9.8]), T, T * 2, ins_layout(15).err, 15)
+    F21 = em.system_matrix(x, np.array([0, 0, 9.8]), T, T * 2, ins_layout(21).err, 21)
     assert np.allclose(np.diag(F15)[9:12], -1 / T) and np.allclose(np.diag(F15)[12:15], -1 / (2 * T))
     assert np.allclose(F21[:15, :15], F15)
     assert np.allclose(F21[3:6, 15:18], F15[3:6, 9:12]) and np.allclose(F21[6:9, 18:21], F15[6:9, 12:15])
@@ -112,3 +113,22 @@ def test_attitude_jacobian_against_finite_differences(seed):
     # the DESIGN section 7 example: 26 deg pitch, phiE = phiN = 0.5 deg, heading 45 deg
     C = frames.euler_to_dcm(np.radians(45), np.radians(26), 0.0)
     assert abs(abs(np.degrees(euler_jacobian(C)[0] @ np.radians([0.5, 0.5, 0]))) - 0.345) < 0.005
+
+
+def test_compiled_earth_and_quaternion_helpers_equal_the_numpy_api_over_a_grid():
+    """One home per formula: the compiled rates and quaternion helpers agree with gins.earth / gins.frames."""
+    from gins import earth
+
+    rng = np.random.default_rng(11)
+    for lat in np.radians(np.linspace(-85, 85, 35)):
+        for h in (-1000.0, 0.0, 5000.0):
+            v = rng.normal(0, 3, 3)
+            wie, wen = mech.rates(lat, h, v)
+            assert np.allclose(wie, earth.earth_rate_n(lat), rtol=1e-14, atol=0)
+            assert np.allclose(wen, earth.transport_rate_n(lat, h, v), rtol=1e-14, atol=0)
+            assert np.allclose(mech.radii(lat), earth.radii(lat), rtol=1e-15, atol=0)
+            assert mech.gravity(lat, h) == pytest.approx(earth.gravity(lat, h), rel=1e-15)
+    for _ in range(50):
+        p, q = frames.quat_normalize(rng.normal(size=4)), frames.quat_normalize(rng.normal(size=4))
+        assert np.allclose(mech.quat_mul(p, q), frames.quat_multiply(p, q), atol=1e-15)
+        assert np.allclose(mech.quat_to_dcm(q), frames.quat_to_dcm(q), atol=1e-15)

@@ -1,4 +1,4 @@
-"""Measurement models (eq. 23, DESIGN section 7) and their Jacobians in the error state.
+"""Euler angles of C_b^n and their Jacobian in the phi-angle error (DESIGN section 7).
 
 Attitude: with ``C_est = (I - [phi x]) C_true`` the Euler angles of C_est differ
 from the true ones by ``J(C) phi`` where J is the full 3x3 Jacobian below (heading,

@@ -1,0 +1,171 @@
+"""The log's aiding sensors made ready for the measurement models: the magnetometer heading, IMU
+window means at aiding stamps, the speed at given times, and the noise levels of the run."""
+
+from __future__ import annotations
+
+import datetime as dt
+import functools
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from gins import frames, geomag
+from gins.calib import mag as magcal
+from gins.errors import InputError
+from gins.io.streams import Log, stream_units
+from gins.units import DEG, NS
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MagHeading:
+    t: np.ndarray            # ns
+    psi: np.ndarray          # true heading [rad] from the accelerometer tilt (NaN where |f| is not ~g)
+    field_body: np.ndarray   # calibrated field in the body frame (k, 3) [T or counts]
+
+
+def interval_ns(t: np.ndarray) -> float:
+    """The median sampling interval [ns] (1 s for fewer than two stamps)."""
+    d = np.diff(t)
+    return float(np.median(d)) if len(d) else float(NS)
+
+
+def window_mean(t_imu, x, t, width_ns):
+    """Mean of IMU samples x (n, 3) over a window of ``width_ns`` centred on each t."""
+    c = np.concatenate([[np.zeros(3)], np.cumsum(x, axis=0)])
+    lo = np.searchsorted(t_imu, t - width_ns / 2, side="left")
+    hi = np.searchsorted(t_imu, t + width_ns / 2, side="right")
+    hi = np.maximum(hi, lo + 1)
+    lo = np.minimum(lo, len(t_imu) - 1)
+    hi = np.minimum(hi, len(t_imu))
+    n = (hi - lo)[:, None]
+    return (c[hi] - c[lo]) / np.maximum(n, 1)
+
+
+class AidingData:
+    """Everything the measurement models read, computed once per run.
+
+    Parameters
+    ----------
+    lg, prof, opts
+        The aligned log, the calibration profile and the filter options.
+    t_imu, gyro, accel
+        The valid IMU samples [ns], [rad/s], [m/s^2].
+    declination
+        Magnetic declination [rad] at the log's place and date.
+    accel_white
+        The accelerometers' white-noise densities K3 (3,) [m/s^2/sqrt(Hz)].
+    """
+
+    def __init__(self, lg: Log, prof: dict, opts, t_imu, gyro, accel, declination: float, lat, lon,
+                 accel_white: np.ndarray):
+        self.log, self.prof, self.opts = lg, prof, opts
+        self.t_imu, self.gyro, self.accel = t_imu, gyro, accel
+        self.declination = declination
+        self.lat, self.lon = lat, lon
+        self.aid = prof.get("aiding", {})
+        self.imu_interval_ns = interval_ns(t_imu)
+        self._accel_white = accel_white
+
+    # --- noise levels: option, else profile [aiding], else the documented default
+    def _level(self, opt, key, default):
+        return float(opt if opt is not None else self.aid.get(key, default))
+
+    @functools.cached_property
+    def heading_std(self) -> float:
+        """Magnetic heading noise [rad]: the option or profile, else from the sensor model."""
+        if self.opts.heading_std_deg is not None:
+            return self.opts.heading_std_deg * DEG
+        if "heading_std_deg" in self.aid:
+            return float(self.aid["heading_std_deg"]) * DEG
+        return heading_noise(self.log, self.prof, self.lat, self.lon)
+
+    @property
+    def speed_std(self) -> float:
+        return self._level(self.opts.speed_std, "speed_std", 0.02)
+
+    @property
+    def depth_std(self) -> float:
+        return self._level(self.opts.depth_std, "depth_std", 0.05)
+
+    @property
+    def tilt_dynamic_std(self) -> float:
+        return self._level(self.opts.tilt_dynamic_std, "tilt_dynamic_std", 0.03)
+
+    # --- derived series
+    @functools.cache  # noqa: B019 - one AidingData per run
+    def mag_heading(self) -> MagHeading | None:
+        """True magnetic heading [rad] at each mag sample, tilt from the averaged accelerometer."""
+        lg = self.log
+        if "mag" not in lg or len(lg["mag"]) == 0:
+            return None
+        mg = lg["mag"]
+        mp = self.prof.get("mag", {})
+        units = stream_units("mag", mg.columns, lg.stream_meta.get("mag")).get("mag_x", "T")
+        b = mp.get("hard_iron_counts" if units == "counts" else "hard_iron_T", [0.0, 0.0, 0.0])
+        W = np.asarray(mp.get("soft_iron", np.eye(3)), dtype=float)
+        mount = frames.mount_matrix(mp.get("mount", "flu"))
+        t = mg["t"].to_numpy()
+        m = mg[["mag_x", "mag_y", "mag_z"]].to_numpy(dtype=float)
+        h_body = magcal.apply(m, b, W) @ mount.T
+        f = window_mean(self.t_imu, self.accel, t, interval_ns(t))
+        g = np.linalg.norm(f, axis=1)
+        pitch, roll = frames.level_from_specific_force(f)
+        psi = frames.tilt_compensated_heading(h_body, pitch, roll, self.declination)
+        psi = np.where(np.abs(g / 9.80665 - 1) < self.opts.tilt_band_g, psi, np.nan)
+        ok = np.isfinite(h_body).all(axis=1)
+        return MagHeading(t[ok], psi[ok], h_body[ok])
+
+    @functools.cache  # noqa: B019
+    def tilt_epochs(self) -> np.ndarray:
+        """The stamps of the tilt measurements: the magnetometer's, else 1 Hz."""
+        mh = self.mag_heading()
+        if mh is not None and len(mh.t) > 1:
+            return mh.t
+        t0 = self.t_imu[0]
+        return t0 + np.arange(0, int((self.t_imu[-1] - t0) / NS) + 1) * NS
+
+    @property
+    def tilt_window_ns(self) -> float:
+        t = self.tilt_epochs()
+        return interval_ns(t) if len(t) > 1 else float(NS)
+
+    @property
+    def accel_white_var_per_window(self) -> np.ndarray:
+        """Variance (3,) of the accelerometer white noise averaged over a tilt window [(m/s^2)^2]."""
+        n_in = max(round(self.tilt_window_ns / self.imu_interval_ns), 1)
+        return self._accel_white**2 * (NS / self.imu_interval_ns) / n_in
+
+    def imu_window_mean(self, t, which: str) -> np.ndarray:
+        """Mean gyro or accel over the tilt window centred on each stamp t [ns]."""
+        x = self.accel if which == "accel" else self.gyro
+        return window_mean(self.t_imu, x, t, self.tilt_window_ns)
+
+    def speed_at(self, t) -> np.ndarray:
+        """Speed [m/s] at times t from the speed stream (nearest earlier sample), 0 without one."""
+        lg = self.log
+        if "speed" not in lg or len(lg["speed"]) == 0:
+            return np.zeros(len(t))
+        sp = lg["speed"]
+        ts = sp["t"].to_numpy()
+        i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
+        v = np.abs(sp["speed"].to_numpy(dtype=float)[i])
+        return np.where(np.isfinite(v), v, 0.0)
+
+
+def log_date(lg: Log) -> dt.datetime:
+    return dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC).replace(tzinfo=None)
+
+
+def heading_noise(lg: Log, prof: dict, lat, lon) -> float:
+    """Magnetic heading noise [rad] from the sensor model: field noise over the horizontal field
+    and a 0.1 deg calibration floor (the tilt comes from the filter, whose error is in H)."""
+    try:
+        B = geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, log_date(lg))
+    except InputError:
+        return 1.0 * DEG
+    bh = float(np.hypot(B[0], B[1]))
+    noise = float(prof.get("mag", {}).get("noise_T", 1e-7))
+    return float(np.sqrt((noise / bh) ** 2 + (0.1 * DEG) ** 2))

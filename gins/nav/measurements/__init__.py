@@ -1,0 +1,40 @@
+"""Measurement models, one module each, and the registry the engine and the reports read.
+
+A model (``base.MeasurementModel``) has a name, degrees of freedom, the state blocks it observes,
+a ``prepare`` that turns a log into measurement arrays, and a compiled ``innovation``. The
+registry below is the one list of them: the filter's counts, the solution's ``nis_<name>`` /
+``accepted_<name>`` columns and the report's NIS bands all come from it. A new measurement is a
+new module, one entry in ``REGISTRY`` and one line in ``innovation``.
+"""
+
+from __future__ import annotations
+
+import numba
+
+from gins.nav.measurements import depth, dr_velocity, heading, tilt
+from gins.nav.measurements.base import MeasurementModel, Measurements
+
+REGISTRY: tuple[MeasurementModel, ...] = (heading.Heading(), tilt.Tilt(), dr_velocity.DrVelocity(),
+                                          depth.Depth())
+BY_NAME = {m.name: m for m in REGISTRY}
+BY_CODE = {m.code: m for m in REGISTRY}
+assert sorted(BY_CODE) == list(range(len(REGISTRY))), "measurement codes must be 0..n-1"
+N_KINDS = len(REGISTRY)
+DOF = {m.name: m.dof for m in REGISTRY}
+
+jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@jit
+def innovation(code, x, dx, ln, le, n, z, mp):
+    """The innovation (predicted - measured), its H (3, n) and dimension for a measurement of ``code``."""
+    if code == heading.CODE:
+        return heading.innovation(x, dx, ln, le, n, z, mp)
+    if code == tilt.CODE:
+        return tilt.innovation(x, dx, ln, le, n, z, mp)
+    if code == dr_velocity.CODE:
+        return dr_velocity.innovation(x, dx, ln, le, n, z, mp)
+    return depth.innovation(x, dx, ln, le, n, z, mp)
+
+
+__all__ = ["BY_CODE", "BY_NAME", "DOF", "N_KINDS", "REGISTRY", "MeasurementModel", "Measurements", "innovation"]

@@ -1,0 +1,60 @@
+"""Magnetic heading: the calibrated field in the body frame, tilt-compensated with the filter's own
+pitch and roll, plus the declination, against the INS heading (DESIGN sections 1 and 7).
+
+z = m^b [T] (3). Innovation psi_ins - psi_mag, wrapped to +-pi; H carries the heading row of the
+Euler Jacobian minus the tilt-compensation's dependence on pitch and roll.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from gins.nav.attitude import euler_jacobian, euler_of
+from gins.nav.measurements.base import MP_DECLINATION, MeasurementModel, Measurements, diag_R
+from gins.nav.mechanization import quat_to_dcm
+from gins.nav.state import ATT
+
+jit = numba.njit(cache=True, fastmath=False, nogil=True)
+CODE = 0
+
+
+@jit
+def mag_heading(m_b, pitch, roll, decl):
+    """atan2 of the levelled field + declination: DESIGN section 1."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    y1 = cr * m_b[1] - sr * m_b[2]          # Rx(roll) m
+    z1 = sr * m_b[1] + cr * m_b[2]
+    xh = cp * m_b[0] - sp * z1               # Ry(-pitch)
+    return np.arctan2(y1, xh) + decl
+
+
+@jit
+def innovation(x, dx, ln, le, n, z, mp):
+    C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
+    psi, th, ph = euler_of(C)
+    J = euler_jacobian(C)
+    decl = mp[MP_DECLINATION]
+    m = z[0:3]
+    e = 1e-6
+    psi_m = mag_heading(m, th, ph, decl)
+    dth = (mag_heading(m, th + e, ph, decl) - mag_heading(m, th - e, ph, decl)) / (2 * e)
+    dph = (mag_heading(m, th, ph + e, decl) - mag_heading(m, th, ph - e, decl)) / (2 * e)
+    H = np.zeros((3, n))
+    a = le[ATT]
+    H[0, a:a + 3] = J[0] - dth * J[1] - dph * J[2]
+    y = np.zeros(3)
+    y[0] = (psi - psi_m + np.pi) % (2 * np.pi) - np.pi
+    return y, H, 1
+
+
+class Heading(MeasurementModel):
+    name, dof, blocks, code = "heading", 1, ("ATT",), CODE
+
+    def prepare(self, aiding) -> Measurements | None:
+        mh = aiding.mag_heading()
+        if mh is None:
+            return None
+        k = len(mh.t)
+        return Measurements.of(mh.t, mh.field_body, diag_R(np.full((k, 1), aiding.heading_std**2)))

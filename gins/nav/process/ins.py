@@ -1,0 +1,96 @@
+"""The strapdown INS as a process model (DESIGN section 7), on the named state blocks.
+
+Inputs are IMU samples (rate [rad/s] and specific force [m/s^2], FLU), linearly
+interpolated within an interval. The nominal state holds q_b^n, v^n, (lat, lon, h),
+the biases and any optional blocks (current, speed scale), which the INS holds
+constant; their error dynamics are random walks (``q_psd``) or Gauss-Markov decay.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from gins.nav.error_model import system_matrix
+from gins.nav.mechanization import euler_step as _euler_step
+from gins.nav.mechanization import quat_mul, quat_to_dcm, radii
+from gins.nav.mechanization import rk4_step as _rk4_step
+from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, ERR_DIM, POS, VEL
+
+jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@jit
+def core(x, ln):
+    """The INS core vector (16): q, v, lat/lon/h, total accelerometer and gyro biases."""
+    xc = np.empty(16)
+    xc[0:4] = x[ln[ATT]:ln[ATT] + 4]
+    xc[4:7] = x[ln[VEL]:ln[VEL] + 3]
+    xc[7:10] = x[ln[POS]:ln[POS] + 3]
+    xc[10:13] = x[ln[BA]:ln[BA] + 3]
+    xc[13:16] = x[ln[BG]:ln[BG] + 3]
+    if ln[BA_RW] >= 0:
+        xc[10:13] += x[ln[BA_RW]:ln[BA_RW] + 3]
+        xc[13:16] += x[ln[BG_RW]:ln[BG_RW] + 3]
+    return xc
+
+
+@jit
+def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4):
+    """The nominal state after dt [s], the IMU going linearly from (g0, a0) to (g1, a1)."""
+    xc = core(x, ln)
+    if use_rk4:
+        xc = _rk4_step(xc, g0, a0, g1, a1, dt, n_sub)
+    else:
+        xc = _euler_step(xc, g0, a0, g1, a1, dt, n_sub)
+    x[ln[ATT]:ln[ATT] + 4] = xc[0:4]
+    x[ln[VEL]:ln[VEL] + 3] = xc[4:7]
+    x[ln[POS]:ln[POS] + 3] = xc[7:10]
+    return x
+
+
+@jit
+def system(x, ln, le, accel, T_a, T_g, n):
+    """F (n, n) of the error state at nominal x for the raw specific force ``accel``."""
+    return system_matrix(core(x, ln), accel, T_a, T_g, le, n)
+
+
+@jit
+def noise(x, ln, le, q_psd, n):
+    """G Q G^T: the velocity and attitude white noises rotated to nav, the other blocks' driving noise."""
+    C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
+    Qc = np.zeros((n, n))
+    for i in range(n):
+        Qc[i, i] = q_psd[i]
+    for b in (VEL, ATT):
+        o = le[b]
+        Qc[o:o + 3, o:o + 3] = C @ np.diag(q_psd[o:o + 3]) @ C.T
+    return Qc
+
+
+@jit
+def inject(x, dx, ln, le):
+    """x_true = x_est (-) dx: every block of the error estimate applied to the nominal state."""
+    p = ln[POS]
+    lat, h = x[p], x[p + 2]
+    rn, re = radii(lat)
+    e = le[POS]
+    x[p] -= dx[e + 1] / (rn + h)
+    x[p + 1] -= dx[e] / ((re + h) * np.cos(x[p]))
+    x[p + 2] -= dx[e + 2]
+    x[ln[VEL]:ln[VEL] + 3] -= dx[le[VEL]:le[VEL] + 3]
+    phi = dx[le[ATT]:le[ATT] + 3]
+    ang = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
+    dq = np.array([1.0, 0.0, 0.0, 0.0])
+    if ang > 0:
+        s = np.sin(ang / 2) / ang
+        dq = np.array([np.cos(ang / 2), s * phi[0], s * phi[1], s * phi[2]])
+    a = ln[ATT]
+    q = quat_mul(dq, x[a:a + 4])  # C_true = R(phi) C_est
+    x[a:a + 4] = q / np.sqrt(np.sum(q * q))
+    for b in range(len(ln)):
+        if b != POS and b != VEL and b != ATT and ln[b] >= 0:
+            d = le[b]
+            k = ERR_DIM[b]
+            x[ln[b]:ln[b] + k] -= dx[d:d + k]
+    return x
