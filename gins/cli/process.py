@@ -25,7 +25,7 @@ def load_aligned(path: str, topics=None):
     return lg
 
 
-def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs) -> dict:
+def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs, always_sub: bool = False) -> dict:
     """Run each filter, write OUT[/filter]/nav.parquet (and the MCAP views); return a summary."""
     from gins.io import write_log
     from gins.nav.filters import run_filter
@@ -37,8 +37,8 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs)
         res = run_filter(lg, prof, f, opts)
         for w in res.warnings:
             log.warning("%s: %s", f, w)
-        sub = Path(out_dir) / f if len(filters) > 1 else Path(out_dir)
-        sol = solution_log(res.nav, res.meta)
+        sub = Path(out_dir) / f if (len(filters) > 1 or always_sub) else Path(out_dir)
+        sol = solution_log(res.nav, res.meta, forward=res.forward, dives=res.dives)
         write_log(sol, sub, inputs=inputs)
         if mcap:
             m = mcap if len(filters) == 1 else str(Path(mcap).with_suffix("")) + f"-{f}.mcap"
@@ -47,8 +47,40 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs)
         summary[f] = {"output": str(sub / "nav.parquet"), "epochs": len(res.nav), "counts": res.counts,
                       "warnings": res.warnings, "seconds": time.perf_counter() - t0,
                       "final_std": {k: float(last[k]) for k in ("lat_std", "lon_std", "heading_std")},
-                      "initial": res.meta["initial"]}
+                      "initial": res.meta["initial"], "diverged_at_s": res.meta["diverged_at_s"],
+                      "smoothed": res.meta["smoothed"], "gps": res.meta["gps"],
+                      "dives": [] if res.dives is None else res.dives.to_dict("records")}
     return summary
+
+
+def filter_options(fn):
+    """The options ``process`` and ``pipeline`` share: GPS use, hold-outs, declination."""
+    for opt in reversed([
+        click.option("--gps", "gps", type=click.Choice(["auto", "aid", "reference"]), default="auto",
+                     show_default=True,
+                     help="GPS fixes aid the filter (aid), only score it (reference), or aid when they come in "
+                          "surface bursts separated by gaps > 60 s (auto)."),
+        click.option("--holdout-gps", "holdout", multiple=True, metavar="T0:T1",
+                     help="Withhold the fixes between T0 and T1 [s from the log start] from the filter and score "
+                          "the solution against them (repeatable)."),
+        click.option("--declination", type=float,
+                     help="Magnetic declination [deg, east positive] (default: IGRF at the log's place and date; "
+                          "a profile's declination_deg is its calibration site's and is not applied)."),
+    ]):
+        fn = opt(fn)
+    return fn
+
+
+def parse_holdout(holdout) -> tuple[tuple[float, float], ...]:
+    from gins.nav.fixes import parse_window
+
+    out = []
+    for h in holdout:
+        try:
+            out.append(parse_window(h))
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--holdout-gps") from None
+    return tuple(out)
 
 
 @click.command()
@@ -70,19 +102,30 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs)
 @click.option("--tilt-band", type=float, default=0.05, show_default=True,
               help="Use accelerometer tilt only while |f| is within this fraction of g.")
 @click.option("--gate", type=float, default=0.9999, show_default=True, help="Chi-square gate probability.")
+@click.option("--smooth/--no-smooth", default=False, show_default=True,
+              help="RTS smoother: nav.parquet holds the smoothed solution, forward.parquet the filter's.")
+@filter_options
 @click.option("--mcap", type=click.Path(), help="Also write the solution as MCAP (/nav, /nav/fix, /nav/odom).")
 @click.option("--json", "as_json", is_flag=True, help="Print a summary as one JSON object.")
 @topic_option
 @run_command
 def process(aligned, profile_path, output, filt, substeps, states, init_lat, init_lon, init_heading, heading_std,
-            speed_std, tilt_band, gate, mcap, as_json, topics) -> None:
+            speed_std, tilt_band, gate, smooth, gps, holdout, declination, mcap, as_json, topics) -> None:
     """Run the INS/DR filter on ALIGNED (the output of gins align, or any log).
 
     Strapdown mechanization in ENU with RK4 (or Euler) prediction, the 15- or
     21-state error model, magnetometer heading, accelerometer tilt, DR velocity
-    (speed and the measured attitude) and depth updates with chi-square gating,
-    Joseph-form covariance update, closed-loop feedback (ekf, ekf-rk4) or an
-    open-loop INS corrected at the output (kf-rk4).
+    (speed along the filter's attitude, plus the ocean current when fixes make it
+    observable), depth and GPS-fix updates with chi-square gating (and recovery
+    from a lock-out), Joseph-form covariance update, closed-loop feedback (ekf,
+    ekf-rk4) or an open-loop INS corrected at the output (kf-rk4); optionally
+    the RTS smoother. Writes OUT/nav.parquet (and forward.parquet with
+    --smooth, dives.parquet for a log with dives).
+
+    \b
+    Examples:
+      gins process aligned/ -p calibration/estimated.toml -o nav/
+      gins process dive.mcap -p glider.toml -o nav/ --smooth --holdout-gps 3000:3400
     """
     from gins import profile
     from gins.io.atomic import check_not_input
@@ -95,7 +138,8 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
     lg = load_aligned(aligned, parse_topics(topics))
     opts = Options(substeps=substeps, states=int(states), init_lat=init_lat, init_lon=init_lon,
                    init_heading=init_heading, heading_std_deg=heading_std, speed_std=speed_std,
-                   tilt_band_g=tilt_band, gate_probability=gate)
+                   tilt_band_g=tilt_band, gate_probability=gate, smooth=smooth, gps=gps,
+                   holdout=parse_holdout(holdout), declination_deg=declination)
     filters = ["ekf-rk4", "ekf", "kf-rk4"] if filt == "all" else [filt]
     summary = run_filters(lg, prof, filters, opts, output, mcap, [aligned, profile_path])
     if as_json:
@@ -105,5 +149,9 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
         c = s["counts"]
         used = ", ".join(f"{k} {v['used']}/{v['total']}" + (f" ({v['rejected']} gated)" if v["rejected"] else "")
                          for k, v in c.items() if v["total"])
-        click.echo(f"{f}: {s['epochs']} epochs in {s['seconds']:.1f} s -> {s['output']}; measurements: {used}")
+        div = f"; DIVERGED at t = {s['diverged_at_s']:.0f} s" if s["diverged_at_s"] is not None else ""
+        click.echo(f"{f}: {s['epochs']} epochs in {s['seconds']:.1f} s -> {s['output']}; measurements: {used}{div}")
+        for d in s["dives"]:
+            click.echo(f"  dive {d['dive']}: DAC east {d['dac_e']:+.4f} +- {d['dac_e_std']:.4f}, north "
+                       f"{d['dac_n']:+.4f} +- {d['dac_n_std']:.4f} m/s, max depth {d['max_depth']:.0f} m")
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from gins.cli.common import dumps, parse_topics, run_command, topic_option
+from gins.cli.process import filter_options
 from gins.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -20,7 +21,8 @@ def _show(m: dict) -> None:
 
     styled = sys.stdout.isatty()
     for rows, title in ((ROWS, "Accuracy against the references (as the paper's Tables 3-4)"),
-                        (TRUTH_ROWS, "Accuracy against the simulator's truth")):
+                        (TRUTH_ROWS, "Accuracy against the simulator's truth"),
+                        ("dives", "Dives: depth-averaged current (+-1 sigma)")):
         t = terminal_table(m, title, rows, styled)
         if t:
             click.echo(t)
@@ -100,19 +102,31 @@ def _default(path: str, what: str) -> str:
 @click.option("-o", "--output", default="out", show_default=True, type=click.Path(), help="Output folder.")
 @click.option("--filters", default="ekf-rk4,ekf,kf-rk4", show_default=True, help="Comma-separated filters.")
 @click.option("--estimate-offsets/--no-estimate-offsets", default=True, show_default=True)
+@click.option("--smooth/--no-smooth", default=True, show_default=True,
+              help="RTS smoother (nav.parquet smoothed, forward.parquet the filter's).")
+@filter_options
 @topic_option
 @click.pass_context
 @run_command
-def pipeline(ctx, log_path, profile_path, output, filters, estimate_offsets, topics) -> None:
+def pipeline(ctx, log_path, profile_path, output, filters, estimate_offsets, smooth, gps, holdout, declination,
+             topics) -> None:
     """Align, process with all three filters, report: the main job, in one command.
 
     Without arguments: the bundled sample_logs/trolley-rect.mcap with
     calibration/estimated.toml, into out/ (aligned/, nav/<filter>/nav.parquet,
-    report/report.html, report/metrics.json, report/*.png).
+    report/report.html, report/metrics.json, report/*.png). A glider dive gets
+    its surface fixes as measurements, the ocean current, the smoother and a
+    per-dive table (nav/<filter>/dives.parquet).
+
+    \b
+    Examples:
+      gins pipeline
+      gins pipeline sample_logs/glider-sawtooth.mcap -o out-glider
+      gins pipeline dive.mcap -p glider.toml --holdout-gps 1200:1500 --filters ekf-rk4
     """
     from gins import profile
     from gins.align import align
-    from gins.cli.process import run_filters
+    from gins.cli.process import parse_holdout, run_filters
     from gins.io import read_log, write_log
     from gins.io.atomic import check_not_input
     from gins.nav.filters import Options
@@ -135,10 +149,8 @@ def pipeline(ctx, log_path, profile_path, output, filters, estimate_offsets, top
     write_log(res.log, out / "aligned", inputs=[log_path])
     pr.done()
     pr.step(2, 3, f"processing with {', '.join(names)}")
-    run_filters(res.log, prof, names, Options(), str(out / "nav"), None, [log_path, profile_path])
-    if len(names) == 1:  # keep the layout nav/<filter>/nav.parquet for one filter too
-        (out / "nav" / names[0]).mkdir(parents=True, exist_ok=True)
-        (out / "nav" / "nav.parquet").replace(out / "nav" / names[0] / "nav.parquet")
+    opts = Options(smooth=smooth, gps=gps, holdout=parse_holdout(holdout), declination_deg=declination)
+    run_filters(res.log, prof, names, opts, str(out / "nav"), None, [log_path, profile_path], always_sub=True)
     pr.done()
     pr.step(3, 3, "reporting")
     sols = dict(load_solution(str(out / "nav" / f)) for f in names)

@@ -52,9 +52,16 @@ def _delays(pairs) -> dict[str, float] | None:
               help="MCAP chunk compression level (19: smallest files, slow).")
 @click.option("--no-message-index", is_flag=True, help="Omit MCAP message indexes (optional in the "
               "format; 16 bytes a message). Chunk indexes and the summary are still written.")
+@click.option("--current", "current", metavar="E,N", help="glider-sawtooth: ocean current east,north [m/s] "
+              "(default 0.05,0.03).")
+@click.option("--aoa", "aoa_deg", type=float, default=0.0, show_default=True,
+              help="glider-sawtooth: angle of attack [deg]; the glide path is steeper than the pitch by it.")
+@click.option("--speed-scale", type=float, default=1.0, show_default=True,
+              help="glider-sawtooth: the speed log reads this times the true speed through the water.")
 @run_command
 def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat, start_lon, date,
-             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, no_message_index) -> None:
+             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, no_message_index, current, aoa_deg,
+             speed_scale) -> None:
     """Simulate SCENARIO into a log with ground truth.
 
     \b
@@ -72,7 +79,8 @@ def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat
     lg = run_simulation(scenario, duration=duration, seed=seed, imu_rate=imu_rate, profile=prof,
                         start_lat=start_lat, start_lon=start_lon, date=date,
                         clock_delays=_delays(delays), dropout=dropout, truth_rate=truth_rate,
-                        clean=not no_clean, aiding_rate=aiding_rate)
+                        clean=not no_clean, aiding_rate=aiding_rate, current=_current(current),
+                        aoa_deg=aoa_deg, speed_scale=speed_scale)
     if profile_path:
         lg.meta["sim.profile_path"] = str(profile_path)
     write_log(lg, output, inputs=[profile_path] if profile_path else [], level=zstd_level,
@@ -81,3 +89,13 @@ def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat
     log.info("simulated in %.2f s", time.perf_counter() - t0)
     click.echo(f"{output}: {scenario}, {float(lg.meta['sim.duration_s']):.0f} s, "
                f"{len(lg.streams)} streams ({', '.join(lg.streams)}), {n} samples")
+
+
+def _current(text: str | None):
+    if text is None:
+        return None
+    try:
+        e, n = (float(v) for v in text.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: expected E,N in m/s", param_hint="--current") from None
+    return e, n

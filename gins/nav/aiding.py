@@ -60,7 +60,7 @@ class AidingData:
     """
 
     def __init__(self, lg: Log, prof: dict, opts, t_imu, gyro, accel, declination: float, lat, lon,
-                 accel_white: np.ndarray):
+                 accel_white: np.ndarray, fixes=None):
         self.log, self.prof, self.opts = lg, prof, opts
         self.t_imu, self.gyro, self.accel = t_imu, gyro, accel
         self.declination = declination
@@ -68,6 +68,11 @@ class AidingData:
         self.aid = prof.get("aiding", {})
         self.imu_interval_ns = interval_ns(t_imu)
         self._accel_white = accel_white
+        self._fixes = fixes
+
+    def gps_aiding_fixes(self):
+        """The GPS fixes chosen to aid the filter (None: they only score it)."""
+        return self._fixes
 
     # --- noise levels: option, else profile [aiding], else the documented default
     def _level(self, opt, key, default):

@@ -8,8 +8,16 @@ One loop serves the three filters of DESIGN section 7; they differ only where th
   linearized about it, and the output is the INS corrected by the estimated errors (eqs. 38-43).
 
 The process model (``gins.nav.process.ins``) propagates the nominal state over each input
-interval; the measurement models (``gins.nav.measurements``) give innovations and Jacobians.
-Errors are estimated minus true; innovations are predicted minus measured.
+interval; the measurement models (``gins.nav.measurements``) give innovations, Jacobians and
+noise. Errors are estimated minus true; innovations are predicted minus measured.
+
+Gating recovery: after ``recover_after`` rejections in a row of one sensor, the covariance of the
+blocks that sensor observes is inflated until its innovation fits, and the measurement is used
+(counted in ``recoveries``): a filter that has become over-confident is never locked out.
+
+For the smoother the loop records, at the initial state and at each aiding epoch (the distinct
+measurement times), the covariance before and after the epoch's updates, the transition matrix
+from the previous epoch, the nominal state after the updates and the correction fed back.
 """
 
 from __future__ import annotations
@@ -19,9 +27,11 @@ import numpy as np
 
 from gins.nav.measurements import innovation
 from gins.nav.process import ins
-from gins.nav.state import ATT, VEL
+from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
 
 MODE_EKF_RK4, MODE_EKF, MODE_KF_RK4 = 0, 1, 2
+MAX_INFLATION = 1e6  # one recovery scales a covariance by at most this
+SUMMARY_EXTRA = 15   # covariance summary per epoch: the diagonal, then the ATT block (9), bias sums (6)
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -33,9 +43,13 @@ def _riccati(P, F, Qc):
 
 @jit
 def predict(P, dx, F, Qc, dt, mode):
-    """Covariance and error-mean prediction over dt: RK4 of dP/dt = FP + PF^T + GQG^T, or Phi = I + F dt."""
+    """Covariance, error-mean and transition-matrix prediction over dt.
+
+    RK4 of dP/dt = FP + PF^T + GQG^T (and of dPhi/dt = F Phi), or Phi = I + F dt for ``MODE_EKF``.
+    Returns (P, dx, Phi)."""
+    n = P.shape[0]
     if mode == MODE_EKF:
-        Phi = np.eye(P.shape[0]) + F * dt
+        Phi = np.eye(n) + F * dt
         P = Phi @ P @ Phi.T + Qc * dt
         dx = Phi @ dx
     else:
@@ -44,12 +58,11 @@ def predict(P, dx, F, Qc, dt, mode):
         k3 = _riccati(P + 0.5 * dt * k2, F, Qc)
         k4 = _riccati(P + dt * k3, F, Qc)
         P = P + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        d1 = F @ dx
-        d2 = F @ (dx + 0.5 * dt * d1)
-        d3 = F @ (dx + 0.5 * dt * d2)
-        d4 = F @ (dx + dt * d3)
-        dx = dx + dt / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4)
-    return 0.5 * (P + P.T), dx
+        Fd = F * dt
+        F2 = Fd @ Fd
+        Phi = np.eye(n) + Fd + F2 / 2.0 + F2 @ Fd / 6.0 + F2 @ F2 / 24.0  # RK4 of dPhi/dt = F Phi
+        dx = Phi @ dx
+    return 0.5 * (P + P.T), dx, Phi
 
 
 @jit
@@ -75,8 +88,13 @@ def update(P, dx, y, H, dim, R, gate):
     Returns (P, dx, nis, accepted)."""
     Hd = H[:dim]
     S = Hd @ P @ Hd.T + R
-    Si = np.linalg.inv(S)
     v = y[:dim]
+    if not (np.isfinite(S).all() and np.isfinite(v).all()):
+        return P, dx, np.inf, False
+    dS = np.diag(S)
+    if dS.min() <= 0 or abs(np.linalg.det(S / np.sqrt(np.outer(dS, dS)))) < 1e-12:
+        return P, dx, np.inf, False  # a singular innovation covariance: nothing to learn from it
+    Si = np.linalg.inv(S)
     nis = v @ Si @ v
     if nis > gate:
         return P, dx, nis, False
@@ -87,36 +105,101 @@ def update(P, dx, y, H, dim, R, gate):
 
 
 @jit
+def inflate(P, touch, factor):
+    """Scale the covariance of the states in ``touch`` by ``factor`` (rows and columns by its root)."""
+    n = P.shape[0]
+    d = np.ones(n)
+    r = np.sqrt(factor)
+    for i in range(n):
+        if touch[i]:
+            d[i] = r
+    return P * np.outer(d, d)
+
+
+@jit
+def summarize(P, le, row):
+    """The covariance as the output needs it: the diagonal, the ATT block, the bias-sum variances."""
+    n = P.shape[0]
+    for i in range(n):
+        row[i] = P[i, i]
+    a = le[ATT]
+    for i in range(3):
+        for j in range(3):
+            row[n + 3 * i + j] = P[a + i, a + j]
+    for i in range(3):
+        ba, bg = le[BA] + i, le[BG] + i
+        if le[BA_RW] >= 0:
+            ra, rg = le[BA_RW] + i, le[BG_RW] + i
+            row[n + 9 + i] = P[ba, ba] + P[ra, ra] + 2 * P[ba, ra]
+            row[n + 12 + i] = P[bg, bg] + P[rg, rg] + 2 * P[bg, rg]
+        else:
+            row[n + 9 + i] = P[ba, ba]
+            row[n + 12 + i] = P[bg, bg]
+
+
+@jit
 def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, ln, le, mode, n_sub, cov_dt, gates,
-        keep_cov, mp):
+        touch, recover_after, keep_cov, mp, n_epochs):
     """The filter over all IMU samples and measurements (both sorted by time).
 
-    Returns (nominal states (n, n_nom) corrected, P diagonals (n, n_err), nis (m,), accepted (m,) int8,
-    covariances (n, n_err, n_err) if keep_cov else (1, n_err, n_err)).
+    Parameters beyond the obvious: ``gates`` (n_kinds,) chi-square gates; ``touch`` (n_kinds, n) the
+    states each kind observes; ``n_epochs`` the number of aiding epochs to record for the smoother
+    (0: record nothing).
+
+    Returns (out, cov, nis, acc, innov, recoveries, covs, hist):
+    out (n, n_nom) nominal states (closed loop) or the free INS (open loop); cov (n, n + 15) the
+    covariance summary; nis (m,), acc (m,) int8 (1 used, 0 gated, 2 used after a recovery), innov
+    (m, 3) the innovations; recoveries (n_kinds, 2) count and time of the first; covs the full P at
+    each epoch if keep_cov; hist: a tuple of the smoother's records (see ``Forward``); dx_out (n, n)
+    the open loop's error estimate at each epoch (closed loop: (1, n) zeros).
     """
     n = len(t)
     m = len(t_m)
     ns = len(P0)
+    n_kinds = len(gates)
     out = np.empty((n, len(x0)))
-    pdiag = np.empty((n, ns))
+    cov = np.empty((n, ns + SUMMARY_EXTRA))
     covs = np.zeros((n if keep_cov else 1, ns, ns))
     nis = np.full(m, np.nan)
     acc = np.full(m, -1, dtype=np.int8)
+    innov = np.full((m, 3), np.nan)
+    recoveries = np.zeros((n_kinds, 2))
+    rejected_run = np.zeros(n_kinds, dtype=np.int64)
+    closed = mode != MODE_KF_RK4
+    dx_out = np.zeros((1 if closed else n, ns))
+    # smoother records: epoch 0 is the initial state
+    ne = n_epochs + 1 if n_epochs > 0 else 1
+    h_t = np.zeros(ne)
+    h_k = np.zeros(ne, dtype=np.int64)
+    h_Pm = np.zeros((ne, ns, ns))
+    h_Pp = np.zeros((ne, ns, ns))
+    h_Phi = np.zeros((ne, ns, ns))
+    h_x = np.zeros((ne, len(x0)))
+    h_dxm = np.zeros((ne, ns))
+    h_dxp = np.zeros((ne, ns))
+    h_jump = np.zeros((ne, ns))
+    record = n_epochs > 0
     x = x0.copy()
     P = P0.copy()
     dx = np.zeros(ns)
+    Phi_acc = np.eye(ns)
     use_rk4 = mode != MODE_EKF
-    closed = mode != MODE_KF_RK4
     j = 0
+    e = 0
     acc_dt = 0.0
     x_cov = x.copy()
     a_cov = accel[0].copy()
 
     out[0] = x
-    for i in range(ns):
-        pdiag[0, i] = P[i, i]
+    summarize(P, le, cov[0])
     if keep_cov:
         covs[0] = P
+    if record:
+        h_t[0] = t[0]
+        h_Pm[0] = P
+        h_Pp[0] = P
+        h_Phi[0] = np.eye(ns)
+        h_x[0] = x
     while j < m and t_m[j] <= t[0]:
         j += 1  # before the first IMU sample: nothing to predict from
     for k in range(n - 1):
@@ -142,27 +225,73 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, ln, le, 
             if acc_dt > 0 and (acc_dt >= cov_dt or is_meas):
                 F = ins.system(x_cov, ln, le, a_cov, T_a, T_g, ns)
                 Qc = ins.noise(x_cov, ln, le, q_psd, ns)
-                P, dx = predict(P, dx, F, Qc, acc_dt, mode)
+                P, dx, Phi = predict(P, dx, F, Qc, acc_dt, mode)
+                if record:
+                    Phi_acc = Phi @ Phi_acc
                 acc_dt = 0.0
                 x_cov = x.copy()
                 a_cov = ab.copy()
             if not is_meas:
                 break
+            first = j == 0 or t_m[j - 1] != t_m[j] or t_m[j - 1] <= t[0]
+            if record and first:
+                e += 1
+                h_t[e] = t_m[j]
+                h_k[e] = k
+                h_Pm[e] = P
+                h_Phi[e] = Phi_acc
+                h_dxm[e] = dx
+                Phi_acc = np.eye(ns)
             # --- gate and update with measurement j, then feed back
-            y, H, dim = innovation(kind_m[j], x, dx, ln, le, ns, z_m[j], mp)
+            kind = kind_m[j]
+            y, H, dim, Rfull = innovation(kind, x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
             y[:dim] -= H[:dim] @ dx
-            Rj = np.ascontiguousarray(R_m[j, :dim, :dim])
-            P, dx, nis[j], ok = update(P, dx, y, H, dim, Rj, gates[dim - 1])
-            acc[j] = 1 if ok else 0
+            innov[j, :dim] = y[:dim]
+            Rj = np.ascontiguousarray(Rfull[:dim, :dim])
+            P, dx, nis[j], ok = update(P, dx, y, H, dim, Rj, gates[kind])
+            if ok:
+                acc[j] = 1
+                rejected_run[kind] = 0
+            else:
+                acc[j] = 0
+                rejected_run[kind] += 1
+                if rejected_run[kind] >= recover_after:
+                    # over-confident in what this sensor sees: inflate until the innovation fits, re-admit
+                    P = inflate(P, touch[kind], min(max(2.0 * nis[j] / dim, 2.0), MAX_INFLATION))
+                    P, dx, nis[j], ok = update(P, dx, y, H, dim, Rj, np.inf)
+                    acc[j] = 2
+                    rejected_run[kind] = 0
+                    if recoveries[kind, 0] == 0:
+                        recoveries[kind, 1] = t_m[j]
+                    recoveries[kind, 0] += 1
             if ok and closed:
                 x = ins.inject(x, dx, ln, le)
+                if record:
+                    h_jump[e] += dx
                 dx[:] = 0.0
                 x_cov = x.copy()
+            last = j + 1 >= m or t_m[j + 1] != t_m[j]
+            if record and last:
+                h_Pp[e] = P
+                h_x[e] = x
+                h_dxp[e] = dx
             j += 1
             ta, ga, aa = tb, gb, ab
-        out[k + 1] = x if closed else ins.inject(x.copy(), dx, ln, le)
-        for i in range(ns):
-            pdiag[k + 1, i] = P[i, i]
+        out[k + 1] = x
+        if not closed:
+            dx_out[k + 1] = dx
+        summarize(P, le, cov[k + 1])
         if keep_cov:
             covs[k + 1] = P
-    return out, pdiag, nis, acc, covs
+    hist = (h_t[:e + 1], h_k[:e + 1], h_Pm[:e + 1], h_Pp[:e + 1], h_Phi[:e + 1], h_x[:e + 1], h_dxm[:e + 1],
+            h_dxp[:e + 1], h_jump[:e + 1])
+    return out, cov, nis, acc, innov, recoveries, covs, hist, dx_out
+
+
+@jit
+def apply_corrections(out, ln, le, corr):
+    """out[i] (-) corr[i] for each epoch: the nominal states corrected by error estimates (n, n_err)."""
+    res = out.copy()
+    for i in range(len(out)):
+        res[i] = ins.inject(res[i].copy(), corr[i], ln, le)
+    return res

@@ -19,12 +19,16 @@ from scipy.stats import chi2
 from gins import frames, geomag
 from gins.errors import InputError
 from gins.io.streams import Log
-from gins.nav import engine
+from gins.nav import dives, engine
 from gins.nav.aiding import AidingData, interval_ns, log_date
 from gins.nav.attitude import euler_jacobian, euler_jacobians
+from gins.nav.dives import through_water_distance
+from gins.nav.fixes import GPS_MODES, aids, held_out, valid_fixes
 from gins.nav.initial_alignment import circular_mean, coarse_level
 from gins.nav.measurements import BY_CODE, REGISTRY, Measurements
-from gins.nav.measurements.base import MP_DECLINATION, MP_SIZE
+from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DECLINATION, MP_DIRECTION_STD, MP_SIZE
+from gins.nav.measurements.gps import CODE as GPS_CODE
+from gins.nav.smoother import interpolate, rts_backward
 from gins.nav.state import StateLayout, ins_layout
 from gins.profile import axis_values
 from gins.units import DEG, NS
@@ -55,17 +59,32 @@ class Options:
     init_vel_std: float = 0.2
     init_tilt_std_deg: float = 1.0
     init_heading_std_deg: float = 5.0
-    use: tuple[str, ...] = ("heading", "tilt", "dr_velocity", "depth")
+    use: tuple[str, ...] = ("heading", "tilt", "dr_velocity", "depth", "gps")
     keep_cov: bool = False
+    gps: str = "auto"                   # auto | aid | reference (see gins.nav.fixes)
+    holdout: tuple[tuple[float, float], ...] = ()   # (T0, T1) [s from the log start]: fixes withheld
+    current: bool | None = None         # CURRENT block; None: on when fixes aid and the log has speed
+    speed_scale: bool | None = None     # SPEED_SCALE block; None: as the current
+    aoa_state: bool = False             # AOA block: estimate the angle of attack (experimental: with few
+                                        # dives it trades off against the speed scale and the current)
+    declination_deg: float | None = None   # None: IGRF at the log's place and date
+    aoa_deg: float | None = None        # None: the profile's [flight] aoa_deg, else 0
+    smooth: bool = False                # RTS smoother (nav = smoothed, forward kept apart)
+    recover_after: int = 10             # rejections in a row of one sensor before its blocks inflate
 
 
 @dataclass
 class NavResult:
+    """A filter's solution. ``nav`` is the smoothed solution when smoothing, ``forward`` the filter's;
+    ``dives`` the per-dive table (empty without dives)."""
+
     nav: pd.DataFrame
     counts: dict
     warnings: list[str] = field(default_factory=list)
     covariances: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    forward: pd.DataFrame | None = None
+    dives: pd.DataFrame | None = None
 
 
 def _imu_arrays(lg: Log):
@@ -77,7 +96,8 @@ def _imu_arrays(lg: Log):
     t = imu["t"].to_numpy()
     x = imu[cols].to_numpy(dtype=float)
     ok = np.isfinite(x).all(axis=1) & (np.abs(x[:, :3]) < 50).all(axis=1) & (np.abs(x[:, 3:]) < 500).all(axis=1)
-    order_ok = np.concatenate([[True], np.diff(t) > 0])
+    # strictly after every earlier stamp: a backward clock jump drops the samples until time catches up
+    order_ok = np.concatenate([[True], t[1:] > np.maximum.accumulate(t)[:-1]])
     keep = ok & order_ok
     dropped = int((~keep).sum())
     return t[keep], x[keep, :3], x[keep, 3:], dropped
@@ -101,34 +121,52 @@ def _noise(prof: dict):
     return vals
 
 
-def _declination(lg: Log, prof: dict, lat, lon):
-    mp = prof.get("mag", {})
-    if "declination_deg" in mp:
-        return float(mp["declination_deg"]) * DEG
-    if "declination_deg" in lg.meta:
-        return float(lg.meta["declination_deg"]) * DEG
-    return geomag.declination_deg(geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, log_date(lg))) * DEG
+def _declination(lg: Log, prof: dict, opts: Options, lat, lon, warnings: list[str]) -> float:
+    """Declination [rad]: --declination, else IGRF at the log's place and date.
+
+    A profile's ``declination_deg`` records where the magnetometer was calibrated and is never
+    applied to a log elsewhere; it is reported when it differs from the log's by more than 0.5 deg."""
+    if opts.declination_deg is not None:
+        return float(opts.declination_deg) * DEG
+    try:
+        d = geomag.declination_deg(geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, log_date(lg)))
+    except InputError as exc:
+        d = float(lg.meta.get("declination_deg", 0.0))
+        warnings.append(f"no geomagnetic model here ({exc}): declination {d:.2f} deg "
+                        f"({'from the log' if 'declination_deg' in lg.meta else 'assumed'}); give --declination")
+    site = prof.get("mag", {}).get("declination_deg")
+    if site is not None and abs(frames.wrap_180(float(site) - d)) > 0.5:
+        warnings.append(f"the profile's declination_deg = {float(site):.2f} (its calibration site) is not applied: "
+                        f"IGRF gives {d:.2f} deg at this log's place and date")
+    return d * DEG
 
 
-def _initial_position(lg: Log, opts: Options):
+def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_start: int):
+    """(lat, lon [rad], h [m], std [m]) at the IMU's first sample: the option, else the first fix
+    within ``INIT_FIX_WINDOW_S`` of it; h from the depth sample nearest that time."""
+    h = 0.0
+    if "depth" in lg and len(lg["depth"]) and "depth" in lg["depth"].columns:
+        dp = lg["depth"]
+        i = int(np.argmin(np.abs(dp["t"].to_numpy() - t_start)))
+        if abs(int(dp["t"].iloc[i]) - t_start) <= INIT_FIX_WINDOW_S * NS and np.isfinite(dp["depth"].iloc[i]):
+            h = -float(dp["depth"].iloc[i])
     if opts.init_lat is not None and opts.init_lon is not None:
-        h = 0.0
-        if "depth" in lg and len(lg["depth"]):
-            h = -float(lg["depth"]["depth"].iloc[0])
         return opts.init_lat * DEG, opts.init_lon * DEG, h, opts.init_pos_std
-    if "gps" in lg and len(lg["gps"]):
-        g = lg["gps"]
-        ok = np.isfinite(g["lat"]) & np.isfinite(g["lon"])
-        if "fix" in g.columns:
-            ok &= g["fix"] >= 0
-        if ok.any():
-            r = g[ok].iloc[0]
-            std = float(r["h_std"]) if "h_std" in g.columns and np.isfinite(r["h_std"]) else opts.init_pos_std
-            h = float(r["alt"]) if "alt" in g.columns and np.isfinite(r["alt"]) else 0.0
-            if "depth" in lg and len(lg["depth"]):
-                h = -float(lg["depth"]["depth"].iloc[0])
+    if fixes is not None:
+        dt_ = np.abs(fixes["t"].to_numpy() - t_start)
+        i = int(np.argmin(dt_))
+        if dt_[i] <= INIT_FIX_WINDOW_S * NS:
+            r = fixes.iloc[i]
+            std = float(r["h_std"]) if "h_std" in fixes.columns and np.isfinite(r["h_std"]) else opts.init_pos_std
+            if "depth" not in lg:
+                h = float(r["alt"]) if "alt" in fixes.columns and np.isfinite(r["alt"]) else 0.0
             return float(r["lat"]) * DEG, float(r["lon"]) * DEG, h, max(std, 0.01)
+        raise InputError(f"{lg.source}: no GPS fix within {INIT_FIX_WINDOW_S:.0f} s of the IMU's start "
+                         f"(the nearest is {dt_[i] / NS:.0f} s away); give --init-lat and --init-lon")
     raise InputError(f"{lg.source}: no initial position: the log has no GPS fix; give --init-lat and --init-lon")
+
+
+INIT_FIX_WINDOW_S = 120.0
 
 
 def _measurements(aiding: AidingData, use) -> list[tuple[int, Measurements]]:
@@ -153,14 +191,26 @@ def _merge(blocks: list[tuple[int, Measurements]], t0: int):
     return t_m, kind, z, R
 
 
-def _initial_state(lay: StateLayout, psi0, pitch0, roll0, lat0, lon0, h0) -> np.ndarray:
+def _layout(opts: Options, lg: Log, fixes_aid: bool) -> StateLayout:
+    has_speed = "speed" in lg and "dr_velocity" in opts.use
+    current = opts.current if opts.current is not None else (fixes_aid and has_speed)
+    scale = opts.speed_scale if opts.speed_scale is not None else current
+    aoa = opts.aoa_state and "depth" in lg
+    extra = (("CURRENT",) if current else ()) + (("SPEED_SCALE",) if scale and has_speed else ()) \
+        + (("AOA",) if aoa and has_speed else ())
+    return ins_layout(opts.states, extra)
+
+
+def _initial_state(lay: StateLayout, psi0, pitch0, roll0, lat0, lon0, h0, aoa0) -> np.ndarray:
     x0 = np.zeros(lay.n_nom)
     x0[lay.n("ATT")] = frames.euler_to_quat(psi0, pitch0, roll0)
     x0[lay.n("POS")] = lat0, lon0, h0
+    if lay.has("AOA"):
+        x0[lay.n("AOA")] = aoa0
     return x0
 
 
-def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, pos_std, C0) -> tuple[np.ndarray, np.ndarray]:
+def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_std, C0):
     """P0 and the continuous noise densities q (per error state) of each block."""
     Ta, K1a, K2a, K3a, b0a = nz["a"]
     Tg, K1g, K2g, K3g, b0g = nz["g"]
@@ -191,86 +241,216 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, pos_std, C0) -> 
         P0[e("BG"), e("BG")] = np.diag(b0g**2 + K1g**2 / (2 * Tg))
         q[e("BA")] = (K1a / Ta) ** 2 + K2a**2
         q[e("BG")] = (K1g / Tg) ** 2 + K2g**2
+    if lay.has("CURRENT"):
+        P0[e("CURRENT"), e("CURRENT")] = np.eye(2) * float(aid.get("current_std", CURRENT_STD)) ** 2
+        q[e("CURRENT")] = float(aid.get("current_rw", CURRENT_RW)) ** 2
+    if lay.has("SPEED_SCALE"):
+        P0[e("SPEED_SCALE"), e("SPEED_SCALE")] = float(aid.get("speed_scale_std", SPEED_SCALE_STD)) ** 2
+        q[e("SPEED_SCALE")] = float(aid.get("speed_scale_rw", SPEED_SCALE_RW)) ** 2
+    if lay.has("AOA"):
+        P0[e("AOA"), e("AOA")] = (float(aid.get("aoa_std_deg", AOA_STD_DEG)) * DEG) ** 2
+        q[e("AOA")] = (float(aid.get("aoa_rw_deg", AOA_RW_DEG)) * DEG) ** 2
     return P0, q
 
 
-def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None = None) -> NavResult:
-    """Run ``filt`` (ekf-rk4 | ekf | kf-rk4) on an aligned log with a calibration profile."""
-    opts = opts or Options()
+# documented defaults of the [aiding] keys for the optional blocks
+CURRENT_STD = 0.3        # m/s, prior of each current component
+CURRENT_RW = 1e-4        # m/s/sqrt(s): about 0.6 cm/s drift in an hour
+SPEED_SCALE_STD = 0.05   # prior of the speed scale-factor error
+SPEED_SCALE_RW = 1e-6    # 1/sqrt(s)
+DIRECTION_STD_DEG = 1.0  # deg: the water-relative direction's noise (sideslip, angle-of-attack error)
+AOA_FULL_PITCH_DEG = 10.0
+AOA_STD_DEG = 3.0        # deg, prior of the angle of attack about the profile's [flight] aoa_deg (or 0)
+AOA_RW_DEG = 1e-3        # deg/sqrt(s)
+
+
+def _touch_matrix(lay: StateLayout) -> np.ndarray:
+    """(n_kinds, n_err) the states each measurement kind observes (its registry blocks)."""
+    touch = np.zeros((len(REGISTRY), lay.n_err), dtype=np.bool_)
+    for m in REGISTRY:
+        for b in m.blocks:
+            if lay.has(b):
+                touch[m.code, lay.e(b)] = True
+    return touch
+
+
+def _measurement_params(decl: float, opts: Options, prof: dict) -> np.ndarray:
+    mp = np.zeros(MP_SIZE)
+    mp[MP_DECLINATION] = decl
+    aoa = opts.aoa_deg if opts.aoa_deg is not None else float(prof.get("flight", {}).get("aoa_deg", 0.0))
+    mp[MP_AOA] = abs(aoa) * DEG
+    mp[MP_AOA_FULL_PITCH] = AOA_FULL_PITCH_DEG * DEG
+    mp[MP_DIRECTION_STD] = float(prof.get("aiding", {}).get("direction_std_deg", DIRECTION_STD_DEG)) * DEG
+    return mp
+
+
+@dataclass
+class _Setup:
+    """What a run has decided before the engine starts."""
+
+    t_ns: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    fixes: pd.DataFrame | None       # every valid fix
+    fixes_aid: pd.DataFrame | None   # the fixes used as measurements
+    lay: StateLayout
+    lat0: float
+    lon0: float
+    h0: float
+    pos_std: float
+    decl: float
+    nz: dict
+    warnings: list[str]
+
+
+def _setup(lg: Log, prof: dict, filt: str, opts: Options) -> _Setup:
     if filt not in FILTERS:
         raise InputError(f"unknown filter {filt!r} (ekf-rk4, ekf, kf-rk4)")
     if opts.states not in (15, 21):
         raise InputError("--states must be 15 or 21")
+    if opts.gps not in GPS_MODES:
+        raise InputError(f"--gps must be one of {', '.join(GPS_MODES)}")
     lg.require(["imu"], f"the {filt} filter")
     if not any(s in lg for s in ("mag", "speed", "depth")):
         lg.require(["mag", "speed"], f"the {filt} filter (aiding)")
     warnings: list[str] = []
-    t_ns, gyro, accel, dropped_imu = _imu_arrays(lg)
+    t_ns, gyro, accel, dropped = _imu_arrays(lg)
     if len(t_ns) < 2:
         raise InputError(f"{lg.source}: fewer than two valid IMU samples")
-    if dropped_imu:
-        warnings.append(f"{dropped_imu} IMU samples with NaN, out-of-range values or repeated stamps skipped")
-    t0 = int(t_ns[0])
-    t = (t_ns - t0) / NS
-    d = np.diff(t)
+    if dropped:
+        warnings.append(f"{dropped} IMU samples with NaN, out-of-range values or stamps not after the previous "
+                        "skipped")
+    d = np.diff(t_ns) / NS
     med = float(np.median(d))
     for i in np.flatnonzero(d > 5 * med)[:5]:
-        warnings.append(f"IMU gap of {d[i]:.2f} s at t = {t[i]:.1f} s: propagated across it")
-    lat0, lon0, h0, pos_std = _initial_position(lg, opts)
-    decl = _declination(lg, prof, lat0, lon0)
-    nz = _noise(prof)
-    aiding = AidingData(lg, prof, opts, t_ns, gyro, accel, decl, lat0, lon0, nz["a"][3])
+        warnings.append(f"IMU gap of {d[i]:.2f} s at t = {(t_ns[i] - t_ns[0]) / NS:.1f} s: propagated across it")
+    fixes = valid_fixes(lg)
+    use_fixes = "gps" in opts.use and aids(opts.gps, fixes)
+    fixes_aid = None
+    if use_fixes:
+        keep = ~held_out(fixes["t"].to_numpy(), opts.holdout, lg.t0())
+        fixes_aid = fixes[keep] if keep.any() else None
+    lat0, lon0, h0, pos_std = _initial_position(lg, opts, fixes_aid if fixes_aid is not None else fixes,
+                                                int(t_ns[0]))
+    decl = _declination(lg, prof, opts, lat0, lon0, warnings)
+    return _Setup(t_ns, gyro, accel, fixes, fixes_aid, _layout(opts, lg, fixes_aid is not None), lat0, lon0, h0,
+                  pos_std, decl, _noise(prof), warnings)
+
+
+def _initial_attitude(lg: Log, opts: Options, su: _Setup, aiding: AidingData):
+    w = su.t_ns <= su.t_ns[0] + opts.align_s * NS
+    pitch0, roll0 = coarse_level(su.accel[w])
+    if opts.init_heading is not None:
+        return opts.init_heading * DEG, pitch0, roll0
+    mh = aiding.mag_heading()
+    if mh is None:
+        raise InputError(f"{lg.source}: no magnetometer for the initial heading; give --init-heading")
+    sel = mh.t <= su.t_ns[0] + max(opts.align_s, 3 * interval_ns(mh.t) / NS) * NS
+    return circular_mean(mh.psi[sel] if sel.any() else mh.psi[:1]), pitch0, roll0
+
+
+def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None = None) -> NavResult:
+    """Run ``filt`` (ekf-rk4 | ekf | kf-rk4) on an aligned log with a calibration profile.
+
+    With ``opts.smooth`` the result's ``nav`` is the RTS-smoothed solution and ``forward`` the
+    filter's; every ``*_std`` column comes from the covariance of the solution it sits beside.
+    """
+    opts = opts or Options()
+    su = _setup(lg, prof, filt, opts)
+    lay = su.lay
+    aiding = AidingData(lg, prof, opts, su.t_ns, su.gyro, su.accel, su.decl, su.lat0, su.lon0, su.nz["a"][3],
+                        su.fixes_aid)
     blocks = _measurements(aiding, opts.use)
     if not blocks:
-        raise InputError(f"{lg.source}: no usable aiding measurements (mag heading, tilt, DR speed, depth)")
+        raise InputError(f"{lg.source}: no usable aiding measurements (mag heading, tilt, DR speed, depth, GPS)")
+    t0 = int(su.t_ns[0])
+    t = (su.t_ns - t0) / NS
     t_m, kind_m, z_m, R_m = _merge(blocks, t0)
-    # --- initial state
-    w = t_ns <= t_ns[0] + opts.align_s * NS
-    pitch0, roll0 = coarse_level(accel[w])
-    mh = aiding.mag_heading()
-    if opts.init_heading is not None:
-        psi0 = opts.init_heading * DEG
-    else:
-        if mh is None:
-            raise InputError(f"{lg.source}: no magnetometer for the initial heading; give --init-heading")
-        sel = mh.t <= t_ns[0] + max(opts.align_s, 3 * interval_ns(mh.t) / NS) * NS
-        psi0 = circular_mean(mh.psi[sel] if sel.any() else mh.psi[:1])
-    lay = ins_layout(opts.states)
-    x0 = _initial_state(lay, psi0, pitch0, roll0, lat0, lon0, h0)
-    P0, q_psd = _prior_and_noise(lay, nz, opts, pos_std, frames.euler_to_dcm(psi0, pitch0, roll0))
-    gates = chi2.ppf(opts.gate_probability, [1, 2, 3])
-    mp = np.zeros(MP_SIZE)
-    mp[MP_DECLINATION] = decl
-    states, pdiag, nis, accepted, covs = engine.run(
-        t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, nz["a"][0].astype(float), nz["g"][0].astype(float),
-        lay.nom, lay.err, FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates, bool(opts.keep_cov), mp)
-    nav = _nav_table(t_ns, states, pdiag, lay)
-    counts = {}
-    ep = np.clip(np.searchsorted(t, t_m, side="left"), 0, len(t) - 1)
-    for model in REGISTRY:
-        sel = kind_m == model.code
-        counts[model.name] = {"used": int((accepted[sel] == 1).sum()), "rejected": int((accepted[sel] == 0).sum()),
-                              "total": int(sel.sum())}
-        # per-epoch NIS and accepted flags: the last measurement of each kind within the epoch
-        col = np.full(len(t), np.nan)
-        flag = np.full(len(t), -1, dtype=np.int8)
-        col[ep[sel]] = nis[sel]
-        flag[ep[sel]] = accepted[sel]
-        nav[f"nis_{model.name}"] = col
-        nav[f"accepted_{model.name}"] = flag
-    warnings += _divergence(t_m, kind_m, nis)
-    meta = {"filter": filt, "states": opts.states, "substeps": opts.substeps, "declination_deg": decl / DEG,
-            "initial": {"lat_deg": lat0 / DEG, "lon_deg": lon0 / DEG, "h_m": h0, "heading_deg": psi0 / DEG,
+    psi0, pitch0, roll0 = _initial_attitude(lg, opts, su, aiding)
+    mp = _measurement_params(su.decl, opts, prof)
+    x0 = _initial_state(lay, psi0, pitch0, roll0, su.lat0, su.lon0, su.h0, mp[MP_AOA])
+    P0, q_psd = _prior_and_noise(lay, su.nz, opts, prof.get("aiding", {}), su.pos_std,
+                                 frames.euler_to_dcm(psi0, pitch0, roll0))
+    gates = np.array([chi2.ppf(opts.gate_probability, m.dof) for m in REGISTRY])
+    inside = (t_m > t[0]) & (t_m <= t[-1])
+    n_epochs = int(len(np.unique(t_m[inside]))) if opts.smooth else 0
+    out, cov, nis, acc, innov, recov, covs, hist, dx_out = engine.run(
+        t, su.gyro, su.accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, su.nz["a"][0].astype(float),
+        su.nz["g"][0].astype(float), lay.nom, lay.err, FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates,
+        _touch_matrix(lay), int(opts.recover_after), bool(opts.keep_cov), mp, n_epochs)
+    closed = FILTERS[filt] != engine.MODE_KF_RK4
+    states = out if closed else engine.apply_corrections(out, lay.nom, lay.err, dx_out)
+    forward = solution_table(su.t_ns, states, cov, lay)
+    counts = _counts(kind_m, acc, recov)
+    _add_nis_columns(forward, t, t_m, kind_m, nis, acc)
+    warnings = su.warnings + _recovery_warnings(recov) + _divergence_warnings(t_m, kind_m, nis)
+    diverged_at = divergence_time(t, states, lay, t_m, acc, lg)
+    if diverged_at is not None:
+        warnings.append(f"the solution diverged at t = {diverged_at:.0f} s")
+    nav = forward
+    smooth = None
+    dvs = _segment_dives(lg, su)
+    if opts.smooth and diverged_at is not None:
+        warnings.append("not smoothed: the forward solution diverged")
+    elif opts.smooth and n_epochs > 0:
+        group = cols = None
+        if dvs and lay.has("CURRENT"):
+            group = dives.epoch_groups(t0 + np.round(hist[0] * NS).astype(np.int64), dvs)
+            cols = np.arange(lay.n_err)[lay.e("CURRENT")]
+        smooth = smooth_solution(t, su.t_ns, out, cov, dx_out, hist, lay, closed, group, cols)
+        nav = smooth.nav
+        _add_nis_columns(nav, t, t_m, kind_m, nis, acc)
+    dives_df = _dive_table(lg, lay, dvs, t0, t_m, kind_m, innov, forward, smooth) if dvs else None
+    meta = {"filter": filt, "states": opts.states, "substeps": opts.substeps, "declination_deg": su.decl / DEG,
+            "initial": {"lat_deg": su.lat0 / DEG, "lon_deg": su.lon0 / DEG, "h_m": su.h0, "heading_deg": psi0 / DEG,
                         "pitch_deg": pitch0 / DEG, "roll_deg": roll0 / DEG}, "counts": counts,
-            "imu_rate_hz": 1.0 / med, "blocks": list(lay.blocks)}
+            "imu_rate_hz": 1.0 / float(np.median(np.diff(t))), "blocks": list(lay.blocks),
+            "gps": "aid" if su.fixes_aid is not None else "reference", "holdout_s": [list(w) for w in opts.holdout],
+            "smoothed": smooth is not None, "diverged": diverged_at is not None, "diverged_at_s": diverged_at,
+            "recoveries": {m.name: {"count": int(recov[m.code, 0]), "first_t_s": float(recov[m.code, 1])}
+                           for m in REGISTRY if recov[m.code, 0] > 0},
+            "aoa_deg": float(mp[MP_AOA] / DEG)}
     nav_cov = None
     if opts.keep_cov:
         nine = np.r_[lay.e("POS"), lay.e("VEL"), lay.e("ATT")]
         nav_cov = covs[:, nine][:, :, nine]
-    return NavResult(nav, counts, warnings, nav_cov, meta)
+    return NavResult(nav, counts, warnings, nav_cov, meta, forward if smooth is not None else None, dives_df)
 
 
-def _divergence(t_m, kind_m, nis, window_s: float = 60.0) -> list[str]:
+def _counts(kind_m, acc, recov) -> dict:
+    counts = {}
+    for model in REGISTRY:
+        sel = kind_m == model.code
+        counts[model.name] = {"used": int((acc[sel] >= 1).sum()), "rejected": int((acc[sel] == 0).sum()),
+                              "total": int(sel.sum()), "recoveries": int(recov[model.code, 0])}
+    return counts
+
+
+def _add_nis_columns(nav: pd.DataFrame, t, t_m, kind_m, nis, acc) -> None:
+    """Per-epoch NIS and accepted flags (1 used, 0 gated, 2 used after a recovery, -1 none): the last
+    measurement of each kind within the epoch."""
+    ep = np.clip(np.searchsorted(t, t_m, side="left"), 0, len(t) - 1)
+    for model in REGISTRY:
+        sel = kind_m == model.code
+        col = np.full(len(t), np.nan)
+        flag = np.full(len(t), -1, dtype=np.int8)
+        col[ep[sel]] = nis[sel]
+        flag[ep[sel]] = acc[sel]
+        nav[f"nis_{model.name}"] = col
+        nav[f"accepted_{model.name}"] = flag
+
+
+def _recovery_warnings(recov) -> list[str]:
+    out = []
+    for m in REGISTRY:
+        if recov[m.code, 0] > 0:
+            out.append(f"{m.name}: updates rejected repeatedly; the covariance of {', '.join(m.blocks)} was inflated "
+                       f"and the sensor re-admitted {int(recov[m.code, 0])} time(s), first at "
+                       f"t = {recov[m.code, 1]:.0f} s")
+    return out
+
+
+def _divergence_warnings(t_m, kind_m, nis, window_s: float = 60.0) -> list[str]:
     """Spans where the mean NIS per degree of freedom stays above its 99.9% band."""
     out = []
     dof = np.array([BY_CODE[k].dof for k in range(len(BY_CODE))])[kind_m]
@@ -293,7 +473,127 @@ def _divergence(t_m, kind_m, nis, window_s: float = 60.0) -> list[str]:
     return out
 
 
-def _nav_table(t_ns, states, pdiag, lay: StateLayout) -> pd.DataFrame:
+DIVERGED_WINDOW_S = 60.0
+DIVERGED_REJECTED = 0.5   # fraction of a window's measurements rejected
+DIVERGED_WINDOWS = 3      # consecutive windows, lasting to the end of the log
+
+
+def divergence_time(t, states, lay: StateLayout, t_m, acc, lg: Log) -> float | None:
+    """When the solution ran away [s from the start], or None.
+
+    Diverged: a non-finite state; a ground speed beyond any the log's vehicle can make (20 m/s above
+    ten times its fastest logged speed); or most measurements rejected (or re-admitted only by
+    inflating the covariance) in every one-minute window from some time to the end of the log, at
+    least three of them."""
+    v = states[:, lay.n("VEL")]
+    bad = ~np.isfinite(states).all(axis=1)
+    vmax = 0.0
+    if "speed" in lg and "speed" in lg["speed"].columns and len(lg["speed"]):
+        vmax = float(np.nanmax(np.abs(lg["speed"]["speed"].to_numpy(dtype=float)), initial=0.0))
+    bad |= np.linalg.norm(np.nan_to_num(v, nan=np.inf), axis=1) > 20.0 + 10.0 * vmax
+    first = [float(t[np.argmax(bad)])] if bad.any() else []
+    used = acc >= 0
+    if used.sum() >= 10:
+        edges = np.arange(t_m[used][0], t_m[used][-1] + DIVERGED_WINDOW_S, DIVERGED_WINDOW_S)
+        w = np.clip(np.searchsorted(edges, t_m[used], side="right") - 1, 0, len(edges) - 1)
+        trouble = np.bincount(w, weights=(acc[used] != 1).astype(float), minlength=len(edges))
+        total = np.bincount(w, minlength=len(edges))
+        frac = np.where(total > 0, trouble / np.maximum(total, 1), 0.0)
+        run = 0
+        for i in range(len(edges) - 1, -1, -1):
+            if total[i] == 0 or frac[i] > DIVERGED_REJECTED:
+                run += 1 if total[i] else 0
+                continue
+            break
+        start = i + 1 if not (total[i] == 0 or frac[i] > DIVERGED_REJECTED) else 0
+        if run >= DIVERGED_WINDOWS:
+            first.append(float(edges[start]))
+    return min(first) if first else None
+
+
+@dataclass
+class Smoothed:
+    nav: pd.DataFrame
+    t_ep: np.ndarray          # epoch times [s]
+    s: np.ndarray             # smoothed errors at the epochs
+    x_ep: np.ndarray          # post-update nominal states at the epochs
+    Ps: np.ndarray            # smoothed covariances at the epochs
+    group_cov: np.ndarray | None = None
+
+
+def smooth_solution(t, t_ns, out, cov, dx_out, hist, lay: StateLayout, closed: bool, group=None,
+                    cols=None) -> Smoothed:
+    """The RTS smoother over the forward records, applied at every output epoch."""
+    h_t, h_k, h_Pm, h_Pp, h_Phi, h_x, h_dxm, h_dxp, h_jump = hist
+    group = np.full(len(h_t), -1, dtype=np.int64) if group is None else group
+    cols = np.zeros(0, dtype=np.int64) if cols is None else np.asarray(cols, dtype=np.int64)
+    s, gcov, gcount = rts_backward(h_Pm, h_Pp, h_Phi, h_dxm, h_dxp, h_jump, group, cols)
+    Ps = h_Pp  # overwritten with the smoothed covariances
+    corr = interpolate(t, h_t, s, h_jump, dx_out if not closed else np.zeros((1, lay.n_err)))
+    states = engine.apply_corrections(out, lay.nom, lay.err, corr)
+    rows = np.empty((len(h_t), cov.shape[1]))
+    for i in range(len(h_t)):
+        engine.summarize(Ps[i], lay.err, rows[i])
+    cov_s = cov.copy()
+    inside = (t >= h_t[0]) & (t <= h_t[-1])
+    for c in range(cov.shape[1]):
+        cov_s[inside, c] = np.interp(t[inside], h_t, rows[:, c])
+    nav = solution_table(t_ns, states, cov_s, lay)
+    group_cov = gcov / np.maximum(gcount, 1)[:, None, None] ** 2 if len(cols) else None
+    return Smoothed(nav, h_t, s, h_x, Ps, group_cov)
+
+
+def _segment_dives(lg: Log, su: _Setup) -> list:
+    if "depth" not in lg or "depth" not in lg["depth"].columns:
+        return []
+    dp = lg["depth"]
+    fx = su.fixes["t"].to_numpy() if su.fixes is not None else None
+    return dives.segment(dp["t"].to_numpy(), dp["depth"].to_numpy(dtype=float), fx)
+
+
+def _dive_table(lg, lay, dvs, t0, t_m, kind_m, innov, forward, smooth) -> pd.DataFrame:
+    """The per-dive table: DAC (the mean current over the underwater part, with its std from the
+    smoothed cross-covariances), distance through the water, the forward filter's closure."""
+    k = len(dvs)
+    dac = np.full((k, 2), np.nan)
+    dac_std = np.full((k, 2), np.nan)
+    if lay.has("CURRENT") and smooth is not None and smooth.group_cov is not None:
+        t_ep = t0 + np.round(smooth.t_ep * NS).astype(np.int64)
+        g = dives.epoch_groups(t_ep, dvs)
+        cur = smooth.x_ep[:, lay.n("CURRENT")] - smooth.s[:, lay.e("CURRENT")]
+        for i in range(k):
+            if (g == i).any():
+                dac[i] = cur[g == i].mean(axis=0)
+                dac_std[i] = np.sqrt(np.maximum(np.diag(smooth.group_cov[i]), 0))
+    elif lay.has("CURRENT"):
+        tn = forward["t"].to_numpy()
+        for i, d in enumerate(dvs):
+            sel = (tn >= d.t_down) & (tn <= d.t_up)
+            if sel.any():
+                dac[i] = forward.loc[sel, ["current_e", "current_n"]].mean().to_numpy()
+                # the forward errors are strongly correlated in time: the mean std bounds the mean's
+                dac_std[i] = forward.loc[sel, ["current_e_std", "current_n_std"]].mean().to_numpy()
+    dist = np.full(k, np.nan)
+    if "speed" in lg and "speed" in lg["speed"].columns:
+        sp = lg["speed"]
+        scale = 1.0
+        if lay.has("SPEED_SCALE"):
+            scale = 1.0 + float((smooth.nav if smooth is not None else forward)["speed_scale"].iloc[-1])
+        dist = np.array([through_water_distance(sp["t"].to_numpy(), sp["speed"].to_numpy(dtype=float) * scale,
+                                                d.t_down, d.t_up) for d in dvs])
+    closure = np.full((k, 2), np.nan)
+    tg = t0 + np.round(t_m * NS).astype(np.int64)
+    is_fix = kind_m == GPS_CODE
+    for i, d in enumerate(dvs):
+        after = np.flatnonzero(is_fix & (tg >= d.t_up))
+        if len(after):
+            closure[i] = innov[after[0], :2]
+    return dives.table(dvs, dac, dac_std, dist, closure)
+
+
+def solution_table(t_ns, states, cov, lay: StateLayout) -> pd.DataFrame:
+    """The solution's columns from the nominal states and the covariance summaries (engine.summarize)."""
+    n = lay.n_err
     q = states[:, lay.n("ATT")]
     pos = states[:, lay.n("POS")]
     vel = states[:, lay.n("VEL")]
@@ -301,27 +601,35 @@ def _nav_table(t_ns, states, pdiag, lay: StateLayout) -> pd.DataFrame:
     d = {"t": t_ns, "lat": np.degrees(pos[:, 0]), "lon": np.degrees(pos[:, 1]), "alt": pos[:, 2],
          "v_e": vel[:, 0], "v_n": vel[:, 1], "v_u": vel[:, 2],
          "heading": np.degrees(h), "pitch": np.degrees(p), "roll": np.degrees(r)}
-    sd = np.sqrt(np.maximum(pdiag, 0))
+    sd = np.sqrt(np.maximum(cov[:, :n], 0))
     sp, sv = sd[:, lay.e("POS")], sd[:, lay.e("VEL")]
     d.update({"lat_std": sp[:, 1], "lon_std": sp[:, 0], "alt_std": sp[:, 2],
               "v_e_std": sv[:, 0], "v_n_std": sv[:, 1], "v_u_std": sv[:, 2]})
-    # Euler-angle std through the exact Jacobian (diagonal of phi covariance: an approximation)
-    C = frames.quat_to_dcm(q)
-    J = euler_jacobians(np.ascontiguousarray(C))
-    var_phi = pdiag[:, lay.e("ATT")]
-    var_e = np.einsum("nij,nj->ni", J**2, var_phi)
-    d.update({"heading_std": np.degrees(np.sqrt(var_e[:, 0])), "pitch_std": np.degrees(np.sqrt(var_e[:, 1])),
-              "roll_std": np.degrees(np.sqrt(var_e[:, 2]))})
+    # Euler-angle std from the full phi covariance through the exact Jacobian
+    J = euler_jacobians(np.ascontiguousarray(frames.quat_to_dcm(q)))
+    P_att = cov[:, n:n + 9].reshape(-1, 3, 3)
+    var_e = np.einsum("nij,njk,nik->ni", J, P_att, J)
+    d.update({"heading_std": np.degrees(np.sqrt(np.maximum(var_e[:, 0], 0))),
+              "pitch_std": np.degrees(np.sqrt(np.maximum(var_e[:, 1], 0))),
+              "roll_std": np.degrees(np.sqrt(np.maximum(var_e[:, 2], 0)))})
     ba, bg = states[:, lay.n("BA")], states[:, lay.n("BG")]
-    sba, sbg = sd[:, lay.e("BA")], sd[:, lay.e("BG")]
     if lay.has("BA_RW"):
         ba = ba + states[:, lay.n("BA_RW")]
         bg = bg + states[:, lay.n("BG_RW")]
-        sba = np.hypot(sba, sd[:, lay.e("BA_RW")])
-        sbg = np.hypot(sbg, sd[:, lay.e("BG_RW")])
+    sba = np.sqrt(np.maximum(cov[:, n + 9:n + 12], 0))
+    sbg = np.sqrt(np.maximum(cov[:, n + 12:n + 15], 0))
     for i, a in enumerate("xyz"):
         d[f"ba_{a}"] = ba[:, i]
         d[f"bg_{a}"] = bg[:, i]
         d[f"ba_{a}_std"] = sba[:, i]
         d[f"bg_{a}_std"] = sbg[:, i]
+    if lay.has("CURRENT"):
+        c, sc = states[:, lay.n("CURRENT")], sd[:, lay.e("CURRENT")]
+        d.update({"current_e": c[:, 0], "current_n": c[:, 1], "current_e_std": sc[:, 0], "current_n_std": sc[:, 1]})
+    if lay.has("SPEED_SCALE"):
+        d["speed_scale"] = states[:, lay.n("SPEED_SCALE")][:, 0]
+        d["speed_scale_std"] = sd[:, lay.e("SPEED_SCALE")][:, 0]
+    if lay.has("AOA"):
+        d["aoa"] = np.degrees(states[:, lay.n("AOA")][:, 0])
+        d["aoa_std"] = np.degrees(sd[:, lay.e("AOA")][:, 0])
     return pd.DataFrame(d)

@@ -16,7 +16,10 @@ from gins.report import figures, metrics, render
 
 
 def load_solution(path: str) -> tuple[str, pd.DataFrame]:
-    """A nav solution: a nav.parquet file or a folder holding one; its name from its metadata."""
+    """A nav solution: a nav.parquet file or a folder holding one; its name from its metadata.
+
+    The solution's metadata (filter, divergence, ...) and its per-dive table (dives.parquet beside
+    it) travel in ``df.attrs["gins"]`` as ``{"meta": dict, "dives": DataFrame | None}``."""
     p = Path(path)
     f = p / "nav.parquet" if p.is_dir() else p
     if not f.is_file():
@@ -25,13 +28,17 @@ def load_solution(path: str) -> tuple[str, pd.DataFrame]:
     need = {"t", "lat", "lon", "heading", "pitch", "roll"}
     if not need <= set(df.columns):
         raise InputError(f"{f}: not a navigation solution (lacks {', '.join(sorted(need - set(df.columns)))})")
-    name = None
+    meta: dict = {}
     if "nav" in log_meta:
         try:
-            name = json.loads(log_meta["nav"]).get("filter")
-        except (ValueError, AttributeError):
-            name = None
-    return name or (p.name if p.is_dir() else p.parent.name), df
+            meta = dict(json.loads(log_meta["nav"]))
+        except (ValueError, TypeError):
+            meta = {}
+    dives = None
+    if (f.parent / "dives.parquet").is_file():
+        _, dives, _, _ = read_stream(f.parent / "dives.parquet")
+    df.attrs["gins"] = {"meta": meta, "dives": dives}
+    return meta.get("filter") or (p.name if p.is_dir() else p.parent.name), df
 
 
 def build_report(solutions: dict[str, pd.DataFrame], reference: Log, out_dir: str | None,
@@ -54,6 +61,8 @@ def build_report(solutions: dict[str, pd.DataFrame], reference: Log, out_dir: st
     origin = metrics.local_origin(reference.streams.get("gps"), next(iter(solutions.values())))
     figures.track_figure(solutions, reference, origin, str(out / "track.png"))
     figs.insert(0, str(out / "track.png"))
+    if figures.current_figure(solutions, reference, t0, str(out / "current.png")):
+        figs.insert(1, str(out / "current.png"))
     with atomic_file(out / "metrics.json", "w") as f:
         json.dump(_clean(m), f, indent=2)
     with atomic_file(out / "report.html", "w") as f:

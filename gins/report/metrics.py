@@ -128,8 +128,67 @@ def consistency(nav: pd.DataFrame, err: pd.DataFrame | None) -> dict:
     return out
 
 
+def underwater_errors(nav: pd.DataFrame, err: pd.DataFrame) -> dict | None:
+    """Horizontal error statistics over the underwater part (depth > 2 m) and the fraction of epochs
+    whose east and north errors are both inside 3 sigma of the solution's own covariance."""
+    if "alt" not in nav.columns:
+        return None
+    under = (-nav["alt"].to_numpy() > 2.0) & np.isfinite(err["east"].to_numpy())
+    if not under.any():
+        return None
+    e, n = err["east"].to_numpy()[under], err["north"].to_numpy()[under]
+    se, sn = nav["lon_std"].to_numpy()[under], nav["lat_std"].to_numpy()[under]
+    inside = (np.abs(e) <= 3 * se) & (np.abs(n) <= 3 * sn)
+    return {"horizontal": stats(np.hypot(e, n)), "east": stats(e), "north": stats(n),
+            "inside_3sigma": float(inside.mean()), "n": int(under.sum())}
+
+
+def current_errors(nav: pd.DataFrame, truth: pd.DataFrame) -> dict | None:
+    if "current_e" not in nav.columns or "current_e" not in truth.columns:
+        return None
+    r, _ = resample(truth[["t", "current_e", "current_n"]], nav["t"].to_numpy(), 5.0)
+    return {c: stats(nav[c].to_numpy() - r[c].to_numpy()) for c in ("current_e", "current_n")}
+
+
+def dive_rows(nav: pd.DataFrame, truth: pd.DataFrame | None) -> list[dict]:
+    """The solution's per-dive table, with the simulator's depth-averaged current when known."""
+    dives = nav.attrs.get("gins", {}).get("dives")
+    if dives is None or not len(dives):
+        return []
+    rows = []
+    for d in dives.drop(columns=["t"], errors="ignore").to_dict("records"):
+        if truth is not None and "current_e" in truth.columns:
+            tt = truth["t"].to_numpy()
+            sel = (tt >= d["t_down"]) & (tt <= d["t_up"])
+            if sel.any():
+                d["truth_dac_e"] = float(truth["current_e"].to_numpy()[sel].mean())
+                d["truth_dac_n"] = float(truth["current_n"].to_numpy()[sel].mean())
+                d["dac_error_e"] = d["dac_e"] - d["truth_dac_e"]
+                d["dac_error_n"] = d["dac_n"] - d["truth_dac_n"]
+        rows.append({k: (int(v) if isinstance(v, np.integer) else float(v) if isinstance(v, np.floating) else v)
+                     for k, v in d.items()})
+    return rows
+
+
+def holdout_errors(nav: pd.DataFrame, gps: pd.DataFrame, origin, windows, t0_ns: int) -> dict | None:
+    """Position errors against the fixes withheld from the filter."""
+    if not windows or gps is None or not len(gps):
+        return None
+    tg = gps["t"].to_numpy()
+    m = np.zeros(len(tg), dtype=bool)
+    for a, b in windows:
+        m |= (tg >= t0_ns + a * NS) & (tg <= t0_ns + b * NS)
+    if not m.any():
+        return None
+    eg = position_errors_gps(nav, gps[m], origin)
+    return {q: stats(eg[q]) for q in ("east", "north")}
+
+
 def metrics(solutions: dict[str, pd.DataFrame], reference) -> tuple[dict, dict]:
-    """The metrics.json object and the error series (for figures), per filter."""
+    """The metrics.json object and the error series (for figures), per filter.
+
+    A solution its filter marked as diverged gets ``"diverged": true`` and the time, and no error
+    statistics: a runaway's RMSE is no result."""
     ahrs = reference.streams.get("ahrs")
     gps = reference.streams.get("gps")
     truth = reference.streams.get("truth")
@@ -139,8 +198,14 @@ def metrics(solutions: dict[str, pd.DataFrame], reference) -> tuple[dict, dict]:
                                            "lon_deg": float(np.degrees(origin[1])), "alt_m": origin[2]}}
     series: dict = {}
     for name, nav in solutions.items():
-        m: dict = {}
+        meta = nav.attrs.get("gins", {}).get("meta", {})
+        m: dict = {"diverged": bool(meta.get("diverged", False)), "diverged_at_s": meta.get("diverged_at_s"),
+                   "gps": meta.get("gps"), "smoothed": meta.get("smoothed")}
         s: dict = {}
+        out["filters"][name] = m
+        series[name] = s
+        if m["diverged"]:
+            continue
         if ahrs is not None and len(ahrs) > 1:
             ea = attitude_errors(nav, ahrs)
             m["vs_ahrs"] = {q: stats(ea[q]) for q in QUANTITIES_ATT}
@@ -151,12 +216,22 @@ def metrics(solutions: dict[str, pd.DataFrame], reference) -> tuple[dict, dict]:
             if "alt" in gps.columns and np.isfinite(gps["alt"]).any() and gps["alt"].abs().max() > 0:
                 m["vs_gps"]["up"] = stats(eg["up"])
             s["gps"] = eg
+            ho = holdout_errors(nav, gps, origin, meta.get("holdout_s") or [], reference.t0())
+            if ho:
+                m["vs_holdout_gps"] = ho
         err_t = None
         if truth is not None and len(truth) > 1:
             err_t = truth_errors(nav, truth, origin)
             m["vs_truth"] = {q: stats(err_t[q]) for q in (*QUANTITIES_ATT, "east", "north", "up")}
+            uw = underwater_errors(nav, err_t)
+            if uw:
+                m["vs_truth"]["underwater"] = uw
+            cur = current_errors(nav, truth)
+            if cur:
+                m["vs_truth"]["current"] = cur
             s["truth"] = err_t
+        rows = dive_rows(nav, truth)
+        if rows:
+            m["dives"] = rows
         m["consistency"] = consistency(nav, err_t)
-        out["filters"][name] = m
-        series[name] = s
     return out, series

@@ -19,18 +19,43 @@ def _cell(m, group, q, stat="rmse"):
     return "-" if v is None else f"{v:.4f}"
 
 
+def _diverged(m) -> str:
+    t = m.get("diverged_at_s")
+    return "diverged at t = " + ("?" if t is None else f"{t:.0f} s")
+
+
 def table_rows(metrics: dict, rows) -> list[list[str]]:
     filters = list(metrics["filters"])
     out = [["RMSE", *filters]]
     for group, q, label in rows:
         if any(q in metrics["filters"][f].get(group, {}) for f in filters):
-            out.append([label, *(_cell(metrics["filters"][f], group, q) for f in filters)])
+            out.append([label, *(_diverged(metrics["filters"][f]) if metrics["filters"][f].get("diverged")
+                                 else _cell(metrics["filters"][f], group, q) for f in filters)])
     return out
 
 
+DIVE_COLUMNS = [("dive", "dive", "{:d}"), ("dac_e", "DAC east [m/s]", "{:+.4f}"), ("dac_e_std", "+-", "{:.4f}"),
+                ("dac_n", "DAC north [m/s]", "{:+.4f}"), ("dac_n_std", "+-", "{:.4f}"),
+                ("truth_dac_e", "truth east", "{:+.4f}"), ("truth_dac_n", "truth north", "{:+.4f}"),
+                ("max_depth", "max depth [m]", "{:.0f}"), ("closure_e_m", "closure E [m]", "{:+.1f}"),
+                ("closure_n_m", "closure N [m]", "{:+.1f}")]
+
+
+def dive_rows(metrics: dict) -> list[list[str]]:
+    """The per-dive table of the first filter that has one."""
+    for f, m in metrics["filters"].items():
+        if m.get("dives"):
+            cols = [c for c in DIVE_COLUMNS if c[0] in m["dives"][0]]
+            out = [[f"{f}: {c[1]}" if i == 0 else c[1] for i, c in enumerate(cols)]]
+            for d in m["dives"]:
+                out.append([fmt.format(d[k]) if d.get(k) is not None and d[k] == d[k] else "-" for k, _, fmt in cols])
+            return out
+    return []
+
+
 def terminal_table(metrics: dict, title: str, rows=ROWS, styled: bool = False) -> str:
-    t = table_rows(metrics, rows)
-    if len(t) == 1:
+    t = table_rows(metrics, rows) if rows != "dives" else dive_rows(metrics)
+    if len(t) <= 1:
         return ""
     w = [max(len(r[i]) for r in t) for i in range(len(t[0]))]
     line = "+" + "+".join("-" * (x + 2) for x in w) + "+"
@@ -46,8 +71,8 @@ def terminal_table(metrics: dict, title: str, rows=ROWS, styled: bool = False) -
 
 
 def _html_table(metrics: dict, rows, title: str) -> str:
-    t = table_rows(metrics, rows)
-    if len(t) == 1:
+    t = table_rows(metrics, rows) if rows != "dives" else dive_rows(metrics)
+    if len(t) <= 1:
         return ""
     head = "".join(f"<th>{html.escape(c)}</th>" for c in t[0])
     body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in t[1:])
@@ -58,14 +83,16 @@ def _stats_table(metrics: dict) -> str:
     parts = []
     for f, m in metrics["filters"].items():
         rows = []
-        for group in ("vs_ahrs", "vs_gps", "vs_truth"):
-            for q, s in m.get(group, {}).items():
-                if s.get("rmse") is None:
-                    continue
-                rows.append(f"<tr><td>{group[3:]}</td><td>{q}</td>" + "".join(
+        for group in ("vs_ahrs", "vs_gps", "vs_holdout_gps", "vs_truth"):
+            for q, s, in _flat(m.get(group, {})):
+                rows.append(f"<tr><td>{group[3:]}</td><td>{html.escape(q)}</td>" + "".join(
                     f"<td>{s[k]:.4f}</td>" for k in ("rmse", "mean", "std", "max", "p95")) + f"<td>{s['n']}</td></tr>")
         cons = m.get("consistency", {})
-        extra = ""
+        extra = f"<li>{_diverged(m)}: no error statistics</li>" if m.get("diverged") else ""
+        uw = m.get("vs_truth", {}).get("underwater")
+        if uw:
+            extra += (f"<li>underwater: {100 * uw['inside_3sigma']:.1f}% of the epochs have east and north errors "
+                      f"inside 3 sigma</li>")
         for k, v in cons.get("nis", {}).items():
             extra += (f"<li>NIS {html.escape(k)}: mean {v['mean']:.2f} (dof {v['dof']}), 95% band "
                       f"[{v['band95'][0]:.2f}, {v['band95'][1]:.2f}], {'inside' if v['inside'] else 'outside'}</li>")
@@ -77,6 +104,18 @@ def _stats_table(metrics: dict) -> str:
                      f"<th>mean</th><th>std</th><th>max</th><th>p95</th><th>n</th></tr></thead><tbody>"
                      f"{''.join(rows)}</tbody></table><ul>{extra}</ul>")
     return "<h2>All statistics</h2>" + "".join(parts)
+
+
+def _flat(group: dict, prefix: str = ""):
+    """(name, stats) pairs of a metrics group, nested groups (underwater, current) flattened."""
+    for q, s in group.items():
+        if not isinstance(s, dict):
+            continue
+        if "rmse" in s:
+            if s["rmse"] is not None:
+                yield prefix + q, s
+        else:
+            yield from _flat(s, f"{prefix}{q} ")
 
 
 def html_report(metrics: dict, figures: list[str], title: str, source: str) -> str:
@@ -93,4 +132,5 @@ def html_report(metrics: dict, figures: list[str], title: str, source: str) -> s
             f"<h1>{html.escape(title)}</h1><p>Reference log: {html.escape(source)}</p>"
             + _html_table(metrics, ROWS, "Accuracy against the references (the paper's Tables 3-4)")
             + _html_table(metrics, TRUTH_ROWS, "Accuracy against the simulator's truth")
+            + _html_table(metrics, "dives", "Dives: depth-averaged current (smoothed, +-1 sigma)")
             + _stats_table(metrics) + "<h2>Figures</h2>" + "".join(imgs) + "</body></html>")

@@ -124,14 +124,18 @@ def glider_plan(duration: float, depth_max: float = 200.0, u: float = 0.3, glide
     return speed, pitch, heading, k, cruise
 
 
-def _glider(lat, lon, duration, rate):
+GLIDER_CURRENT = (0.05, 0.03)
+
+
+def _glider(lat, lon, duration, rate, current=None, aoa_deg=0.0):
     speed, pitch, heading, n_dives, cruise = glider_plan(duration)
     roll = Channel(0.0).sine(1.0 * DEG, 1 / 40.0).sine(0.3 * DEG, 1 / 11.0, 1.0)
-    traj = Trajectory(heading, pitch, roll, speed, lat, lon, 0.0, current_n=(0.05, 0.03, 0.0),
-                      duration=duration)
+    ce, cn = GLIDER_CURRENT if current is None else current
+    traj = Trajectory(heading, pitch, roll, speed, lat, lon, 0.0, current_n=(ce, cn, 0.0),
+                      duration=duration, aoa=aoa_deg * DEG)
     rates = {"mag": rate, "ahrs": rate, "gps": 1.0, "speed": 1.0, "depth": 1.0}
     notes = [f"{n_dives} dive(s) to 200 m at +-26 deg, 0.3 m/s through the water, "
-             f"current (0.05, 0.03) m/s east/north"]
+             f"current ({ce}, {cn}) m/s east/north" + (f", angle of attack {aoa_deg} deg" if aoa_deg else "")]
     if n_dives == 0:
         notes.append("duration too short for a full dive: the glider stays at the surface")
     return Scenario("glider-sawtooth", traj, rates, rate, gps_h_rms=2.0, gps_v_rms=3.0,
@@ -139,7 +143,8 @@ def _glider(lat, lon, duration, rate):
 
 
 def build(name: str, duration: float | None = None, imu_rate: float | None = None,
-          lat_deg: float | None = None, lon_deg: float | None = None) -> Scenario:
+          lat_deg: float | None = None, lon_deg: float | None = None, current=None,
+          aoa_deg: float = 0.0) -> Scenario:
     """The scenario ``name`` with its defaults for anything not given."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
@@ -154,4 +159,4 @@ def build(name: str, duration: float | None = None, imu_rate: float | None = Non
         return _tumble(lat, lon, duration, rate, glider=name == "mag-glider")
     if name in ("trolley-line", "trolley-rect"):
         return _trolley(lat, lon, duration, rate, rect=name == "trolley-rect")
-    return _glider(lat, lon, duration, rate)
+    return _glider(lat, lon, duration, rate, current, aoa_deg)

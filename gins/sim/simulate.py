@@ -36,7 +36,8 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
              profile: dict | None = None, start_lat: float | None = None, start_lon: float | None = None,
              date: str = "2026-06-01", clock_delays: dict[str, float] | None = None,
              dropout: float = 0.0, truth_rate: float | None = None, clean: bool = True,
-             aiding_rate: float | None = None) -> Log:
+             aiding_rate: float | None = None, current: tuple[float, float] | None = None,
+             aoa_deg: float = 0.0, speed_scale: float = 1.0) -> Log:
     """Simulate a scenario; returns the log (write it with ``gins.io.write_log``).
 
     Parameters
@@ -53,6 +54,9 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     truth_rate : Hz of the truth stream (default: the IMU rate; must divide it)
     clean : also write the error-free ``imu_clean`` and ``mag_clean`` streams
     aiding_rate : Hz of the mag and ahrs streams (scenario default if None)
+    current : (east, north) m/s of a glider's ocean current (default (0.05, 0.03))
+    aoa_deg : a glider's angle of attack [deg]: its glide path is steeper than its pitch by this
+    speed_scale : the speed log reads this times the true speed through the water
     """
     prof = SIM_TRUTH if profile is None else profile
     if duration is not None and duration <= 0:
@@ -61,7 +65,12 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         raise InputError("IMU rate must be positive")
     if not 0 <= dropout < 1:
         raise InputError("dropout must be in [0, 1)")
-    sc = scenarios.build(scenario, duration, imu_rate, start_lat, start_lon)
+    glider = scenario == "glider-sawtooth"
+    if not glider and (current is not None or aoa_deg or speed_scale != 1.0):
+        raise InputError("--current, --aoa and --speed-scale apply to glider-sawtooth only")
+    if not (0.5 <= speed_scale <= 2.0) or not (0.0 <= aoa_deg <= 15.0):
+        raise InputError("speed scale must be in [0.5, 2] and the angle of attack in [0, 15] deg")
+    sc = scenarios.build(scenario, duration, imu_rate, start_lat, start_lon, current=current, aoa_deg=aoa_deg)
     if aiding_rate is not None:
         if aiding_rate <= 0:
             raise InputError("aiding rate must be positive")
@@ -108,6 +117,9 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
              "heading": np.degrees(st["heading"][sel]), "pitch": np.degrees(st["pitch"][sel]),
              "roll": np.degrees(st["roll"][sel])}
     truth.update({k: v[sel] for k, v in bias_cols.items()})
+    if glider:
+        truth["current_e"] = np.full(len(truth["t"]), traj.current_n[0])
+        truth["current_n"] = np.full(len(truth["t"]), traj.current_n[1])
     lg.add("truth", pd.DataFrame(truth), frame_id="map")
 
     # --- magnetometer: the IGRF field, turned into the sensor frame, then distorted
@@ -187,7 +199,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     if "speed" in sc.rates:
         ts = _epochs(T, sc.rates["speed"])
         u, _ = traj.speed(ts)
-        meas = u + float(aid.get("speed_std", 0.01)) * rngs["speed"].standard_normal(len(ts))
+        meas = speed_scale * u + float(aid.get("speed_std", 0.01)) * rngs["speed"].standard_normal(len(ts))
         keep = _kept(len(ts), dropout, rngs["dropout"])
         lg.add("speed", pd.DataFrame({"t": t0_ns + seconds_to_ns(ts[keep] + delays.get("speed", 0.0)),
                                       "speed": meas[keep]}),
@@ -215,6 +227,9 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         "sim.profile": prof.get("meta", {}).get("name", "custom"), "sim.profile_hash": digest(prof),
         "sim.notes": json.dumps(sc.notes),
     })
+    if glider:
+        lg.meta["sim.glider"] = json.dumps({"current_en": list(traj.current_n[:2]), "aoa_deg": aoa_deg,
+                                            "speed_scale": speed_scale})
     return lg
 
 

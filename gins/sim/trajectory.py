@@ -94,13 +94,21 @@ class Trajectory:
     h0: float = 0.0
     current_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     duration: float = 0.0
+    aoa: float = 0.0          # rad: angle of attack at full pitch (the path is steeper than the nose)
+    aoa_pitch: float = 5.0 * np.pi / 180  # rad: alpha = -aoa tanh(pitch / aoa_pitch), smooth through 0
     grid_step: float = 0.02
     _pos: object = None
 
     def velocity(self, t):
-        """Ground velocity v^n [m/s] and its time derivative, shape (n, 3)."""
+        """Ground velocity v^n [m/s] and its time derivative, shape (n, 3).
+
+        The speed through the water is along the glide path, pitch - alpha, alpha the angle of attack
+        (opposite in sign to the pitch: the path is steeper than the nose, diving and climbing)."""
         psi, dpsi = self.heading(t)
         th, dth = self.pitch(t)
+        if self.aoa:
+            x = th / self.aoa_pitch
+            th, dth = th + self.aoa * np.tanh(x), dth * (1 + self.aoa / self.aoa_pitch / np.cosh(x) ** 2)
         u, du = self.speed(t)
         cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
         dirn = np.stack([cth * sps, cth * cps, sth], -1)

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numba
 
-from gins.nav.measurements import depth, dr_velocity, heading, tilt
+from gins.nav.measurements import depth, dr_velocity, gps, heading, tilt
 from gins.nav.measurements.base import MeasurementModel, Measurements
 
 REGISTRY: tuple[MeasurementModel, ...] = (heading.Heading(), tilt.Tilt(), dr_velocity.DrVelocity(),
-                                          depth.Depth())
+                                          depth.Depth(), gps.GpsPosition())
 BY_NAME = {m.name: m for m in REGISTRY}
 BY_CODE = {m.code: m for m in REGISTRY}
 assert sorted(BY_CODE) == list(range(len(REGISTRY))), "measurement codes must be 0..n-1"
@@ -26,15 +26,17 @@ jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 
 @jit
-def innovation(code, x, dx, ln, le, n, z, mp):
-    """The innovation (predicted - measured), its H (3, n) and dimension for a measurement of ``code``."""
+def innovation(code, x, dx, ln, le, n, z, Rz, mp):
+    """Innovation (predicted - measured), H (3, n), dimension and R for a measurement of ``code``."""
     if code == heading.CODE:
-        return heading.innovation(x, dx, ln, le, n, z, mp)
+        return heading.innovation(x, dx, ln, le, n, z, Rz, mp)
     if code == tilt.CODE:
-        return tilt.innovation(x, dx, ln, le, n, z, mp)
+        return tilt.innovation(x, dx, ln, le, n, z, Rz, mp)
     if code == dr_velocity.CODE:
-        return dr_velocity.innovation(x, dx, ln, le, n, z, mp)
-    return depth.innovation(x, dx, ln, le, n, z, mp)
+        return dr_velocity.innovation(x, dx, ln, le, n, z, Rz, mp)
+    if code == gps.CODE:
+        return gps.innovation(x, dx, ln, le, n, z, Rz, mp)
+    return depth.innovation(x, dx, ln, le, n, z, Rz, mp)
 
 
 __all__ = ["BY_CODE", "BY_NAME", "DOF", "N_KINDS", "REGISTRY", "MeasurementModel", "Measurements", "innovation"]

@@ -1,10 +1,11 @@
 """What a measurement model is: a name, its degrees of freedom, the blocks it observes, and how its
 measurements are prepared from a log (times, values z, noise covariance R) for the compiled update.
 
-The compiled part of each model is ``innovation(x, dx, ln, le, n, z, mp) -> (y, H, dim)``: the
-innovation *predicted minus measured* and its Jacobian in the error state (rows ``:dim`` used),
-for the nominal state x (layout ``ln``), the current error estimate dx (layout ``le``, zero in a
-closed loop), the measurement's values z (``Z_WIDTH``) and the run's parameters ``mp``.
+The compiled part of each model is ``innovation(x, dx, ln, le, n, z, Rz, mp) -> (y, H, dim, R)``:
+the innovation *predicted minus measured*, its Jacobian in the error state (rows ``:dim`` used)
+and its noise covariance (``dim`` x ``dim``), for the nominal state x (layout ``ln``), the current
+error estimate dx (layout ``le``, zero in a closed loop), the measurement's values z (``Z_WIDTH``),
+its prepared covariance Rz (3, 3) and the run's parameters ``mp``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ Z_WIDTH = 4          # values per measurement (the widest model's)
 # the run's measurement parameters (indices into mp)
 MP_DECLINATION = 0   # magnetic declination [rad], east positive
 MP_AOA = 1           # angle of attack [rad]: the water-relative velocity is the body x axis turned by it
-MP_SIZE = 2
+MP_AOA_FULL_PITCH = 2  # |pitch| [rad] above which the full angle of attack applies
+MP_DIRECTION_STD = 3   # std [rad] of the water-relative direction (sideslip, angle-of-attack error)
+MP_SIZE = 4
 
 
 @dataclass

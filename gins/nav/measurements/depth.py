@@ -13,12 +13,12 @@ CODE = 3
 
 
 @jit
-def innovation(x, dx, ln, le, n, z, mp):
+def innovation(x, dx, ln, le, n, z, Rz, mp):
     y = np.zeros(3)
     y[0] = x[ln[POS] + 2] - z[0]
     H = np.zeros((3, n))
     H[0, le[POS] + 2] = 1.0
-    return y, H, 1
+    return y, H, 1, Rz
 
 
 class Depth(MeasurementModel):

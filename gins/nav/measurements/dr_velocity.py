@@ -1,8 +1,22 @@
-"""DR velocity (eqs. 15-19): the speed through water along the measured attitude, against the INS
-velocity: ``V_dr = v [cos(theta) sin(psi), cos(theta) cos(psi), sin(theta)]``, y = V_ins - V_dr.
+"""DR velocity: the speed through water along the filter's own attitude, plus the current, against
+the INS velocity over the ground (eqs. 15-19 with the glider caveat of DESIGN sections 7 and 11).
 
-The measured heading is the magnetometer's (interpolated to the speed stamps), the pitch the
-accelerometer's; R maps the speed, heading and pitch noises through the Jacobian of V_dr.
+    v_ground = C_b^n u_b (1 + k) s + [c_E, c_N, 0],   u_b = [cos a, 0, -sin a]
+
+with s the logged speed [m/s], k the speed-scale error block (when on), c the current block (when
+on) and a the angle of attack: the water-relative direction is the body x axis turned down by a,
+so the glide path is pitch minus a. A glider's angle of attack opposes its pitch (the path is
+steeper than the nose on both the dive and the climb): a = -aoa sign(pitch), tapered linearly
+below |pitch| = ``MP_AOA_FULL_PITCH`` where an inflection makes it (and the speed) ill-defined.
+aoa is the ``AOA`` block when the state carries it (estimated: the depth rate against the speed
+and pitch makes it observable), else the profile's fixed ``[flight] aoa_deg``.
+
+The filter's own attitude is used, not the magnetometer and accelerometer angles, so that this
+measurement is not correlated with the heading and tilt updates (they would count the same
+compass error twice). The innovation is y = v_ins - v_ground(x) - z-independent terms;
+H: VEL +I, ATT -[(C u (1+k) s) x], CURRENT -I (east, north), SPEED_SCALE -C u s,
+AOA -C (du/da)(da/daoa) (1+k) s.
+R: the speed noise along the path, the direction noise (sideslip, angle-of-attack error) across it.
 """
 
 from __future__ import annotations
@@ -10,48 +24,73 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from gins import frames
-from gins.nav.measurements.base import MeasurementModel, Measurements
-from gins.nav.state import VEL
-from gins.units import DEG
+from gins.nav.error_model import skew
+from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DIRECTION_STD, MeasurementModel, Measurements
+from gins.nav.mechanization import quat_to_dcm
+from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 CODE = 2
 
 
 @jit
-def innovation(x, dx, ln, le, n, z, mp):
-    y = x[ln[VEL]:ln[VEL] + 3] - z[0:3]
+def water_direction(C, aoa, mp):
+    """Unit water-relative direction u_b (body), d(u_b)/d(aoa), and the taper weight, for the pitch
+    of C and the angle-of-attack magnitude aoa [rad]."""
+    pitch = np.arctan2(C[2, 0], np.sqrt(C[2, 1] ** 2 + C[2, 2] ** 2))
+    w = min(abs(pitch) / mp[MP_AOA_FULL_PITCH], 1.0)
+    da = -w * np.sign(pitch)
+    a = aoa * da
+    return np.array([np.cos(a), 0.0, -np.sin(a)]), np.array([-np.sin(a), 0.0, -np.cos(a)]) * da, w
+
+
+@jit
+def innovation(x, dx, ln, le, n, z, Rz, mp):
+    C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
+    aoa = x[ln[AOA]] if ln[AOA] >= 0 else mp[MP_AOA]
+    u_b, du_b, w = water_direction(C, aoa, mp)
+    s = z[0]
+    scale = 1.0 + x[ln[SPEED_SCALE]] if ln[SPEED_SCALE] >= 0 else 1.0
+    u_n = C @ u_b
+    v_w = u_n * (scale * s)
+    y = x[ln[VEL]:ln[VEL] + 3] - v_w
+    if ln[CURRENT] >= 0:
+        y[0] -= x[ln[CURRENT]]
+        y[1] -= x[ln[CURRENT] + 1]
     H = np.zeros((3, n))
     for i in range(3):
         H[i, le[VEL] + i] = 1.0
-    return y, H, 3
+    a = le[ATT]
+    H[:, a:a + 3] = -skew(v_w)
+    if le[CURRENT] >= 0:
+        H[0, le[CURRENT]] = -1.0
+        H[1, le[CURRENT] + 1] = -1.0
+    if le[SPEED_SCALE] >= 0:
+        H[:, le[SPEED_SCALE]] = -u_n * s
+    if le[AOA] >= 0:
+        H[:, le[AOA]] = -(C @ du_b) * (scale * s)
+    # R: speed noise along the path, direction noise across it (more near an inflection, where the
+    # angle of attack is unknown)
+    sig_dir2 = mp[MP_DIRECTION_STD] ** 2 + (aoa * (1.0 - w)) ** 2
+    along = np.outer(u_n, u_n)
+    R = along * (Rz[0, 0] * scale * scale) + (np.eye(3) - along) * (sig_dir2 * (scale * s) ** 2) + np.eye(3) * 1e-6
+    return y, H, 3, R
 
 
 class DrVelocity(MeasurementModel):
-    name, dof, blocks, code = "dr_velocity", 3, ("VEL",), CODE
+    name, dof, blocks, code = "dr_velocity", 3, ("VEL", "ATT", "CURRENT", "SPEED_SCALE", "AOA"), CODE
 
     def prepare(self, aiding) -> Measurements | None:
         lg = aiding.log
-        mh = aiding.mag_heading()
-        if "speed" not in lg or mh is None or np.isfinite(mh.psi).sum() <= 1:
+        if "speed" not in lg or "speed" not in lg["speed"].columns:
             return None
         sp = lg["speed"]
         ts = sp["t"].to_numpy()
         sv = sp["speed"].to_numpy(dtype=float)
-        okp = np.isfinite(mh.psi)
-        ps = np.interp(ts, mh.t[okp], np.unwrap(mh.psi[okp]), left=np.nan, right=np.nan)
-        th, _ = frames.level_from_specific_force(aiding.imu_window_mean(ts, "accel"))
-        ok = np.isfinite(sv) & np.isfinite(ps) & np.isfinite(th) & (sv >= 0) & (sv <= 10)
-        sv, ps, th, ts = sv[ok], ps[ok], th[ok], ts[ok]
-        if not len(ts):
+        ok = np.isfinite(sv) & (sv >= 0) & (sv <= 10)
+        if not ok.any():
             return None
-        ct, st, cp, spp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-        v = sv[:, None] * np.stack([ct * spp, ct * cp, st], -1)
-        J = np.zeros((len(sv), 3, 3))  # d(V_dr)/d(speed, heading, pitch)
-        J[:, 0] = np.stack([ct * spp, sv * ct * cp, -sv * st * spp], -1)
-        J[:, 1] = np.stack([ct * cp, -sv * ct * spp, -sv * st * cp], -1)
-        J[:, 2] = np.stack([st, np.zeros_like(sv), sv * ct], -1)
-        S = np.diag([aiding.speed_std**2, aiding.heading_std**2, (0.5 * DEG) ** 2])
-        R = J @ S @ np.transpose(J, (0, 2, 1)) + np.eye(3) * 1e-6
-        return Measurements.of(ts, v, R)
+        k = int(ok.sum())
+        R = np.zeros((k, 3, 3))
+        R[:, 0, 0] = aiding.speed_std**2
+        return Measurements.of(ts[ok], sv[ok, None], R)

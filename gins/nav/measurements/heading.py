@@ -31,7 +31,7 @@ def mag_heading(m_b, pitch, roll, decl):
 
 
 @jit
-def innovation(x, dx, ln, le, n, z, mp):
+def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     psi, th, ph = euler_of(C)
     J = euler_jacobian(C)
@@ -46,7 +46,7 @@ def innovation(x, dx, ln, le, n, z, mp):
     H[0, a:a + 3] = J[0] - dth * J[1] - dph * J[2]
     y = np.zeros(3)
     y[0] = (psi - psi_m + np.pi) % (2 * np.pi) - np.pi
-    return y, H, 1
+    return y, H, 1, Rz
 
 
 class Heading(MeasurementModel):

@@ -20,7 +20,7 @@ CODE = 1
 
 
 @jit
-def innovation(x, dx, ln, le, n, z, mp):
+def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     p = ln[POS]
     g_up = np.array([0.0, 0.0, gravity(x[p], x[p + 2])])
@@ -35,7 +35,7 @@ def innovation(x, dx, ln, le, n, z, mp):
         H[i, le[BA] + i] = -1.0
         if le[BA_RW] >= 0:
             H[i, le[BA_RW] + i] = -1.0
-    return y, H, 3
+    return y, H, 3, Rz
 
 
 class Tilt(MeasurementModel):

@@ -1,0 +1,113 @@
+"""Rauch-Tung-Striebel smoothing of the error-state filter's forward pass (DESIGN section 11).
+
+The forward pass records, at the initial state and at each aiding epoch k: P-(k) and P+(k) (before
+and after the epoch's updates), Phi(k, k-1) the transition from the previous epoch, the error
+estimate before (dxm) and after (dxp) the updates, and the correction fed back into the nominal
+state (jump; zero in the open loop). With A_k = P+(k) Phi(k+1, k)^T P-(k+1)^-1, the smoothed
+error about the nominal state after epoch k is
+
+    s(k) = dxp(k) + A_k (s(k+1) + jump(k+1) - dxm(k+1)),   s(N) = dxp(N)
+    Ps(k) = P+(k) + A_k (Ps(k+1) - P-(k+1)) A_k^T
+
+and the smoothed state is x+(k) (-) s(k). Between epochs the correction is interpolated in time:
+the nominal runs continuously from x+(k) to x-(k+1) = x+(k+1) (+) jump(k+1).
+
+Averages over groups of epochs (a dive's depth-averaged current) take their variance from the
+smoothed cross-covariances, Cov(x_j, x_k) = A_j ... A_(k-1) Ps(k) for j < k, summed by the
+backward recursion M_j = Ps_j + A_j M_(j+1) over the selected columns.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@jit
+def gain(Pp, Phi, Pm_next):
+    """A = P+ Phi^T (P-)^-1, through a solve on the unit-diagonal scaling of P- (its diagonal spans
+    metres squared to (rad/s)^2)."""
+    if not (np.isfinite(Pp).all() and np.isfinite(Phi).all() and np.isfinite(Pm_next).all()):
+        return np.zeros_like(Pp)  # a diverged forward pass: nothing to carry back
+    d = 1.0 / np.sqrt(np.maximum(np.diag(Pm_next), 1e-300))
+    Pn = Pm_next * np.outer(d, d)
+    B = (Phi @ Pp) * d[:, None]          # D Phi P+
+    At = np.linalg.solve(Pn, B) * d[:, None]
+    return At.T
+
+
+@jit
+def rts_backward(Pm, Pp, Phi, dxm, dxp, jump, group, cols):
+    """The backward pass. Overwrites ``Pp`` with the smoothed covariances Ps (to bound memory).
+
+    Parameters
+    ----------
+    Pm, Pp, Phi : (N, n, n) ; dxm, dxp, jump : (N, n)
+        The forward records (epoch 0: the initial state).
+    group : (N,) int
+        The group (e.g. dive) of each epoch, -1 for none; the groups' averages of ``cols`` get a
+        covariance from the smoothed cross-covariances.
+    cols : (c,) int
+        State indices whose group averages are wanted.
+
+    Returns
+    -------
+    s : (N, n) the smoothed errors about the post-update nominal states.
+    group_sum_cov : (n_groups, c, c) the covariance of the sum over each group's epochs.
+    group_count : (n_groups,) epochs per group.
+    """
+    N, n = dxp.shape
+    c = len(cols)
+    n_groups = max(group.max() + 1, 1)
+    s = np.zeros((N, n))
+    s[N - 1] = dxp[N - 1]
+    gsum = np.zeros((n_groups, c, c))
+    gcount = np.zeros(n_groups, dtype=np.int64)
+    M = np.zeros((n, c))
+    g = group[N - 1]
+    if g >= 0:
+        M[:, :] = Pp[N - 1][:, cols]
+        gsum[g] += M[cols, :] + M[cols, :].T - Pp[N - 1][cols][:, cols]
+        gcount[g] += 1
+    for k in range(N - 2, -1, -1):
+        A = gain(Pp[k], Phi[k + 1], Pm[k + 1])
+        s[k] = dxp[k] + A @ (s[k + 1] + jump[k + 1] - dxm[k + 1])
+        Ps = Pp[k] + A @ (Pp[k + 1] - Pm[k + 1]) @ A.T
+        Ps = 0.5 * (Ps + Ps.T)
+        g = group[k]
+        if g >= 0:
+            if group[k + 1] == g:
+                M = Ps[:, cols] + A @ M
+            else:
+                M = np.ascontiguousarray(Ps[:, cols])
+            gsum[g] += M[cols, :] + M[cols, :].T - Ps[cols][:, cols]
+            gcount[g] += 1
+        Pp[k] = Ps
+    return s, gsum, gcount
+
+
+@jit
+def interpolate(t, t_ep, s, jump, fallback):
+    """The smoothed correction at each output time t: s of the epoch at or before t, interpolated
+    towards s + jump of the next epoch; ``fallback`` (n_t, n) after the last epoch (the forward
+    pass's own estimate), or (1, n) zeros."""
+    n_t = len(t)
+    n = s.shape[1]
+    corr = np.zeros((n_t, n))
+    N = len(t_ep)
+    e = 0
+    for i in range(n_t):
+        while e + 1 < N and t_ep[e + 1] <= t[i]:
+            e += 1
+        if t[i] < t_ep[0]:
+            corr[i] = s[0]
+        elif e + 1 >= N:
+            corr[i] = fallback[i] if fallback.shape[0] == n_t else fallback[0]
+            if t[i] == t_ep[N - 1]:
+                corr[i] = s[N - 1]
+        else:
+            w = (t[i] - t_ep[e]) / (t_ep[e + 1] - t_ep[e])
+            corr[i] = (1.0 - w) * s[e] + w * (s[e + 1] + jump[e + 1])
+    return corr
