@@ -242,7 +242,14 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
         q[e("BA")] = (K1a / Ta) ** 2 + K2a**2
         q[e("BG")] = (K1g / Tg) ** 2 + K2g**2
     if lay.has("CURRENT"):
-        P0[e("CURRENT"), e("CURRENT")] = np.eye(2) * float(aid.get("current_std", CURRENT_STD)) ** 2
+        # the initial velocity prior is the vehicle's through the water: over the ground it carries the
+        # (unknown) current too, so the two priors are correlated and the velocity prior says nothing of it
+        var_c = float(aid.get("current_std", CURRENT_STD)) ** 2
+        ve = np.arange(lay.n_err)[e("VEL")][:2]
+        ce = np.arange(lay.n_err)[e("CURRENT")]
+        P0[ce, ce] = var_c
+        P0[ve, ve] += var_c
+        P0[ve, ce] = P0[ce, ve] = var_c
         q[e("CURRENT")] = float(aid.get("current_rw", CURRENT_RW)) ** 2
     if lay.has("SPEED_SCALE"):
         P0[e("SPEED_SCALE"), e("SPEED_SCALE")] = float(aid.get("speed_scale_std", SPEED_SCALE_STD)) ** 2

@@ -1,0 +1,177 @@
+"""Glider dive navigation on the bundled saw-tooth dive and small variants of it: surface fixes,
+ocean current, smoother, gating recovery, declination, divergence. Figures measured with
+``gins pipeline sample_logs/glider-sawtooth.mcap`` are in the README; tolerances here are about
+twice those."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from gins import geomag, profile
+from gins.align import align
+from gins.io import read_log
+from gins.nav import dives, fixes
+from gins.nav.filters import CURRENT_RW, CURRENT_STD, Options, run_filter
+from gins.report.metrics import local_origin, metrics, truth_errors
+from gins.units import NS
+
+ROOT = Path(__file__).resolve().parents[2]
+GLIDER = ROOT / "sample_logs" / "glider-sawtooth.mcap"
+TRUE_CURRENT = (0.05, 0.03)   # the bundled dive's (gins.sim.scenarios.GLIDER_CURRENT)
+
+
+@pytest.fixture(scope="module")
+def dive():
+    lg = read_log(GLIDER)
+    return align(lg, estimate=True).log
+
+
+@pytest.fixture(scope="module")
+def prof():
+    return profile.load(ROOT / "calibration" / "estimated.toml")
+
+
+@pytest.fixture(scope="module")
+def smoothed(dive, prof):
+    return run_filter(dive, prof, "ekf-rk4", Options(smooth=True))
+
+
+def test_bundled_dive_acceptance(dive, smoothed):
+    """Heading, underwater position and DAC against the simulator's truth (issue acceptance)."""
+    nav = smoothed.nav
+    err = truth_errors(nav, dive["truth"], local_origin(dive["gps"], nav))
+    assert np.sqrt(np.mean(err["heading"] ** 2)) < 0.05            # measured 0.024 deg
+    under = -nav["alt"].to_numpy() > 2.0
+    e, n = err["east"].to_numpy()[under], err["north"].to_numpy()[under]
+    assert np.sqrt(np.mean(e**2 + n**2)) < 2.0                      # measured 0.98 m
+    inside = (np.abs(e) <= 3 * nav["lon_std"].to_numpy()[under]) & (np.abs(n) <= 3 * nav["lat_std"].to_numpy()[under])
+    assert inside.mean() >= 0.9                                      # measured 1.00
+    d = smoothed.dives
+    assert len(d) == 1
+    de, dn = d["dac_e"].iloc[0] - TRUE_CURRENT[0], d["dac_n"].iloc[0] - TRUE_CURRENT[1]
+    assert abs(de) < 1e-3 and abs(dn) < 1e-3                         # measured 0.1, -0.45 mm/s
+    assert abs(de) < 3 * d["dac_e_std"].iloc[0] and abs(dn) < 3 * d["dac_n_std"].iloc[0]
+    assert {"dive", "t_start", "t_end", "dac_e", "dac_n", "dac_e_std", "dac_n_std", "max_depth",
+            "distance_through_water_m", "closure_e_m", "closure_n_m"} <= set(d.columns)
+    assert {"current_e", "current_n", "current_e_std", "current_n_std", "speed_scale"} <= set(nav.columns)
+    assert smoothed.forward is not None and len(smoothed.forward) == len(nav)
+    assert smoothed.meta["gps"] == "aid" and smoothed.meta["smoothed"]
+
+
+def test_smoothing_improves_on_the_forward_pass(dive, smoothed):
+    tr = dive["truth"]
+    rms = {}
+    for name, nav in (("fwd", smoothed.forward), ("smooth", smoothed.nav)):
+        e = truth_errors(nav, tr, local_origin(dive["gps"], nav))
+        rms[name] = np.sqrt(np.mean(e["east"] ** 2 + e["north"] ** 2))
+    assert rms["smooth"] < 0.2 * rms["fwd"]                          # measured 0.94 m vs 24.3 m
+
+
+def test_declination_from_the_log_place_not_the_profile(dive, smoothed, prof):
+    assert abs(prof["mag"]["declination_deg"] + 11.36) < 0.01        # the bench site's, 2,800 km away
+    ini = smoothed.meta["initial"]
+    b = geomag.field_enu(ini["lat_deg"], ini["lon_deg"], 0.0, "2026-06-01")
+    igrf = np.degrees(np.arctan2(b[0], b[1]))
+    assert abs(smoothed.meta["declination_deg"] - igrf) < 0.05
+    assert any("is not applied" in w for w in smoothed.warnings)
+    forced = run_filter(dive, prof, "ekf-rk4", Options(declination_deg=3.0, use=("heading", "tilt", "depth")))
+    assert forced.meta["declination_deg"] == 3.0
+
+
+def test_no_fixes_current_keeps_its_prior(dive, prof):
+    """Without fixes nothing tells the north current from the velocity through the water. The east
+    one is learnt a little from the Eotvos term (2 Omega cos(lat) v_E in the vertical acceleration,
+    against a vertical channel held by the depth and DR updates): measured 0.236 of 0.300 m/s."""
+    r = run_filter(dive, prof, "ekf-rk4", Options(gps="reference", current=True))
+    assert r.meta["gps"] == "reference"
+    T = (dive["imu"]["t"].iloc[-1] - dive["imu"]["t"].iloc[0]) / NS
+    expected = np.sqrt(CURRENT_STD**2 + CURRENT_RW**2 * T)
+    sd = r.nav[["current_e_std", "current_n_std"]].iloc[-1].to_numpy()
+    assert abs(sd[1] / expected - 1) < 0.01
+    assert 0.7 < sd[0] / expected <= 1.0
+
+
+def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
+    """Depth 20 m off from t = 1200 s: rejected, then the position covariance is inflated and the
+    sensor re-admitted; the solution follows the (shifted) sensor afterwards."""
+    lg = dive.__class__(streams=dict(dive.streams), meta=dict(dive.meta), stream_meta=dict(dive.stream_meta))
+    dp = lg["depth"].copy()
+    late = dp["t"] > dp["t"].iloc[0] + 1200 * NS
+    dp.loc[late, "depth"] += 20.0
+    lg.streams["depth"] = dp
+    r = run_filter(lg, prof, "ekf-rk4", Options(gps="reference"))
+    assert r.counts["depth"]["recoveries"] >= 1
+    assert any("re-admitted" in w for w in r.warnings)
+    assert r.meta["recoveries"]["depth"]["first_t_s"] > 1200
+    tail = r.nav["t"] > r.nav["t"].iloc[-1] - 600 * NS
+    expected = -np.interp(r.nav["t"][tail], dp["t"], dp["depth"])
+    assert np.abs(r.nav["alt"][tail] - expected).max() < 1.0
+
+
+def test_kf_rk4_divergence_is_reported_not_scored(dive, prof, smoothed):
+    r = run_filter(dive, prof, "kf-rk4", Options(smooth=True))
+    assert r.meta["diverged"] and 0 < r.meta["diverged_at_s"] < 600
+    nav = r.nav.copy()
+    nav.attrs["gins"] = {"meta": r.meta, "dives": r.dives}
+    good = smoothed.nav.copy()
+    good.attrs["gins"] = {"meta": smoothed.meta, "dives": smoothed.dives}
+    m, _ = metrics({"ekf-rk4": good, "kf-rk4": nav}, dive)
+    assert m["filters"]["kf-rk4"]["diverged"] is True
+    assert "vs_truth" not in m["filters"]["kf-rk4"] and "vs_gps" not in m["filters"]["kf-rk4"]
+    from gins.report.render import TRUTH_ROWS, terminal_table
+
+    table = terminal_table(m, "t", TRUTH_ROWS)
+    assert "diverged at t =" in table and "e+0" not in table
+
+
+def test_gps_auto_mode():
+    t = np.arange(0, 300) * NS
+    assert not fixes.in_bursts(t)                                     # a trolley's continuous fixes
+    assert fixes.in_bursts(np.concatenate([t, t + 3000 * NS]))        # two surfacings
+    trolley = align(read_log(ROOT / "sample_logs" / "trolley-rect.mcap"), estimate=True).log
+    r = run_filter(trolley, profile.load(ROOT / "calibration" / "estimated.toml"), "ekf-rk4")
+    assert r.meta["gps"] == "reference" and r.counts["gps"]["total"] == 0
+    assert "current_e" not in r.nav.columns
+
+
+def test_holdout_fixes_are_withheld_and_scored(dive, prof):
+    t_last = (dive["gps"]["t"].iloc[-1] - dive.t0()) / NS
+    r = run_filter(dive, prof, "ekf-rk4", Options(smooth=True, holdout=((t_last - 200, t_last + 1),)))
+    used = r.counts["gps"]["total"]
+    assert used < len(dive["gps"]) - 150
+    nav = r.nav.copy()
+    nav.attrs["gins"] = {"meta": r.meta, "dives": r.dives}
+    m, _ = metrics({"ekf-rk4": nav}, dive)
+    ho = m["filters"]["ekf-rk4"]["vs_holdout_gps"]
+    assert ho["east"]["n"] >= 150 and ho["east"]["rmse"] < 10.0
+
+
+def test_segmentation_of_dives():
+    t = np.arange(0, 10000) * NS
+    depth = np.where((t > 1000 * NS) & (t < 4000 * NS), 100.0, 0.0) + np.where((t > 6000 * NS) & (t < 9000 * NS),
+                                                                                 50.0, 0.0)
+    fx = np.array([500, 900, 4100, 4200, 5900, 9500]) * NS
+    dv = dives.segment(t, depth, fx)
+    assert [(d.t_start // NS, d.t_end // NS, d.max_depth) for d in dv] == [(900, 4100, 100.0), (5900, 9500, 50.0)]
+    # a 30 s spell near the surface does not end a dive
+    depth2 = depth.copy()
+    depth2[2000:2030] = 1.0
+    assert len(dives.segment(t, depth2, fx)) == 2
+
+
+def test_process_cli_writes_smoothed_forward_and_dives(tmp_path):
+    out = tmp_path / "nav"
+    r = subprocess.run([sys.executable, "-m", "gins.cli.main", "process", str(GLIDER), "-p",
+                        str(ROOT / "calibration" / "estimated.toml"), "-o", str(out), "--smooth"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    for f in ("nav.parquet", "forward.parquet", "dives.parquet"):
+        assert (out / f).is_file()
+    d = pd.read_parquet(out / "dives.parquet")
+    assert len(d) == 1 and "dive 1: DAC east" in r.stdout
