@@ -142,16 +142,19 @@ def _declination(lg: Log, prof: dict, opts: Options, lat, lon, warnings: list[st
 
 
 def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_start: int):
-    """(lat, lon [rad], h [m], std [m]) at the IMU's first sample: the option, else the first fix
-    within ``INIT_FIX_WINDOW_S`` of it; h from the depth sample nearest that time."""
+    """(lat, lon [rad], h [m], horizontal std, vertical std [m]) at the IMU's first sample: the option,
+    else the first fix within ``INIT_FIX_WINDOW_S`` of it; h from the depth sample nearest that time
+    (std: the profile's depth_std), else from the fix (std: its v_std)."""
     h = 0.0
+    h_std = None
     if "depth" in lg and len(lg["depth"]) and "depth" in lg["depth"].columns:
         dp = lg["depth"]
         i = int(np.argmin(np.abs(dp["t"].to_numpy() - t_start)))
         if abs(int(dp["t"].iloc[i]) - t_start) <= INIT_FIX_WINDOW_S * NS and np.isfinite(dp["depth"].iloc[i]):
             h = -float(dp["depth"].iloc[i])
+            h_std = 1.0
     if opts.init_lat is not None and opts.init_lon is not None:
-        return opts.init_lat * DEG, opts.init_lon * DEG, h, opts.init_pos_std
+        return opts.init_lat * DEG, opts.init_lon * DEG, h, opts.init_pos_std, h_std
     if fixes is not None:
         dt_ = np.abs(fixes["t"].to_numpy() - t_start)
         i = int(np.argmin(dt_))
@@ -160,7 +163,9 @@ def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_star
             std = float(r["h_std"]) if "h_std" in fixes.columns and np.isfinite(r["h_std"]) else opts.init_pos_std
             if "depth" not in lg:
                 h = float(r["alt"]) if "alt" in fixes.columns and np.isfinite(r["alt"]) else 0.0
-            return float(r["lat"]) * DEG, float(r["lon"]) * DEG, h, max(std, 0.01)
+                if "v_std" in fixes.columns and np.isfinite(r["v_std"]) and r["v_std"] > 0:
+                    h_std = float(r["v_std"])
+            return float(r["lat"]) * DEG, float(r["lon"]) * DEG, h, max(std, 0.01), h_std
         raise InputError(f"{lg.source}: no GPS fix within {INIT_FIX_WINDOW_S:.0f} s of the IMU's start "
                          f"(the nearest is {dt_[i] / NS:.0f} s away); give --init-lat and --init-lon")
     raise InputError(f"{lg.source}: no initial position: the log has no GPS fix; give --init-lat and --init-lon")
@@ -210,7 +215,7 @@ def _initial_state(lay: StateLayout, psi0, pitch0, roll0, lat0, lon0, h0, aoa0) 
     return x0
 
 
-def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_std, C0):
+def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_std, h_std, C0):
     """P0 and the continuous noise densities q (per error state) of each block."""
     Ta, K1a, K2a, K3a, b0a = nz["a"]
     Tg, K1g, K2g, K3g, b0g = nz["g"]
@@ -218,7 +223,7 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
     P0 = np.zeros((n, n))
     q = np.zeros(n)
     e = lay.e
-    P0[e("POS"), e("POS")] = np.diag([pos_std**2, pos_std**2, max(pos_std, 1.0) ** 2])
+    P0[e("POS"), e("POS")] = np.diag([pos_std**2, pos_std**2, h_std**2])
     P0[e("VEL"), e("VEL")] = np.eye(3) * opts.init_vel_std**2
     # attitude prior in Euler terms, mapped to phi through the inverse Jacobian
     Jinv = np.linalg.inv(euler_jacobian(C0))
@@ -305,6 +310,7 @@ class _Setup:
     lon0: float
     h0: float
     pos_std: float
+    h_std: float
     decl: float
     nz: dict
     warnings: list[str]
@@ -337,11 +343,11 @@ def _setup(lg: Log, prof: dict, filt: str, opts: Options) -> _Setup:
     if use_fixes:
         keep = ~held_out(fixes["t"].to_numpy(), opts.holdout, lg.t0())
         fixes_aid = fixes[keep] if keep.any() else None
-    lat0, lon0, h0, pos_std = _initial_position(lg, opts, fixes_aid if fixes_aid is not None else fixes,
-                                                int(t_ns[0]))
+    lat0, lon0, h0, pos_std, h_std = _initial_position(lg, opts, fixes_aid if fixes_aid is not None else fixes,
+                                                       int(t_ns[0]))
     decl = _declination(lg, prof, opts, lat0, lon0, warnings)
     return _Setup(t_ns, gyro, accel, fixes, fixes_aid, _layout(opts, lg, fixes_aid is not None), lat0, lon0, h0,
-                  pos_std, decl, _noise(prof), warnings)
+                  pos_std, h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof), warnings)
 
 
 def _initial_attitude(lg: Log, opts: Options, su: _Setup, aiding: AidingData):
@@ -376,7 +382,7 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
     psi0, pitch0, roll0 = _initial_attitude(lg, opts, su, aiding)
     mp = _measurement_params(su.decl, opts, prof)
     x0 = _initial_state(lay, psi0, pitch0, roll0, su.lat0, su.lon0, su.h0, mp[MP_AOA])
-    P0, q_psd = _prior_and_noise(lay, su.nz, opts, prof.get("aiding", {}), su.pos_std,
+    P0, q_psd = _prior_and_noise(lay, su.nz, opts, prof.get("aiding", {}), su.pos_std, su.h_std,
                                  frames.euler_to_dcm(psi0, pitch0, roll0))
     gates = np.array([chi2.ppf(opts.gate_probability, m.dof) for m in REGISTRY])
     inside = (t_m > t[0]) & (t_m <= t[-1])

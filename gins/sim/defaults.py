@@ -52,6 +52,7 @@ SIM_TRUTH: dict = {
     "aiding": {
         "speed_std": 0.01,        # m/s, white
         "depth_std": 0.02,        # m, white
+        "direction_std_deg": 0.05,  # deg: the simulated vehicles move along their (turned) body x exactly
     },
 }
 

@@ -192,7 +192,8 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         lg.add("gps", pd.DataFrame({"t": stamp[keep], "lat": np.degrees(lat[keep]),
                                     "lon": np.degrees(lon[keep]), "alt": alt[keep],
                                     "fix": np.full(int(keep.sum()), fix, np.int8),
-                                    "h_std": np.full(int(keep.sum()), sc.gps_h_rms),
+                                    # per axis, as NavSatFix's position_covariance is
+                                    "h_std": np.full(int(keep.sum()), sig_h),
                                     "v_std": np.full(int(keep.sum()), sc.gps_v_rms)}), frame_id="gps")
 
     aid = prof.get("aiding", {})

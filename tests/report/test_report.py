@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -90,7 +91,9 @@ def test_pipeline_end_to_end(tmp_path, run):
     for src in p.imgs:
         assert src.startswith("data:image/png;base64,")
         assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "http" not in page.replace("http-equiv", "")
+    # self-contained: no link out (the base64 image data may spell "http" by chance: left out)
+    text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", page)
+    assert "http" not in text.replace("http-equiv", "")
 
 
 def test_report_cli_and_errors(tmp_path, run):

@@ -31,6 +31,7 @@ from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 CODE = 2
+R_FLOOR = 1e-8  # (m/s)^2: keeps R positive definite at rest
 
 
 @jit
@@ -73,7 +74,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     # angle of attack is unknown)
     sig_dir2 = mp[MP_DIRECTION_STD] ** 2 + (aoa * (1.0 - w)) ** 2
     along = np.outer(u_n, u_n)
-    R = along * (Rz[0, 0] * scale * scale) + (np.eye(3) - along) * (sig_dir2 * (scale * s) ** 2) + np.eye(3) * 1e-6
+    R = along * (Rz[0, 0] * scale * scale) + (np.eye(3) - along) * (sig_dir2 * (scale * s) ** 2) + np.eye(3) * R_FLOOR
     return y, H, 3, R
 
 
