@@ -63,7 +63,7 @@ def _forward(x0, P0, Phis, Qs, z, closed: bool):
 def _batch(x0, P0, Phis, Qs, z):
     """argmin over all states of the prior, process and measurement residuals (normal equations)."""
     n = len(z)
-    rows, rhs, w = [], [], []
+    rows, rhs = [], []
 
     def add(A, b, cov):
         L = np.linalg.cholesky(np.linalg.inv(np.atleast_2d(cov)))
