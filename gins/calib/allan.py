@@ -22,8 +22,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.special import digamma, polygamma
 from scipy.stats import chi2
+
+from gins.calib.allan_model import gm_shape
+from gins.calib.allan_solver import FastProfile
 
 try:  # a compiled kernel when numba is there; numpy otherwise
     import numba
@@ -114,19 +117,6 @@ def avar_ci(avar: np.ndarray, edf: np.ndarray, level: float = 0.683) -> tuple[np
     return avar * edf / chi2.ppf(1 - a, edf), avar * edf / chi2.ppf(a, edf)
 
 
-def gm_shape(tau, T):
-    """g(tau; T): AVAR of a Gauss-Markov process per unit K1^2."""
-    tau = np.asarray(tau, dtype=float)
-    r = T / tau
-    return (1 - r / 2 * (3 - 4 * np.exp(-1 / r) + np.exp(-2 / r))) / tau
-
-
-def model_avar(tau, K1, K2, K3, T):
-    """The model AVAR of DESIGN section 5."""
-    tau = np.asarray(tau, dtype=float)
-    return K3**2 / tau + K2**2 * tau / 3 + (K1**2 * gm_shape(tau, T) if K1 > 0 else 0.0)
-
-
 @dataclass
 class AxisFit:
     """Fitted constants of one axis (SI) with confidence intervals."""
@@ -164,23 +154,6 @@ def _dominant_alpha(tau, K1, K2, K3, T):
     return alpha
 
 
-def _solve_linear(tau, avar, w, T):
-    """Weighted log-space least squares for c = (K3^2, K2^2, K1^2) >= 0 at fixed T."""
-    A = np.stack([1 / tau, tau / 3, gm_shape(tau, T)], -1)
-    scale = np.maximum(np.abs(A).max(axis=0), 1e-300)
-    An = A / scale
-    c0, *_ = np.linalg.lstsq(An / avar[:, None], np.ones_like(avar), rcond=None)
-    c0 = np.clip(c0, 1e-12 * max(c0.max(), 1e-300), None)
-    sw = np.sqrt(w)
-
-    def res(c):
-        return sw * np.log((An @ c) / avar)
-
-    sol = least_squares(res, c0, bounds=(0, np.inf), method="trf", x_scale="jac", max_nfev=200)
-    c = sol.x / scale
-    return c, float(np.sum(sol.fun**2)), sol
-
-
 def _conditional_ci(tau, w, T, c, z) -> dict[str, tuple[float, float]]:
     """Intervals of K3, K2, K1 at fixed T from the Jacobian of the log residuals."""
     A = np.stack([1 / tau, tau / 3, gm_shape(tau, T)], -1)
@@ -194,16 +167,37 @@ def _conditional_ci(tau, w, T, c, z) -> dict[str, tuple[float, float]]:
     return out
 
 
+def log_bias(edf) -> np.ndarray:
+    """E[ln(chi2_nu / nu)] = digamma(nu/2) - ln(nu/2): the mean of ln(AVAR estimate / AVAR).
+
+    -0.37 at nu = 3, -0.10 at nu = 10: a log-space fit that ignores it comes out low
+    where the EDF is small (the long taus that carry K2 and long-T K1).
+    """
+    h = np.asarray(edf, dtype=float) / 2
+    return digamma(h) - np.log(h)
+
+
+def log_var(edf) -> np.ndarray:
+    """Var[ln(chi2_nu / nu)] = trigamma(nu/2) (about 2/nu for large nu)."""
+    return polygamma(1, np.asarray(edf, dtype=float) / 2)
+
+
 def fit_axis(tau: np.ndarray, avar: np.ndarray, n_samples: int, tau0: float,
-             level: float = 0.95, T_grid: np.ndarray | None = None) -> AxisFit:
+             level: float = 0.95, T_grid: np.ndarray | None = None, solver=FastProfile) -> AxisFit:
     """Fit (K1, K2, K3, T) of one axis to its AVAR curve, with confidence intervals.
 
-    The weights are EDF/2 (the variance of log AVAR is about 2/EDF), the EDF
-    depending on the noise the model makes dominant at each tau, so the fit is
-    iterated twice. T is chosen by a scan of the profile objective; the interval
-    of T is where the objective rises by less than the chi-square quantile. The
-    estimates at neighbouring taus are correlated; the objective is therefore
-    divided by the number of taus per independent estimate (``INDEPENDENT_PER_DECADE``).
+    Each ln AVAR estimate is ln AVAR + ln(chi2_nu/nu): the fit matches ln(model) +
+    E[ln(chi2_nu/nu)] to it with weights 1/Var[ln(chi2_nu/nu)] (``log_bias``,
+    ``log_var``), nu the equivalent degrees of freedom (EDF) for the noise the model
+    says dominates at each tau, so the fit is iterated twice. T is chosen by a scan of
+    the profile objective; the interval of T is where the objective rises by less than
+    the chi-square quantile. The estimates at neighbouring taus are correlated; the
+    objective is therefore divided by the number of taus per independent estimate
+    (``INDEPENDENT_PER_DECADE``).
+
+    ``solver(tau, target, w)`` gives the profile objective (``allan_solver.FastProfile``:
+    closed-form bounded Newton steps vectorized over the T grid, then T refined with the
+    analytic dP/dlnT).
     """
     tau = np.asarray(tau, dtype=float)
     avar = np.asarray(avar, dtype=float)
@@ -212,57 +206,64 @@ def fit_axis(tau: np.ndarray, avar: np.ndarray, n_samples: int, tau0: float,
     n_phase = n_samples + 1
     m = np.round(tau / tau0)
     if T_grid is None:
-        T_grid = np.logspace(np.log10(max(tau0 * 2, tau[0])), np.log10(tau[-1] * 3), 60)
+        T_grid = default_T_grid(tau, n_samples * tau0)
     # taus per statistically independent estimate: overlapping AVARs at nearby taus share
     # most of their data (their correlation decays about as sqrt(tau1/tau2))
     per_oct = max(1.0, len(tau) / max(np.log10(tau[-1] / tau[0]), 1.0) / INDEPENDENT_PER_DECADE)
-    def scan(Ts, w):
-        res = [_solve_linear(tau, avar, w, T) for T in Ts]
-        return np.array([r[1] for r in res]), [r[0] for r in res]
+
+    def weights(alpha):
+        edf = edf_simple(n_phase, m, alpha)
+        return 1.0 / (log_var(edf) * per_oct), avar * np.exp(-log_bias(edf))
 
     # weights: white-noise EDF first, then the EDF of the noise the fit says dominates
-    w = edf_simple(n_phase, m, 0.0) / 2 / per_oct
+    w, target = weights(0.0)
     for _ in range(2):
-        costs, cs = scan(T_grid, w)
+        costs, cs = solver(tau, target, w).profile(T_grid)
         i = int(np.argmin(costs))
         K3, K2, K1 = np.sqrt(np.maximum(cs[i], 0))
-        w = edf_simple(n_phase, m, _dominant_alpha(tau, K1, K2, K3, T_grid[i])) / 2 / per_oct
-    costs, cs = scan(T_grid, w)  # the coarse scan with the final weights
-    # refine T around the minimum on a finer grid
+        w, target = weights(_dominant_alpha(tau, K1, K2, K3, T_grid[i]))
+    pr = solver(tau, target, w)
+    costs, cs = pr.profile(T_grid)  # the scan with the final weights, then T refined between its neighbours
     i = int(np.argmin(costs))
-    lo_i, hi_i = max(i - 2, 0), min(i + 2, len(T_grid) - 1)
-    fine = np.logspace(np.log10(T_grid[lo_i]), np.log10(T_grid[hi_i]), 41)
-    fcosts, fcs = scan(fine, w)
-    j = int(np.argmin(fcosts))
-    T_hat, c_hat = fine[j], fcs[j]
-    cost_min = fcosts[j]
-    # profile interval of T over both grids
-    allT = np.concatenate([T_grid, fine])
-    allc = np.concatenate([costs, fcosts])
+    G = len(T_grid)
+    T_hat, cost_min, c_hat = pr.minimize(T_grid[max(i - 1, 0)], T_grid[min(i + 1, G - 1)], T_grid[i])
+    # profile interval of T: where P rises by less than the chi-square quantile, ends solved for
     q = chi2.ppf(level, 1)
-    inside = allT[allc <= cost_min + q]
-    T_ci = [float(inside.min()), float(inside.max())] if inside.size else [float(T_hat)] * 2
-    if T_ci[1] >= T_grid[-1]:
-        T_ci[1] = float("inf")  # not bounded by the data: the log is too short
+    level_cost = cost_min + q
+    j = i
+    while j > 0 and costs[j - 1] <= level_cost:
+        j -= 1
+    k = i
+    while k < G - 1 and costs[k + 1] <= level_cost:
+        k += 1
+    # below the shortest tau a Gauss-Markov term is white noise (no lower bound); above the
+    # grid's end, ten times the log, the data do not bound T
+    T_lo = 0.0 if j == 0 else pr.crossing(T_grid[j], T_grid[j - 1], level_cost)
+    T_hi = float("inf") if k == G - 1 else pr.crossing(T_grid[k], T_grid[k + 1], level_cost)
     # intervals of the K's: the conditional interval at each T inside the T interval, united,
     # so that the trade-off of the Gauss-Markov and random-walk terms against T is counted
-    z = float(np.sqrt(chi2.ppf(level, 1)))
-    K = np.sqrt(np.maximum(c_hat, 0))
+    z = float(np.sqrt(q))
+    Ts = np.unique(np.concatenate([[T_hat], [T for T in (T_lo, T_hi) if 0 < T < np.inf], T_grid[j : k + 1]]))
+    _, c_in = pr.profile(Ts)
     bounds = {name: [np.inf, -np.inf] for name in ("K3", "K2", "K1")}
-    for T, cc in zip(allT, allc, strict=True):
-        if cc > cost_min + q and T != T_hat:
-            continue
-        c, _, _ = _solve_linear(tau, avar, w, T)
+    for T, c in zip(Ts, c_in, strict=True):
         for name, (klo, khi) in _conditional_ci(tau, w, T, c, z).items():
             bounds[name][0] = min(bounds[name][0], klo)
             bounds[name][1] = max(bounds[name][1], khi)
-    ci = {k: [float(v[0]), float(v[1])] for k, v in bounds.items()}
-    ci["T"] = T_ci
+    ci = {kk: [float(v[0]), float(v[1])] for kk, v in bounds.items()}
+    ci["T"] = [float(T_lo), float(T_hi)]
+    K = np.sqrt(np.maximum(c_hat, 0))
     ieee, ieee_ci = ieee952(tau, avar, edf_simple(n_phase, m, _dominant_alpha(tau, K[2], K[1], K[0], T_hat)))
     comps = {"white": K[0] ** 2 / tau, "random_walk": K[1] ** 2 * tau / 3,
              "gauss_markov": K[2] ** 2 * gm_shape(tau, T_hat)}
     return AxisFit(K1=float(K[2]), K2=float(K[1]), K3=float(K[0]), T=float(T_hat), ci=ci, ieee952=ieee,
                    ieee952_ci=ieee_ci, cost=float(cost_min), n_taus=len(tau), components=comps)
+
+
+def default_T_grid(tau: np.ndarray, duration: float, per_decade: float = 13.0) -> np.ndarray:
+    """Correlation times scanned [s]: from the shortest tau to ten times the log's duration."""
+    lo, hi = max(tau[0], 1e-300), 10.0 * duration
+    return np.logspace(np.log10(lo), np.log10(hi), int(np.ceil(np.log10(hi / lo) * per_decade)) + 1)
 
 
 def ieee952(tau: np.ndarray, avar: np.ndarray, edf: np.ndarray, level: float = 0.683):

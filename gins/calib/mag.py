@@ -91,13 +91,27 @@ def coverage(h: np.ndarray, cells: int = 100) -> float:
 
 
 def _gravity_dirs(g: np.ndarray | None) -> np.ndarray | None:
+    """Unit gravity-up directions; NaN rows (gravity unknown there) stay NaN."""
     if g is None:
         return None
     g = np.asarray(g, dtype=float)
-    return g / np.linalg.norm(g, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return g / np.linalg.norm(g, axis=1, keepdims=True)
 
 
-def _bootstrap_bias(m, g, F, b, W, model, f_scale, W_prior, k: int):
+def _mad_sigma(r: np.ndarray | None) -> float | None:
+    if r is None or len(r) == 0:
+        return None
+    return max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-12)
+
+
+def _block_sigmas(m, F, b, W, g, s):
+    """Robust sigma of the norm and of the dip residuals, and the residuals themselves."""
+    rn, rd = ef.residuals(m, F, b, W, g, s)
+    return _mad_sigma(rn), _mad_sigma(rd), rn, rd
+
+
+def _bootstrap_bias(m, g, F, b, W, model, f_scale, dip_scale, W_prior, k: int):
     """Remove the estimator's noise bias (errors in variables) by a parametric bootstrap.
 
     Noise-free samples on the fitted ellipsoid at the fitted field directions, plus
@@ -117,7 +131,7 @@ def _bootstrap_bias(m, g, F, b, W, model, f_scale, W_prior, k: int):
     dW = np.zeros((3, 3))
     for _ in range(k):
         mk = clean + sig_m * rng.standard_normal(clean.shape)
-        bk, Wk, _, _ = ef.refine(mk, F + sig_r**2 / F, b, W, model, g, f_scale, W_prior)
+        bk, Wk, _, _ = ef.refine(mk, F + sig_r**2 / F, b, W, model, g, f_scale, W_prior, dip_scale)
         Wk = Wk * (F / (F + sig_r**2 / F))
         db += bk - b
         dW += (Wk + Wk.T) / 2 - W
@@ -139,11 +153,11 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
     """
     m = np.asarray(m, dtype=float)
     ok = np.isfinite(m).all(axis=1)
-    if g is not None:
-        ok &= np.isfinite(g).all(axis=1)
     n_bad = int((~ok).sum())
     m = m[ok]
     g = _gravity_dirs(g[ok]) if g is not None else None
+    if g is not None and not np.isfinite(g).all(axis=1).any():
+        g = None
     n = len(m)
     notes = [f"{n_bad} samples with NaN skipped"] if n_bad else []
     if n < MIN_SAMPLES:
@@ -176,14 +190,21 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
         notes.append("algebraic ellipsoid fit failed; started from a sphere")
     if W_prior is None:
         W_prior = np.eye(3) * F / scale
+    gm = g[mask] if g is not None else None
     r0 = np.linalg.norm((m[mask] - b0) @ W0.T, axis=1) / F - 1
-    f0 = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 1e-6)
+    f0 = max(_mad_sigma(r0), 1e-6)
+    d0 = None
+    if g is not None:
+        okg = np.isfinite(gm).all(axis=1)
+        h0 = (m[mask][okg] - b0) @ W0.T
+        sd0 = np.einsum("ij,ij->i", h0, gm[okg]) / np.linalg.norm(h0, axis=1)
+        d0 = max(_mad_sigma(sd0 - np.median(sd0)), 1e-6)
     chosen = None
     reason = ""
     for model in ("symmetric", "diagonal", "hard-iron"):
         Wm = W0 if model == "symmetric" else (np.diag(np.diag(W0)) if model == "diagonal" else W_prior)
         try:
-            b, W, s, sol = ef.refine(m[mask], F, b0, Wm, model, g[mask] if g is not None else None, f0, W_prior)
+            b, W, s, sol = ef.refine(m[mask], F, b0, Wm, model, gm, f0, W_prior, d0)
         except (ValueError, np.linalg.LinAlgError):
             continue
         cond = float(np.linalg.cond(sol.jac / np.maximum(np.linalg.norm(sol.jac, axis=0), 1e-300)))
@@ -199,17 +220,15 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
     if chosen is None:
         raise InputError(f"{source}: no calibration model is determined by these samples")
     model, b, W, s, sol, cond = chosen
-    # robust refit: Huber scaled by the MAD, then drop > 5 sigma, refit
+    # robust refit: Huber with its own MAD scale for the norm and for the dip residuals,
+    # then drop > 5 sigma of either, refit
     for _ in range(2):
-        r = sol.fun
-        sig = 1.4826 * np.median(np.abs(r - np.median(r)))
-        sig = max(sig, 1e-12)
-        if g is not None:
-            rn, rd = r[: mask.sum()], r[mask.sum():]
-            keep = (np.abs(rn) < OUTLIER_SIGMA * 1.4826 * max(np.median(np.abs(rn)), 1e-12)) & \
-                   (np.abs(rd) < OUTLIER_SIGMA * 1.4826 * max(np.median(np.abs(rd)), 1e-12))
-        else:
-            keep = np.abs(r) < OUTLIER_SIGMA * sig
+        gk = g[mask] if g is not None else None
+        sig, sig_d, rn, rd = _block_sigmas(m[mask], F, b, W, gk, s)
+        keep = np.abs(rn - np.median(rn)) < OUTLIER_SIGMA * sig
+        if rd is not None:
+            okg = np.isfinite(gk).all(axis=1)
+            keep[okg] &= np.abs(rd - np.median(rd)) < OUTLIER_SIGMA * sig_d
         idx = np.flatnonzero(mask)
         mask[idx[~keep]] = False
         # noise across the field direction lengthens |h| on average by sigma^2/F: aim at
@@ -218,22 +237,27 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
         hn = np.linalg.norm((m[mask] - b) @ W.T, axis=1)
         sig_r = 1.4826 * float(np.median(np.abs(hn - np.median(hn))))
         F_target = F + sig_r**2 / F
-        b, W, s, sol = ef.refine(m[mask], F_target, b, W, model, g[mask] if g is not None else None, sig, W_prior)
+        b, W, s, sol = ef.refine(m[mask], F_target, b, W, model, g[mask] if g is not None else None, sig, W_prior,
+                                 sig_d)
         W = W * (F / F_target)  # back to the true norm
     W = (W + W.T) / 2
     if np.linalg.det(W) <= 0:
         raise InputError(f"{source}: the fit gave a soft-iron matrix with non-positive determinant")
     if bootstrap > 0 and model != "hard-iron":
-        b, W = _bootstrap_bias(m[mask], g[mask] if g is not None else None, F, b, W, model, sig, W_prior,
+        b, W = _bootstrap_bias(m[mask], g[mask] if g is not None else None, F, b, W, model, sig, sig_d, W_prior,
                                bootstrap)
         notes.append(f"noise bias removed by a parametric bootstrap of {bootstrap} refits")
     h = (m - b) @ W.T
     nh = np.linalg.norm(h, axis=1)
     res_pct = float(np.std(nh[mask] / F - 1) * 100)
     dip_std = dip = None
+    n_dip = 0
     if g is not None:
-        sd = np.einsum("ij,ij->i", h, g)[mask] / nh[mask]
+        okg = mask & np.isfinite(g).all(axis=1)
+        n_dip = int(okg.sum())
+        sd = np.einsum("ij,ij->i", h[okg], g[okg]) / nh[okg]
         ang = np.degrees(np.arcsin(np.clip(sd, -1, 1)))
+        s = float(np.mean(sd))  # the dip of the final (b, W)
         dip_std, dip = float(np.std(ang)), float(np.degrees(np.arcsin(np.clip(s, -1, 1))))
     if tesla:
         sc = float(np.cbrt(np.linalg.det(W)))
@@ -243,16 +267,19 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
                              f"fitted scale {sc:.2f}): "
                              "wrong units, wrong place/date, or give --field-norm")
     nres = int(mask.sum())
-    J = sol.jac
-    dof = max(len(sol.fun) - J.shape[1], 1)
-    sigma2 = float(np.sum(sol.fun**2) / dof)
+    # covariance of the reported parameters (b in the input unit, W entries, sin dip): at the
+    # final, bias-corrected values, plain Jacobian, each residual block whitened by its sigma
+    gk = g[mask] if g is not None else None
+    sig_n, sig_dd, _, _ = _block_sigmas(m[mask], F, b, W, gk, s)
     try:
-        cov = np.linalg.pinv(J.T @ J) * sigma2
+        cov = ef.parameter_covariance(m[mask], F, b, W, model, gk, s, W_prior, sig_n, sig_dd)
+        if bootstrap > 0 and model != "hard-iron":
+            cov *= 1 + 1 / bootstrap  # the bias correction is a mean of k noisy refits
     except np.linalg.LinAlgError:
-        cov = np.full((J.shape[1], J.shape[1]), np.nan)
-    # parameters were b/F (3) and W entries: report b in tesla
-    cov[:3, :] *= F
-    cov[:, :3] *= F
+        n_p = 3 + {"symmetric": 6, "diagonal": 3, "hard-iron": 1}[model] + (1 if g is not None else 0)
+        cov = np.full((n_p, n_p), np.nan)
+    if g is not None and n_dip < nres:
+        notes.append(f"dip constraint on {n_dip} of {nres} inlier samples (gravity known there)")
     return MagCalibration(hard_iron=b, soft_iron=W, field_norm=float(F), model=model, reason=reason,
                           inliers=nres, n=n, norm_residual_pct=res_pct, dip_std_deg=dip_std, dip_deg=dip,
                           coverage=coverage(h[mask]), condition=cond, covariance=cov, notes=notes,

@@ -11,17 +11,26 @@ from gins import frames, geomag
 from gins.calib import mag
 from gins.errors import InputError
 from gins.io.streams import Log, stream_units
-from gins.units import DEG, NS
+from gins.units import DEG, G0, NS
 
 log = logging.getLogger(__name__)
 
 
-def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu"):
+GRAVITY_BAND = 0.02   # |f| within this fraction of g: the specific force is taken as gravity
+
+
+def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu", band: float = GRAVITY_BAND,
+            notes: list[str] | None = None):
     """Magnetometer samples (sensor frame) and the gravity-up direction at their times.
 
-    The gravity direction comes from the IMU's specific force (interpolated), else
-    from the ``ahrs`` pitch and roll; None if neither is there or ``use_dip`` is off.
+    The gravity direction comes from the IMU's specific force, averaged over each
+    magnetometer sample's interval centred on its stamp put on the IMU clock (the
+    magnetometer's clock offset estimated as ``gins align`` does, unless the log is
+    already aligned), and only where |f| is within ``band`` of g (elsewhere the
+    accelerometer also measures motion: NaN rows, no dip constraint there); else from
+    the ``ahrs`` pitch and roll; None if neither is there or ``use_dip`` is off.
     Returns (t [ns], m (n, 3), g (n, 3) or None, pitch, roll [rad] or None, tesla?).
+    ``notes`` collects what was done (offset applied, samples gated).
     """
     lg.require([stream], "calibrate mag")
     df = lg[stream]
@@ -33,9 +42,21 @@ def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu"):
     if "imu" in lg and len(lg["imu"]) > 1:
         imu = lg["imu"]
         ti = imu["t"].to_numpy()
-        f = np.stack([np.interp(t, ti, imu[f"accel_{a}"].to_numpy(), left=np.nan, right=np.nan) for a in "xyz"], -1)
-        g_body = f
+        acc = imu[["accel_x", "accel_y", "accel_z"]].to_numpy(dtype=float)
+        shift = _mag_clock_offset(lg, stream) if use_dip else 0.0
+        if shift and notes is not None:
+            notes.append(f"magnetometer clock offset {shift * 1e3:+.1f} ms (estimated) applied to the gravity "
+                         "direction")
+        t_imu_clock = t + round(shift * NS)
+        width = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        f = window_mean(ti, acc, t_imu_clock, width)
         pitch, roll = frames.level_from_specific_force(f)
+        gn = np.linalg.norm(f, axis=1)
+        static = np.abs(gn / G0 - 1) < band
+        if notes is not None and (~static).any():
+            notes.append(f"{int((~static).sum())} of {len(t)} samples without a dip constraint: |f| not within "
+                         f"{band:.0%} of g (the sensor accelerated)")
+        g_body = np.where(static[:, None], f, np.nan)
     elif "ahrs" in lg and len(lg["ahrs"]) > 1:
         a = lg["ahrs"]
         ta = a["t"].to_numpy()
@@ -44,6 +65,38 @@ def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu"):
         g_body = np.stack([np.sin(pitch), np.sin(roll) * np.cos(pitch), np.cos(roll) * np.cos(pitch)], -1)
     g = g_body @ R if (g_body is not None and use_dip) else None
     return t, m, g, pitch, roll, tesla
+
+
+def window_mean(t_ref: np.ndarray, x: np.ndarray, t: np.ndarray, width_ns: float) -> np.ndarray:
+    """Mean of the rows of x (stamped t_ref [ns]) within +-width/2 of each t [ns]; NaN outside the data.
+
+    A window holding no sample takes the nearest one (a slower IMU than magnetometer).
+    """
+    c = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    lo = np.searchsorted(t_ref, t - width_ns / 2, side="left")
+    hi = np.searchsorted(t_ref, t + width_ns / 2, side="right")
+    near = np.clip(np.searchsorted(t_ref, t), 0, len(t_ref) - 1)
+    empty = hi <= lo
+    lo = np.where(empty, near, lo)
+    hi = np.where(empty, near + 1, hi)
+    out = (c[hi] - c[lo]) / (hi - lo)[:, None]
+    out[(t < t_ref[0]) | (t > t_ref[-1])] = np.nan
+    return out
+
+
+def _mag_clock_offset(lg: Log, stream: str) -> float:
+    """Seconds to add to the magnetometer's stamps to put them on the IMU clock (0 if aligned or unknown)."""
+    if "align" in lg.meta or stream != "mag":
+        return 0.0
+    from gins.align.pipeline import estimate_offsets
+
+    sub = Log(streams={"imu": lg["imu"], "mag": lg["mag"]}, meta=dict(lg.meta),
+              stream_meta={k: dict(v) for k, v in lg.stream_meta.items() if k in ("imu", "mag")}, source=lg.source)
+    try:
+        est = estimate_offsets(sub, "imu").get("mag")
+    except (InputError, ValueError):
+        return 0.0
+    return float(est.offset_s) if est is not None else 0.0
 
 
 def _interp_angle(t, tr, deg):

@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from gins.calib import allan
+from gins.calib import allan, allan_model
 from gins.io.atomic import atomic_file
 
 
@@ -30,7 +30,7 @@ def allan_figure(result: dict, path: str) -> None:
             ad = np.sqrt(av)
             ax.errorbar(taus, ad, yerr=[ad - np.sqrt(lo), np.sqrt(hi) - ad], fmt="o", ms=3, color="k",
                         ecolor="0.6", label="overlapping ADEV (68% CI)")
-            ax.loglog(taus, np.sqrt(allan.model_avar(taus, f.K1, f.K2, f.K3, f.T)), "C3-", lw=2,
+            ax.loglog(taus, np.sqrt(allan_model.model_avar(taus, f.K1, f.K2, f.K3, f.T)), "C3-", lw=2,
                       label="fitted model")
             for (name, comp), col in zip(f.components.items(), ("C0", "C2", "C1"), strict=True):
                 ok = comp > 0

@@ -106,7 +106,8 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
     lgs = [_read_any(p, parse_topics(topics)) for p in logs]
     base = profile.load(output) if Path(output).is_file() else {}
     mount = base.get("mag", {}).get("mount", "flu")
-    parts = [mag_log.samples(lg, stream, not no_dip, mount) for lg in lgs]
+    sample_notes: list[str] = []
+    parts = [mag_log.samples(lg, stream, not no_dip, mount, notes=sample_notes) for lg in lgs]
     tesla = all(p[5] for p in parts)
     m = np.concatenate([p[1] for p in parts])
     g = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
@@ -114,6 +115,7 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
     W_prior = base.get("mag", {}).get("soft_iron")
     cal = mag.calibrate(m, F, g, np.asarray(W_prior) if W_prior is not None and tesla else None,
                         source=", ".join(logs), tesla=tesla)
+    cal.notes[:0] = sample_notes
     res = cal.as_dict()
     res["field_source"] = f_src
     res["declination_deg"] = decl

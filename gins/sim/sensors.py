@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
+from gins.calib.allan_model import model_avar
+
 
 def gauss_markov(n: int, dt: float, T: float, sigma: float, rng: np.random.Generator,
                  x0: float | None = None) -> np.ndarray:
@@ -51,11 +53,5 @@ def quantize(x: np.ndarray, lsb: float) -> np.ndarray:
 
 
 def allan_variance_model(tau, T: float, K1: float, K2: float, K3: float):
-    """Analytic AVAR of the error model (DESIGN section 5) at cluster times tau [s]."""
-    tau = np.asarray(tau, dtype=float)
-    av = K3**2 / tau + K2**2 * tau / 3
-    if K1 > 0 and T > 0:
-        q = K1 / T
-        r = T / tau
-        av = av + q**2 * T**2 / tau * (1 - r / 2 * (3 - 4 * np.exp(-1 / r) + np.exp(-2 / r)))
-    return av
+    """Analytic AVAR of the error model at cluster times tau [s]: ``gins.calib.allan_model.model_avar``."""
+    return model_avar(tau, K1, K2, K3, T)

@@ -10,10 +10,12 @@ import pytest
 from scipy.stats import binom
 
 from gins import profile
-from gins.calib import allan
+from gins.calib import allan, allan_model
+from gins.calib.allan_solver import FastProfile
 from gins.io import Log, write_log
 from gins.sim import simulate
 from gins.sim.defaults import SIM_TRUTH
+from tests.calib.allan_reference import ScipyProfile
 
 
 def nbs14_1000():
@@ -53,10 +55,10 @@ def test_model_avar_limits():
     # white noise alone: AVAR = K3^2/tau; GM: peak of ADEV at tau = 1.89 T, 0.617 sigma
     tau = np.logspace(-1, 4, 2000)
     T, K1 = 50.0, 1e-3
-    adev = np.sqrt(allan.model_avar(tau, K1, 0.0, 0.0, T))
+    adev = np.sqrt(allan_model.model_avar(tau, K1, 0.0, 0.0, T))
     i = np.argmax(adev)
     assert abs(tau[i] / T - 1.89) < 0.02 and abs(adev[i] / (K1 / np.sqrt(2 * T)) - 0.617) < 0.003
-    assert np.allclose(allan.model_avar(tau, 0, 0, 2e-4, T), 4e-8 / tau)
+    assert np.allclose(allan_model.model_avar(tau, 0, 0, 2e-4, T), 4e-8 / tau)
 
 
 def test_model_matches_simulated_gm_exactly():
@@ -70,33 +72,154 @@ def test_model_matches_simulated_gm_exactly():
     # tau-averages the formula assumes
     ms = np.array([10, 50, 100, 500])
     est = allan.oavar(x, tau0, ms)
-    mod = allan.model_avar(ms * tau0, sigma * np.sqrt(2 * T), 0, 0, T)
+    mod = allan_model.model_avar(ms * tau0, sigma * np.sqrt(2 * T), 0, 0, T)
     assert np.all(np.abs(est / mod - 1) < 0.05)
 
 
-def _fit_log(seed: int, duration: float):
+def test_gm_shape_full_precision():
+    """g(tau; T) against 60-digit decimal arithmetic, over tau/T from 1e-9 to 1e3."""
+    from decimal import Decimal, getcontext
+
+    getcontext().prec = 60
+
+    def exact(tau, T):
+        x = Decimal(tau) / Decimal(T)
+        return float((1 - (3 - 4 * (-x).exp() + (-2 * x).exp()) / (2 * x)) / Decimal(tau))
+
+    x = np.logspace(-9, 3, 300)
+    T = 0.01 / x
+    ours = allan_model.gm_shape(np.full_like(x, 0.01), T)
+    ref = np.array([exact(0.01, Ti) for Ti in T])
+    assert np.max(np.abs(ours / ref - 1)) < 3e-13   # measured 1.2e-13
+    assert abs(allan_model.gm_shape(0.01, 2e4) / exact(0.01, 2e4) - 1) < 1e-12   # the issue's case: was -2.5e-8
+    # its derivative in ln T, against central differences of the (now exact) g
+    tau = np.logspace(-2, 4, 40)
+    for T in (0.05, 3.0, 100.0, 2e4):
+        h = 1e-5
+        fd = (allan_model.gm_shape(tau, T * np.exp(h)) - allan_model.gm_shape(tau, T * np.exp(-h))) / (2 * h)
+        an = allan_model.gm_shape_dlnT(tau, T)
+        assert np.max(np.abs(an - fd) / np.abs(an)) < 1e-6   # measured <= 5e-7 (the differences' error)
+
+
+def test_simulator_uses_the_same_model():
+    from gins.sim import sensors
+
+    tau = np.logspace(-2, 4, 30)
+    assert np.array_equal(sensors.allan_variance_model(tau, 20.0, 1e-3, 1e-5, 1e-4),
+                          allan_model.model_avar(tau, 1e-3, 1e-5, 1e-4, 20.0))
+
+
+def test_log_bias_against_chi2_sampling():
+    rng = np.random.default_rng(5)
+    for nu, issue in ((3.0, -0.37), (10.0, -0.10)):
+        draws = np.log(rng.chisquare(nu, 400_000) / nu)
+        assert abs(allan.log_bias(nu) - draws.mean()) < 4 * draws.std() / np.sqrt(len(draws))
+        assert abs(allan.log_var(nu) / draws.var() - 1) < 0.01
+        assert abs(allan.log_bias(nu) - issue) < 0.005
+
+
+def _chi2_curve(rng, K2, K3, n, tau0):
+    """AVAR 'estimates' drawn as model x chi2_nu / nu per tau (nu of the dominant noise)."""
+    ms = allan.cluster_sizes(n)
+    tau = ms * tau0
+    true = allan_model.model_avar(tau, 0.0, K2, K3, 1.0)
+    alpha = np.where(K2**2 * tau / 3 > K3**2 / tau, -2.0, 0.0)
+    nu = allan.edf_simple(n + 1, ms, alpha)
+    return tau, true * rng.chisquare(nu) / nu
+
+
+@pytest.mark.parametrize("corrected", [True, False])
+def test_log_space_fit_is_unbiased(corrected, monkeypatch):
+    """The random walk read off the long taus: on the log's mean, not 5-17% low.
+
+    White noise and random walk only (T held at 1 ms, where a Gauss-Markov term is white
+    noise): with the correction the fitted random walk is unbiased, without it low.
+    A free T lets the Gauss-Markov term bend the model down onto the last few taus
+    (about -9% at the longest tau over these draws): that is the model's freedom, not the
+    log bias, and is left out here."""
+    if not corrected:
+        monkeypatch.setattr(allan, "log_bias", lambda edf: np.zeros(np.shape(edf)))
+    rng = np.random.default_rng(8)
+    K2, K3, n, tau0 = 1e-5, 1e-3, 200_000, 0.1
+    ratios = []
+    for _ in range(150):
+        tau, av = _chi2_curve(rng, K2, K3, n, tau0)
+        f = allan.fit_axis(tau, av, n, tau0, T_grid=np.array([1e-3, 1.1e-3, 1.2e-3]))
+        ratios.append(np.log(f.K2 / K2))
+    mean, se = np.mean(ratios), np.std(ratios) / np.sqrt(len(ratios))
+    print(f"corrected={corrected}: mean ln(K2 fit/true) {mean:+.3f} +- {se:.3f}")
+    if corrected:
+        assert abs(mean) < 3 * se
+    else:
+        assert mean < -3 * se
+
+
+def _fit_log(seed: int, duration: float, level: float = 0.95):
     lg = simulate("static-bench", duration=duration, seed=seed, clean=False, truth_rate=1)
     cols = [f"{s}_{a}" for s in ("gyro", "accel") for a in "xyz"]
     y = lg["imu"][cols].to_numpy()
     ms = allan.cluster_sizes(len(y))
     av = allan.oavar(y, 0.01, ms)
-    return [allan.fit_axis(ms * 0.01, av[:, j], len(y), 0.01) for j in range(6)]
+    return [allan.fit_axis(ms * 0.01, av[:, j], len(y), 0.01, level=level) for j in range(6)]
 
 
-def test_fitted_constants_inside_their_intervals_over_seeds():
-    """95% intervals: over 4 seeds x 6 axes x 4 constants the misses are as a 95% level implies."""
-    misses, n = 0, 0
+def _close(a, b, floor):
+    return abs(a - b) <= 1e-6 * max(abs(b), floor) if np.isfinite(b) else a == b
+
+
+def test_fast_solver_equals_scipy_reference():
+    """The closed-form vectorized solver against scipy (converged) on the bench's constants: 1e-6."""
+    lg = simulate("static-bench", duration=3600.0, seed=21, clean=False, truth_rate=1)
+    cols = [f"{s}_{a}" for s in ("gyro", "accel") for a in "xyz"]
+    y = lg["imu"][cols].to_numpy()
+    ms = allan.cluster_sizes(len(y))
+    av = allan.oavar(y, 0.01, ms)
+    for j in (0, 2, 5):
+        fast = allan.fit_axis(ms * 0.01, av[:, j], len(y), 0.01, solver=FastProfile)
+        ref = allan.fit_axis(ms * 0.01, av[:, j], len(y), 0.01, solver=ScipyProfile)
+        for k in ("K1", "K2", "K3"):
+            floor = ref.ci[k][1]   # a constant fitted to zero: compare on the scale of its interval
+            assert _close(getattr(fast, k), getattr(ref, k), floor), (j, k, getattr(fast, k), getattr(ref, k))
+            assert _close(fast.ci[k][0], ref.ci[k][0], floor) and _close(fast.ci[k][1], ref.ci[k][1], floor)
+        assert _close(fast.T, ref.T, 0) and _close(fast.cost, ref.cost, 0)
+        assert all(_close(a, b, 0) for a, b in zip(fast.ci["T"], ref.ci["T"], strict=True))
+
+
+@pytest.mark.slow
+def test_intervals_cover_two_sided_over_seeds():
+    """Intervals neither too narrow nor too wide, over 4 seeds x 6 axes of 4 h bench logs.
+
+    At 95% the misses of all four constants must not exceed the binomial 99.9% bound; at
+    68.3% the misses of K3, K1 and T must lie inside the two-sided binomial 0.1%-99.9%
+    band (an interval too wide misses too rarely). K2 is left out of the lower check: the
+    gyros' random walk lies below the Gauss-Markov tail at these lengths, its interval
+    reaches 0 and covers whatever the width. A T interval the data do not close above
+    (T traded against the random walk) counts as covering, so it weighs on the lower check;
+    at most a quarter of them may be open.
+    """
+    miss95, n95, miss68, n68, unbounded = 0, 0, 0, 0, 0
     for seed in (21, 22, 23, 24):
-        fits = _fit_log(seed, 3600.0)
-        for j, f in enumerate(fits):
-            p = SIM_TRUTH["imu"]["gyro" if j < 3 else "accel"]
-            for k in ("K1", "K2", "K3", "T"):
-                n += 1
-                misses += not (f.ci[k][0] <= p[k][j % 3] <= f.ci[k][1])
-            # white noise is always well determined
-            assert abs(f.K3 / p["K3"][j % 3] - 1) < 0.01
-    # more misses than this has a probability below 0.1% at a true 95% coverage
-    assert misses <= binom.ppf(0.999, n, 0.05), f"{misses} of {n} constants outside their 95% intervals"
+        for level in (0.95, 0.683):
+            fits = _fit_log(seed, 4 * 3600.0, level)
+            for j, f in enumerate(fits):
+                p = SIM_TRUTH["imu"]["gyro" if j < 3 else "accel"]
+                unbounded += not np.isfinite(f.ci["T"][1])
+                for k in ("K1", "K2", "K3", "T"):
+                    out = not (f.ci[k][0] <= p[k][j % 3] <= f.ci[k][1])
+                    if level == 0.95:
+                        n95 += 1
+                        miss95 += out
+                    elif k != "K2":
+                        n68 += 1
+                        miss68 += out
+                if level == 0.95:
+                    assert abs(f.K3 / p["K3"][j % 3] - 1) < 0.01   # white noise is always well determined
+    lo, hi = binom.ppf(0.001, n68, 1 - 0.683), binom.ppf(0.999, n68, 1 - 0.683)
+    print(f"95%: {miss95}/{n95} outside; 68.3%: {miss68}/{n68} outside (band {lo:.0f}-{hi:.0f}); "
+          f"{unbounded} of 48 T intervals open above")
+    assert unbounded <= 12
+    assert miss95 <= binom.ppf(0.999, n95, 0.05), f"{miss95} of {n95} constants outside their 95% intervals"
+    assert lo <= miss68 <= hi, f"{miss68} of {n68} outside their 68.3% intervals (band {lo:.0f}-{hi:.0f})"
 
 
 def _static_log(n=200_000, rate=100.0, seed=0):

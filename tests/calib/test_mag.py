@@ -159,3 +159,87 @@ def test_import_seaglider(realdata, run, tmp_path):
     bad.write_bytes(b"CDF\x01garbage")
     code, _, err = run("import", "seaglider", bad, "-o", tmp_path / "y.mcap")
     assert code == 2 and "x.nc" in err
+
+
+def _synthetic_tumble(seed, n=600, noise=0.01, dip_deg=60.0, F=50e-6):
+    """Uniformly random attitudes; m = A h + b + noise, and the exact gravity-up direction."""
+    from gins.frames import quat_to_dcm
+
+    rng = np.random.default_rng(seed)
+    q = rng.standard_normal((n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    C = quat_to_dcm(q)   # body -> nav
+    dip = np.radians(dip_deg)
+    h = np.einsum("nji,j->ni", C, F * np.array([0.0, np.cos(dip), -np.sin(dip)]))
+    up = np.einsum("nji,j->ni", C, np.array([0.0, 0.0, 1.0]))
+    W = np.array(SIM_TRUTH["mag"]["soft_iron"])
+    b = np.array(SIM_TRUTH["mag"]["hard_iron_T"])
+    return h @ np.linalg.inv(W).T + b + noise * F * rng.standard_normal(h.shape), up, b
+
+
+@pytest.mark.slow
+def test_reported_covariance_matches_the_scatter_over_seeds():
+    """The hard iron's reported std against its spread over 100 noise draws (no dip: 0.1 s a fit).
+
+    Measured: reported/empirical 1.03-1.11 per axis; the covariance of the pre-bootstrap
+    fit from the Huber-modified Jacobian with the raw-residual sigma gave 1.12-1.38.
+    """
+    bs, stds = [], []
+    for seed in range(100):
+        m, _, _ = _synthetic_tumble(seed)
+        cal = mag.calibrate(m, 50e-6)
+        bs.append(cal.hard_iron)
+        stds.append(np.sqrt(np.diag(cal.covariance)[:3]))
+    ratio = np.mean(stds, axis=0) / np.std(bs, axis=0, ddof=1)
+    print("reported/empirical std of b:", ratio)
+    # the empirical std of 100 draws is itself uncertain by 7% (1 sigma)
+    assert np.all((ratio > 0.85) & (ratio < 1.18)), ratio
+
+
+def _shaken(seed):
+    """A tumble whose accelerometer also feels 2 m/s^2 random kicks 40% of the time (1 s blocks)."""
+    lg, F = _tumble("mag-tumble", noise_frac=0.003, outlier_frac=0.0, seed=seed)
+    imu = lg["imu"].copy()
+    rng = np.random.default_rng(seed)
+    n, blk = len(imu), 100
+    kick = np.repeat(rng.standard_normal((n // blk + 1, 3)) * 2.0, blk, axis=0)[:n]
+    on = np.repeat(rng.random(n // blk + 1) < 0.4, blk)[:n]
+    for i, a in enumerate("xyz"):
+        imu[f"accel_{a}"] += np.where(on, kick[:, i], 0.0)
+    lg.add("imu", imu)
+    return lg, F
+
+
+@pytest.mark.parametrize("gated", [True, False])
+def test_dip_constraint_only_where_the_specific_force_is_gravity(gated):
+    """Measured dip std 0.202-0.205 deg gated, 0.233-0.246 deg with every sample (seeds 0-2)."""
+    from gins.calib import mag_log
+
+    lg, F = _shaken(0)
+    _, m, g, _, _, _ = mag_log.samples(lg, use_dip=True, band=mag_log.GRAVITY_BAND if gated else np.inf)
+    assert (np.isnan(g).any(axis=1).mean() > 0.2) == gated
+    cal = mag.calibrate(m, F, g)
+    b_err, h_rms = _truth_check(lg, cal)
+    assert b_err < 0.02e-6 and h_rms < 0.03
+    assert (cal.dip_std_deg < 0.22) == gated, cal.dip_std_deg
+
+
+@pytest.mark.parametrize("aligned", [True, False])
+def test_gravity_on_the_magnetometer_clock(aligned, monkeypatch):
+    """Magnetometer stamped 0.25 s late: the gravity direction is taken at the mag sample's time
+    on the IMU clock. Measured dip std 1.5-1.7 deg with the estimated offset (-0.16 s: the
+    estimator's own error), 4.4 deg without."""
+    from gins.calib import mag_log
+
+    prof = json.loads(json.dumps(SIM_TRUTH))
+    F = json.loads(simulate("mag-tumble", duration=10, seed=0).meta["sim.mag"])["field_norm_T"]
+    prof["mag"]["noise_T"] = 0.003 * F
+    prof["mag"]["lsb_T"] = 0.0
+    lg = simulate("mag-tumble", duration=600, seed=0, profile=prof, clock_delays={"mag": 0.25})
+    if not aligned:
+        monkeypatch.setattr(mag_log, "_mag_clock_offset", lambda lg, stream: 0.0)
+    notes: list[str] = []
+    _, m, g, _, _, _ = mag_log.samples(lg, use_dip=True, notes=notes)
+    assert any("clock offset" in n for n in notes) == aligned
+    cal = mag.calibrate(m, F, g)
+    assert (cal.dip_std_deg < 2.5) == aligned, cal.dip_std_deg
