@@ -1,16 +1,13 @@
-"""Calibration profiles (DESIGN section 3): TOML files read by process, written by calibrate.
+"""Calibration profiles (DESIGN section 3): TOML files read by every command, written by calibrate.
 
-A profile is a nested dict; the known sections are::
+A profile is a nested dict; ``SCHEMA`` below is the one description of its keys,
+their units and the values they accept (README "Profiles" lists it). ``load``
+checks every known key and refuses a bad value in one line naming the file, the
+key and the value (``calibration/x.toml: imu.gyro.K3 = -1.0: must be positive``);
+an unknown key is warned about, not refused. Every section is optional at load:
+the command that needs one says so.
 
-    [meta]            name, kind ("truth" | "default" | "estimated"), description, provenance
-    [imu]             mount (preset or 3x3), rate_hz
-    [imu.gyro]        per axis [x, y, z]: T [s], K1 [rad/s*sqrt(s)], K2 [rad/s/sqrt(s)],
-                      K3 [rad/s/sqrt(Hz)], bias_init [rad/s], lsb [rad/s]
-    [imu.accel]       the same in m/s^2
-    [mag]             mount, hard_iron_T [T], soft_iron (W, 3x3), noise_T, field_norm_T,
-                      declination_deg, lsb_T
-    [aiding]          measurement noise: speed_std [m/s], depth_std [m], ...
-
+Per-axis constants take a list [x, y, z] or one number for all three axes.
 Merging keeps every section a command does not write.
 """
 
@@ -18,8 +15,11 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import logging
+import math
 import os
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
 import tomli_w
@@ -27,17 +27,228 @@ import tomli_w
 from gins.errors import InputError
 from gins.io.atomic import atomic_file
 
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Key:
+    """One profile key: its kind, the values it accepts, its unit and meaning.
+
+    kind: "number", "axes" (a number or [x, y, z]), "vector3", "spd3" (a symmetric
+    positive-definite 3x3 matrix), "mount" (a preset name or a 3x3 rotation), "string".
+    check: "positive" (> 0), "nonneg" (>= 0) or "finite" (any finite number).
+    """
+
+    kind: str
+    unit: str
+    doc: str
+    check: str = "finite"
+
+
+_IMU_SENSOR = {
+    "T": Key("axes", "s", "Gauss-Markov correlation time", "positive"),
+    "K1": Key("axes", "u*sqrt(s)", "Gauss-Markov strength; steady-state sigma K1/sqrt(2T)", "nonneg"),
+    "K2": Key("axes", "u/sqrt(s)", "bias random walk", "nonneg"),
+    "K3": Key("axes", "u/sqrt(Hz)", "white noise density (angle / velocity random walk)", "positive"),
+    "bias_init": Key("axes", "u", "true turn-on bias (simulator)"),
+    "bias_init_std": Key("axes", "u", "filter prior 1-sigma of the turn-on bias", "nonneg"),
+    "lsb": Key("axes", "u", "quantization step (0: none)", "nonneg"),
+}
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "meta": {
+        "name": Key("string", "-", "profile name"),
+        "kind": Key("string", "-", '"truth", "default" or "estimated"'),
+        "description": Key("string", "-", "free text"),
+        "units": Key("string", "-", "free text on the units used"),
+    },
+    "imu": {
+        "mount": Key("mount", "-", 'sensor-to-body rotation: preset ("flu", "frd", ...) or 3x3 matrix'),
+        "rate_hz": Key("number", "Hz", "nominal sample rate", "positive"),
+    },
+    # u = rad/s for the gyro, m/s^2 for the accelerometer
+    "imu.gyro": _IMU_SENSOR,
+    "imu.accel": _IMU_SENSOR,
+    "mag": {
+        "mount": Key("mount", "-", "sensor-to-body rotation: preset or 3x3 matrix"),
+        "hard_iron_T": Key("vector3", "T", "hard-iron offset b of h = W (m - b)"),
+        "hard_iron_counts": Key("vector3", "counts", "hard-iron offset for a magnetometer in counts"),
+        "soft_iron": Key("spd3", "-", "soft-iron matrix W (symmetric positive definite)"),
+        "noise_T": Key("number", "T", "white noise std per axis", "positive"),
+        "field_norm_T": Key("number", "T", "local field norm F", "positive"),
+        "declination_deg": Key("number", "deg", "magnetic declination, east positive (any sign)"),
+        "lsb_T": Key("number", "T", "quantization step (0: none)", "nonneg"),
+        "model": Key("string", "-", 'fitted model: "symmetric", "diagonal" or "hard-iron"'),
+        "input_units": Key("string", "-", '"T" or "counts"'),
+        "norm_residual_pct": Key("number", "%", "std of abs(h)/F - 1 of the fit", "nonneg"),
+    },
+    "aiding": {
+        "heading_std_deg": Key("number", "deg", "magnetic heading measurement noise", "positive"),
+        "speed_std": Key("number", "m/s", "speed-through-water measurement noise", "positive"),
+        "depth_std": Key("number", "m", "depth measurement noise", "positive"),
+        "tilt_dynamic_std": Key("number", "m/s^2", "specific force beyond gravity in the tilt update", "positive"),
+        "gps_std": Key("number", "m", "GPS horizontal position noise", "positive"),
+        "current_rw": Key("number", "m/s/sqrt(s)", "water current random walk", "nonneg"),
+        "current_std": Key("number", "m/s", "water current prior std", "nonneg"),
+        "speed_scale_std": Key("number", "-", "speed scale-factor prior std", "nonneg"),
+        "speed_scale_rw": Key("number", "1/sqrt(s)", "speed scale-factor random walk", "nonneg"),
+        "heading_bias_std_deg": Key("number", "deg", "heading bias (systematic) prior std", "nonneg"),
+        "pitch_std_deg": Key("number", "deg", "pitch measurement noise", "positive"),
+        "roll_std_deg": Key("number", "deg", "roll measurement noise", "positive"),
+        "surface_drift_std": Key("number", "m/s", "surface drift std", "nonneg"),
+    },
+    "flight": {
+        "aoa_deg": Key("number", "deg", "angle of attack (any sign)"),
+        "hd_a": Key("number", "1/deg", "hydrodynamic lift coefficient (Seaglider hd_a)"),
+        "hd_b": Key("number", "Pa^(-1/4)", "hydrodynamic drag coefficient (Seaglider hd_b)"),
+        "hd_c": Key("number", "1/deg^2", "induced drag coefficient (Seaglider hd_c)"),
+        "rho0": Key("number", "kg/m^3", "reference sea-water density", "positive"),
+        "depth_rate_window_s": Key("number", "s", "smoothing window of the depth rate", "positive"),
+        "min_pitch_deg": Key("number", "deg", "below this pitch magnitude the flight model is not used", "nonneg"),
+    },
+}
+# sections whose content is free (recorded, not read by the tools)
+FREE_SECTIONS = ("provenance",)
+
+_RULE_TEXT = {"positive": "must be positive", "nonneg": "must not be negative", "finite": "must be a finite number"}
+
 
 def load(path: str | os.PathLike) -> dict:
-    """Read a profile; a clear error for a missing or malformed file."""
+    """Read and validate a profile; a clear one-line error for a missing, malformed or invalid file."""
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{path}: no such profile")
     try:
         with open(p, "rb") as f:
-            return tomllib.load(f)
+            prof = tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not a valid TOML profile ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a valid TOML profile (not UTF-8 text)") from None
+    validate(prof, str(path))
+    return prof
+
+
+def validate(prof: dict, source: str = "profile") -> list[str]:
+    """Check every known key of a profile; raise InputError on the first bad value.
+
+    Returns the unknown keys (each also logged as a warning).
+    """
+    unknown: list[str] = []
+    _walk(prof, "", source, unknown)
+    for k in unknown:
+        log.warning("%s: unknown profile key %s (ignored)", source, k)
+    return unknown
+
+
+def _walk(d: dict, prefix: str, source: str, unknown: list[str]) -> None:
+    section = SCHEMA.get(prefix[:-1]) if prefix else None
+    for k, v in d.items():
+        dotted = f"{prefix}{k}"
+        if dotted in FREE_SECTIONS or any(dotted.startswith(f + ".") for f in FREE_SECTIONS):
+            continue
+        if section is not None and k in section:
+            _check(section[k], v, dotted, source)
+        elif dotted in SCHEMA or any(s.startswith(dotted + ".") for s in SCHEMA):
+            if not isinstance(v, dict):
+                raise InputError(f"{source}: {dotted} = {_show(v)}: must be a table [{dotted}]")
+            _walk(v, dotted + ".", source, unknown)
+        else:
+            unknown.append(f"[{dotted}]" if isinstance(v, dict) else dotted)
+
+
+def _show(v) -> str:
+    """A value as it would read in TOML (for messages)."""
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"')[:60] + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float) and math.isnan(v):
+        return "nan"
+    if isinstance(v, list):
+        s = "[" + ", ".join(_show(x) for x in v[:6]) + (", ..." if len(v) > 6 else "") + "]"
+        return s
+    if isinstance(v, dict):
+        return "{...}"
+    return str(v)
+
+
+def _number(v, key: Key, dotted: str, source: str, shown=None) -> float:
+    bad = f"{source}: {dotted} = {_show(v if shown is None else shown)}"
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise InputError(f"{bad}: must be a number [{key.unit}]")
+    x = float(v)
+    if not math.isfinite(x):
+        raise InputError(f"{bad}: must be a finite number")
+    if key.check == "positive" and not x > 0:
+        raise InputError(f"{bad}: {_RULE_TEXT['positive']}")
+    if key.check == "nonneg" and x < 0:
+        raise InputError(f"{bad}: {_RULE_TEXT['nonneg']}")
+    return x
+
+
+def _check(key: Key, v, dotted: str, source: str) -> None:
+    bad = f"{source}: {dotted} = {_show(v)}"
+    if key.kind == "string":
+        if not isinstance(v, str):
+            raise InputError(f"{bad}: must be a string")
+    elif key.kind == "number":
+        _number(v, key, dotted, source)
+    elif key.kind in ("axes", "vector3"):
+        if key.kind == "axes" and not isinstance(v, list):
+            _number(v, key, dotted, source)
+            return
+        if not isinstance(v, list):
+            raise InputError(f"{bad}: must be 3 numbers [x, y, z] [{key.unit}]")
+        if len(v) != 3:
+            raise InputError(f"{bad}: must have 3 values (x, y, z), got {len(v)}")
+        for x in v:
+            _number(x, key, dotted, source, shown=v)
+    elif key.kind in ("spd3", "mount"):
+        if key.kind == "mount" and isinstance(v, str):
+            from gins import frames
+
+            try:
+                frames.mount_matrix(v)
+            except ValueError as exc:
+                raise InputError(f"{bad}: {exc}") from None
+            return
+        M = _matrix3(v, key, dotted, source)
+        if key.kind == "mount":
+            from gins import frames
+
+            try:
+                frames.mount_matrix(M)
+            except ValueError as exc:
+                raise InputError(f"{bad}: {exc}") from None
+            return
+        import numpy as np
+
+        A = np.array(M)
+        if not np.allclose(A, A.T, rtol=0, atol=1e-9 * max(np.abs(A).max(), 1e-300)):
+            raise InputError(f"{bad}: must be symmetric")
+        if np.linalg.eigvalsh(A).min() <= 0:
+            raise InputError(f"{bad}: must be positive definite")
+
+
+def _matrix3(v, key: Key, dotted: str, source: str) -> list[list[float]]:
+    bad = f"{source}: {dotted} = {_show(v)}"
+    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) and len(r) == 3 for r in v)):
+        raise InputError(f"{bad}: must be a 3x3 matrix (3 rows of 3 numbers)")
+    return [[_number(x, Key("number", key.unit, key.doc), dotted, source, shown=v) for x in r] for r in v]
+
+
+def schema_table() -> str:
+    """The schema as Markdown (README "Profiles")."""
+    lines = ["| key | unit | accepts | meaning |", "| --- | --- | --- | --- |"]
+    kinds = {"axes": "[x, y, z] or one number", "vector3": "[x, y, z]", "spd3": "3x3, symmetric positive definite",
+             "mount": "preset or 3x3 rotation", "string": "text", "number": "number"}
+    rule = {"positive": "> 0", "nonneg": ">= 0", "finite": "finite"}
+    for sec, keys in SCHEMA.items():
+        for k, key in keys.items():
+            acc = kinds[key.kind] + (f", {rule[key.check]}" if key.kind in ("axes", "vector3", "number") else "")
+            lines.append(f"| `{sec}.{k}` | {key.unit} | {acc} | {key.doc} |")
+    return "\n".join(lines)
 
 
 def merge(base: dict, update: dict) -> dict:
@@ -52,8 +263,10 @@ def merge(base: dict, update: dict) -> dict:
 
 
 def save(profile: dict, path: str | os.PathLike, header: str = "") -> None:
-    """Write a profile atomically (with an optional comment header)."""
-    text = tomli_w.dumps(_plain(profile))
+    """Write a profile atomically (with an optional comment header); it must pass ``validate``."""
+    plain = _plain(profile)
+    _walk(plain, "", str(path), [])
+    text = tomli_w.dumps(plain)
     if header:
         text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines()) + "\n" + text
     with atomic_file(path, "w") as f:
