@@ -22,8 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import digamma, polygamma
-from scipy.stats import chi2
+from scipy.special import chdtri, digamma, polygamma
 
 from gins.calib.allan_model import gm_shape
 from gins.calib.allan_solver import FastProfile
@@ -31,7 +30,7 @@ from gins.calib.allan_solver import FastProfile
 try:  # a compiled kernel when numba is there; numpy otherwise
     import numba
 
-    @numba.njit(cache=True, parallel=True, fastmath=False)
+    @numba.njit(cache=True, parallel=True, fastmath=True)
     def _avar_kernel(x: np.ndarray, ms: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
         # x: (axes, n) phase, one contiguous row per axis
         naxes, n = x.shape
@@ -44,6 +43,21 @@ try:  # a compiled kernel when numba is there; numpy otherwise
                 d = row[k + 2 * m] - 2.0 * row[k + m] + row[k]
                 s += d * d
             out[i, a] = s / (n - 2 * m)
+
+    @numba.njit(cache=True, parallel=True)
+    def _phase_kernel(y: np.ndarray, x: np.ndarray) -> None:  # pragma: no cover
+        # y: (n, axes) rates; x: (axes, n + 1) phase of the rates less their mean
+        n, naxes = y.shape
+        for a in numba.prange(naxes):
+            mean = 0.0
+            for k in range(n):
+                mean += y[k, a]
+            mean /= n
+            acc = 0.0
+            x[a, 0] = 0.0
+            for k in range(n):
+                acc += y[k, a] - mean
+                x[a, k + 1] = acc
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
@@ -76,18 +90,20 @@ def oavar(y: np.ndarray, tau0: float, ms: np.ndarray) -> np.ndarray:
     y = np.asarray(y, dtype=np.float64)
     one = y.ndim == 1
     y2 = y[:, None] if one else y
-    # remove the mean first: the phase then stays small and the second difference exact
-    y2 = y2 - y2.mean(axis=0)
-    x = np.empty((y2.shape[0] + 1, y2.shape[1]))
-    x[0] = 0.0
-    np.cumsum(y2, axis=0, out=x[1:])
     ms = np.asarray(ms, dtype=np.int64)
-    if np.any(2 * ms >= x.shape[0]):
+    if np.any(2 * ms >= y2.shape[0] + 1):
         raise ValueError("cluster size too large for the data")
     out = np.empty((len(ms), y2.shape[1]))
+    # remove the mean first: the phase then stays small and the second difference exact
     if HAVE_NUMBA:
-        _avar_kernel(np.ascontiguousarray(x.T), ms, out)
+        xt = np.empty((y2.shape[1], y2.shape[0] + 1))
+        _phase_kernel(y2, xt)
+        _avar_kernel(xt, ms, out)
     else:
+        y2 = y2 - y2.mean(axis=0)
+        x = np.empty((y2.shape[0] + 1, y2.shape[1]))
+        x[0] = 0.0
+        np.cumsum(y2, axis=0, out=x[1:])
         for i, m in enumerate(ms):
             d = x[2 * m:] - 2 * x[m:-m] + x[: -2 * m]
             out[i] = np.einsum("ij,ij->j", d, d) / d.shape[0]
@@ -114,7 +130,8 @@ def edf_simple(n: int, m, alpha) -> np.ndarray:
 def avar_ci(avar: np.ndarray, edf: np.ndarray, level: float = 0.683) -> tuple[np.ndarray, np.ndarray]:
     """Chi-square confidence interval [lo, hi] of AVAR estimates."""
     a = (1 - level) / 2
-    return avar * edf / chi2.ppf(1 - a, edf), avar * edf / chi2.ppf(a, edf)
+    # chdtri(df, p) is the chi-square quantile of upper tail p (scipy.stats' chi2.ppf(1 - p, df))
+    return avar * edf / chdtri(edf, a), avar * edf / chdtri(edf, 1 - a)
 
 
 @dataclass
@@ -217,18 +234,19 @@ def fit_axis(tau: np.ndarray, avar: np.ndarray, n_samples: int, tau0: float,
 
     # weights: white-noise EDF first, then the EDF of the noise the fit says dominates
     w, target = weights(0.0)
+    cs = None
     for _ in range(2):
-        costs, cs = solver(tau, target, w).profile(T_grid)
+        costs, cs = solver(tau, target, w).profile(T_grid, cs)
         i = int(np.argmin(costs))
         K3, K2, K1 = np.sqrt(np.maximum(cs[i], 0))
         w, target = weights(_dominant_alpha(tau, K1, K2, K3, T_grid[i]))
     pr = solver(tau, target, w)
-    costs, cs = pr.profile(T_grid)  # the scan with the final weights, then T refined between its neighbours
+    costs, cs = pr.profile(T_grid, cs)  # the scan with the final weights, then T refined between its neighbours
     i = int(np.argmin(costs))
     G = len(T_grid)
     T_hat, cost_min, c_hat = pr.minimize(T_grid[max(i - 1, 0)], T_grid[min(i + 1, G - 1)], T_grid[i])
     # profile interval of T: where P rises by less than the chi-square quantile, ends solved for
-    q = chi2.ppf(level, 1)
+    q = float(chdtri(1.0, 1 - level))
     level_cost = cost_min + q
     j = i
     while j > 0 and costs[j - 1] <= level_cost:

@@ -54,14 +54,12 @@ def check_static(gyro: np.ndarray, accel: np.ndarray, tau0: float, source: str) 
     slow, a handled or bumped IMU turns by degrees within seconds); tilt: the
     direction of 60-s mean specific forces against their median.
     """
-    from scipy.ndimage import median_filter
-
     n1 = max(1, int(round(1.0 / tau0)))
     k1 = len(gyro) // n1
     max_rate = 0.0
     if k1 >= 5:
         w = gyro[: k1 * n1].reshape(k1, n1, 3).mean(axis=1)
-        base = median_filter(w, size=(min(61, k1 - (k1 + 1) % 2), 1), mode="nearest")
+        base = running_median(w, min(61, k1 - (k1 + 1) % 2))
         dev = np.abs(w - base)
         mad = 1.4826 * np.median(dev, axis=0)
         limit = np.maximum(10 * mad, MAX_RATE_DEG_S * DEG)
@@ -94,3 +92,12 @@ def check_duration(t_ns: np.ndarray, source: str) -> float:
         raise InputError(f"{source}: {dur:.0f} s of static data; the fit needs at least "
                          f"{MIN_DURATION_S:.0f} s (hours are better)")
     return dur
+
+
+def running_median(x: np.ndarray, size: int) -> np.ndarray:
+    """Centred running median over ``size`` (odd) rows of each column, edges repeated
+    (``scipy.ndimage.median_filter(x, (size, 1), mode="nearest")`` without loading scipy)."""
+    h = size // 2
+    xp = np.concatenate([np.repeat(x[:1], h, axis=0), x, np.repeat(x[-1:], h, axis=0)])
+    win = np.lib.stride_tricks.sliding_window_view(xp, size, axis=0)   # (n, cols, size)
+    return np.median(win, axis=-1)

@@ -1,12 +1,40 @@
-"""``gins``: the click group and its global options."""
+"""``gins``: the click group and its global options.
+
+The group is lazy: it knows each command's name, module and one-line help, and
+imports a command's module only when that command runs (or its own --help is
+asked for), so ``gins --help`` and light commands do not pay for numba, scipy,
+matplotlib, ppigrf or the simulator.
+"""
 
 from __future__ import annotations
 
+import importlib
 import logging
 
 import click
 
 from gins import __version__
+
+# name -> (module, attribute, one-line help); tests/test_cli_startup.py keeps the help
+# lines equal to the commands' own
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "info": ("gins.cli.info", "info",
+             "Streams of a log (MCAP file or Parquet folder): type, count, span, rate, jitter, gaps."),
+    "convert": ("gins.cli.convert", "convert",
+                "Convert a log between MCAP and a Parquet folder (one <stream>.parquet per stream)."),
+    "simulate": ("gins.cli.simulate", "simulate", "Simulate SCENARIO into a log with ground truth."),
+    "calibrate": ("gins.cli.calibrate", "calibrate",
+                  "Calibrate sensors from bench logs; results go into a profile TOML."),
+    "import": ("gins.cli.importers", "import_group", "Import vendors' logs (Seaglider netCDF, ...) as gins logs."),
+    "align": ("gins.cli.align", "align", "Put every stream of LOG... on the reference stream's clock."),
+    "process": ("gins.cli.process", "process",
+                "Run the INS/DR filter on ALIGNED (the output of gins align, or any log)."),
+    "report": ("gins.cli.report", "report",
+               "Accuracy of navigation solutions (nav.parquet files or folders, one per filter) against the "
+               "AHRS, GPS and, for simulated logs, the truth: RMSE, mean, std, max, 95th percentile; NIS/NEES."),
+    "pipeline": ("gins.cli.report", "pipeline",
+                 "Align, process with all three filters, report: the main job, in one command."),
+}
 
 
 class _Formatter(logging.Formatter):
@@ -14,7 +42,37 @@ class _Formatter(logging.Formatter):
         return f"gins: {record.levelname.lower()}: {record.getMessage()}"
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*COMMANDS, *self.commands})
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in self.commands:
+            return self.commands[cmd_name]
+        if cmd_name not in COMMANDS:
+            return None
+        module, attr, _ = COMMANDS[cmd_name]
+        cmd = getattr(importlib.import_module(module), attr)
+        self.add_command(cmd, cmd_name)
+        return cmd
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        """The command list from the registry's help lines (nothing imported)."""
+        rows = []
+        limit = formatter.width - 6 - max(len(n) for n in COMMANDS)
+        for name in self.list_commands(ctx):
+            if name in COMMANDS:
+                text = COMMANDS[name][2]
+                rows.append((name, click.utils.make_default_short_help(text, limit)))
+            else:
+                rows.append((name, self.commands[name].get_short_help_str(limit)))
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="gins")
 @click.option("-v", "--verbose", count=True, help="More logging on stderr (-vv for debug).")
 @click.option("-q", "--quiet", is_flag=True, help="Only errors on stderr.")
@@ -31,23 +89,6 @@ def cli(verbose: int, quiet: bool) -> None:
     root.handlers[:] = [handler]
     root.setLevel(level)
     root.propagate = False
-
-
-def _register() -> None:
-    from gins.cli import align, calibrate, convert, importers, info, process, report, simulate
-
-    cli.add_command(info.info)
-    cli.add_command(convert.convert)
-    cli.add_command(simulate.simulate)
-    cli.add_command(calibrate.calibrate)
-    cli.add_command(importers.import_group)
-    cli.add_command(align.align)
-    cli.add_command(process.process)
-    cli.add_command(report.report)
-    cli.add_command(report.pipeline)
-
-
-_register()
 
 
 def main() -> None:

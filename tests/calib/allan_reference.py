@@ -29,15 +29,24 @@ class ScipyProfile:
                             ftol=1e-15, xtol=1e-15, gtol=1e-15, max_nfev=20000)
         return float(np.sum(sol.fun**2)), sol.x / scale
 
-    def profile(self, Ts):
+    def profile(self, Ts, c0=None):
         res = [self._one(T) for T in np.atleast_1d(Ts)]
         return np.array([r[0] for r in res]), np.array([r[1] for r in res])
 
     def minimize(self, T_lo, T_hi, T0):
-        r = minimize_scalar(lambda u: self._one(np.exp(u))[0], bounds=(np.log(T_lo), np.log(T_hi)),
-                            method="bounded", options={"xatol": 1e-10})
-        P, c = self._one(np.exp(r.x))
-        return float(np.exp(r.x)), P, c
+        # the minimum of P is flat: locate it as the root of a central difference of P
+        # (values alone fix it only to ~sqrt(eps)); bounded Brent where P' does not change sign
+        def dP(u, h=1e-4):
+            return (self._one(np.exp(u + h))[0] - self._one(np.exp(u - h))[0]) / (2 * h)
+
+        a, b = np.log(T_lo), np.log(T_hi)
+        if dP(a) < 0 < dP(b):
+            u = brentq(dP, a, b, xtol=1e-13)
+        else:
+            u = minimize_scalar(lambda u: self._one(np.exp(u))[0], bounds=(a, b), method="bounded",
+                                options={"xatol": 1e-10}).x
+        P, c = self._one(np.exp(u))
+        return float(np.exp(u)), P, c
 
     def crossing(self, T_in, T_out, level):
         u = brentq(lambda u: self._one(np.exp(u))[0] - level, np.log(T_in), np.log(T_out), xtol=1e-13)

@@ -1,0 +1,56 @@
+"""Start-up: ``gins --help`` imports none of the heavy libraries; the lazy registry matches the commands."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import click
+
+HEAVY = ("numba", "scipy", "matplotlib", "ppigrf", "gins.sim", "pandas", "pyarrow")
+
+_PROBE = """
+import json, sys
+from gins.cli.main import cli
+try:
+    cli.main(args=sys.argv[1:], prog_name="gins", standalone_mode=False)
+except SystemExit:
+    pass
+print(json.dumps(sorted(sys.modules)))
+"""
+
+
+def _modules_after(*args: str) -> set[str]:
+    out = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True, check=True)
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def test_help_imports_no_heavy_library():
+    mods = _modules_after("--help")
+    loaded = sorted(m for m in mods if any(m == h or m.startswith(h + ".") for h in HEAVY))
+    assert loaded == [], loaded
+    assert "gins.cli.info" not in mods   # no command module either
+
+
+def test_info_help_loads_only_its_command():
+    mods = _modules_after("info", "--help")
+    assert "gins.cli.info" in mods
+    assert not any(m == h or m.startswith(h + ".") for m in mods for h in ("numba", "scipy", "matplotlib", "ppigrf",
+                                                                          "gins.sim"))
+
+
+def test_registry_matches_the_commands():
+    from gins.cli.main import COMMANDS, cli
+
+    ctx = click.Context(cli)
+    for name, (_, _, text) in COMMANDS.items():
+        cmd = cli.get_command(ctx, name)
+        assert cmd is not None and cmd.name == name
+        assert cmd.get_short_help_str(limit=10_000) == text, name
+    assert cli.get_command(ctx, "nope") is None
+
+
+def test_unknown_command_is_a_usage_error(run):
+    code, _, err = run("nope")
+    assert code == 2 and "No such command" in err
