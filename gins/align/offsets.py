@@ -1,4 +1,6 @@
-"""Clock offsets by cross-correlation of signals that two streams both observe.
+"""Clock offsets by cross-correlation of signals that two streams both observe (the coarse
+search before the least-squares fits of ``gins.align.lagfit``, and the depth offset), and the
+offset of a second clock recorded beside the first.
 
 Sign convention (everywhere in gins): a stream's offset is the number of seconds
 *added* to its stamps to put them on the reference clock; a stream stamped
@@ -18,6 +20,9 @@ from gins.units import NS
 
 @dataclass
 class OffsetEstimate:
+    """A stream's clock offset [s] (the record-mean one, no drift) and its std; with a drift fit,
+    the drift [ppm] and the offset at the anchor (the reference's first stamp) that goes with it."""
+
     offset_s: float
     std_s: float
     drift_ppm: float | None
@@ -25,6 +30,9 @@ class OffsetEstimate:
     n_segments: int
     peak_correlation: float
     drift_std_ppm: float | None = None
+    anchored_offset_s: float | None = None
+    anchored_std_s: float | None = None
+    at_edge: bool = False
 
 
 def body_rates_from_quaternions(t_ns: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,8 +72,9 @@ def _highpass(x: np.ndarray, step: float, window_s: float = 20.0) -> np.ndarray:
     return (y - y.mean(axis=0)).reshape(x.shape)
 
 
-def _lag(a: np.ndarray, b: np.ndarray, step: float, max_lag_s: float) -> tuple[float, float]:
-    """Lag of b behind a [s] at the correlation peak, refined by a parabola; and the peak value."""
+def _lag(a: np.ndarray, b: np.ndarray, step: float, max_lag_s: float) -> tuple[float, float, bool]:
+    """Lag of b behind a [s] at the correlation peak, refined by a parabola; the peak value; and
+    whether the peak is at the edge of the searched lags (then it is no peak at all)."""
     a2, b2 = a.reshape(len(a), -1), b.reshape(len(b), -1)
     n = len(a2)
     # summed over the columns (axes): c[k] ~ sum_j sum_i b[i, j] a[i - lag, j]
@@ -77,25 +86,29 @@ def _lag(a: np.ndarray, b: np.ndarray, step: float, max_lag_s: float) -> tuple[f
     sel = np.abs(lags * step) <= max_lag_s
     cs, ls = c[sel], lags[sel]
     i = int(np.argmax(cs))
+    edge = i == 0 or i == len(cs) - 1
     frac = 0.0
     if 0 < i < len(cs) - 1:
         y0, y1, y2 = cs[i - 1], cs[i], cs[i + 1]
         den = y0 - 2 * y1 + y2
         if den < 0:
             frac = 0.5 * (y0 - y2) / den
-    return float((ls[i] + frac) * step), float(cs[i])
+    return float((ls[i] + frac) * step), float(cs[i]), edge
 
 
 def estimate_offset(t_ref_ns: np.ndarray, x_ref: np.ndarray, t_ns: np.ndarray, x: np.ndarray,
                     step: float, max_lag_s: float = 5.0, segments: int = 8, drift: bool = False,
-                    method: str = "", highpass_s: float = 20.0) -> OffsetEstimate | None:
+                    method: str = "", highpass_s: float = 20.0, anchor_ns: int | None = None
+                    ) -> OffsetEstimate | None:
     """Offset of a stream's clock from the reference by cross-correlating two signals.
 
     The signals are put on a uniform grid of ``step`` seconds; the lag of the peak
     (sub-sample by a parabola) is the delay of the stream's stamps, the offset its
     negative. The uncertainty is the spread of the lags of ``segments`` pieces
     divided by sqrt(segments); with ``drift`` a line through the pieces' lags
-    gives the drift in ppm. None when the signals do not overlap enough.
+    gives the drift in ppm and the offset at ``anchor_ns`` (default the reference's
+    first stamp), the pair to apply together. ``at_edge`` when the peak is at the
+    edge of the searched lags. None when the signals do not overlap enough.
     """
     u = _uniform(t_ref_ns, x_ref, t_ns, x, step)
     if u is None:
@@ -103,7 +116,7 @@ def estimate_offset(t_ref_ns: np.ndarray, x_ref: np.ndarray, t_ns: np.ndarray, x
     grid, a, b = u
     # high-pass (a moving mean removed) so that slow trends do not flatten the peak
     a, b = _highpass(a, step, highpass_s), _highpass(b, step, highpass_s)
-    lag, peak = _lag(a, b, step, max_lag_s)
+    lag, peak, edge = _lag(a, b, step, max_lag_s)
     n = len(a)
     k = segments if n >= segments * 50 else max(1, n // 50)
     lags, mids = [], []
@@ -115,7 +128,7 @@ def estimate_offset(t_ref_ns: np.ndarray, x_ref: np.ndarray, t_ns: np.ndarray, x
             # a piece without motion says nothing about the lag: leave it out
             if np.std(sa) < 0.3 * energy or np.std(sb) == 0:
                 continue
-            lg, pk = _lag(sa - sa.mean(axis=0), sb - sb.mean(axis=0), step, max_lag_s)
+            lg, pk, _ = _lag(sa - sa.mean(axis=0), sb - sb.mean(axis=0), step, max_lag_s)
             if pk > 0.5:
                 lags.append(lg)
                 mids.append(grid[(edges[i] + edges[i + 1]) // 2] / NS)
@@ -127,37 +140,53 @@ def estimate_offset(t_ref_ns: np.ndarray, x_ref: np.ndarray, t_ns: np.ndarray, x
         std = float(step * np.sqrt(max(1 - peak**2, 1e-6)) / max(peak, 1e-3) * 2)
     # a floor: the peak cannot be placed better than the grid allows over the record
     std = float(np.hypot(std, step / np.sqrt(12) / np.sqrt(max(len(lags), 1))))
-    drift_ppm = drift_std = None
+    drift_ppm = drift_std = anchored = anchored_std = None
     if drift and len(lags) >= 4:
-        p, cov = np.polyfit(np.asarray(mids) - mids[0], lags, 1, cov=True)
+        t_a = (t_ref_ns[0] if anchor_ns is None else anchor_ns) / NS
+        p, cov = np.polyfit(np.asarray(mids) - t_a, lags, 1, cov=True)
         drift_ppm, drift_std = float(-p[0] * 1e6), float(np.sqrt(cov[0, 0]) * 1e6)
-    return OffsetEstimate(-lag, std, drift_ppm, method, len(lags), peak, drift_std)
+        anchored, anchored_std = float(-p[1]), float(np.sqrt(cov[1, 1]))
+    return OffsetEstimate(-lag, std, drift_ppm, method, len(lags), peak, drift_std, anchored, anchored_std, edge)
 
 
-def two_clock_offset(t_ns: np.ndarray, t_other_ns: np.ndarray) -> dict:
+def two_clock_offset(t_ns: np.ndarray, t_other_ns: np.ndarray, cut: float = 5.0) -> dict:
     """Offset and drift of a second clock recorded beside the first (e.g. a CTD's own stamp).
 
     Robust line through ``t - t_other`` against time: offset (at the first sample)
-    [s], drift [ppm], residual std [s], with the samples beyond 5 MAD left out.
+    [s], drift [ppm], residual std [s]. The line starts from a Theil-Sen fit (the median
+    of pairwise slopes: half the samples may be wild), then samples beyond ``cut`` (5)
+    robust sigmas (1.4826 MAD, at least 1 ms) of the line are left out and the line
+    refitted, until none changes.
     """
     t = t_ns.astype(np.float64) / NS
     d = (t_ns - t_other_ns).astype(np.float64) / NS
     ok = np.isfinite(d)
-    med = np.median(d[ok])
-    mad = 1.4826 * np.median(np.abs(d[ok] - med)) or 1e-9
-    ok &= np.abs(d - med) < 5 * max(mad, 1e-3) * 10
-    x = t[ok] - t[ok][0]
-    for _ in range(3):
-        p = np.polyfit(x, d[ok], 1)
-        r = d[ok] - np.polyval(p, x)
-        s = 1.4826 * np.median(np.abs(r)) or 1e-9
-        keep = np.abs(r) < 5 * s
-        if keep.all():
+    if ok.sum() < 3:
+        raise ValueError("two_clock_offset needs at least 3 finite stamp pairs")
+    t0 = t[ok][0]
+    x_all = t - t0
+    xs, ds = x_all[ok], d[ok]
+    # Theil-Sen on at most ~2000 points: the median of the slopes of pairs half the record apart
+    sub = np.linspace(0, len(xs) - 1, min(len(xs), 2000)).astype(int)
+    xa, da = xs[sub], ds[sub]
+    h = len(xa) // 2
+    dx = xa[h:2 * h] - xa[:h]
+    good = dx > 0
+    slope = float(np.median((da[h:2 * h] - da[:h])[good] / dx[good])) if good.any() else 0.0
+    icpt = float(np.median(ds - slope * xs))
+    p = np.array([slope, icpt])
+    for _ in range(50):
+        r = d - np.polyval(p, x_all)
+        s = max(1.4826 * float(np.median(np.abs(r[ok]))), 1e-3)
+        keep = np.isfinite(d) & (np.abs(r) < cut * s)
+        if keep.sum() < 3:
             break
-        idx = np.flatnonzero(ok)
-        ok[idx[~keep]] = False
-        x = t[ok] - t[ok][0]
-    p = np.polyfit(x, d[ok], 1)
-    r = d[ok] - np.polyval(p, x)
+        p_new = np.polyfit(x_all[keep], d[keep], 1)
+        same = np.array_equal(keep, ok)
+        ok, p = keep, p_new
+        if same:
+            break
+    r = d[ok] - np.polyval(p, x_all[ok])
+    x = x_all[ok]
     return {"offset_s": float(p[1]), "drift_ppm": float(p[0] * 1e6), "residual_std_s": float(np.std(r)),
-            "n": int(ok.sum()), "n_rejected": int((~ok).sum()), "span_s": float(x[-1]) if len(x) else 0.0}
+            "n": int(ok.sum()), "n_rejected": int((~ok).sum()), "span_s": float(x[-1] - x[0]) if len(x) else 0.0}

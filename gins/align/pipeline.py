@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gins import frames
+from gins import earth, frames
+from gins.align import lagfit
 from gins.align import offsets as off
 from gins.align.clean import clean_stream
 from gins.align.resample import resample, tag_epochs
@@ -49,35 +50,164 @@ def _step(dt: float) -> float:
     return min(dt, 0.1) if dt < 1 else dt / 4
 
 
-def _keep(out: dict, name: str, est, lg: Log) -> None:
-    if est is None or not np.isfinite(est.peak_correlation) or est.peak_correlation < 0.3:
-        log.warning("%s: no clock offset for %s (the signals do not correlate: no motion?)", lg.source or "log", name)
-        return
-    out[name] = est
+WIDEN = 4   # the coarse search widens up to this factor before it refuses
 
 
-def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_lag_s: float = 5.0) -> dict:
-    """Clock offsets against the IMU: ahrs (body rates), mag (field rate), depth (vertical motion)."""
+def _coarse(name: str, lg: Log, max_lag_s: float, search) -> off.OffsetEstimate | None:
+    """The cross-correlation peak (``search(max_lag)``), the search widened (x2, up to x4) while the
+    peak sits at its edge; None, with a warning, when it never leaves the edge or does not correlate."""
+    lag = max_lag_s
+    while True:
+        est = search(lag)
+        if est is None or not np.isfinite(est.peak_correlation) or est.peak_correlation < 0.3:
+            log.warning("%s: no clock offset for %s (the signals do not correlate: no motion?)", lg.source or "log",
+                        name)
+            return None
+        if not est.at_edge:
+            return est
+        if lag >= WIDEN * max_lag_s:
+            log.warning("%s: no clock offset for %s: the best lag is at the edge of the searched +-%g s (widened "
+                        "from +-%g s); give --offset %s=SECONDS or a larger --max-lag", lg.source or "log", name,
+                        lag, max_lag_s, name)
+            return None
+        lag *= 2
+
+
+def _refine(name: str, lg: Log, coarse: off.OffsetEstimate, fit, drift: bool, method: str) -> off.OffsetEstimate:
+    """The least-squares fit from the coarse peak: without drift (the offset), and with drift."""
+    f = fit(coarse.offset_s, False)
+    if not f.converged:
+        log.warning("%s: the %s offset fit did not converge in %d iterations", lg.source or "log", name, f.iterations)
+    est = off.OffsetEstimate(f.offset_s, f.std_s, None, method, f.n, coarse.peak_correlation)
+    if drift:
+        fd = fit(f.offset_s, True)
+        est.drift_ppm, est.drift_std_ppm = fd.drift_ppm, fd.drift_std_ppm
+        est.anchored_offset_s, est.anchored_std_s = fd.offset_s, fd.std_s
+    return est
+
+
+def _seconds(t_ns: np.ndarray, anchor: int) -> np.ndarray:
+    return (np.asarray(t_ns, dtype=np.int64) - anchor).astype(np.float64) / NS
+
+
+def _corrected(t_ns: np.ndarray, name: str, est: dict, given: dict, anchor: int) -> np.ndarray | None:
+    """A stream's stamps on the reference clock [s from the anchor] by the given or estimated offset."""
+    t = _seconds(t_ns, anchor)
+    if name in given:
+        return t + float(given[name])
+    if name in est:
+        e = est[name]
+        if e.anchored_offset_s is not None and e.drift_ppm is not None and abs(e.drift_ppm) > 2 * e.drift_std_ppm:
+            return t + e.anchored_offset_s + e.drift_ppm * 1e-6 * t
+        return t + e.offset_s
+    return None
+
+
+def gps_continuity(t_ns: np.ndarray) -> float:
+    """The fraction of the GPS record's span covered by runs of fixes without a gap (> 5 intervals, > 5 s)."""
+    if len(t_ns) < 3:
+        return 0.0
+    dt = np.diff(t_ns).astype(np.float64) / NS
+    gap = max(5 * float(np.median(dt)), 5.0)
+    span = (t_ns[-1] - t_ns[0]) / NS
+    return float(dt[dt <= gap].sum() / span) if span > 0 else 0.0
+
+
+def _gps_offset(lg: Log, ref_t: np.ndarray, anchor: int, est: dict, given: dict, drift: bool,
+                max_lag_s: float, reference: str) -> off.OffsetEstimate | None:
+    """GPS: fix positions against the speed along the AHRS heading and pitch, on the IMU clock."""
+    src = lg.source or "log"
+    g = lg["gps"]
+    if not {"lat", "lon"} <= set(g.columns) or len(g) < 30:
+        return None
+    if "speed" not in lg or len(lg["speed"]) < 20:
+        log.info("%s: no GPS clock offset: no speed stream for the dead-reckoned velocity", src)
+        return None
+    if "ahrs" not in lg or not {"heading", "pitch"} <= set(lg["ahrs"].columns):
+        log.info("%s: no GPS clock offset: no AHRS heading for the dead-reckoned velocity", src)
+        return None
+    cover = gps_continuity(g["t"].to_numpy())
+    if cover < 0.5:
+        log.warning("%s: no GPS clock offset: the fixes cover %.0f%% of their span (at the surface only?); a "
+                    "continuous track is needed", src, 100 * cover)
+        return None
+    a = lg["ahrs"]
+    ta = _corrected(a["t"].to_numpy(), "ahrs", est, given, anchor)
+    if ta is None:
+        log.info("%s: no GPS clock offset: the AHRS clock offset is unknown (give --offset ahrs=... or "
+                 "estimate it)", src)
+        return None
+    sp = lg["speed"]
+    ts = _corrected(sp["t"].to_numpy(), "speed", est, given, anchor)
+    ts = _seconds(sp["t"].to_numpy(), anchor) if ts is None else ts
+    tr = _seconds(ref_t, anchor)
+    step = min(0.1, float(np.median(np.diff(tr))))
+    lo, hi = max(ta[0], ts[0], tr[0]), min(ta[-1], ts[-1], tr[-1])
+    if hi - lo < 60:
+        return None
+    grid = np.arange(lo, hi, step)
+    psi = np.interp(grid, ta, np.unwrap(np.radians(a["heading"].to_numpy(dtype=float))))
+    th = np.interp(grid, ta, np.radians(a["pitch"].to_numpy(dtype=float)))
+    u = np.interp(grid, ts, sp["speed"].to_numpy(dtype=float)) * np.cos(th)
+    v = np.stack([u * np.sin(psi), u * np.cos(psi)], -1)
+    dr = lagfit.DeadReckoning(grid, v)
+    lat, lon = np.radians(g["lat"].to_numpy(dtype=float)), np.radians(g["lon"].to_numpy(dtype=float))
+    enu = earth.lla_difference_enu(lat, lon, np.zeros_like(lat), lat[0], lon[0], 0.0)[:, :2]
+    tg_ns = g["t"].to_numpy()
+    tg = _seconds(tg_ns, anchor)
+    ok = np.isfinite(enu).all(axis=1)
+    tg, enu, tg_ns = tg[ok], enu[ok], tg_ns[ok]
+    # coarse: fix-derived velocity against the DR velocity
+    dtg = np.diff(tg)
+    okv = dtg > 0
+    vg = np.diff(enu, axis=0)[okv] / dtg[okv, None]
+    mid = ((tg_ns[1:] + tg_ns[:-1]) // 2)[okv]
+    grid_ns = anchor + np.round(grid * NS).astype(np.int64)
+    dtv = max(float(np.median(dtg)), step)
+    coarse = _coarse("gps", lg, max_lag_s, lambda L: off.estimate_offset(
+        grid_ns, v, mid, vg, _step(dtv), L, highpass_s=120.0, method="gps"))
+    if coarse is None:
+        return None
+    return _refine("gps", lg, coarse, lambda o0, d: lagfit.fit_gps(dr, tg, enu, o0, d), drift,
+                   f"track: gps fixes vs speed x ahrs heading on the {reference} clock (least squares)")
+
+
+def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_lag_s: float = 5.0,
+                     given: dict[str, float] | None = None) -> dict:
+    """Clock offsets against the IMU: ahrs (attitude), mag (field direction), gps (track), depth
+    (vertical motion). Streams in ``given`` are not estimated (their offsets serve the others)."""
     if reference not in lg:
         raise InputError(f"{lg.source}: reference stream {reference!r} not in the log")
+    given = dict(given or {})
     ref = lg[reference]
     out: dict[str, off.OffsetEstimate] = {}
     if not {"gyro_x", "gyro_z", "accel_x"} <= set(ref.columns):
         return out
     t_ref = ref["t"].to_numpy()
-    gyro = ref[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()
+    anchor = int(t_ref[0])
+    tr = _seconds(t_ref, anchor)
+    gyro = ref[["gyro_x", "gyro_y", "gyro_z"]].to_numpy(dtype=float)
     dt_ref = float(np.median(np.diff(t_ref))) / NS
-    if "ahrs" in lg and len(lg["ahrs"]) >= 20 and {"qw", "qx", "qy", "qz"} <= set(lg["ahrs"].columns):
-        # the AHRS attitude differentiated into body rates, against the gyro: all three axes
+    if ("ahrs" not in given and "ahrs" in lg and len(lg["ahrs"]) >= 20
+            and {"qw", "qx", "qy", "qz"} <= set(lg["ahrs"].columns)):
+        # coarse: the AHRS attitude differentiated into body rates against the gyro; then the
+        # attitude itself against the gyro-integrated one
         a = lg["ahrs"]
-        tm, w = off.body_rates_from_quaternions(a["t"].to_numpy(), a[["qw", "qx", "qy", "qz"]].to_numpy())
+        ta_ns = a["t"].to_numpy()
+        qa = a[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float)
+        tm, w = off.body_rates_from_quaternions(ta_ns, qa)
         dt = max(float(np.median(np.diff(tm))) / NS, dt_ref)
-        est = off.estimate_offset(t_ref, gyro, tm, w, _step(dt), max_lag_s, drift=drift,
-                                  method=f"body rates: {reference} gyro vs differentiated ahrs attitude")
-        _keep(out, "ahrs", est, lg)
-    if "mag" in lg and len(lg["mag"]) >= 20:
-        # the field turns in the body frame as dm/dt = -omega x m: the gyro predicts the
-        # magnetometer's rate of change, hard iron and all (a constant offset has no rate)
+        coarse = _coarse("ahrs", lg, max_lag_s, lambda L: off.estimate_offset(
+            t_ref, gyro, tm, w, _step(dt), L, method="ahrs"))
+        if coarse is not None:
+            C_a = frames.quat_to_dcm(qa)
+            out["ahrs"] = _refine("ahrs", lg, coarse,
+                                  lambda o0, d: lagfit.fit_ahrs(tr, gyro, _seconds(ta_ns, anchor), C_a, o0, d),
+                                  drift, f"attitude: ahrs orientation vs {reference} gyro integration (least squares)")
+    if "mag" not in given and "mag" in lg and len(lg["mag"]) >= 20:
+        # coarse: the field turns in the body frame as dm/dt = -omega x m: the gyro predicts the
+        # magnetometer's rate of change (a constant hard iron has no rate); iterated to a fixed
+        # point, as the prediction uses the field itself on the stream's clock
         mg = lg["mag"]
         tmg = mg["t"].to_numpy()
         m = mg[["mag_x", "mag_y", "mag_z"]].to_numpy(dtype=float)
@@ -87,19 +217,28 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
         dm = (np.diff(m, axis=0)[okm] / dtm[okm, None])
         m_c = m - _sphere_centre(m)
         dt = max(float(np.median(dtm[okm])), dt_ref)
-        # the prediction uses the field itself, on the stream's clock: iterate to a fixed point
-        est, shift = None, 0.0
-        for _ in range(4):
-            tq = t_ref.astype(np.float64) - shift * NS
-            m_at_ref = np.stack([np.interp(tq, tmg.astype(np.float64), m_c[:, i]) for i in range(3)], -1)
-            pred = -np.cross(gyro, m_at_ref)
-            est = off.estimate_offset(t_ref, pred, mid, dm, _step(dt), max_lag_s, drift=drift,
-                                      method=f"field rate: {reference} gyro x mag vs differentiated mag")
-            if est is None or abs(est.offset_s - shift) < 1e-4:
-                break
-            shift = est.offset_s
-        _keep(out, "mag", est, lg)
-    if "depth" in lg and "speed" in lg and len(lg["depth"]) >= 20 and len(lg["speed"]) >= 20:
+
+        def search(L):
+            e, shift = None, 0.0
+            for _ in range(4):
+                tq = t_ref.astype(np.float64) - shift * NS
+                m_at_ref = np.stack([np.interp(tq, tmg.astype(np.float64), m_c[:, i]) for i in range(3)], -1)
+                e = off.estimate_offset(t_ref, -np.cross(gyro, m_at_ref), mid, dm, _step(dt), L, method="mag")
+                if e is None or abs(e.offset_s - shift) < 1e-4:
+                    break
+                shift = e.offset_s
+            return e
+
+        coarse = _coarse("mag", lg, max_lag_s, search)
+        if coarse is not None:
+            out["mag"] = _refine("mag", lg, coarse,
+                                 lambda o0, d: lagfit.fit_mag(tr, gyro, _seconds(tmg, anchor), m, o0, d), drift,
+                                 f"field direction: mag vs {reference} gyro integration (least squares)")
+    if "gps" not in given and "gps" in lg:
+        e = _gps_offset(lg, t_ref, anchor, out, given, drift, max_lag_s, reference)
+        if e is not None:
+            out["gps"] = e
+    if "depth" not in given and "depth" in lg and "speed" in lg and len(lg["depth"]) >= 20 and len(lg["speed"]) >= 20:
         # vertical motion: the through-water speed along the IMU's own pitch (eq. 15's up
         # component) against the depth rate; slow signals, so a long high-pass
         acc = ref[["accel_x", "accel_y", "accel_z"]].to_numpy()
@@ -120,24 +259,28 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
         sm = 10.0
         w_s = _smooth(w, max(1, int(round(sm / dt_ref))))
         c_s = _smooth(climb, max(1, int(round(sm / dt))))
-        est = off.estimate_offset(t_ref, w_s, mid, c_s, _step(dt), max_lag_s, drift=drift, highpass_s=600.0,
-                                  method=f"vertical motion: speed x {reference} pitch vs depth rate")
-        _keep(out, "depth", est, lg)
+        est = _coarse("depth", lg, max_lag_s, lambda L: off.estimate_offset(
+            t_ref, w_s, mid, c_s, _step(dt), L, drift=drift, highpass_s=600.0, anchor_ns=anchor,
+            method=f"vertical motion: speed x {reference} pitch vs depth rate (cross-correlation)"))
+        if est is not None:
+            out["depth"] = est
     return out
 
 
 def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = None,
           estimate: bool = False, drift: bool = False, max_gap_s: float = 2.0,
-          interpolate: tuple[str, ...] = (), gap_factor: float = 3.0) -> AlignResult:
+          interpolate: tuple[str, ...] = (), gap_factor: float = 3.0, max_lag_s: float = 5.0) -> AlignResult:
     """Every stream on the reference stream's clock.
 
     Parameters
     ----------
     reference : the stream whose clock and epochs the others follow
     offsets : {stream: seconds added to its stamps} given by the user
-    estimate : estimate the offsets of ahrs and mag by cross-correlation (given ones win)
-    drift : also estimate a linear drift (ppm) and apply it
+    estimate : estimate the offsets of ahrs, mag, gps and depth (given ones win, and serve the others)
+    drift : also estimate a linear drift (ppm) and apply it where significant, with the offset at
+        the reference's first stamp from the same fit: ``t' = t + offset + drift 1e-6 (t - t_ref[0])``
     max_gap_s : never interpolate across a longer gap
+    max_lag_s : the offsets searched [s] (widened up to 4x while the best is at the edge)
     interpolate : streams to resample onto the reference epochs ("all" for every
         non-event stream); the others keep their own (corrected) times, tagged with
         the reference epoch they fall in (column ``epoch``)
@@ -159,7 +302,7 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
                source=lg.source)
     est: dict[str, off.OffsetEstimate] = {}
     if estimate:
-        est = estimate_offsets(work, reference, drift)
+        est = estimate_offsets(work, reference, drift, max_lag_s, given=offsets)
     applied, stds, drifts, drift_std = {}, {}, {}, {}
     for name in work.streams:
         if name == reference:
@@ -168,13 +311,14 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
             applied[name] = float(offsets[name])
             stds[name] = 0.0
         elif name in est:
-            applied[name] = est[name].offset_s
-            stds[name] = est[name].std_s
             e = est[name]
+            applied[name], stds[name] = e.offset_s, e.std_s
             if e.drift_ppm is not None:
                 drift_std[name] = e.drift_std_ppm
                 if abs(e.drift_ppm) > 2 * e.drift_std_ppm:  # applied only where the data show it
+                    # the drift and the offset at the anchor (the reference's first stamp) of one fit
                     drifts[name] = e.drift_ppm
+                    applied[name], stds[name] = e.anchored_offset_s, e.anchored_std_s
                 else:
                     log.info("%s: drift %.0f +- %.0f ppm is not significant; not applied", name, e.drift_ppm,
                              e.drift_std_ppm)
@@ -192,10 +336,9 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
         df = df.copy()
         shift = applied.get(name, 0.0)
         t = df["t"].to_numpy()
-        tt = t.astype(np.float64)
-        if name in drifts:
-            tt = tt + drifts[name] * 1e-6 * (tt - t_start)
-        df["t"] = np.round(tt + shift * NS).astype(np.int64) if (shift or name in drifts) else t
+        if shift or name in drifts:
+            corr = shift * NS + drifts.get(name, 0.0) * 1e-6 * (t - t_start).astype(np.float64)
+            df["t"] = t + np.round(corr).astype(np.int64)
         if name in interp:
             rs, n_missing = resample(df, t_ref, max_gap_s)
             missing[name] = n_missing
@@ -212,6 +355,7 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
         "offset_std_s": stds,
         "drift_ppm": drifts,
         "drift_std_ppm": drift_std,
+        "drift_anchor_t": t_start,
         "offset_methods": {k: v.method for k, v in est.items()},
         "gaps": {k: r["gaps"] for k, r in reports.items()},
         "dropped_duplicates": {k: r["duplicates_exact"] + r["duplicates_conflicting"] for k, r in reports.items()},

@@ -33,8 +33,12 @@ def merge_logs(logs: list[Log]) -> Log:
 @click.option("--offset", "offsets", multiple=True, metavar="STREAM=SECONDS",
               help="Seconds added to a stream's stamps (a stream stamped 0.35 s late: -0.35). Repeatable.")
 @click.option("--estimate-offsets", is_flag=True,
-              help="Estimate the offsets of ahrs and mag from the motion both see (given --offset wins).")
-@click.option("--drift", is_flag=True, help="Also estimate a linear clock drift (ppm); applied where significant.")
+              help="Estimate the offsets of ahrs, mag, gps and depth from the motion both see (given --offset "
+                   "wins).")
+@click.option("--drift", is_flag=True, help="Also estimate a linear clock drift (ppm); applied where significant, "
+              "with the offset at the reference's first stamp.")
+@click.option("--max-lag", type=float, default=5.0, show_default=True,
+              help="Offsets searched [s]; widened up to 4x while the best lag is at the edge, then refused.")
 @click.option("--max-gap", type=float, default=2.0, show_default=True,
               help="Never interpolate across a gap longer than this [s].")
 @click.option("--interpolate", multiple=True, metavar="STREAM",
@@ -43,23 +47,28 @@ def merge_logs(logs: list[Log]) -> Log:
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @topic_option
 @run_command
-def align(logs, output, reference, offsets, estimate_offsets, drift, max_gap, interpolate, as_json, topics) -> None:
+def align(logs, output, reference, offsets, estimate_offsets, drift, max_lag, max_gap, interpolate, as_json,
+          topics) -> None:
     """Put every stream of LOG... on the reference stream's clock.
 
     Sorts each stream (stable), drops duplicate stamps, reports disorder, gaps,
-    rate and jitter; applies given clock offsets or estimates them by
-    cross-correlation (gyro vs differentiated AHRS attitude, gyro-predicted vs
-    measured magnetometer rate), each with an uncertainty; writes the aligned
-    log with the offsets and gap tables in its metadata.
+    rate and jitter; applies given clock offsets or estimates them (a
+    cross-correlation peak refined by least squares: the AHRS orientation and
+    the magnetometer field direction against the gyro integration, the GPS
+    fixes against speed x heading, the depth rate against speed x pitch), each
+    with an uncertainty; writes the aligned log with the offsets and gap tables
+    in its metadata.
     """
     from gins.align import align as run_align
 
     if max_gap <= 0:
         raise InputError("--max-gap must be positive")
+    if not max_lag > 0:
+        raise InputError("--max-lag must be positive")
     tmap = parse_topics(topics)
     lg = merge_logs([read_log(p, tmap) for p in logs])
     given = parse_seconds(offsets, "--offset")
-    res = run_align(lg, reference, given, estimate_offsets, drift, max_gap, tuple(interpolate))
+    res = run_align(lg, reference, given, estimate_offsets, drift, max_gap, tuple(interpolate), max_lag_s=max_lag)
     write_log(res.log, output, inputs=list(logs))
     s = res.summary
     if as_json:

@@ -36,7 +36,8 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
              profile: dict | None = None, start_lat: float | None = None, start_lon: float | None = None,
              date: str = "2026-06-01", clock_delays: dict[str, float] | None = None,
              dropout: float = 0.0, truth_rate: float | None = None, clean: bool = True,
-             aiding_rate: float | None = None) -> Log:
+             aiding_rate: float | None = None, ahrs_rms_deg: tuple[float, float] | None = None,
+             clock_drift_ppm: dict[str, float] | None = None) -> Log:
     """Simulate a scenario; returns the log (write it with ``gins.io.write_log``).
 
     Parameters
@@ -53,6 +54,10 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     truth_rate : Hz of the truth stream (default: the IMU rate; must divide it)
     clean : also write the error-free ``imu_clean`` and ``mag_clean`` streams
     aiding_rate : Hz of the mag and ahrs streams (scenario default if None)
+    ahrs_rms_deg : (heading, pitch/roll) RMS of the AHRS errors [deg] (scenario default if None)
+    clock_drift_ppm : {stream: ppm}: the stream's clock runs fast by this rate, its stamps
+        ``t + delay + ppm 1e-6 t`` (t from the log start); `gins align --drift` should find
+        drift = -ppm with the offset -delay at the start (recorded as ``sim.clock_drift_ppm``)
     """
     prof = SIM_TRUTH if profile is None else profile
     if duration is not None and duration <= 0:
@@ -62,6 +67,18 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     if not 0 <= dropout < 1:
         raise InputError("dropout must be in [0, 1)")
     sc = scenarios.build(scenario, duration, imu_rate, start_lat, start_lon)
+    if ahrs_rms_deg is not None:
+        if len(ahrs_rms_deg) != 2 or min(ahrs_rms_deg) < 0:
+            raise InputError("AHRS RMS must be two non-negative angles (heading, pitch/roll) [deg]")
+        sc.ahrs_rms_deg = (float(ahrs_rms_deg[0]), float(ahrs_rms_deg[1]))
+    drift_ppm = dict(clock_drift_ppm or {})
+
+    def stamp_of(name: str, tt: np.ndarray) -> np.ndarray:
+        """The stream's stamps [ns] of true times tt [s from the start]: delay and drift."""
+        x = tt + delays.get(name, 0.0)
+        if name in drift_ppm:
+            x = x + drift_ppm[name] * 1e-6 * tt
+        return t0_ns + seconds_to_ns(x)
     if aiding_rate is not None:
         if aiding_rate <= 0:
             raise InputError("aiding rate must be positive")
@@ -129,7 +146,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         meas = m_sensor @ A.T + b + noise * rngs["mag"].standard_normal(m_sensor.shape)
         meas = quantize(meas, float(mp.get("lsb_T", 0.0)))
         keep = _kept(len(tm), dropout, rngs["dropout"])
-        stamp = t0_ns + seconds_to_ns(tm + delays.get("mag", 0.0))
+        stamp = stamp_of("mag", tm)
         lg.add("mag", pd.DataFrame({"t": stamp[keep], "mag_x": meas[keep, 0], "mag_y": meas[keep, 1],
                                     "mag_z": meas[keep, 2]}), frame_id="mag_link")
         if clean:
@@ -153,7 +170,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         q = frames.euler_to_quat(h, p_, r_)
         h2, p2, r2 = frames.quat_to_euler(q)
         keep = _kept(len(ta), dropout, rngs["dropout"])
-        stamp = t0_ns + seconds_to_ns(ta + delays.get("ahrs", 0.0))
+        stamp = stamp_of("ahrs", ta)
         lg.add("ahrs", pd.DataFrame({"t": stamp[keep], "heading": np.degrees(h2[keep]),
                                      "pitch": np.degrees(p2[keep]), "roll": np.degrees(r2[keep]),
                                      "qw": q[keep, 0], "qx": q[keep, 1], "qy": q[keep, 2],
@@ -175,7 +192,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         keep = _kept(len(tg), dropout, rngs["dropout"])
         if sc.gps_when == "surface":
             keep &= pos[:, 2] > -0.3
-        stamp = t0_ns + seconds_to_ns(tg + delays.get("gps", 0.0))
+        stamp = stamp_of("gps", tg)
         fix = 2 if sc.gps_h_rms < 1.0 else 0
         lg.add("gps", pd.DataFrame({"t": stamp[keep], "lat": np.degrees(lat[keep]),
                                     "lon": np.degrees(lon[keep]), "alt": alt[keep],
@@ -189,7 +206,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         u, _ = traj.speed(ts)
         meas = u + float(aid.get("speed_std", 0.01)) * rngs["speed"].standard_normal(len(ts))
         keep = _kept(len(ts), dropout, rngs["dropout"])
-        lg.add("speed", pd.DataFrame({"t": t0_ns + seconds_to_ns(ts[keep] + delays.get("speed", 0.0)),
+        lg.add("speed", pd.DataFrame({"t": stamp_of("speed", ts[keep]),
                                       "speed": meas[keep]}),
                frame_id="base_link")
     if sc.has_depth:
@@ -198,7 +215,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         meas = depth + float(aid.get("depth_std", 0.02)) * rngs["depth"].standard_normal(len(td))
         p = depth_to_pressure(meas)
         keep = _kept(len(td), dropout, rngs["dropout"])
-        lg.add("depth", pd.DataFrame({"t": t0_ns + seconds_to_ns(td[keep] + delays.get("depth", 0.0)),
+        lg.add("depth", pd.DataFrame({"t": stamp_of("depth", td[keep]),
                                       "pressure": p[keep],
                                       "depth": meas[keep]}), frame_id="base_link")
 
@@ -215,6 +232,8 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         "sim.profile": prof.get("meta", {}).get("name", "custom"), "sim.profile_hash": digest(prof),
         "sim.notes": json.dumps(sc.notes),
     })
+    if drift_ppm:
+        lg.meta["sim.clock_drift_ppm"] = json.dumps({k: v for k, v in drift_ppm.items() if k in lg.streams})
     return lg
 
 

@@ -1,0 +1,324 @@
+"""Clock offsets by least squares on what two sensors both observe, with a sub-sample lag.
+
+Each fit models a stream's samples from the reference IMU's gyro (or, for the GPS, from a
+dead-reckoned track on the IMU clock) at the corrected times ``t' = t + o + d (t - t_a)``
+(``o`` the offset at the anchor ``t_a``, the reference's first stamp; ``d`` the drift,
+only with ``drift=True``), together with the constant unknowns that relate the two
+(levels, mounts, a gyro bias, a calibration), by Gauss-Newton with AR(1)-whitened
+residuals (``gins.align.lsq``). Times are in seconds from the anchor.
+
+- AHRS: its orientation against the gyro-integrated one,
+  ``C_a(t) = Exp(w (t' - t_m)) C_n0 C_g(t'; b) M``: a level ``C_n0``, a mount ``M``, a
+  gyro bias ``b`` and a slow nav-frame rotation ``w`` (Earth and transport rate).
+- Magnetometer: the measured field against the field direction the gyro predicts,
+  ``m(t) = A C_g(t'; b)^T Exp(w0 (t' - t_m)) f0 + h``: a full linear calibration ``A``
+  (soft iron, mount, scale), a hard iron ``h``, the field ``f0`` in the gyro's start frame,
+  its slow rotation ``w0`` (Earth rate) and a gyro bias ``b``.
+- GPS: the fix positions against the dead-reckoned track ``P`` (the speed along the AHRS
+  heading and pitch, integrated on the IMU clock), ``p(t) = p0 + S P(t') + c (t - t_m)``:
+  a start ``p0``, a speed scale and heading misalignment ``S``, a current ``c``. With
+  the near-unit AR(1) coefficient of a drifting track and a correlated GPS error, the
+  whitened problem is one of fix-derived velocity against DR velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gins import frames
+from gins.align import lsq
+from gins.align.attitude import GyroAttitude, dcm_exp, dcm_log
+
+MAX_ITER = 30
+DEBUG = False
+# priors [rad/s] that settle near-degenerate pairs: a slow rotation of the frame (Earth and
+# transport rate, ~7e-5) and a gyro bias (a MEMS part's turn-on bias, ~1e-3)
+FRAME_RATE_PRIOR = 1e-4
+GYRO_BIAS_PRIOR = 1e-2
+BIN_S = 0.2        # s: residuals are compared as means over bins this long (or one sample)
+REWEIGHT = (3, 5)   # iterations at which the AR(1) coefficients and the robust weights are re-estimated
+
+
+def _small(x: np.ndarray, st: lsq.Step, drift: bool) -> bool:
+    """The lag (and drift) steps are negligible against their uncertainty."""
+    ok = abs(x[0]) < max(1e-7, 0.01 * st.std(0))
+    return ok and (not drift or abs(x[1]) < max(1e-11, 0.01 * st.std(1)))
+
+
+@dataclass
+class LagFit:
+    """A clock offset [s] (added to the stream's stamps) at the anchor, its std, optional drift [ppm]."""
+
+    offset_s: float
+    std_s: float
+    drift_ppm: float | None
+    drift_std_ppm: float | None
+    n: int
+    residual_rms: float
+    iterations: int
+    converged: bool
+
+
+def _finish(o, d, step: lsq.Step, n: int, it: int, converged: bool, drift: bool) -> LagFit:
+    return LagFit(float(o), step.std(0), float(d * 1e6) if drift else None,
+                  float(step.std(1) * 1e6) if drift else None, n, step.sigma, it, converged)
+
+
+def _times(t, o, d):
+    """Corrected times and their derivative with respect to the drift."""
+    return t + o + d * t, t
+
+
+def _robust_weights(e: np.ndarray, t, rho, dt0, k: float = 5.0) -> np.ndarray:
+    """0 for whitened residuals beyond k robust sigmas (per component), else 1."""
+    ew = lsq.whiten(e, t, rho, dt0)
+    s = 1.4826 * np.median(np.abs(ew - np.median(ew, axis=0)), axis=0)
+    return (np.abs(ew) <= k * np.maximum(s, 1e-300)).astype(float)
+
+
+def fit_ahrs(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFit:
+    """Offset of an AHRS clock from its orientation against the gyro-integrated one.
+
+    Parameters
+    ----------
+    t_imu : (n,) IMU times [s from the anchor]; gyro : (n, 3) rates [rad/s]
+    t : (k,) AHRS stamps [s from the anchor]; C_a : (k, 3, 3) AHRS attitude C_b^n
+    o0 : starting offset [s] (from a coarse search)
+    """
+    inside = (t + o0 > t_imu[0]) & (t + o0 < t_imu[-1])
+    t, C_a = t[inside], C_a[inside]
+    n = len(t)
+    bins = lsq.Bins(t, max(BIN_S, 1.01 * float(np.median(np.diff(t)))))
+    tm = float(np.mean(t))
+    o, d = o0, 0.0
+    b, wn = np.zeros(3), np.zeros(3)
+    M = np.eye(3)
+    g = GyroAttitude(t_imu, gyro, b)
+    tq, _ = _times(t, o, d)
+    C, _, _ = g.at(tq)
+    # the level: the chordal mean of C_a C^T
+    U, _, Vt = np.linalg.svd(np.einsum("kij,klj->il", C_a, C))
+    C_n0 = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
+    rho = np.zeros(3)
+    w8 = None
+    eye = np.broadcast_to(np.eye(3), (n, 3, 3))
+    converged = False
+    for it in range(1, MAX_ITER + 1):
+        tq, dtd = _times(t, o, d)
+        C, rate, intC = g.at(tq)
+        Cnb = dcm_exp((tq - tm)[:, None] * wn) @ C_n0 @ C
+        e = dcm_log(C_a @ np.swapaxes(Cnb @ M, 1, 2))             # (n, 3) nav-frame residual
+        wn_rate = np.einsum("kij,kj->ki", Cnb, rate)              # nav-frame body rate
+        cols = [wn_rate[..., None]]
+        if drift:
+            cols.append((wn_rate * dtd[:, None])[..., None])
+        cols += [eye, eye * (tq - tm)[:, None, None], -(C_n0 @ intC), Cnb]
+        J = np.concatenate(cols, axis=2)
+        eb, Jb = bins.mean(e), bins.mean(J)
+        if it in REWEIGHT:
+            rho = lsq.ar1(eb, bins.t, bins.width)
+            w8 = _robust_weights(eb, bins.t, rho, bins.width)
+        k = 2 if drift else 1
+        ps = np.r_[np.full(k + 3, np.inf), np.full(3, FRAME_RATE_PRIOR), np.full(3, GYRO_BIAS_PRIOR),
+                   np.full(3, np.inf)]
+        cur = np.r_[np.zeros(k + 3), wn, b, np.zeros(3)]
+        st = lsq.gauss_newton_step(eb, Jb, bins.t, rho, bins.width, weights=w8, prior_std=ps, current=cur)
+        x = st.delta
+        o += x[0]
+        if drift:
+            d += x[1]
+        C_n0 = dcm_exp(x[k:k + 3]) @ C_n0
+        wn = wn + x[k + 3:k + 6]
+        db = x[k + 6:k + 9]
+        M = dcm_exp(x[k + 9:k + 12]) @ M
+        if np.any(db != 0):
+            b = b + db
+            g = GyroAttitude(t_imu, gyro, b)
+        if it > REWEIGHT[-1] and _small(x, st, drift):
+            converged = True
+            break
+    return _finish(o, d, st, n, it, converged, drift)
+
+
+def _field_start(C: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """A first field direction in the gyro's start frame, any mount: the linear model
+    ``m = sum_jl (A_ij f_l) C_lj + h`` gives a (i,j) x l coefficient tensor that is the rank-1
+    product vec(A) f^T; near-constant columns (no rotation about an axis) are left out."""
+    X = C.reshape(len(C), 9)                                      # C_lj at column 3 l + j
+    Xc = X - X.mean(axis=0)
+    y = m - m.mean(axis=0)
+    W, *_ = np.linalg.lstsq(Xc, y, rcond=1e-3)                    # (9, 3), min-norm
+    T = W.reshape(3, 3, 3)                                        # [l, j, i]
+    Tm = np.transpose(T, (2, 1, 0)).reshape(9, 3)                 # rows (i, j), columns l
+    _, _, Vt = np.linalg.svd(Tm)
+    return Vt[0]
+
+
+def _solve_mag_linear(m_w: np.ndarray, X_w: np.ndarray):
+    """Per axis i the calibration row (A_i, h_i) by least squares on the whitened design X_w (n, 3, 4);
+    returns the rows (3, 4) and the projected residual (n, 3)."""
+    rows, r = [], []
+    for i in range(3):
+        sol, *_ = np.linalg.lstsq(X_w[:, i, :], m_w[:, i], rcond=1e-9)
+        rows.append(sol)
+        r.append(m_w[:, i] - X_w[:, i, :] @ sol)
+    return np.array(rows), np.stack(r, -1)
+
+
+def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
+    """Offset of a magnetometer clock from the field direction the gyro integration predicts.
+
+    Variable projection: for given lag, drift, field ``f0``, field rotation ``w0`` and gyro bias
+    ``b``, the calibration ``m = A u + h`` (u the predicted body-frame field direction) is linear
+    and solved exactly, per axis, on the whitened bin means; Gauss-Newton on the rest with the
+    projected (Kaufman) Jacobian.
+
+    Parameters
+    ----------
+    t_imu, gyro : IMU times [s from the anchor] and rates [rad/s]
+    t : (k,) magnetometer stamps [s from the anchor]; m : (k, 3) field [any unit]
+    o0 : starting offset [s]
+    """
+    inside = (t + o0 > t_imu[0]) & (t + o0 < t_imu[-1])
+    t, m = t[inside], m[inside]
+    scale = float(np.median(np.linalg.norm(m, axis=1))) or 1.0
+    m = m / scale
+    n = len(t)
+    bins = lsq.Bins(t, max(BIN_S, 1.01 * float(np.median(np.diff(t)))))
+    mb = bins.mean(m)
+    nb = len(bins.t)
+    tm = float(np.mean(t))
+    o, d = o0, 0.0
+    b, w0 = np.zeros(3), np.zeros(3)
+    g = GyroAttitude(t_imu, gyro, b)
+    C, _, _ = g.at(_times(t, o, d)[0])
+    f0 = _field_start(C, m)
+    rho = np.zeros(3)
+    w8 = None
+    ones = np.ones((nb, 1))
+    converged = False
+    for it in range(1, MAX_ITER + 1):
+        tq, dtd = _times(t, o, d)
+        C, rate, intC = g.at(tq)
+        f = np.einsum("kij,j->ki", dcm_exp((tq - tm)[:, None] * w0), f0)
+        CT = np.swapaxes(C, 1, 2)
+        u = np.einsum("kij,kj->ki", CT, f)
+        fx = frames.skew(f)
+        cols = [-np.cross(rate, u)[..., None]]                    # du/do
+        if drift:
+            cols.append((-np.cross(rate, u) * dtd[:, None])[..., None])
+        cols += [CT, -(CT @ fx) * (tq - tm)[:, None, None], -(CT @ fx @ intC)]
+        du = np.concatenate(cols, axis=2)                          # (n, 3, q)
+        ub, dub = bins.mean(u), bins.mean(du)
+        # the design per output axis: [u, 1], the same for the three axes before whitening
+        X = np.broadcast_to(np.concatenate([ub, ones], 1)[:, None, :], (nb, 3, 4))
+        mw, Xw = lsq.whiten(mb, bins.t, rho, bins.width), lsq.whiten(np.ascontiguousarray(X), bins.t, rho,
+                                                                         bins.width)
+        rows, e = _solve_mag_linear(mw, Xw)
+        A = rows[:, :3]
+        # the model's derivative, whitened, then projected off each axis's linear design
+        dpred = np.einsum("ij,kjq->kiq", A, dub)
+        dpw = lsq.whiten(dpred, bins.t, rho, bins.width)
+        J = np.empty_like(dpw)
+        for i in range(3):
+            coef, *_ = np.linalg.lstsq(Xw[:, i, :], dpw[:, i, :], rcond=1e-9)
+            J[:, i, :] = dpw[:, i, :] - Xw[:, i, :] @ coef
+        if it in REWEIGHT:
+            eb = mb - np.concatenate([ub, ones], 1) @ rows.T
+            rho = lsq.ar1(eb, bins.t, bins.width)
+            w8 = _robust_weights(eb, bins.t, rho, bins.width)
+        k = 2 if drift else 1
+        ps = np.r_[np.full(k + 3, np.inf), np.full(3, FRAME_RATE_PRIOR), np.full(3, GYRO_BIAS_PRIOR)]
+        cur = np.r_[np.zeros(k + 3), w0, b]
+        st = lsq.gauss_newton_step(e, J, bins.t, np.zeros(3), bins.width, weights=w8, prior_std=ps, current=cur)
+        x = st.delta
+        o += x[0]
+        if drift:
+            d += x[1]
+        f0 = f0 + x[k:k + 3]
+        f0 = f0 / np.linalg.norm(f0)
+        w0 = w0 + x[k + 3:k + 6]
+        db = x[k + 6:k + 9]
+        if DEBUG:
+            print("mag it", it, o, b, w0, f0)
+        if np.any(db != 0):
+            b = b + db
+            g = GyroAttitude(t_imu, gyro, b)
+        if it > REWEIGHT[-1] and _small(x, st, drift):
+            converged = True
+            break
+    return _finish(o, d, st, n, it, converged, drift)
+
+
+class DeadReckoning:
+    """A horizontal track on the reference clock: speed along a heading and pitch, integrated.
+
+    Parameters
+    ----------
+    t : (n,) grid times [s], uniform and fine; v : (n, 2) east/north velocity [m/s]
+    """
+
+    def __init__(self, t: np.ndarray, v: np.ndarray):
+        self.t, self.v = t, v
+        h = np.diff(t)[:, None]
+        self.P = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (v[1:] + v[:-1]) * h, axis=0)])
+
+    def at(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position (m, 2) [m] and velocity (m, 2) [m/s] at times tq [s]."""
+        P = np.stack([np.interp(tq, self.t, self.P[:, i]) for i in range(2)], -1)
+        v = np.stack([np.interp(tq, self.t, self.v[:, i]) for i in range(2)], -1)
+        return P, v
+
+
+def fit_gps(dr: DeadReckoning, t, p, o0: float, drift: bool = False) -> LagFit:
+    """Offset of a GPS clock from its fixes against a dead-reckoned track on the reference clock.
+
+    Parameters
+    ----------
+    dr : the track; t : (k,) fix stamps [s from the anchor]; p : (k, 2) east/north [m]
+    o0 : starting offset [s]
+    """
+    inside = (t + o0 > dr.t[0]) & (t + o0 < dr.t[-1])
+    t, p = t[inside], p[inside]
+    n = len(t)
+    bins = lsq.Bins(t, max(BIN_S, 1.01 * float(np.median(np.diff(t)))))
+    tm = float(np.mean(t))
+    o, d = o0, 0.0
+    p0, c = np.zeros(2), np.zeros(2)
+    a, bb = 1.0, 0.0
+    rho = np.zeros(2)
+    w8 = None
+    I2 = np.broadcast_to(np.eye(2), (n, 2, 2))
+    converged = False
+    for it in range(1, MAX_ITER + 1):
+        tq, dtd = _times(t, o, d)
+        P, v = dr.at(tq)
+        S = np.array([[a, -bb], [bb, a]])
+        e = p - (p0 + P @ S.T + c * (t - tm)[:, None])
+        Sv = v @ S.T
+        cols = [Sv[..., None]]
+        if drift:
+            cols.append((Sv * dtd[:, None])[..., None])
+        cols += [I2, P[..., None], np.stack([-P[:, 1], P[:, 0]], -1)[..., None], I2 * (t - tm)[:, None, None]]
+        J = np.concatenate(cols, axis=2)
+        eb, Jb = bins.mean(e), bins.mean(J)
+        if it in REWEIGHT:
+            rho = lsq.ar1(eb, bins.t, bins.width)
+            w8 = _robust_weights(eb, bins.t, rho, bins.width)
+        st = lsq.gauss_newton_step(eb, Jb, bins.t, rho, bins.width, weights=w8)
+        x = st.delta
+        o += x[0]
+        k = 1
+        if drift:
+            d += x[1]
+            k = 2
+        p0 = p0 + x[k:k + 2]
+        a += x[k + 2]
+        bb += x[k + 3]
+        c = c + x[k + 4:k + 6]
+        if it > REWEIGHT[-1] and _small(x, st, drift):
+            converged = True
+            break
+    return _finish(o, d, st, n, it, converged, drift)
