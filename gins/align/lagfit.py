@@ -32,7 +32,6 @@ from gins.align import lsq
 from gins.align.attitude import GyroAttitude, dcm_exp, dcm_log
 
 MAX_ITER = 30
-DEBUG = False
 # priors [rad/s] that settle near-degenerate pairs: a slow rotation of the frame (Earth and
 # transport rate, ~7e-5) and a gyro bias (a MEMS part's turn-on bias, ~1e-3)
 FRAME_RATE_PRIOR = 1e-4
@@ -241,8 +240,6 @@ def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
         f0 = f0 / np.linalg.norm(f0)
         w0 = w0 + x[k + 3:k + 6]
         db = x[k + 6:k + 9]
-        if DEBUG:
-            print("mag it", it, o, b, w0, f0)
         if np.any(db != 0):
             b = b + db
             g = GyroAttitude(t_imu, gyro, b)

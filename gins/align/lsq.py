@@ -7,8 +7,8 @@ component with its own AR(1) coefficient (feasible GLS, Cochrane-Orcutt) fixes b
 irregular sampling the coefficient is ``rho ** (dt_k / dt_0)``, the exact discretization of a
 first-order Gauss-Markov process.
 
-The covariance is the larger of the model one (``s^2 (A^T A)^+``) and a block-sum sandwich
-(robust to what the AR(1) model misses); degenerate nuisance directions (e.g. a yaw mount
+The covariance is the larger of the model one (``s^2 (A^T A)^+``) and a delete-a-block
+jackknife (robust to what the AR(1) model misses); degenerate nuisance directions (e.g. a yaw mount
 against a yaw level on a vehicle that only turns about the vertical) are handled by the
 pseudo-inverse, which leaves the estimable parameters (the lag) exact.
 """
@@ -68,7 +68,7 @@ def whiten(x: np.ndarray, t: np.ndarray, rho: np.ndarray, dt0: float) -> np.ndar
 class Step:
     delta: np.ndarray       # parameter step
     cov_model: np.ndarray   # s^2 (A^T A)^+ of the whitened problem
-    cov_sandwich: np.ndarray  # block-sum sandwich
+    cov_sandwich: np.ndarray  # delete-a-block jackknife
     sigma: float            # whitened residual RMS
     dof: int
 
@@ -130,9 +130,24 @@ def gauss_newton_step(e: np.ndarray, J: np.ndarray, t: np.ndarray, rho: np.ndarr
     starts = starts[starts < n]
     sc = (A * r[:, None]).reshape(n, m, p).sum(axis=1)
     S = np.add.reduceat(sc, starts, axis=0)
-    nb = int(np.count_nonzero(np.any(S != 0, axis=1)))
-    meat = S.T @ S * (nb / max(nb - 1, 1))
-    cov_sw = Ninv @ meat @ Ninv
+    # delete-a-block jackknife of the linearized solution: theta_(-j) - theta = (N - N_j)^+ (-g_j); unlike
+    # the plain block sandwich it weighs a block by its leverage (a few turns carry most of the lag
+    # information, and the plain sandwich is then too small)
+    Ar = A.reshape(n, m, p)
+    Nfull = A.T @ A
+    bounds = np.r_[starts, n]
+    dev = []
+    for j in range(len(starts)):
+        Aj = Ar[bounds[j]:bounds[j + 1]].reshape(-1, p)
+        if not Aj.any():
+            continue
+        lj, Vj = np.linalg.eigh(Nfull - Aj.T @ Aj)
+        kj = lj > lj.max() * 1e-11
+        dev.append(-((Vj[:, kj] / lj[kj]) @ (Vj[:, kj].T @ S[j])))
+    dev = np.array(dev) if dev else np.zeros((1, p))
+    nb = len(dev)
+    dev = dev - dev.mean(axis=0)
+    cov_sw = dev.T @ dev * ((nb - 1) / max(nb, 1))
     unscale = np.outer(1 / s, 1 / s)
     cov_model, cov_sw = cov_model * unscale, cov_sw * unscale
     return Step(x / s, cov_model, cov_sw, float(np.sqrt(sigma2)), dof)

@@ -120,16 +120,16 @@ def _gps_offset(lg: Log, ref_t: np.ndarray, anchor: int, est: dict, given: dict,
     g = lg["gps"]
     if not {"lat", "lon"} <= set(g.columns) or len(g) < 30:
         return None
+    cover = gps_continuity(g["t"].to_numpy())
+    if cover < 0.5:
+        log.warning("%s: no GPS clock offset: the fixes cover %.0f%% of their span (at the surface only?); a "
+                    "continuous track is needed", src, 100 * cover)
+        return None
     if "speed" not in lg or len(lg["speed"]) < 20:
         log.info("%s: no GPS clock offset: no speed stream for the dead-reckoned velocity", src)
         return None
     if "ahrs" not in lg or not {"heading", "pitch"} <= set(lg["ahrs"].columns):
         log.info("%s: no GPS clock offset: no AHRS heading for the dead-reckoned velocity", src)
-        return None
-    cover = gps_continuity(g["t"].to_numpy())
-    if cover < 0.5:
-        log.warning("%s: no GPS clock offset: the fixes cover %.0f%% of their span (at the surface only?); a "
-                    "continuous track is needed", src, 100 * cover)
         return None
     a = lg["ahrs"]
     ta = _corrected(a["t"].to_numpy(), "ahrs", est, given, anchor)

@@ -15,22 +15,99 @@ from gins.align.resample import resample, slerp, tag_epochs
 from gins.io import read_log, write_log
 from gins.sim import simulate
 
+COVERAGE_SCENARIO = "mag-glider"
+COVERAGE_KW = {"duration": 200, "ahrs_rms_deg": (0.7, 0.4)}   # the paper's AHRS errors, 10 Hz
+DRIFT_TOL_PPM = 1.0        # measured error 0.05 ppm, std 0.54 ppm
+DRIFT_END_TOL_S = 0.0015    # measured 0.63 and 0.46 ms at the two ends (187 ms before the fix)
+GPS_STD_MAX_S = 0.085       # measured 0.042 s
 
-@pytest.mark.parametrize(("scenario", "seed"), [("trolley-rect", 1), ("trolley-rect", 2), ("mag-glider", 3)])
+
+# |estimate - truth| [s] measured for these logs (ahrs, mag), tolerance about twice that
+MEASURED = {("trolley-rect", 1): (0.0011, 0.0025), ("trolley-rect", 2): (0.0104, 0.0063),
+            ("mag-glider", 3): (0.0001, 0.0001)}
+
+
+@pytest.mark.parametrize(("scenario", "seed"), list(MEASURED))
 def test_offsets_recovered(scenario, seed):
-    """AHRS 0.35 s late, magnetometer 0.12 s early: within one IMU sample, and inside the reported band."""
+    """AHRS 0.35 s late, magnetometer 0.12 s early: within twice the measured error, inside the band."""
     lg = simulate(scenario, seed=seed)
     truth = json.loads(lg.meta["sim.true_offsets_s"])
-    dt_imu = 1.0 / float(lg.meta["sim.imu_rate_hz"])
     r = align(lg, estimate=True)
-    for name in ("ahrs", "mag"):
+    for name, measured in zip(("ahrs", "mag"), MEASURED[(scenario, seed)], strict=True):
         est, std = r.summary["offsets_s"][name], r.summary["offset_std_s"][name]
-        assert abs(est - truth[name]) < dt_imu, (name, est, truth[name])
+        assert abs(est - truth[name]) < 2 * max(measured, 1e-3), (name, est, truth[name])
         assert abs(est - truth[name]) < 3 * std, (name, est, std, truth[name])
     # applied: the aligned AHRS stamps are the true sample times (within the estimate's error)
     ah = r.log["ahrs"]
     t_true = lg["ahrs"]["t"].to_numpy() - int(0.35e9)
-    assert np.abs(ah["t"].to_numpy() - t_true).max() < 0.05e9
+    assert np.abs(ah["t"].to_numpy() - t_true).max() < 2 * max(MEASURED[(scenario, seed)][0], 1e-3) * 1e9
+
+
+def test_offsets_clean_fast_aiding():
+    """A nearly noiseless 50 Hz AHRS and magnetometer, IMU 100 Hz: within 5 ms (the goal), both."""
+    lg = simulate("trolley-rect", duration=300, seed=4, imu_rate=100, aiding_rate=50, ahrs_rms_deg=(0.01, 0.01),
+                  clean=False)
+    truth = json.loads(lg.meta["sim.true_offsets_s"])
+    s = align(lg, estimate=True).summary
+    for name in ("ahrs", "mag"):
+        assert abs(s["offsets_s"][name] - truth[name]) < 0.005, (name, s["offsets_s"][name])
+    assert "least squares" in s["offset_methods"]["ahrs"]
+
+
+def test_offset_std_covers_the_error():
+    """Over 20 seeds (paper-level AHRS errors): |error| < 2 std in at least 18, and the normalized
+    errors' RMS between 0.5 and 1.5 (a std too wide fails as well as one too narrow)."""
+    z: dict[str, list] = {}
+    for seed in range(20):
+        lg = simulate(COVERAGE_SCENARIO, seed=seed, clean=False, **COVERAGE_KW)
+        truth = json.loads(lg.meta["sim.true_offsets_s"])
+        s = align(lg, estimate=True).summary
+        for name in ("ahrs", "mag"):
+            z.setdefault(name, []).append((s["offsets_s"][name] - truth[name]) / s["offset_std_s"][name])
+    for name, v in z.items():
+        v = np.abs(np.array(v))
+        assert np.count_nonzero(v < 2) >= 18, (name, np.round(v, 2))
+        assert 0.5 < np.sqrt(np.mean(v**2)) < 1.5, (name, np.round(v, 2))
+
+
+def test_drift_and_offset_consistent():
+    """A 200 ppm AHRS clock over 1800 s: the drift found, and the stamps right at both ends (the
+    offset is the one at the reference's first stamp, from the same fit as the drift)."""
+    lg = simulate("mag-glider", duration=1800, seed=2, clock_drift_ppm={"ahrs": 200.0}, clean=False)
+    r = align(lg, estimate=True, drift=True)
+    assert abs(r.summary["drift_ppm"]["ahrs"] + 200) < DRIFT_TOL_PPM, r.summary["drift_ppm"]
+    t0 = int(lg["imu"]["t"].iloc[0])
+    stamp = lg["ahrs"]["t"].to_numpy()
+    true = t0 + (stamp - t0 - 0.35e9) / (1 + 200e-6)
+    err = r.log["ahrs"]["t"].to_numpy() - true
+    assert abs(err[0]) < DRIFT_END_TOL_S * 1e9 and abs(err[-1]) < DRIFT_END_TOL_S * 1e9, (err[0] / 1e9, err[-1] / 1e9)
+    # without --drift no drift is applied
+    assert align(lg, estimate=True).summary["drift_ppm"] == {}
+
+
+def test_lag_at_the_edge_widened_or_refused(caplog):
+    """The best lag at the edge of the search: widened (x2, x4) and found, or refused with a message."""
+    lg = simulate("mag-glider", duration=300, seed=1, clean=False)
+    r = align(lg, estimate=True, max_lag_s=0.1)          # 0.35 s found at the second widening
+    assert abs(r.summary["offsets_s"]["ahrs"] + 0.35) < 0.01
+    with caplog.at_level("WARNING"):
+        r = align(lg, estimate=True, max_lag_s=0.05)     # +-0.2 s at most: refused
+    assert "ahrs" not in r.summary["offsets_s"]
+    assert "edge of the searched" in caplog.text and "ahrs" in caplog.text
+
+
+def test_gps_offset_from_the_track(caplog):
+    """GPS 0.2 s late on the trolley (continuous fixes): found from fixes vs speed x heading; on the
+    glider (fixes at the surface only) skipped with a message."""
+    lg = simulate("trolley-rect", duration=480, seed=3, imu_rate=10, aiding_rate=10, clean=False)
+    s = align(lg, estimate=True).summary
+    est, std = s["offsets_s"]["gps"], s["offset_std_s"]["gps"]
+    assert abs(est + 0.2) < 3 * std and std < GPS_STD_MAX_S, (est, std)
+    assert "gps fixes" in s["offset_methods"]["gps"]
+    lg = simulate("glider-sawtooth", duration=4000, seed=1, imu_rate=2, aiding_rate=1, clean=False)
+    with caplog.at_level("WARNING"):
+        s = align(lg, estimate=True).summary
+    assert "gps" not in s["offsets_s"] and "surface only" in caplog.text
 
 
 def test_given_offsets_and_sign_convention():
@@ -84,6 +161,20 @@ def test_two_clock_offset():
     assert abs(r["offset_s"] - 0.4) < 0.005 and abs(r["drift_ppm"] - 20) < 1
 
 
+def test_two_clock_offset_cuts_at_5_mad():
+    """30% of the second clock's stamps late by 6-50 sigma: every one of them left out (5 MAD), the
+    line unbiased; the cut at 50 MAD kept them all (offset +0.08 s off)."""
+    rng = np.random.default_rng(0)
+    t = np.sort(rng.uniform(0, 3600, 2000)) * 1e9
+    other = t - (0.4e9 + 200e-6 * t) + rng.normal(0, 0.01e9, t.size)
+    bad = rng.random(t.size) < 0.3
+    other[bad] -= rng.uniform(0.06e9, 0.5e9, bad.sum())
+    r = two_clock_offset(t.astype(np.int64), other.astype(np.int64))
+    assert r["n_rejected"] == bad.sum()
+    assert abs(r["offset_s"] - 0.4) < 0.002 and abs(r["drift_ppm"] - 200) < 1
+    assert abs(r["residual_std_s"] - 0.01) < 0.001
+
+
 def test_cli(tmp_path, run):
     lg = simulate("trolley-rect", seed=5)
     write_log(lg, tmp_path / "in.mcap")
@@ -97,7 +188,10 @@ def test_cli(tmp_path, run):
     assert np.array_equal(al["ahrs"]["t"].to_numpy(), al["imu"]["t"].to_numpy())  # resampled onto the IMU
     assert json.loads(al.meta["align"])["offsets_s"]["ahrs"] == d["offsets_s"]["ahrs"]
     code, out, err = run("align", tmp_path / "in.mcap", "-o", tmp_path / "al2.mcap", "--offset", "ahrs=-0.35")
-    assert code == 0, err and "ahrs" in out
+    assert code == 0, err
+    assert "ahrs" in out and "(given)" in out
+    code, _, err = run("align", tmp_path / "in.mcap", "-o", tmp_path / "x", "--estimate-offsets", "--max-lag", "0")
+    assert code == 2 and "--max-lag" in err
     code, _, err = run("align", tmp_path / "in.mcap", "-o", tmp_path / "in.mcap")
     assert code == 2 and "overwrite" in err
     code, _, err = run("align", tmp_path / "in.mcap", "-o", tmp_path / "x", "--offset", "ahrs")
