@@ -96,6 +96,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "pitch_std_deg": Key("number", "deg", "pitch measurement noise", "positive"),
         "roll_std_deg": Key("number", "deg", "roll measurement noise", "positive"),
         "surface_drift_std": Key("number", "m/s", "surface drift std", "nonneg"),
+        "gps_correlation_s": Key("number", "s", "correlation time of the GPS errors (fix variance x 2 tau/dt)",
+                                 "nonneg"),
+        "direction_std_deg": Key("number", "deg", "water-relative direction noise (sideslip, angle-of-attack "
+                                 "error) of the DR velocity", "nonneg"),
+        "aoa_std_deg": Key("number", "deg", "prior std of an estimated angle of attack", "positive"),
+        "aoa_rw_deg": Key("number", "deg/sqrt(s)", "random walk of an estimated angle of attack", "nonneg"),
     },
     "flight": {
         "aoa_deg": Key("number", "deg", "angle of attack (any sign)"),
