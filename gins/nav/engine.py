@@ -42,27 +42,31 @@ def _riccati(P, F, Qc):
 
 
 @jit
-def predict(P, dx, F, Qc, dt, mode):
-    """Covariance, error-mean and transition-matrix prediction over dt.
+def predict(P, dx, F, Qc, dt, mode, want_phi):
+    """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt.
 
-    RK4 of dP/dt = FP + PF^T + GQG^T (and of dPhi/dt = F Phi), or Phi = I + F dt for ``MODE_EKF``.
-    Returns (P, dx, Phi)."""
+    RK4 of dP/dt = FP + PF^T + GQG^T, of d(dx)/dt = F dx and of dPhi/dt = F Phi, or Phi = I + F dt
+    for ``MODE_EKF``. Returns (P, dx, Phi); Phi is the identity when not wanted."""
     n = P.shape[0]
     if mode == MODE_EKF:
         Phi = np.eye(n) + F * dt
         P = Phi @ P @ Phi.T + Qc * dt
-        dx = Phi @ dx
-    else:
-        k1 = _riccati(P, F, Qc)
-        k2 = _riccati(P + 0.5 * dt * k1, F, Qc)
-        k3 = _riccati(P + 0.5 * dt * k2, F, Qc)
-        k4 = _riccati(P + dt * k3, F, Qc)
-        P = P + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return 0.5 * (P + P.T), Phi @ dx, Phi
+    k1 = _riccati(P, F, Qc)
+    k2 = _riccati(P + 0.5 * dt * k1, F, Qc)
+    k3 = _riccati(P + 0.5 * dt * k2, F, Qc)
+    k4 = _riccati(P + dt * k3, F, Qc)
+    P = P + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    if want_phi:
         Fd = F * dt
         F2 = Fd @ Fd
         Phi = np.eye(n) + Fd + F2 / 2.0 + F2 @ Fd / 6.0 + F2 @ F2 / 24.0  # RK4 of dPhi/dt = F Phi
-        dx = Phi @ dx
-    return 0.5 * (P + P.T), dx, Phi
+        return 0.5 * (P + P.T), Phi @ dx, Phi
+    d1 = F @ dx
+    d2 = F @ (dx + 0.5 * dt * d1)
+    d3 = F @ (dx + 0.5 * dt * d2)
+    d4 = F @ (dx + dt * d3)
+    return 0.5 * (P + P.T), dx + dt / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4), np.eye(n)
 
 
 @jit
@@ -225,7 +229,7 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, ln, le, 
             if acc_dt > 0 and (acc_dt >= cov_dt or is_meas):
                 F = ins.system(x_cov, ln, le, a_cov, T_a, T_g, ns)
                 Qc = ins.noise(x_cov, ln, le, q_psd, ns)
-                P, dx, Phi = predict(P, dx, F, Qc, acc_dt, mode)
+                P, dx, Phi = predict(P, dx, F, Qc, acc_dt, mode, record)
                 if record:
                     Phi_acc = Phi @ Phi_acc
                 acc_dt = 0.0
