@@ -38,7 +38,10 @@ def core(x, ln):
 @jit
 def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4):
     """The nominal state after dt [s], the IMU going linearly from (g0, a0) to (g1, a1)."""
-    xc = core(x, ln)
+    # the INS core sits first, in its own order (state.ins_layout): without random-walk bias parts it
+    # is the first 16 elements as they are
+    plain = ln[BA_RW] < 0 and ln[ATT] == 0 and ln[VEL] == 4 and ln[POS] == 7 and ln[BA] == 10 and ln[BG] == 13
+    xc = x[:16] if plain else core(x, ln)
     if use_rk4:
         xc = _rk4_step(xc, g0, a0, g1, a1, dt, n_sub)
     else:
