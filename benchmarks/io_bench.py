@@ -77,7 +77,7 @@ def main() -> None:
     print(f"gins MCAP read+decode:     {t_read:.3f} s  ({t_read / n * 1e6:.3f} us/msg)")
     scaled = f" (scaled from {k})" if k < n else ""
     print(f"mcap_ros2 read+decode:     {t_ros2:.3f} s  ({t_ros2 / n * 1e6:.3f} us/msg){scaled}")
-    print(f"read speed-up vs mcap_ros2: {t_ros2 / t_read:.1f}x  (target >= 3x)")
+    print(f"read speed-up vs mcap_ros2: {t_ros2 / t_read:.1f}x  (target >= 50x)")
     print(f"Parquet write:             {n / t_pw:,.0f} rows/s")
     print(f"Parquet read:              {n / t_pr:,.0f} rows/s  (target >= 1e6 rows/s)")
 

@@ -50,11 +50,9 @@ def _delays(pairs) -> dict[str, float] | None:
 @click.option("--aiding-rate", type=float, help="Rate [Hz] of mag and ahrs (default per scenario).")
 @click.option("--zstd-level", type=click.IntRange(1, 22), default=1, show_default=True,
               help="MCAP chunk compression level (19: smallest files, slow).")
-@click.option("--no-message-index", is_flag=True, help="Omit MCAP message indexes (optional in the "
-              "format; 16 bytes a message). Chunk indexes and the summary are still written.")
 @run_command
 def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat, start_lon, date,
-             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, no_message_index) -> None:
+             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level) -> None:
     """Simulate SCENARIO into a log with ground truth.
 
     \b
@@ -75,8 +73,7 @@ def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat
                         clean=not no_clean, aiding_rate=aiding_rate)
     if profile_path:
         lg.meta["sim.profile_path"] = str(profile_path)
-    write_log(lg, output, inputs=[profile_path] if profile_path else [], level=zstd_level,
-              message_index=not no_message_index)
+    write_log(lg, output, inputs=[profile_path] if profile_path else [], level=zstd_level)
     n = sum(len(df) for df in lg.streams.values())
     log.info("simulated in %.2f s", time.perf_counter() - t0)
     click.echo(f"{output}: {scenario}, {float(lg.meta['sim.duration_s']):.0f} s, "

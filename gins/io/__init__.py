@@ -40,17 +40,19 @@ def detect_format(path: str | os.PathLike) -> str:
     raise InputError(f"{path}: not an MCAP file or a Parquet folder")
 
 
-def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True) -> Log:
+def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True,
+             ignore_crc: bool = False) -> Log:
     """Read a log from an MCAP file or a Parquet folder.
 
     Parameters
     ----------
     path : MCAP file, Parquet folder of ``<stream>.parquet``, or one such file
     topics : {stream: topic} overrides for MCAP input
-    warn : log the problems found (truncation, skipped topics) as warnings
+    warn : log the problems found (truncation, lost messages, skipped topics) as warnings
+    ignore_crc : MCAP: read chunks whose CRC fails instead of dropping them
     """
     fmt = detect_format(path)
-    lg = read_mcap(path, topics) if fmt == "mcap" else read_parquet_dir(path)
+    lg = read_mcap(path, topics, ignore_crc=ignore_crc) if fmt == "mcap" else read_parquet_dir(path)
     if warn:
         for p in lg.problems:
             log.warning(p)
@@ -60,18 +62,16 @@ def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn
 
 
 def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
-              topics: dict[str, str] | None = None, inputs=(), level: int = 1,
-              message_index: bool = True) -> None:
+              topics: dict[str, str] | None = None, inputs=(), level: int = 1) -> None:
     """Write a log atomically as MCAP (``*.mcap``) or a Parquet folder (anything else).
 
-    ``inputs`` are paths the output must not overwrite; ``level`` (zstd) and
-    ``message_index`` apply to MCAP.
+    ``inputs`` are paths the output must not overwrite; ``level`` (zstd) applies to MCAP.
     """
     check_not_input(path, [*inputs, *([lg.source] if lg.source else [])])
     fmt = fmt or ("mcap" if str(path).endswith(".mcap") else "parquet")
     if fmt == "mcap":
         with atomic_file(path) as fh:
-            write_mcap(lg, fh, topics, level=level, message_index=message_index)
+            write_mcap(lg, fh, topics, level=level)
     elif fmt == "parquet":
         with atomic_dir(path) as tmp:
             write_parquet_dir(lg, tmp)

@@ -193,6 +193,64 @@ def _gather_u4(rec: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(rec[rows, pos[:, None] + np.arange(4)]).view("<u4")[:, 0]
 
 
+def _string_sizes(rec: np.ndarray, base: int, fields: tuple[Field, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's string sizes (n, n_strings) and whether its layout fits the row (bool (n,)).
+
+    Rows that share the first row's string lengths (the usual case) cost one
+    comparison a string; others are walked all at once, vectorized over rows.
+    """
+    n, width = rec.shape
+    n_str = sum(isinstance(f, Str) for f in fields)
+    pos, sizes0, uniform = 0, [], True
+    for f in fields:
+        if isinstance(f, Str):
+            pos = _align(pos, 4)
+            if base + 4 + pos + 4 > width:
+                uniform = False
+                break
+            words = np.ascontiguousarray(rec[:, base + 4 + pos : base + 8 + pos]).view("<u4")[:, 0]
+            if not np.all(words == words[0]):
+                uniform = False
+                break
+            sizes0.append(int(words[0]))
+            pos += 4 + sizes0[-1]
+        else:
+            pos = _align(pos, f.size) + f.size * f.count
+    if uniform:
+        sizes = np.broadcast_to(np.array(sizes0, dtype=np.int64), (n, n_str))
+        return sizes, np.full(n, base + 4 + pos <= width)
+    sizes = np.zeros((n, n_str), dtype=np.int64)
+    ok = np.ones(n, bool)
+    pos = np.zeros(n, dtype=np.int64)
+    k = 0
+    for f in fields:
+        if isinstance(f, Str):
+            pos = _align(pos, 4)
+            ok &= base + 4 + pos + 4 <= width
+            pos = np.where(ok, pos, 0)
+            sizes[:, k] = np.where(ok, _gather_u4(rec, base + 4 + pos), 0)
+            pos = pos + 4 + sizes[:, k]
+            ok &= base + 4 + pos <= width
+            pos = np.where(ok, pos, 0)
+            k += 1
+        else:
+            pos = _align(pos, f.size) + f.size * f.count
+    return sizes, ok & (base + 4 + pos <= width)
+
+
+def valid_rows(rec: np.ndarray, base: int, fields: tuple[Field, ...]) -> np.ndarray:
+    """Which rows hold a whole little-endian CDR message of this type (bool (n,)).
+
+    A row fails when its encapsulation header is not CDR little endian or its
+    string lengths point past its end; ``decode`` needs every row to pass.
+    """
+    n, width = rec.shape
+    if n == 0 or width < base + 4:
+        return np.zeros(n, bool)
+    enc = (rec[:, base] == ENCAPSULATION_CDR_LE[0]) & (rec[:, base + 1] == ENCAPSULATION_CDR_LE[1])
+    return enc & _string_sizes(rec, base, fields)[1]
+
+
 def decode(
     rec: np.ndarray, base: int, fields: tuple[Field, ...], want: list[str] | None = None
 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
@@ -219,21 +277,8 @@ def decode(
                 for w in want}, {}
     if rec[0, base : base + 2].tobytes() != ENCAPSULATION_CDR_LE[:2]:
         raise ValueError("payload is not little-endian CDR")
-    # Walk the strings row by row (vectorized over rows) to find each row's layout.
-    sizes = np.zeros((n, len(strs)), dtype=np.int64)
-    pos = np.zeros(n, dtype=np.int64)
-    k = 0
-    for f in fields:
-        if isinstance(f, Str):
-            pos = _align(pos, 4)
-            if np.any(base + 4 + pos + 4 > width):
-                raise ValueError("message shorter than its layout")
-            sizes[:, k] = _gather_u4(rec, base + 4 + pos)
-            pos = pos + 4 + sizes[:, k]
-            k += 1
-        else:
-            pos = _align(pos, f.size) + f.size * f.count
-    if np.any(base + 4 + pos > width):
+    sizes, fits = _string_sizes(rec, base, fields)
+    if not fits.all():
         raise ValueError("message shorter than its layout")
     out: dict[str, np.ndarray] = {}
     strings: dict[str, str] = {}

@@ -1,20 +1,42 @@
-"""A minimal, fast MCAP container reader and writer (format version 0).
+"""The MCAP container (format version 0): the fast batched paths by hand, the rest by ``mcap``.
 
 Only the container lives here; what the messages mean is ``gins.io.mcap_log``'s
-business. Messages travel as numpy record arrays: one MCAP Message record a row,
-the 31-byte record header (``MESSAGE_HEADER``) followed by the payload. The
-writer puts each channel's messages in chunks of their own, so that a reader
-sees a chunk as one strided array (no per-message Python work); foreign files
-with interleaved channels are read by a record walk and a gather.
+business. Messages travel as numpy arrays: one MCAP Message record a row, the
+31-byte record header (``MESSAGE_HEADER``) followed by the payload.
 
-The reader walks the data section linearly and needs no summary, so a file cut
-short (a glider losing power) is read up to the last intact record, and the
-intact prefix of a cut chunk is recovered too.
+What is hand-written, because it is where the time goes: the chunk and
+message-index bytes (written and read as whole arrays) and the framing of
+records (opcode, length), which is also where every length read from the file is
+checked against the bytes that are really there. Everything else (header,
+schemas, channels, metadata, statistics, chunk indexes, summary offsets, footer)
+is serialized and parsed by the official ``mcap`` package's record classes, each
+on the bounded bytes of one record.
+
+Writing: all channels' messages are merged in log-time order, cut into chunks of
+about ``chunk_bytes``, each followed by one Message Index per channel; the summary
+holds the schemas, channels, statistics, chunk and metadata indexes and summary
+offsets; every CRC is written.
+
+Reading never trusts the file:
+
+- a file with a valid summary (its CRC checked) is read chunk by chunk from its
+  chunk index, so a damaged region between chunks costs only what it holds;
+  otherwise the data section is walked record by record, which also reads a file
+  cut short (a glider losing power) up to its last intact record and the
+  decodable prefix of a cut chunk;
+- a chunk whose CRC fails is dropped and its messages counted as lost (unless
+  ``ignore_crc``); the data-section and summary CRCs are checked when present;
+- a chunk is decompressed only up to the size its header gives, at most
+  ``MAX_CHUNK_BYTES``, and must come out at exactly that size;
+- every loop advances by at least one record header, so it ends within the file.
+
+What was lost (messages, bytes, time span) is in ``ReadReport.problems``.
 """
 
 from __future__ import annotations
 
-import mmap
+import datetime as dt
+import io
 import os
 import struct
 import zlib
@@ -23,6 +45,8 @@ from dataclasses import dataclass, field
 from typing import BinaryIO
 
 import numpy as np
+from mcap import records as mr
+from mcap.data_stream import ReadDataStream, RecordBuilder
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -38,102 +62,75 @@ MESSAGE_HEADER = np.dtype({
     "itemsize": 31,
 })
 MESSAGE_HEADER_SIZE = 31
+MIN_MESSAGE_BODY = 22  # channel id, sequence, log time, publish time
+
+#: Largest decompressed chunk gins accepts [bytes]. Writers use about 1 MiB (gins, the
+#: ``mcap`` libraries) to 4 MiB (rosbag2); a larger claim is taken as damage.
+MAX_CHUNK_BYTES = 256 * 1024 * 1024
+
+_FOOTER_SIZE = 9 + 20
+_DATA_END_SIZE = 9 + 4
 
 
 class McapFormatError(ValueError):
     """The bytes are not a readable MCAP file."""
 
 
-# ---------------------------------------------------------------- primitives
-def _str(s: str) -> bytes:
-    b = s.encode()
-    return struct.pack("<I", len(b)) + b
+class _Damaged(Exception):
+    """One record is unreadable (the walk goes on past it)."""
 
 
-def _map(d: dict[str, str]) -> bytes:
-    body = b"".join(_str(k) + _str(v) for k, v in d.items())
-    return struct.pack("<I", len(body)) + body
+def _serialize(*records: mr.McapRecord) -> bytes:
+    b = RecordBuilder()
+    for r in records:
+        r.write(b)
+    return b.end()
 
 
-def _record(op: int, body: bytes) -> bytes:
-    return struct.pack("<BQ", op, len(body)) + body
+def _parse(cls, body) -> mr.McapRecord:
+    """An official record class parsing the bounded bytes of one record body."""
+    return cls.read(ReadDataStream(io.BytesIO(bytes(body))))
 
 
-class _Cursor:
-    __slots__ = ("buf", "pos")
-
-    def __init__(self, buf, pos: int = 0):
-        self.buf, self.pos = buf, pos
-
-    def u(self, fmt: str) -> int:
-        v = struct.unpack_from(fmt, self.buf, self.pos)[0]
-        self.pos += struct.calcsize(fmt)
-        return v
-
-    def bytes_(self, n: int) -> bytes:
-        b = bytes(self.buf[self.pos : self.pos + n])
-        if len(b) != n:
-            raise McapFormatError("record shorter than its fields")
-        self.pos += n
-        return b
-
-    def str_(self) -> str:
-        return self.bytes_(self.u("<I")).decode("utf-8", "replace")
-
-    def map_(self) -> dict[str, str]:
-        end = self.pos + 4 + struct.unpack_from("<I", self.buf, self.pos)[0]
-        self.pos += 4
-        out = {}
-        while self.pos < end:
-            k = self.str_()
-            out[k] = self.str_()
-        return out
+def when(ns: int) -> str:
+    """ISO time (UTC, ms) of a log time [ns], for messages."""
+    try:
+        return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    except (OverflowError, OSError, ValueError):
+        return f"{ns} ns"
 
 
 # -------------------------------------------------------------------- writer
-@dataclass
-class _ChunkIndex:
-    start: int
-    end: int
-    offset: int
-    length: int
-    mi_offsets: dict[int, int]
-    mi_length: int
-    compression: str
-    compressed_size: int
-    uncompressed_size: int
-
-
 class McapWriter:
-    """Write an indexed, chunked MCAP file.
+    """Write an indexed, chunked MCAP file whose messages are in log-time order.
 
     Parameters
     ----------
     stream : binary file opened for writing
     profile : MCAP profile (``ros2``)
+    library : the writing library, recorded in the header
     compression : ``zstd``, ``lz4`` or ``""``
-    chunk_bytes : target uncompressed chunk size
+    chunk_bytes : target uncompressed chunk size [bytes]
     level : zstd level (1 is fast; 19 makes the smallest files, ~100x slower)
-    message_index : write a Message Index after each chunk (optional in the MCAP
-        spec: 16 uncompressed bytes a message; chunk indexes are always written)
+
+    Messages given by ``add_messages`` are held until ``finish``, which merges the
+    channels by log time (a channel's own order is kept), writes the chunks with
+    their message indexes, the data end and the summary.
     """
 
     def __init__(self, stream: BinaryIO, profile: str = "ros2", library: str = "gins",
-                 compression: str = "zstd", chunk_bytes: int = 1 << 20, level: int = 1,
-                 message_index: bool = True):
+                 compression: str = "zstd", chunk_bytes: int = 1 << 20, level: int = 1):
         if compression not in ("zstd", "lz4", ""):
             raise ValueError(f"unknown compression {compression!r}")
         self.f = stream
         self.compression = compression
         self.chunk_bytes = chunk_bytes
-        self.message_index = message_index
-        self.schemas: dict[int, tuple[str, str, bytes]] = {}
-        self.channels: dict[int, tuple[int, str, str, dict[str, str]]] = {}
-        self.counts: dict[int, int] = {}
-        self.chunk_index: list[_ChunkIndex] = []
-        self.metadata_index: list[tuple[int, int, str]] = []
-        self.t_min: int | None = None
-        self.t_max: int | None = None
+        self.schemas: dict[int, mr.Schema] = {}
+        self.channels: dict[int, mr.Channel] = {}
+        self.messages: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # channel -> (uint8 (n, L), log_time)
+        self.chunk_index: list[mr.ChunkIndex] = []
+        self.metadata_index: list[mr.MetadataIndex] = []
+        self.pos = 0
         self.crc = 0
         if compression == "zstd":
             import zstandard
@@ -145,37 +142,29 @@ class McapWriter:
             self._compress = lz4.frame.compress
         else:
             self._compress = bytes
-        self._write(MAGIC + _record(OP_HEADER, _str(profile) + _str(library)))
+        self._write(MAGIC + _serialize(mr.Header(profile=profile, library=library)))
 
-    def _write(self, b: bytes) -> None:
+    def _write(self, b) -> None:
         self.f.write(b)
+        self.pos += len(b)
         self.crc = zlib.crc32(b, self.crc)
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         sid = len(self.schemas) + 1
-        self.schemas[sid] = (name, encoding, data)
-        self._write(self._schema_record(sid))
+        self.schemas[sid] = mr.Schema(id=sid, name=name, encoding=encoding, data=data)
+        self._write(_serialize(self.schemas[sid]))
         return sid
-
-    def _schema_record(self, sid: int) -> bytes:
-        name, enc, data = self.schemas[sid]
-        return _record(OP_SCHEMA, struct.pack("<H", sid) + _str(name) + _str(enc)
-                       + struct.pack("<I", len(data)) + data)
 
     def add_channel(self, topic: str, schema_id: int, message_encoding: str = "cdr",
                     metadata: dict[str, str] | None = None) -> int:
         cid = len(self.channels) + 1
-        self.channels[cid] = (schema_id, topic, message_encoding, dict(metadata or {}))
-        self.counts[cid] = 0
-        self._write(self._channel_record(cid))
+        self.channels[cid] = mr.Channel(id=cid, topic=topic, message_encoding=message_encoding,
+                                        metadata=dict(metadata or {}), schema_id=schema_id)
+        self._write(_serialize(self.channels[cid]))
         return cid
 
-    def _channel_record(self, cid: int) -> bytes:
-        sid, topic, enc, meta = self.channels[cid]
-        return _record(OP_CHANNEL, struct.pack("<HH", cid, sid) + _str(topic) + _str(enc) + _map(meta))
-
     def add_messages(self, channel_id: int, records: np.ndarray, log_time: np.ndarray) -> None:
-        """Write messages of one channel.
+        """Queue the messages of one channel (once per channel).
 
         Parameters
         ----------
@@ -183,92 +172,118 @@ class McapWriter:
             (filled here) and the rest the encoded payload
         log_time : int64 ns, one per record
         """
+        if channel_id in self.messages:
+            raise ValueError(f"messages of channel {channel_id} given twice")
         n = len(records)
-        if n == 0:
-            return
         log_time = np.asarray(log_time, dtype=np.int64)
+        if n and log_time.min() < 0:
+            raise ValueError("log times before 1970 do not fit MCAP's unsigned timestamps")
         records["_op"] = OP_MESSAGE
         records["_len"] = records.dtype.itemsize - 9
         records["_channel"] = channel_id
-        seq0 = self.counts[channel_id]
-        records["_sequence"] = (np.arange(n, dtype=np.int64) + seq0) % (1 << 32)
+        records["_sequence"] = np.arange(n, dtype=np.int64) % (1 << 32)
         records["_log_time"] = log_time
         records["_publish_time"] = log_time
-        self.counts[channel_id] += n
-        per_chunk = max(1, self.chunk_bytes // records.dtype.itemsize)
-        lo, hi = int(log_time.min()), int(log_time.max())
-        self.t_min = lo if self.t_min is None else min(self.t_min, lo)
-        self.t_max = hi if self.t_max is None else max(self.t_max, hi)
-        size = records.dtype.itemsize
-        for i in range(0, n, per_chunk):
-            part = records[i : i + per_chunk]
-            lt = log_time[i : i + per_chunk]
-            self._write_chunk(channel_id, part.tobytes(), lt, size)
-
-    def _write_chunk(self, cid: int, data: bytes, lt: np.ndarray, size: int) -> None:
-        comp = self._compress(data)
-        start, end = int(lt.min()), int(lt.max())
-        body = (struct.pack("<QQQI", start, end, len(data), zlib.crc32(data))
-                + _str(self.compression) + struct.pack("<Q", len(comp)))
-        offset = self.f.tell()
-        self._write(struct.pack("<BQ", OP_CHUNK, len(body) + len(comp)) + body)
-        self._write(comp)
-        length = self.f.tell() - offset
-        if not self.message_index:
-            self.chunk_index.append(_ChunkIndex(start, end, offset, length, {}, 0, self.compression,
-                                                len(comp), len(data)))
-            return
-        idx = np.empty((len(lt), 2), dtype="<u8")
-        idx[:, 0] = lt
-        idx[:, 1] = np.arange(len(lt), dtype=np.uint64) * size
-        mi_off = self.f.tell()
-        raw = idx.tobytes()
-        self._write(_record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(raw)) + raw))
-        self.chunk_index.append(_ChunkIndex(start, end, offset, length, {cid: mi_off},
-                                            self.f.tell() - mi_off, self.compression,
-                                            len(comp), len(data)))
+        raw = np.ascontiguousarray(records).view(np.uint8).reshape(n, records.dtype.itemsize)
+        self.messages[channel_id] = (raw, log_time)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        off = self.f.tell()
-        rec = _record(OP_METADATA, _str(name) + _map(data))
+        rec = _serialize(mr.Metadata(name=name, metadata=data))
+        self.metadata_index.append(mr.MetadataIndex(offset=self.pos, length=len(rec), name=name))
         self._write(rec)
-        self.metadata_index.append((off, len(rec), name))
+
+    def _write_chunks(self) -> None:
+        cids = [c for c, (raw, _) in self.messages.items() if len(raw)]
+        if not cids:
+            return
+        raws = [self.messages[c][0] for c in cids]
+        lts = [self.messages[c][1] for c in cids]
+        # merge key: a channel's running maximum keeps its own order, even when its stamps are not
+        key = np.concatenate([np.maximum.accumulate(lt) for lt in lts])
+        k_of = np.concatenate([np.full(len(r), k, np.int64) for k, r in enumerate(raws)])
+        row_of = np.concatenate([np.arange(len(r), dtype=np.int64) for r in raws])
+        size_of = np.array([r.shape[1] for r in raws], np.int64)
+        order = np.argsort(key, kind="stable")
+        k_o, row_o = k_of[order], row_of[order]
+        lt_o = np.concatenate(lts)[order]
+        size_o = size_of[k_o]
+        end_o = np.cumsum(size_o)
+        start_o = end_o - size_o
+        chunk_o = start_o // self.chunk_bytes
+        brk = np.flatnonzero((k_o[1:] != k_o[:-1]) | (row_o[1:] != row_o[:-1] + 1)
+                             | (chunk_o[1:] != chunk_o[:-1])) + 1
+        run_start = np.concatenate([[0], brk])
+        run_end = np.concatenate([brk, [len(order)]])
+        chunk_first = np.flatnonzero(np.concatenate([[True], chunk_o[1:] != chunk_o[:-1]]))
+        chunk_last = np.concatenate([chunk_first[1:], [len(order)]])
+        views = [memoryview(r.reshape(-1)) for r in raws]
+        r = 0
+        for a, b in zip(chunk_first.tolist(), chunk_last.tolist(), strict=True):
+            pieces = []
+            while r < len(run_start) and run_start[r] < b:
+                i0, i1 = int(run_start[r]), int(run_end[r])
+                k, L = int(k_o[i0]), int(size_o[i0])
+                r0 = int(row_o[i0])
+                pieces.append(views[k][r0 * L : (r0 + i1 - i0) * L])
+                r += 1
+            self._write_chunk(b"".join(pieces), lt_o[a:b], start_o[a:b] - start_o[a], k_o[a:b], cids)
+
+    def _write_chunk(self, data: bytes, lt: np.ndarray, offsets: np.ndarray, k: np.ndarray,
+                     cids: list[int]) -> None:
+        comp = self._compress(data)
+        start, end = int(lt.min()), int(lt.max())
+        comp_name = self.compression.encode()
+        body = (struct.pack("<QQQI", start, end, len(data), zlib.crc32(data))
+                + struct.pack("<I", len(comp_name)) + comp_name + struct.pack("<Q", len(comp)))
+        offset = self.pos
+        self._write(struct.pack("<BQ", OP_CHUNK, len(body) + len(comp)) + body)
+        self._write(comp)
+        length = self.pos - offset
+        mi_offsets = {}
+        mi_start = self.pos
+        for kk in np.unique(k).tolist():
+            sel = k == kk
+            idx = np.empty((int(sel.sum()), 2), dtype="<u8")
+            idx[:, 0] = lt[sel]
+            idx[:, 1] = offsets[sel]
+            raw = idx.tobytes()
+            mi_offsets[cids[kk]] = self.pos
+            self._write(struct.pack("<BQHI", OP_MESSAGE_INDEX, 6 + len(raw), cids[kk], len(raw)) + raw)
+        self.chunk_index.append(mr.ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=offset, chunk_length=length,
+            message_index_offsets=mi_offsets, message_index_length=self.pos - mi_start,
+            compression=self.compression, compressed_size=len(comp), uncompressed_size=len(data)))
 
     def finish(self) -> None:
-        """Write the data end, the summary (schemas, channels, statistics, indexes), the footer."""
-        self._write(_record(OP_DATA_END, struct.pack("<I", self.crc)))
-        summary_start = self.f.tell()
-        groups: list[tuple[int, bytes]] = [
-            (OP_SCHEMA, b"".join(self._schema_record(s) for s in self.schemas)),
-            (OP_CHANNEL, b"".join(self._channel_record(c) for c in self.channels)),
-        ]
-        counts = b"".join(struct.pack("<HQ", c, n) for c, n in self.counts.items())
-        stats = struct.pack("<QHIIIIQQ", sum(self.counts.values()), len(self.schemas),
-                            len(self.channels), 0, len(self.metadata_index), len(self.chunk_index),
-                            self.t_min or 0, self.t_max or 0) + struct.pack("<I", len(counts)) + counts
-        groups.append((OP_STATISTICS, _record(OP_STATISTICS, stats)))
-        ci = []
-        for c in self.chunk_index:
-            mio = b"".join(struct.pack("<HQ", k, v) for k, v in c.mi_offsets.items())
-            ci.append(_record(OP_CHUNK_INDEX, struct.pack("<QQQQ", c.start, c.end, c.offset, c.length)
-                              + struct.pack("<I", len(mio)) + mio + struct.pack("<Q", c.mi_length)
-                              + _str(c.compression)
-                              + struct.pack("<QQ", c.compressed_size, c.uncompressed_size)))
-        groups.append((OP_CHUNK_INDEX, b"".join(ci)))
-        groups.append((OP_METADATA_INDEX, b"".join(
-            _record(OP_METADATA_INDEX, struct.pack("<QQ", o, n) + _str(name))
-            for o, n, name in self.metadata_index)))
+        """Write the chunks, the data end, the summary (schemas, channels, statistics, indexes), the footer."""
+        self._write_chunks()
+        self._write(_serialize(mr.DataEnd(data_section_crc=self.crc)))
+        summary_start = self.pos
+        counts = {c: len(raw) for c, (raw, _) in self.messages.items()}
+        lts = [lt for _, lt in self.messages.values() if len(lt)]
+        stats = mr.Statistics(
+            message_count=sum(counts.values()), schema_count=len(self.schemas),
+            channel_count=len(self.channels), attachment_count=0, metadata_count=len(self.metadata_index),
+            chunk_count=len(self.chunk_index),
+            message_start_time=min((int(lt.min()) for lt in lts), default=0),
+            message_end_time=max((int(lt.max()) for lt in lts), default=0),
+            channel_message_counts=counts)
+        groups = [(OP_SCHEMA, _serialize(*self.schemas.values())),
+                  (OP_CHANNEL, _serialize(*self.channels.values())),
+                  (OP_STATISTICS, _serialize(stats)),
+                  (OP_CHUNK_INDEX, _serialize(*self.chunk_index)),
+                  (OP_METADATA_INDEX, _serialize(*self.metadata_index))]
         summary = b""
-        offsets = b""
+        offsets = []
         for op, blob in groups:
-            if not blob:
-                continue
-            offsets += _record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", op, summary_start + len(summary),
-                                                              len(blob)))
-            summary += blob
+            if blob:
+                offsets.append(mr.SummaryOffset(group_opcode=op, group_start=summary_start + len(summary),
+                                                group_length=len(blob)))
+                summary += blob
         summary_offset_start = summary_start + len(summary)
-        summary += offsets
-        head = struct.pack("<BQQQ", OP_FOOTER, 20, summary_start, summary_offset_start)
+        summary += _serialize(*offsets)
+        head = _serialize(mr.Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+                                    summary_crc=0))[:-4]
         crc = zlib.crc32(head, zlib.crc32(summary))
         self.f.write(summary + head + struct.pack("<I", crc) + MAGIC)
 
@@ -293,223 +308,551 @@ class Schema:
 
 @dataclass
 class ReadReport:
-    """What a read found besides messages: metadata, and what was lost."""
+    """What a read found besides messages: header, metadata, and what was lost.
+
+    ``problems`` are full sentences (byte positions, message counts, time spans);
+    ``messages_lost`` counts the messages known to be lost (dropped chunks,
+    undecodable records), ``bytes_lost`` the bytes that could not be read.
+    """
 
     profile: str = ""
+    library: str = ""
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     truncated: bool = False
     bytes_lost: int = 0
+    messages_lost: int = 0
     file_size: int = 0
+    indexed: bool = False
     problems: list[str] = field(default_factory=list)
 
 
 MessageSink = Callable[[Channel, Schema | None, np.ndarray, np.ndarray, np.ndarray], None]
 
 
-def _decompressor(compression: str):
-    if compression == "":
-        return lambda data, size: bytes(data)
-    if compression == "zstd":
-        import zstandard
-
-        return lambda data, size: zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lambda data, size: lz4.frame.decompress(bytes(data))
-    raise McapFormatError(f"unsupported chunk compression {compression!r}")
+def _u64s(arr: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Little-endian uint64 at each byte position of a uint8 array (positions checked by the caller)."""
+    return np.ascontiguousarray(arr[pos[:, None] + np.arange(8)]).view("<u8")[:, 0]
 
 
-def _partial_decompress(compression: str, data) -> bytes:
-    """As much of a cut compressed chunk as can be decompressed."""
-    try:
-        if compression == "":
-            return bytes(data)
-        if compression == "zstd":
-            import zstandard
-
-            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
-        if compression == "lz4":
-            import lz4.frame
-
-            d = lz4.frame.LZ4FrameDecompressor()
-            return d.decompress(bytes(data))
-    except Exception:
-        return b""
-    return b""
+def _rows(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
+    """Rows ``arr[s : s + length]`` for each start, as an (n, length) array; runs of
+    back-to-back records become strided views, so the copy costs one pass."""
+    if len(starts) == 1 or np.all(np.diff(starts) == length):
+        return np.lib.stride_tricks.as_strided(arr[int(starts[0]):], shape=(len(starts), length),
+                                               strides=(length, 1))
+    brk = np.flatnonzero(np.diff(starts) != length) + 1
+    parts = []
+    for a, b in zip(np.concatenate([[0], brk]).tolist(), np.concatenate([brk, [len(starts)]]).tolist(),
+                    strict=True):
+        parts.append(np.lib.stride_tricks.as_strided(arr[int(starts[a]):], shape=(b - a, length),
+                                                     strides=(length, 1)))
+    return np.concatenate(parts)
 
 
 class McapReader:
-    """Walk an MCAP file's data section and hand its messages, batched, to a sink.
+    """Read an MCAP file's messages, batched, into a sink; never trusts a length.
 
     ``sink(channel, schema, records, log_time, order)`` receives, per chunk and
     channel, ``records`` as a uint8 array (n, L): message records of one length,
     the 31-byte record header followed by the payload; ``order`` numbers the
     messages in file order (records of different lengths come in separate calls).
+
+    Parameters
+    ----------
+    path : the file
+    ignore_crc : read chunks whose CRC fails (said in the problems) instead of dropping them
     """
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, ignore_crc: bool = False):
         self.path = os.fspath(path)
+        self.ignore_crc = ignore_crc
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.report = ReadReport()
         self._count = 0
+        self._undeclared: dict[int, int] = {}
+        self._last_time: int | None = None
 
+    # ------------------------------------------------------------ top level
     def read(self, sink: MessageSink) -> ReadReport:
         with open(self.path, "rb") as fh:
-            size = os.fstat(fh.fileno()).st_size
-            self.report.file_size = size
-            if size < len(MAGIC) or fh.read(len(MAGIC)) != MAGIC:
-                raise McapFormatError("not an MCAP file (bad magic bytes)")
-            if size == len(MAGIC):
-                self._lost(size, size, "file ends after the magic bytes")
-                return self.report
-            with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-                self._walk_top(memoryview(mm), size, sink)
+            buf = fh.read()  # memory: the file's size; every slice below is bounded by it
+        size = len(buf)
+        self.report.file_size = size
+        if size < len(MAGIC) or buf[: len(MAGIC)] != MAGIC:
+            raise McapFormatError("not an MCAP file (bad magic bytes)")
+        self._sink = sink
+        summary = self._summary(buf)
+        if summary is not None and summary["chunks"]:
+            self.report.indexed = True
+            self._read_indexed(buf, summary)
+        else:
+            self._read_linear(buf)
+        for cid, n in sorted(self._undeclared.items()):
+            self._lose(n, f"{n} messages on channel {cid}, which no Channel record declares, skipped")
         return self.report
 
-    def _lost(self, pos: int, size: int, what: str) -> None:
+    def _problem(self, what: str) -> None:
+        if len(self.report.problems) < 50:
+            self.report.problems.append(what)
+        elif len(self.report.problems) == 50:
+            self.report.problems.append("more problems not listed")
+
+    def _lose(self, messages: int, what: str) -> None:
+        self.report.messages_lost += messages
+        self._problem(what)
+
+    def _cut(self, pos: int, size: int, what: str) -> None:
         self.report.truncated = True
         self.report.bytes_lost = max(self.report.bytes_lost, size - pos)
-        self.report.problems.append(what)
+        after = f"; messages after {when(self._last_time)} lost" if self._last_time is not None else ""
+        self._problem(f"{what}: the last {size - pos} bytes are unreadable{after}")
 
-    def _walk_top(self, buf: memoryview, size: int, sink: MessageSink) -> None:
+    @staticmethod
+    def _frame(buf: bytes, pos: int, end: int) -> tuple[int, int, int]:
+        """(opcode, body start, body end) of the record at ``pos``; _Damaged unless it fits before ``end``."""
+        if pos < 0 or pos + 9 > end:
+            raise _Damaged(f"no record header at byte {pos}")
+        op, ln = struct.unpack_from("<BQ", buf, pos)
+        if ln > end - pos - 9:
+            raise _Damaged(f"record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, "
+                           f"more than the {end - pos - 9} left")
+        return op, pos + 9, pos + 9 + ln
+
+    # --------------------------------------------------------------- summary
+    def _summary(self, buf: bytes) -> dict | None:
+        """Schemas, channels, chunk and metadata indexes from a summary whose CRC checks, else None."""
+        size = len(buf)
+        foot = size - len(MAGIC) - _FOOTER_SIZE
+        if foot < len(MAGIC) or buf[-len(MAGIC):] != MAGIC or buf[foot] != OP_FOOTER:
+            return None
+        try:
+            f = _parse(mr.Footer, buf[foot + 9 : foot + _FOOTER_SIZE])
+        except Exception:
+            return None
+        if f.summary_start == 0:
+            return None
+        if not len(MAGIC) + _DATA_END_SIZE <= f.summary_start <= foot:
+            self._problem(f"the footer's summary offset {f.summary_start} lies outside the file; "
+                          "summary ignored, records read one by one")
+            return None
+        if f.summary_crc and zlib.crc32(memoryview(buf)[f.summary_start : foot + _FOOTER_SIZE - 4]) != f.summary_crc:
+            self._problem("the summary section fails its CRC; summary ignored, records read one by one")
+            return None
+        out: dict = {"chunks": [], "metadata": [], "statistics": None, "schemas": {}, "channels": {}}
+        pos = f.summary_start
+        end = f.summary_offset_start if f.summary_start <= f.summary_offset_start <= foot else foot
+        try:
+            while pos < end:
+                op, b0, b1 = self._frame(buf, pos, end)
+                body = buf[b0:b1]
+                if op == OP_SCHEMA:
+                    s = _parse(mr.Schema, body)
+                    out["schemas"][s.id] = s
+                elif op == OP_CHANNEL:
+                    c = _parse(mr.Channel, body)
+                    out["channels"][c.id] = c
+                elif op == OP_CHUNK_INDEX:
+                    out["chunks"].append(_parse(mr.ChunkIndex, body))
+                elif op == OP_METADATA_INDEX:
+                    out["metadata"].append(_parse(mr.MetadataIndex, body))
+                elif op == OP_STATISTICS:
+                    out["statistics"] = _parse(mr.Statistics, body)
+                pos = b1
+        except MemoryError:
+            raise
+        except Exception as exc:
+            self._problem(f"the summary section is unreadable ({exc}); records read one by one")
+            return None
+        # the data end sits right before the summary
+        de = f.summary_start - _DATA_END_SIZE
+        if buf[de] == OP_DATA_END and struct.unpack_from("<Q", buf, de + 1)[0] == 4:
+            self._check_data_crc(buf, de)
+        return out
+
+    def _check_data_crc(self, buf: bytes, data_end: int) -> None:
+        want = struct.unpack_from("<I", buf, data_end + 9)[0]
+        if want and zlib.crc32(memoryview(buf)[:data_end]) != want:
+            self._problem("the data section fails its CRC (the file was damaged; chunks are checked "
+                          "by their own CRCs)")
+
+    # ------------------------------------------------------- indexed reading
+    def _read_indexed(self, buf: bytes, summary: dict) -> None:
+        for s in summary["schemas"].values():
+            self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
+        for c in summary["channels"].values():
+            self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+        size = len(buf)
+        try:
+            op, b0, b1 = self._frame(buf, len(MAGIC), size)
+            if op == OP_HEADER:
+                h = _parse(mr.Header, buf[b0:b1])
+                self.report.profile, self.report.library = h.profile, h.library
+        except MemoryError:
+            raise
+        except Exception:
+            self._problem("the header record is unreadable")
+        for m in summary["metadata"]:
+            try:
+                op, b0, b1 = self._frame(buf, m.offset, size)
+                if op != OP_METADATA:
+                    raise _Damaged(f"no metadata record at byte {m.offset}")
+                md = _parse(mr.Metadata, buf[b0:b1])
+                self.report.metadata[md.name] = dict(md.metadata)
+            except MemoryError:
+                raise
+            except Exception as exc:
+                self._problem(f"metadata {m.name!r} unreadable ({exc})")
+        for ci in sorted(summary["chunks"], key=lambda c: c.chunk_start_offset):
+            mi = self._message_indexes(buf, ci.message_index_offsets, size)
+            span = f"{when(ci.message_start_time)} to {when(ci.message_end_time)}"
+            try:
+                op, b0, b1 = self._frame(buf, ci.chunk_start_offset, size)
+                if op != OP_CHUNK:
+                    raise _Damaged(f"the chunk index points at byte {ci.chunk_start_offset}, where no chunk is")
+                self._chunk(buf, ci.chunk_start_offset, b0, b1, mi)
+            except _Damaged as exc:
+                n = sum(len(v) for v in mi.values()) if mi else 0
+                self._lose(n, f"{exc}: {n or 'its'} messages ({span}) lost")
+
+    def _message_indexes(self, buf: bytes, offsets: dict[int, int], end: int) -> dict[int, np.ndarray] | None:
+        """{channel: (n, 2) uint64 (log time, offset)} of one chunk, or None if any is unreadable."""
+        out = {}
+        for cid, off in offsets.items():
+            try:
+                op, b0, b1 = self._frame(buf, off, end)
+                if op != OP_MESSAGE_INDEX:
+                    return None
+                got = self._parse_mi(buf, b0, b1)
+            except _Damaged:
+                return None
+            if got is None or got[0] != cid:
+                return None
+            out[cid] = got[1]
+        return out
+
+    @staticmethod
+    def _parse_mi(buf: bytes, b0: int, b1: int) -> tuple[int, np.ndarray] | None:
+        if b1 - b0 < 6:
+            return None
+        cid, n = struct.unpack_from("<HI", buf, b0)
+        if n % 16 or n > b1 - b0 - 6:
+            return None
+        return cid, np.frombuffer(buf, dtype="<u8", count=n // 8, offset=b0 + 6).reshape(-1, 2)
+
+    # -------------------------------------------------------- linear reading
+    def _read_linear(self, buf: bytes) -> None:
+        size = len(buf)
         pos = len(MAGIC)
+        pending: tuple[int, int, int] | None = None
+        mi: dict[int, np.ndarray] | None = {}
         loose: list[tuple[int, int, int]] = []  # unchunked messages: (channel, start, length)
+
+        def flush():
+            nonlocal pending, loose
+            if pending is not None:
+                try:
+                    self._chunk(buf, *pending, mi)
+                except _Damaged as exc:
+                    self._lose(0, f"{exc}: its messages lost")
+                pending = None
+            if loose:
+                self._dispatch(np.frombuffer(buf, np.uint8), loose)
+                loose = []
+
         while True:
             if pos + 9 > size:
-                self._lost(pos, size, f"file ends at byte {size} inside a record header")
+                flush()
+                if pos < size:
+                    self._cut(pos, size, f"the file ends at byte {size}, inside a record header")
+                else:
+                    self._cut(pos, size, f"the file ends at byte {size}, before its data end and summary")
                 break
             op, ln = struct.unpack_from("<BQ", buf, pos)
-            body = pos + 9
-            if body + ln > size:
+            b0, b1 = pos + 9, pos + 9 + ln
+            if ln > size - b0:
+                flush()
                 if op == OP_CHUNK:
-                    self._salvage_chunk(buf[body:size], sink)
-                self._lost(pos, size, f"record (opcode 0x{op:02x}) at byte {pos} cut short: "
-                                      f"{size - pos} bytes after it are unreadable")
+                    self._salvage_chunk(buf, b0, size)
+                self._cut(pos, size, f"the record at byte {pos} (opcode 0x{op:02x}) is cut short or its "
+                                     f"length ({ln} bytes) is damaged")
                 break
-            if op == OP_MESSAGE:
-                cid = struct.unpack_from("<H", buf, body)[0]
-                loose.append((cid, pos, 9 + ln))
+            if op == OP_MESSAGE_INDEX and pending is not None:
+                got = self._parse_mi(buf, b0, b1)
+                if got is None or mi is None or got[0] in mi:
+                    mi = None  # an unusable index: the chunk is walked instead
+                else:
+                    mi[got[0]] = got[1]
+                pos = b1
+                continue
+            if op != OP_MESSAGE or pending is not None:
+                flush()
+            if op == OP_CHUNK:
+                pending, mi = (pos, b0, b1), {}
+            elif op == OP_MESSAGE:
+                if ln < MIN_MESSAGE_BODY:
+                    self._lose(1, f"the message record at byte {pos} is shorter than a message header; skipped")
+                else:
+                    loose.append((struct.unpack_from("<H", buf, b0)[0], pos, 9 + ln))
+            elif op in (OP_DATA_END, OP_FOOTER):
+                if op == OP_DATA_END and ln >= 4:
+                    self._check_data_crc(buf, pos)
+                break
             else:
-                if loose:
-                    self._dispatch_loose(buf, loose, sink)
-                    loose = []
-                if op == OP_CHUNK:
-                    self._chunk(buf[body : body + ln], sink)
-                elif op in (OP_SCHEMA, OP_CHANNEL):
-                    self._definition(op, buf[body : body + ln])
-                elif op == OP_HEADER:
-                    c = _Cursor(buf, body)
-                    self.report.profile = c.str_()
-                elif op == OP_METADATA:
-                    c = _Cursor(buf, body)
-                    name = c.str_()
-                    self.report.metadata[name] = c.map_()
-                elif op in (OP_DATA_END, OP_FOOTER):
-                    break
-            pos = body + ln
-        if loose:
-            self._dispatch_loose(buf, loose, sink)
+                self._other_record(op, buf, pos, b0, b1)
+            pos = b1
+
+    def _other_record(self, op: int, buf: bytes, pos: int, b0: int, b1: int) -> None:
+        try:
+            if op in (OP_SCHEMA, OP_CHANNEL):
+                self._definition(op, buf[b0:b1])
+            elif op == OP_HEADER:
+                h = _parse(mr.Header, buf[b0:b1])
+                self.report.profile, self.report.library = h.profile, h.library
+            elif op == OP_METADATA:
+                md = _parse(mr.Metadata, buf[b0:b1])
+                self.report.metadata[md.name] = dict(md.metadata)
+        except MemoryError:
+            raise
+        except Exception as exc:
+            self._problem(f"the record at byte {pos} (opcode 0x{op:02x}) is unreadable ({exc}); skipped")
 
     def _definition(self, op: int, body) -> None:
-        c = _Cursor(body)
         if op == OP_SCHEMA:
-            sid = c.u("<H")
-            name, enc = c.str_(), c.str_()
-            data = c.bytes_(c.u("<I"))
-            self.schemas[sid] = Schema(sid, name, enc, data)
+            s = _parse(mr.Schema, body)
+            self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
         else:
-            cid, sid = c.u("<H"), c.u("<H")
-            topic, enc = c.str_(), c.str_()
-            self.channels[cid] = Channel(cid, sid, topic, enc, c.map_())
+            c = _parse(mr.Channel, body)
+            self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
 
-    def _chunk(self, body, sink: MessageSink) -> None:
-        c = _Cursor(body)
-        c.u("<Q"), c.u("<Q")
-        usize, ucrc = c.u("<Q"), c.u("<I")
-        comp = c.str_()
-        clen = c.u("<Q")
-        data = _decompressor(comp)(body[c.pos : c.pos + clen], usize)
-        if len(data) != usize:
-            self.report.problems.append("a chunk decompressed to an unexpected size")
+    # ---------------------------------------------------------------- chunks
+    @staticmethod
+    def _chunk_header(buf: bytes, b0: int, b1: int) -> tuple[int, int, int, int, str, int, int]:
+        """(start, end, uncompressed size, crc, compression, compressed size, data start)."""
+        if b1 - b0 < 32:
+            raise _Damaged("a chunk header is cut short")
+        start, end, usize, ucrc, n = struct.unpack_from("<QQQII", buf, b0)
+        p = b0 + 32
+        if n > b1 - p:
+            raise _Damaged("a chunk header is damaged")
+        comp = buf[p : p + n].decode("utf-8", "replace")
+        p += n
+        if p + 8 > b1:
+            raise _Damaged("a chunk header is cut short")
+        csize = struct.unpack_from("<Q", buf, p)[0]
+        return start, end, usize, ucrc, comp, csize, p + 8
+
+    def _chunk(self, buf: bytes, pos: int, b0: int, b1: int, mi: dict[int, np.ndarray] | None) -> None:
+        start, end, usize, ucrc, comp, csize, d0 = self._chunk_header(buf, b0, b1)
+        span = f"{when(start)} to {when(end)}"
+        n_idx = sum(len(v) for v in mi.values()) if mi else 0
+        what = f"the chunk at byte {pos} ({span}"
+        if csize > b1 - d0:
+            raise _Damaged(f"{what}) holds fewer bytes than its header says")
+        if usize > MAX_CHUNK_BYTES:
+            raise _Damaged(f"{what}) claims {usize} bytes uncompressed, more than gins accepts "
+                           f"({MAX_CHUNK_BYTES})")
+        data = self._decompress(comp, buf, d0, d0 + csize, usize, what)
         if ucrc and zlib.crc32(data) != ucrc:
-            self.report.problems.append("a chunk failed its CRC check (data may be corrupt)")
-        self._walk_chunk(data, sink, complete=True)
+            n = n_idx or self._count_records(data)
+            if not self.ignore_crc:
+                self._lose(n, f"{what}) fails its CRC: {n} messages dropped (--ignore-crc reads them)")
+                return
+            self._problem(f"{what}) fails its CRC; its {n} messages read anyway (--ignore-crc)")
+        self._walk_chunk(data, mi, complete=True)
 
-    def _salvage_chunk(self, body, sink: MessageSink) -> None:
+    def _decompress(self, comp: str, buf: bytes, d0: int, d1: int, usize: int, what: str) -> bytes:
         try:
-            c = _Cursor(body)
-            c.u("<Q"), c.u("<Q"), c.u("<Q"), c.u("<I")
-            comp = c.str_()
-            c.u("<Q")
-        except (struct.error, McapFormatError):
-            return
-        data = _partial_decompress(comp, body[c.pos :])
-        if data:
-            self._walk_chunk(data, sink, complete=False)
+            if comp == "":
+                data = buf[d0:d1]
+            elif comp == "zstd":
+                import zstandard
 
-    def _walk_chunk(self, data: bytes, sink: MessageSink, complete: bool) -> None:
+                src = buf[d0:d1]
+                declared = zstandard.frame_content_size(src)
+                if declared > usize:
+                    raise _Damaged(f"{what}) decompresses to more bytes than its header says")
+                data = zstandard.ZstdDecompressor().decompress(src, max_output_size=usize)
+            elif comp == "lz4":
+                import lz4.frame
+
+                data = lz4.frame.LZ4FrameDecompressor().decompress(buf[d0:d1], max_length=usize)
+            else:
+                raise _Damaged(f"{what}) uses compression {comp!r}, which gins does not read")
+        except _Damaged:
+            raise
+        except MemoryError:
+            raise
+        except Exception as exc:
+            raise _Damaged(f"{what}) does not decompress ({exc})") from None
+        if len(data) != usize:
+            raise _Damaged(f"{what}) decompresses to {len(data)} bytes, not the {usize} its header says")
+        return data
+
+    def _salvage_chunk(self, buf: bytes, b0: int, size: int) -> None:
+        """Messages from the decodable prefix of a chunk cut by the end of the file."""
+        try:
+            _, _, usize, _, comp, _, d0 = self._chunk_header(buf, b0, size)
+        except _Damaged:
+            return
+        limit = min(usize, MAX_CHUNK_BYTES)
+        data = b""
+        try:
+            if comp == "":
+                data = buf[d0 : d0 + limit]
+            elif comp == "zstd":
+                import zstandard
+
+                r = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(buf[d0:size]), read_across_frames=False)
+                parts, got = [], 0
+                try:
+                    while got < limit:
+                        piece = r.read(min(1 << 20, limit - got))
+                        if not piece:
+                            break
+                        parts.append(piece)
+                        got += len(piece)
+                except zstandard.ZstdError:
+                    pass
+                data = b"".join(parts)
+            elif comp == "lz4":
+                import lz4.frame
+
+                data = lz4.frame.LZ4FrameDecompressor().decompress(buf[d0:size], max_length=limit)
+        except MemoryError:
+            raise
+        except Exception:
+            data = b""
+        if data:
+            self._walk_chunk(data, None, complete=False)
+
+    @staticmethod
+    def _count_records(data: bytes) -> int:
+        n, pos = 0, 0
+        while pos + 9 <= len(data):
+            op, ln = struct.unpack_from("<BQ", data, pos)
+            n += op == OP_MESSAGE
+            pos += 9 + ln
+        return n
+
+    def _walk_chunk(self, data: bytes, mi: dict[int, np.ndarray] | None, complete: bool) -> None:
         arr = np.frombuffer(data, dtype=np.uint8)
         n_bytes = len(data)
-        # Fast path: a chunk holding messages of one channel, all of one length.
-        if n_bytes >= 31 and data[0] == OP_MESSAGE:
-            ln = struct.unpack_from("<Q", data, 1)[0]
-            stride = 9 + ln
-            n = n_bytes // stride
-            if n and (n * stride == n_bytes or not complete) and stride >= 31:
-                hdr = np.ndarray((n,), dtype=MESSAGE_HEADER, buffer=data, offset=0,
-                                 strides=(stride,))
+        if mi and self._from_index(arr, mi):
+            return
+        # A chunk holding messages of one channel, all of one length (gins before message indexes).
+        if n_bytes >= MESSAGE_HEADER_SIZE and data[0] == OP_MESSAGE:
+            stride = 9 + struct.unpack_from("<Q", data, 1)[0]
+            n = n_bytes // stride if stride >= MESSAGE_HEADER_SIZE else 0
+            if n and (n * stride == n_bytes or not complete):
+                hdr = np.ndarray((n,), dtype=MESSAGE_HEADER, buffer=data, offset=0, strides=(stride,))
                 cid = int(hdr["_channel"][0])
-                if (np.all(hdr["_op"] == OP_MESSAGE) and np.all(hdr["_len"] == ln)
-                        and np.all(hdr["_channel"] == cid) and cid in self.channels):
+                if (np.all(hdr["_op"] == OP_MESSAGE) and np.all(hdr["_len"] == stride - 9)
+                        and np.all(hdr["_channel"] == cid)):
                     rec = np.lib.stride_tricks.as_strided(arr, shape=(n, stride), strides=(stride, 1))
-                    self._emit(cid, rec, hdr["_log_time"].astype(np.int64), sink,
-                               np.arange(self._count, self._count + n))
+                    self._emit(cid, rec, hdr["_log_time"].astype(np.int64), np.arange(self._count, self._count + n))
                     self._count += n
                     return
-        # General path: walk the records one by one.
+        # Any other chunk: walk its records one by one.
         pos = 0
         msgs: list[tuple[int, int, int]] = []
         while pos + 9 <= n_bytes:
             op, ln = struct.unpack_from("<BQ", data, pos)
-            if pos + 9 + ln > n_bytes:
+            if ln > n_bytes - pos - 9:
+                if complete:
+                    self._problem(f"a record inside a chunk claims {ln} bytes, more than the chunk holds; "
+                                  "the rest of the chunk is skipped")
                 break
             if op == OP_MESSAGE:
-                msgs.append((struct.unpack_from("<H", data, pos + 9)[0], pos, 9 + ln))
+                if ln >= MIN_MESSAGE_BODY:
+                    msgs.append((struct.unpack_from("<H", data, pos + 9)[0], pos, 9 + ln))
+                else:
+                    self._lose(1, "a message record inside a chunk is shorter than a message header; skipped")
             elif op in (OP_SCHEMA, OP_CHANNEL):
                 if msgs:
-                    self._dispatch(arr, msgs, sink)
+                    self._dispatch(arr, msgs)
                     msgs = []
-                self._definition(op, memoryview(data)[pos + 9 : pos + 9 + ln])
+                try:
+                    self._definition(op, data[pos + 9 : pos + 9 + ln])
+                except MemoryError:
+                    raise
+                except Exception as exc:
+                    self._problem(f"a definition inside a chunk is unreadable ({exc}); skipped")
             pos += 9 + ln
         if msgs:
-            self._dispatch(arr, msgs, sink)
+            self._dispatch(arr, msgs)
 
-    def _dispatch_loose(self, buf: memoryview, loose, sink: MessageSink) -> None:
-        lo = loose[0][1]
-        hi = loose[-1][1] + loose[-1][2]
-        arr = np.frombuffer(buf[lo:hi], dtype=np.uint8)
-        self._dispatch(arr, [(c, s - lo, n) for c, s, n in loose], sink)
+    def _from_index(self, arr: np.ndarray, mi: dict[int, np.ndarray]) -> bool:
+        """Messages located by the chunk's message indexes; False (nothing emitted) if the
+        indexes do not match the records."""
+        n_bytes = len(arr)
+        groups = []
+        for cid, entries in mi.items():
+            off = entries[:, 1]
+            if len(off) == 0:
+                continue
+            if off.max() > n_bytes - MESSAGE_HEADER_SIZE:
+                return False
+            off = off.astype(np.int64)
+            if len(off) > 1 and np.any(np.diff(off) <= 0):
+                off = np.sort(off)
+                if np.any(np.diff(off) < MESSAGE_HEADER_SIZE):
+                    return False
+            d = np.diff(off)
+            if len(off) == 1 or np.all(d == d[0]):  # evenly spaced: a strided view of the headers
+                hdr = np.ndarray((len(off),), dtype=MESSAGE_HEADER, buffer=arr, offset=int(off[0]),
+                                 strides=(int(d[0]) if len(d) else MESSAGE_HEADER_SIZE,))
+                op, ch, ln, lt = hdr["_op"], hdr["_channel"], hdr["_len"], hdr["_log_time"]
+            else:
+                op, ch = arr[off], arr[off + 9].astype(np.int64) | (arr[off + 10].astype(np.int64) << 8)
+                ln, lt = _u64s(arr, off + 1), _u64s(arr, off + 15)
+            if np.any(op != OP_MESSAGE) or np.any(ch != cid) or np.any(ln > n_bytes):
+                return False
+            ln = ln.astype(np.int64)
+            if np.any(ln < MIN_MESSAGE_BODY) or np.any(off + 9 + ln > n_bytes):
+                return False
+            groups.append((cid, off, ln, lt.astype(np.int64)))
+        if not groups:
+            return False
+        every = np.concatenate([g[1] for g in groups])
+        srt = np.argsort(every, kind="stable")
+        if np.any(np.diff(every[srt]) < MESSAGE_HEADER_SIZE):  # two entries on one record
+            return False
+        rank = np.empty(len(every), np.int64)
+        rank[srt] = np.arange(len(every))
+        k = 0
+        for cid, off, ln, lt in groups:
+            order = rank[k : k + len(off)] + self._count
+            k += len(off)
+            if np.all(ln == ln[0]):
+                self._emit(cid, _rows(arr, off, 9 + int(ln[0])), lt, order)
+                continue
+            for length in np.unique(ln).tolist():
+                sel = ln == length
+                self._emit(cid, _rows(arr, off[sel], 9 + length), lt[sel], order[sel])
+        self._count += len(every)
+        return True
 
-    def _dispatch(self, arr: np.ndarray, msgs: list[tuple[int, int, int]], sink: MessageSink) -> None:
+    def _dispatch(self, arr: np.ndarray, msgs: list[tuple[int, int, int]]) -> None:
         m = np.array(msgs, dtype=np.int64)
         order = np.arange(self._count, self._count + len(m))
         self._count += len(m)
-        for cid in np.unique(m[:, 0]):
+        for cid in np.unique(m[:, 0]).tolist():
             in_ch = m[:, 0] == cid
             sel, sel_order = m[in_ch], order[in_ch]
-            for length in np.unique(sel[:, 2]):
+            for length in np.unique(sel[:, 2]).tolist():
                 same = sel[:, 2] == length
                 rows = sel[same, 1]
-                rec = arr[rows[:, None] + np.arange(length)]
-                lt = np.ascontiguousarray(rec[:, 15:23]).view("<u8")[:, 0].astype(np.int64)
-                self._emit(int(cid), rec, lt, sink, sel_order[same])
+                rec = _rows(arr, rows, length)
+                lt = _u64s(arr, rows + 15).astype(np.int64)
+                self._emit(cid, rec, lt, sel_order[same])
 
-    def _emit(self, cid: int, rec: np.ndarray, lt: np.ndarray, sink: MessageSink,
-              order: np.ndarray) -> None:
+    def _emit(self, cid: int, rec: np.ndarray, lt: np.ndarray, order: np.ndarray) -> None:
         ch = self.channels.get(cid)
         if ch is None:
-            self.report.problems.append(f"messages on undeclared channel {cid} skipped")
+            self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
             return
-        sink(ch, self.schemas.get(ch.schema_id), rec, lt, order)
+        if len(lt):
+            last = int(lt.max())
+            self._last_time = last if self._last_time is None else max(self._last_time, last)
+        self._sink(ch, self.schemas.get(ch.schema_id), rec, lt, order)

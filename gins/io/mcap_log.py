@@ -19,9 +19,15 @@ import pandas as pd
 from gins import __version__, frames
 from gins.errors import InputError
 from gins.io import cdr
-from gins.io.mcap_file import MESSAGE_HEADER, MESSAGE_HEADER_SIZE, McapFormatError, McapReader, McapWriter
+from gins.io.mcap_file import (
+    MESSAGE_HEADER,
+    MESSAGE_HEADER_SIZE,
+    McapFormatError,
+    McapReader,
+    McapWriter,
+)
 from gins.io.ros2_msgs import DEFINITIONS, parse_schema_text, schema_text, short_name
-from gins.io.streams import STREAMS, TIME, Log, default_topic, stream_units
+from gins.io.streams import STREAMS, TIME, Log, default_topic, safe_stream_name, stream_units
 from gins.units import NS, depth_to_pressure, pressure_to_depth
 
 GENERIC_PACKAGE = "gins_msgs"
@@ -268,11 +274,11 @@ def _stream_name(topic: str, channel_meta: dict[str, str], topics: dict[str, str
         if t == topic:
             return stream
     if "gins.stream" in channel_meta:
-        return channel_meta["gins.stream"]
+        return safe_stream_name(channel_meta["gins.stream"])
     for stream, spec in STREAMS.items():
         if spec.topic == topic:
             return stream
-    return re.sub(r"[^A-Za-z0-9]+", "_", topic).strip("_") or "stream"
+    return safe_stream_name(topic)
 
 
 def _codec_for_channel(stream: str, schema) -> Codec | None:
@@ -291,25 +297,27 @@ def _codec_for_channel(stream: str, schema) -> Codec | None:
 
 
 # ---------------------------------------------------------------- reading
-def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> Log:
+def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ignore_crc: bool = False) -> Log:
     """Read an MCAP log into streams.
 
     Parameters
     ----------
     path : the MCAP file
     topics : {stream: topic} overrides of the default topics (DESIGN section 2)
+    ignore_crc : read chunks whose CRC fails instead of dropping them
 
     Topics of types gins does not know are skipped and listed in ``Log.skipped``.
-    A file cut short is read up to its last intact message, with a warning in
-    ``Log.problems``.
+    A damaged file is read as far as it can be (a file cut short up to its last
+    intact message); ``Log.problems`` names the file and says what was lost.
     """
     path = os.fspath(path)
     topics = topics or {}
-    reader = McapReader(path)
+    reader = McapReader(path, ignore_crc=ignore_crc)
     pieces: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
     codecs: dict[int, tuple[str, Codec | None]] = {}
     strings: dict[int, dict[str, str]] = {}
     skipped: dict[str, dict] = {}
+    undecodable: dict[str, int] = defaultdict(int)
 
     def sink(ch, schema, rec, lt, order):
         if ch.id not in codecs:
@@ -317,11 +325,15 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
             codec = None
             reason = ""
             if schema is None or ch.message_encoding != "cdr":
-                reason = f"encoding {ch.message_encoding!r} is not CDR"
+                reason = f"encoding {ch.message_encoding!r} is not CDR" if schema else "no schema"
             else:
-                codec = _codec_for_channel(stream, schema)
-                if codec is None:
-                    reason = f"message type {schema.name} is not one gins reads"
+                try:
+                    codec = _codec_for_channel(stream, schema)
+                except (ValueError, KeyError) as exc:
+                    reason = f"its schema is unusable ({exc})"
+                else:
+                    if codec is None:
+                        reason = f"message type {schema.name} is not one gins reads"
             codecs[ch.id] = (stream, codec)
             if codec is None:
                 skipped[ch.topic] = {"type": schema.name if schema else "", "count": 0, "reason": reason}
@@ -329,11 +341,14 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
         if codec is None:
             skipped[ch.topic]["count"] += len(rec)
             return
-        try:
-            v, s = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
-                              ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted])
-        except ValueError as exc:
-            raise InputError(f"{path}: topic {ch.topic}: cannot decode messages ({exc})") from None
+        ok = cdr.valid_rows(rec, MESSAGE_HEADER_SIZE, codec.fields)
+        if not ok.all():
+            undecodable[ch.topic] += int((~ok).sum())
+            rec, lt, order = rec[ok], lt[ok], order[ok]
+            if len(rec) == 0:
+                return
+        v, s = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
+                          ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted])
         cols = {TIME: _stamp(v)}
         cols.update(codec.decode(v))
         cols["_log_time"] = lt
@@ -349,7 +364,7 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
     gins_meta = report.metadata.get("gins", {})
     log.meta.update(gins_meta)
     for cid, (stream, codec) in codecs.items():
-        if codec is None:
+        if codec is None or not pieces[cid]:
             continue
         ch = reader.channels[cid]
         parts = pieces[cid]
@@ -362,33 +377,38 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None) -> 
         if not np.array_equal(lt, cols[TIME]):
             cols["t_log"] = lt
         if stream in log.streams:  # same stream on two topics: keep the first, say so
-            log.problems.append(f"topic {ch.topic} maps to stream {stream!r} already read; skipped")
+            log.problems.append(f"{path}: topic {ch.topic} maps to stream {stream!r} already read; skipped")
             continue
         meta = {k[5:]: v for k, v in ch.metadata.items() if k.startswith("gins.") and k != "gins.stream"}
-        meta.update({"topic": ch.topic, "type": reader.schemas[ch.schema_id].name,
+        schema = reader.schemas.get(ch.schema_id)
+        meta.update({"topic": ch.topic, "type": schema.name if schema else "",
                      "frame_id": strings.get(cid, {}).get("header.frame_id", "")})
         log.add(stream, pd.DataFrame(cols), **meta)
+    for topic, n in undecodable.items():
+        report.messages_lost += n
+        report.problems.append(f"topic {topic}: {n} messages are not valid CDR of their type; skipped")
+    n = sum(len(df) for df in log.streams.values())
     if report.truncated:
-        n = sum(len(df) for df in log.streams.values())
         log.problems.append(f"{path}: file is truncated ({'; '.join(report.problems)}); "
                             f"{report.bytes_lost} of {report.file_size} bytes lost, "
                             f"{n} messages recovered")
     else:
         log.problems.extend(f"{path}: {p}" for p in report.problems)
+        if report.messages_lost:
+            log.problems.append(f"{path}: {report.messages_lost} messages lost in all, {n} read")
     return log
 
 
 # ---------------------------------------------------------------- writing
 def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: str = "zstd",
-               level: int = 1, message_index: bool = True) -> None:
+               level: int = 1) -> None:
     """Write a log's streams as ROS 2 CDR messages to an open binary file ``f``.
 
-    ``level`` and ``message_index`` trade writing time and random access for size
-    (see ``McapWriter``).
+    ``level`` (zstd) trades writing time for size (see ``McapWriter``). Messages
+    are in log-time order, with message indexes, statistics and the summary.
     """
     topics = topics or {}
-    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression,
-                   level=level, message_index=message_index)
+    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression, level=level)
     for stream, df in log.streams.items():
         codec = codec_for_stream(stream, df)
         t = df[TIME].to_numpy(dtype=np.int64)

@@ -7,6 +7,7 @@ epoch, the sample time) and SI-unit columns, except angles in degrees in the
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,6 +56,13 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
 ]}
 
 TIME = "t"
+_NAME = re.compile(r"[A-Za-z0-9_]+")
+
+
+def safe_stream_name(text: str) -> str:
+    """A stream name made from untrusted text (a topic, file metadata): letters, digits and
+    ``_`` only, so that ``<stream>.parquet`` can never leave its folder."""
+    return re.sub(r"[^A-Za-z0-9_]+", "_", text).strip("_")[:100] or "stream"
 
 
 def default_topic(stream: str) -> str:
@@ -112,6 +120,8 @@ class Log:
     def add(self, name: str, table: pd.DataFrame | dict, **meta: str) -> None:
         """Add (or replace) a stream; ``t`` must be int64 nanoseconds."""
         df = table if isinstance(table, pd.DataFrame) else pd.DataFrame(table)
+        if not isinstance(name, str) or not _NAME.fullmatch(name):
+            raise ValueError(f"stream name {name!r}: use letters, digits and _ (see safe_stream_name)")
         if TIME not in df.columns:
             raise ValueError(f"stream {name!r} has no 't' column")
         if df[TIME].dtype != np.int64:
