@@ -53,8 +53,13 @@ def flatten(type_name: str, definitions: dict[str, str] | None = None) -> tuple[
     return _flatten(short_name(type_name), tuple(sorted(defs.items())))
 
 
+MAX_NESTING = 32  # nested message types deeper than this are refused (a cycle in a schema read from a file)
+
+
 @lru_cache(maxsize=256)
-def _flatten(type_name: str, defs_items: tuple) -> tuple[Field, ...]:
+def _flatten(type_name: str, defs_items: tuple, depth: int = 0) -> tuple[Field, ...]:
+    if depth > MAX_NESTING:
+        raise ValueError(f"message type {type_name} nests deeper than {MAX_NESTING} levels")
     defs = dict(defs_items)
     if type_name not in defs:
         raise KeyError(f"no definition for message type {type_name}")
@@ -69,7 +74,7 @@ def _flatten(type_name: str, defs_items: tuple) -> tuple[Field, ...]:
         else:
             if count is not None:
                 raise ValueError(f"arrays of messages ({name}) are not supported")
-            for sub in _flatten(ftype, defs_items):
+            for sub in _flatten(ftype, defs_items, depth + 1):
                 if isinstance(sub, Str):
                     out.append(Str(f"{name}.{sub.name}"))
                 else:

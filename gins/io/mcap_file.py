@@ -597,6 +597,9 @@ class McapReader:
             elif op in (OP_DATA_END, OP_FOOTER):
                 if op == OP_DATA_END and ln >= 4:
                     self._check_data_crc(buf, pos)
+                if buf[-len(MAGIC):] != MAGIC:
+                    self._problem("the file ends without its footer (cut after the data section: no "
+                                  "messages lost, but readers that seek by the index cannot open it)")
                 break
             else:
                 self._other_record(op, buf, pos, b0, b1)
@@ -816,7 +819,8 @@ class McapReader:
             return False
         every = np.concatenate([g[1] for g in groups])
         srt = np.argsort(every, kind="stable")
-        if np.any(np.diff(every[srt]) < MESSAGE_HEADER_SIZE):  # two entries on one record
+        if not self._gaps_hold_no_messages(arr, every[srt],
+                                           every[srt] + 9 + np.concatenate([g[2] for g in groups])[srt]):
             return False
         rank = np.empty(len(every), np.int64)
         rank[srt] = np.arange(len(every))
@@ -831,6 +835,33 @@ class McapReader:
                 sel = ln == length
                 self._emit(cid, _rows(arr, off[sel], 9 + length), lt[sel], order[sel])
         self._count += len(every)
+        return True
+
+    def _gaps_hold_no_messages(self, arr: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> bool:
+        """True if the indexed messages (sorted ``starts``, their ``ends``) do not overlap and
+        the bytes between them are whole records other than messages (definitions are read):
+        the index then accounts for every message of the chunk."""
+        gap0 = np.concatenate([[0], ends])
+        gap1 = np.concatenate([starts, [len(arr)]])
+        if np.any(gap1 < gap0):
+            return False
+        data = arr.data
+        for g in np.flatnonzero(gap1 > gap0).tolist():
+            pos, end = int(gap0[g]), int(gap1[g])
+            while pos < end:
+                if pos + 9 > end:
+                    return False
+                op, ln = struct.unpack_from("<BQ", data, pos)
+                if op == OP_MESSAGE or ln > end - pos - 9:
+                    return False
+                if op in (OP_SCHEMA, OP_CHANNEL):
+                    try:
+                        self._definition(op, data[pos + 9 : pos + 9 + ln])
+                    except MemoryError:
+                        raise
+                    except Exception as exc:
+                        self._problem(f"a definition inside a chunk is unreadable ({exc}); skipped")
+                pos += 9 + ln
         return True
 
     def _dispatch(self, arr: np.ndarray, msgs: list[tuple[int, int, int]]) -> None:

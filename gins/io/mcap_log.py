@@ -350,7 +350,8 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ign
         v, s = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
                           ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted])
         cols = {TIME: _stamp(v)}
-        cols.update(codec.decode(v))
+        with np.errstate(all="ignore"):  # values from a file may be anything (inf, NaN): data, not errors
+            cols.update(codec.decode(v))
         cols["_log_time"] = lt
         cols["_order"] = order
         pieces[ch.id].append(cols)
@@ -401,14 +402,16 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ign
 
 # ---------------------------------------------------------------- writing
 def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: str = "zstd",
-               level: int = 1) -> None:
+               level: int = 1, chunk_bytes: int = 1 << 20) -> None:
     """Write a log's streams as ROS 2 CDR messages to an open binary file ``f``.
 
-    ``level`` (zstd) trades writing time for size (see ``McapWriter``). Messages
-    are in log-time order, with message indexes, statistics and the summary.
+    ``level`` (zstd) trades writing time for size, ``chunk_bytes`` is the
+    uncompressed chunk size (see ``McapWriter``). Messages are in log-time order,
+    with message indexes, statistics and the summary.
     """
     topics = topics or {}
-    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression, level=level)
+    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression, level=level,
+                   chunk_bytes=chunk_bytes)
     for stream, df in log.streams.items():
         codec = codec_for_stream(stream, df)
         t = df[TIME].to_numpy(dtype=np.int64)

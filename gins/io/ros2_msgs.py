@@ -94,6 +94,8 @@ def parse_fields(text: str, package: str) -> list[tuple[str, str, int | None, fl
         if not line:
             continue
         parts = line.split()
+        if len(parts) < 2:
+            raise ValueError(f"malformed field line {line[:60]!r}")
         ftype, name = parts[0], parts[1]
         if "=" in line and (len(parts) > 2 and parts[2] == "=" or "=" in name):
             continue  # constant

@@ -1,0 +1,422 @@
+"""Damaged and hostile MCAP files: fuzzed mutations, CRC failures, caps, recovery after a cut.
+
+Every input must end in the data read, with problems naming the file and what
+was lost, or an ``InputError`` naming the file; never another exception.
+The corpus (``tests/io/corpus``) holds files that once broke the reader.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import zstandard
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+from mcap_ros2.writer import Writer as Ros2Writer
+
+from gins.errors import InputError
+from gins.io import Log, mcap_file, read_log, write_log
+from gins.io.mcap_log import write_mcap
+from gins.io.ros2_msgs import schema_text
+from tests.conftest import T0, make_log
+
+CORPUS = Path(__file__).parent / "corpus"
+
+
+def _n(lg: Log) -> int:
+    return sum(len(df) for df in lg.streams.values())
+
+
+def _same(a: Log, b: Log) -> bool:
+    if set(a.streams) != set(b.streams):
+        return False
+    for s in a.streams:
+        x, y = a[s], b[s]
+        if list(x.columns) != list(y.columns) or len(x) != len(y):
+            return False
+        for c in x.columns:
+            u, v = x[c].to_numpy(), y[c].to_numpy()
+            if u.dtype.kind == "f":
+                u, v = u.view(np.int64), v.view(np.int64)
+            if not np.array_equal(u, v):
+                return False
+    return True
+
+
+def _records(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, opcode, length) of the top-level records of an intact file (test's own walk)."""
+    out, pos = [], 8
+    while pos + 9 <= len(data) - 8:
+        op, ln = struct.unpack_from("<BQ", data, pos)
+        out.append((pos, op, ln))
+        pos += 9 + ln
+    return out
+
+
+def _foreign(path: Path, n: int = 40) -> None:
+    """Interleaved IMU and magnetometer messages written by mcap-ros2-support (zstd, small chunks)."""
+    with open(path, "wb") as f:
+        w = Ros2Writer(f, chunk_size=2048)
+        imu = w.register_msgdef("sensor_msgs/msg/Imu", schema_text("sensor_msgs/msg/Imu"))
+        mag = w.register_msgdef("sensor_msgs/msg/MagneticField", schema_text("sensor_msgs/msg/MagneticField"))
+        for i in range(n):
+            t = T0 + i * 10_000_000
+            stamp = {"sec": t // 10**9, "nanosec": t % 10**9}
+            w.write_message("/imu", imu, {"header": {"stamp": stamp, "frame_id": "imu"},
+                                          "angular_velocity": {"x": i * 0.1, "y": 0.0, "z": 1.0}},
+                            log_time=t, publish_time=t, sequence=i)
+            w.write_message("/mag", mag, {"header": {"stamp": stamp, "frame_id": "mag"},
+                                          "magnetic_field": {"x": 2e-5, "y": -i * 1e-7, "z": 4e-5}},
+                            log_time=t, publish_time=t, sequence=i)
+        w.finish()
+
+
+@pytest.fixture(scope="module")
+def bases(tmp_path_factory) -> dict[str, tuple[bytes, Log]]:
+    """Intact files to damage: gins-written (small chunks, zstd and uncompressed) and foreign."""
+    d = tmp_path_factory.mktemp("bases")
+    out = {}
+    lg = make_log(60)
+    for comp in ("zstd", ""):
+        p = d / f"gins-{comp or 'none'}.mcap"
+        with open(p, "wb") as f:
+            write_mcap(lg, f, compression=comp, chunk_bytes=4096)
+        out[p.stem] = (p.read_bytes(), read_log(p, warn=False))
+    p = d / "foreign.mcap"
+    _foreign(p)
+    out["foreign"] = (p.read_bytes(), read_log(p, warn=False))
+    for _, (_, back) in out.items():
+        assert not back.problems
+    return out
+
+
+def _check_outcome(path: Path, original: Log | None) -> Log | None:
+    """The reading contract; returns the log read (None after an InputError)."""
+    try:
+        lg = read_log(path, warn=False)
+    except InputError as exc:
+        assert str(exc).startswith(str(path))
+        assert "\n" not in str(exc)
+        return None
+    for p in lg.problems:
+        assert p.startswith(str(path)), p
+    if original is not None and not _same(lg, original):
+        assert lg.problems, "data differ from the intact file's but nothing was said"
+    return lg
+
+
+# ------------------------------------------------------------------ fuzzing
+_MUTATION = st.one_of(
+    st.tuples(st.just("flip"), st.integers(0, 10**9), st.integers(0, 7)),
+    st.tuples(st.just("zero"), st.integers(0, 10**9), st.integers(1, 300)),
+    st.tuples(st.just("splice"), st.integers(0, 10**9), st.integers(0, 10**9), st.integers(1, 300)),
+    st.tuples(st.just("cut"), st.integers(0, 10**9)),
+    st.tuples(st.just("length"), st.integers(0, 10**9), st.sampled_from([2**64 - 1, 2**63, 2**32, 10**9, 0, 1, 7])),
+    st.tuples(st.just("opcode"), st.integers(0, 10**9), st.integers(0, 255)),
+)
+
+
+def _mutate(data: bytes, ops) -> bytes:
+    b = bytearray(data)
+    recs = _records(data)
+    for op in ops:
+        if not b:
+            break
+        kind = op[0]
+        if kind == "flip":
+            p = op[1] % len(b)
+            b[p] ^= 1 << op[2]
+        elif kind == "zero":
+            p = op[1] % len(b)
+            b[p : p + op[2]] = bytes(len(b[p : p + op[2]]))
+        elif kind == "splice":
+            p, q = op[1] % len(b), op[2] % len(data)
+            b[p:p] = data[q : q + op[3]]
+        elif kind == "cut":
+            del b[op[1] % len(b):]
+        elif kind == "length":  # a record's length field set to something absurd
+            pos = recs[op[1] % len(recs)][0]
+            if pos + 9 <= len(b):
+                b[pos + 1 : pos + 9] = struct.pack("<Q", op[2])
+        elif kind == "opcode":  # a record given another (or an unknown) opcode
+            pos = recs[op[1] % len(recs)][0]
+            if pos < len(b):
+                b[pos] = op[2]
+    return bytes(b)
+
+
+@settings(max_examples=250, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(name=st.sampled_from(["gins-zstd", "gins-none", "foreign"]), ops=st.lists(_MUTATION, min_size=1, max_size=4))
+def test_fuzzed_mutations_read_or_refused(tmp_path, bases, name, ops):
+    data, original = bases[name]
+    p = tmp_path / "m.mcap"
+    p.write_bytes(_mutate(data, ops))
+    _check_outcome(p, original)
+
+
+@settings(max_examples=100, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.integers(0, 255), st.binary(max_size=64)), max_size=12), st.booleans())
+def test_fuzzed_random_records(tmp_path, recs, with_header):
+    """Files made of random records (any opcode, random bodies) after the magic."""
+    body = b"".join(struct.pack("<BQ", op, len(b)) + b for op, b in recs)
+    head = mcap_file.MAGIC + (struct.pack("<BQ", 1, 8) + struct.pack("<I", 0) * 2 if with_header else b"")
+    p = tmp_path / "r.mcap"
+    p.write_bytes(head + body + mcap_file.MAGIC)
+    lg = _check_outcome(p, None)
+    assert lg is None or _n(lg) == 0  # no channel can be both declared and valid by chance here
+
+
+@pytest.mark.parametrize("path", sorted(CORPUS.glob("*.mcap")), ids=lambda p: p.name)
+def test_corpus(path, tmp_path, run):
+    """Files that once broke the reader (BufferError, IndexError): the CLI answers cleanly."""
+    code, out, err = run("info", path)
+    assert code in (0, 2), err
+    assert "Traceback" not in err and "internal error" not in err
+    lines = err.strip().splitlines()
+    if code == 2:
+        assert len(lines) == 1 and lines[0].startswith(f"gins: error: {path}")
+    else:
+        assert all(ln.startswith("gins: warning: ") for ln in lines), err
+        code, _, err = run("convert", path, tmp_path / "out.mcap")
+        assert code in (0, 2) and "internal error" not in err, err
+
+
+# ------------------------------------------------------------------- CRCs
+def _uncompressed_file(tmp_path) -> tuple[Path, Log, bytes]:
+    lg = make_log(60)
+    p = tmp_path / "plain.mcap"
+    with open(p, "wb") as f:
+        write_mcap(lg, f, compression="", chunk_bytes=4096)
+    return p, read_log(p, warn=False), p.read_bytes()
+
+
+def _chunks(data: bytes):
+    with io.BytesIO(data) as f:
+        return sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+
+
+def _messages_in_chunk(data: bytes, ci) -> int:
+    """Messages of a chunk, from its message indexes (16 bytes an entry)."""
+    n = 0
+    for off in ci.message_index_offsets.values():
+        n += struct.unpack_from("<I", data, off + 9 + 2)[0] // 16
+    return n
+
+
+@pytest.mark.parametrize("linear", [False, True], ids=["indexed", "linear"])
+def test_chunk_crc_failure_drops_chunk_unless_ignored(tmp_path, linear):
+    p, lg, data = _uncompressed_file(tmp_path)
+    ci = _chunks(data)[2]
+    lost = _messages_in_chunk(data, ci)
+    b = bytearray(data)
+    b[ci.chunk_start_offset + ci.chunk_length - 5] ^= 0x40  # a payload byte of the chunk's last message
+    if linear:
+        b[-8:] = b"\0" * 8  # no trailing magic: no summary, the records are walked
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    got = read_log(bad, warn=False)
+    assert _n(got) == _n(lg) - lost
+    assert any("fails its CRC" in q and f"{lost} messages dropped" in q for q in got.problems), got.problems
+    assert any(f"{lost} messages lost in all" in q for q in got.problems)
+    forced = read_log(bad, warn=False, ignore_crc=True)
+    assert _n(forced) == _n(lg)
+    assert any("read anyway" in q for q in forced.problems)
+
+
+def test_data_section_crc_checked(tmp_path):
+    p, lg, data = _uncompressed_file(tmp_path)
+    schema_pos = next(pos for pos, op, _ in _records(data) if op == mcap_file.OP_SCHEMA)
+    b = bytearray(data)
+    b[schema_pos + 9 + 2 + 4] ^= 1  # a letter of the first schema's name (the summary has its own copy)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    got = read_log(bad, warn=False)
+    assert _same(got, lg)
+    assert any("data section fails its CRC" in q for q in got.problems)
+
+
+def test_summary_crc_checked(tmp_path):
+    p, lg, data = _uncompressed_file(tmp_path)
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    b = bytearray(data)
+    b[summary_start + 20] ^= 1
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    got = read_log(bad, warn=False)
+    assert _same(got, lg)  # read record by record instead
+    assert any("summary section fails its CRC" in q for q in got.problems)
+
+
+# ------------------------------------------------------ sizes and lengths
+def test_decompressed_size_cap(tmp_path, monkeypatch):
+    p, lg, data = _uncompressed_file(tmp_path)
+    monkeypatch.setattr(mcap_file, "MAX_CHUNK_BYTES", 1000)
+    got = read_log(p, warn=False)
+    assert _n(got) == 0
+    assert any("more than gins accepts (1000)" in q for q in got.problems)
+    assert any(f"{_n(lg)} messages lost in all" in q for q in got.problems)
+
+
+def _one_chunk_file(comp: str, chunk_data: bytes, usize: int) -> bytes:
+    """A file of one channel and one chunk with the given (possibly lying) sizes; no summary."""
+    from mcap import records as mr
+    from mcap.data_stream import RecordBuilder
+
+    b = RecordBuilder()
+    mr.Header(profile="ros2", library="test").write(b)
+    mr.Schema(id=1, name="sensor_msgs/msg/MagneticField", encoding="ros2msg",
+              data=schema_text("sensor_msgs/msg/MagneticField").encode()).write(b)
+    mr.Channel(id=1, topic="/mag", message_encoding="cdr", metadata={}, schema_id=1).write(b)
+    body = (struct.pack("<QQQI", T0, T0, usize, 0) + struct.pack("<I", len(comp)) + comp.encode()
+            + struct.pack("<Q", len(chunk_data)) + chunk_data)
+    return mcap_file.MAGIC + b.end() + struct.pack("<BQ", mcap_file.OP_CHUNK, len(body)) + body
+
+
+def test_decompression_bomb_refused(tmp_path):
+    bomb = zstandard.ZstdCompressor().compress(bytes(64 << 20))  # 64 MiB of zeros in a few kB
+    assert len(bomb) < 10_000
+    p = tmp_path / "bomb.mcap"
+    p.write_bytes(_one_chunk_file("zstd", bomb, 1000))  # header: 1000 bytes
+    got = read_log(p, warn=False)
+    assert _n(got) == 0 and got.problems
+    p.write_bytes(_one_chunk_file("zstd", bomb, 2**40))  # header: 1 TiB
+    got = read_log(p, warn=False)
+    assert any("more than gins accepts" in q for q in got.problems)
+    # a frame without its content size, decompressing past the header's size
+    cctx = zstandard.ZstdCompressor(write_content_size=False)
+    p.write_bytes(_one_chunk_file("zstd", cctx.compress(bytes(1 << 20)), 1000))
+    got = read_log(p, warn=False)
+    assert _n(got) == 0 and any("does not decompress" in q or "decompresses to" in q for q in got.problems)
+
+
+def test_unknown_compression_and_lying_sizes(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_bytes(_one_chunk_file("brotli", b"abc", 3))
+    got = read_log(p, warn=False)
+    assert any("compression 'brotli'" in q for q in got.problems)
+    p.write_bytes(_one_chunk_file("", b"abc", 10))  # header says 10, holds 3
+    got = read_log(p, warn=False)
+    assert any("decompresses to 3 bytes, not the 10" in q for q in got.problems)
+
+
+@pytest.mark.parametrize("value", [2**64 - 1, 2**40, 10**6])
+def test_huge_length_fields(tmp_path, value):
+    p, lg, data = _uncompressed_file(tmp_path)
+    for pos, op, _ in _records(data)[:6]:
+        b = bytearray(data)
+        b[pos + 1 : pos + 9] = struct.pack("<Q", value)
+        bad = tmp_path / "bad.mcap"
+        bad.write_bytes(bytes(b))
+        got = _check_outcome(bad, lg)
+        assert got is not None
+        if op == mcap_file.OP_CHUNK:  # the summary's chunk index skips the damaged record's neighbours
+            assert _n(got) > 0
+
+
+def test_lost_time_span_named(tmp_path):
+    p, lg, data = _uncompressed_file(tmp_path)
+    ci = _chunks(data)[1]
+    b = bytearray(data)
+    b[ci.chunk_start_offset] = 0x55  # the chunk index now points at an unknown record
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    got = read_log(bad, warn=False)
+    lost = _messages_in_chunk(data, ci)
+    assert _n(got) == _n(lg) - lost
+    want = mcap_file.when(ci.message_start_time)
+    assert any(want in q and f"{lost} messages" in q for q in got.problems), got.problems
+
+
+# ------------------------------------------------------------- recovery
+def _prefix_messages(data: bytes, cut: int, chunks) -> int:
+    """Messages a reader can recover from ``data[:cut]`` (computed here independently):
+    every chunk that ends before the cut, and the whole messages decompressible from the
+    chunk the cut falls in."""
+    n = 0
+    for ci in chunks:
+        end = ci.chunk_start_offset + ci.chunk_length
+        if end <= cut:
+            n += _messages_in_chunk(data, ci)
+        elif ci.chunk_start_offset < cut:
+            body = ci.chunk_start_offset + 9
+            hdr = 8 + 8 + 8 + 4 + 4 + 4 + 8
+            if cut < body + hdr:
+                continue
+            comp = data[body + hdr : cut]
+            try:
+                out = zstandard.ZstdDecompressor().decompressobj().decompress(comp)
+            except zstandard.ZstdError:
+                out = b""
+            pos = 0
+            while pos + 9 <= len(out):
+                ln = struct.unpack_from("<Q", out, pos + 1)[0]
+                if pos + 9 + ln > len(out):
+                    break
+                n += 1
+                pos += 9 + ln
+    return n
+
+
+def test_cut_at_100_random_points(tmp_path):
+    rng = np.random.default_rng(15)
+    n = 3000
+    t = T0 + np.arange(n, dtype=np.int64) * 10_000_000
+    lg = Log()
+    lg.add("imu", pd.DataFrame({"t": t, **{c: rng.standard_normal(n) for c in
+                                            ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"]}}))
+    lg.add("mag", pd.DataFrame({"t": t[::3], **{c: rng.standard_normal(n // 3) for c in ["mag_x", "mag_y", "mag_z"]}}))
+    full = tmp_path / "full.mcap"
+    with open(full, "wb") as f:
+        write_mcap(lg, f, chunk_bytes=16384)
+    data = full.read_bytes()
+    chunks = _chunks(data)
+    assert len(chunks) > 30
+    data_end = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0] - 13
+    cut = tmp_path / "cut.mcap"
+    for c in sorted(rng.integers(9, len(data), 100).tolist()):
+        cut.write_bytes(data[:c])
+        got = read_log(cut, warn=False)
+        assert _n(got) == _prefix_messages(data, c, chunks), c
+        for s in got.streams:  # what is recovered is the original's first rows
+            k = len(got[s])
+            assert np.array_equal(got[s]["t"].to_numpy(), lg[s]["t"].to_numpy()[:k])
+            assert np.array_equal(got[s].iloc[:, 1].to_numpy(), lg[s].iloc[:, 1].to_numpy()[:k])
+        if c < data_end:  # cut in the data section: said, with the bytes lost
+            assert any("truncated" in q and "bytes lost" in q for q in got.problems), (c, got.problems)
+        else:  # cut in the summary: every message, and said
+            assert _n(got) == _n(lg) and any("without its footer" in q for q in got.problems)
+
+
+def test_index_cut_after_chunk_does_not_lose_channels(tmp_path):
+    """A file cut inside the message indexes after a chunk: the chunk is walked, all channels kept."""
+    lg = make_log(60)
+    full = tmp_path / "full.mcap"
+    with open(full, "wb") as f:
+        write_mcap(lg, f, chunk_bytes=1 << 20)  # one chunk, 8 message indexes after it
+    data = full.read_bytes()
+    ci = _chunks(data)[0]
+    first_mi = min(ci.message_index_offsets.values())
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: first_mi + ci.message_index_length // 2])
+    got = read_log(cut, warn=False)
+    assert _n(got) == _n(lg)
+
+
+def test_written_crcs_match_official_computation(tmp_path):
+    """Our writer's data-section CRC equals zlib over the bytes before the data end (independent check)."""
+    p = tmp_path / "x.mcap"
+    write_log(make_log(30), p)
+    data = p.read_bytes()
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    de = summary_start - 13
+    assert data[de] == mcap_file.OP_DATA_END
+    assert struct.unpack_from("<I", data, de + 9)[0] == zlib.crc32(data[:de])
