@@ -1,10 +1,20 @@
-"""Atomic outputs: write to a temporary sibling, then rename over the target."""
+"""Atomic outputs: write to a temporary sibling, then rename over the target.
+
+A run killed mid-write (SIGKILL, power loss) leaves the target as it was: the
+previous complete version, or nothing. Temporaries are named
+``.<name>.<host>-<pid>.<random>.tmp``; the next write of the same target removes
+those of processes of this host that no longer run, so they do not collect. A
+folder being replaced is first moved to ``.<name>.<host>-<pid>.old``; if a run
+dies between the two renames, the next one puts the old folder back first.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -27,12 +37,65 @@ def _umask() -> int:
     return mask
 
 
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", socket.gethostname())[:40] or "host"
+
+
+def _tag() -> str:
+    return f"{_host()}-{os.getpid()}"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove(p: Path) -> None:
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+
+
+def clean_stale(path: str | os.PathLike) -> None:
+    """Remove the temporaries that dead runs of this host left beside ``path``; put back a
+    folder that a dead run had moved aside and not yet replaced."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return
+    pat = re.compile(rf"^\.{re.escape(path.name)}\.{re.escape(_host())}-(\d+)\.(?:[^.]+\.tmp|old)$")
+    for sib in path.parent.iterdir():
+        m = pat.match(sib.name)
+        if not m or _alive(int(m.group(1))):
+            continue
+        if sib.name.endswith(".old") and not path.exists():
+            os.replace(sib, path)  # the previous complete version
+        else:
+            _remove(sib)
+
+
+def _fsync_dir(d: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(d, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     """Open a temporary file beside ``path``; on success it replaces ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    clean_stale(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{_tag()}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh
@@ -40,6 +103,7 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator:
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -53,20 +117,26 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     An existing folder at ``path`` is replaced only once the new one is complete.
     """
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale(path)
     if path.exists() and not path.is_dir():
         raise InputError(f"output {path} exists and is not a folder")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{_tag()}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
+        for f in tmp.iterdir():
+            if f.is_file():
+                with open(f, "rb") as fh:
+                    os.fsync(fh.fileno())
         os.chmod(tmp, 0o777 & ~_umask())
         if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
+            old = path.with_name(f".{path.name}.{_tag()}.old")
             os.replace(path, old)
             os.replace(tmp, path)
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, path)
+        _fsync_dir(path.parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
