@@ -196,7 +196,7 @@ def test_sample_logs_small_and_documented():
     for n in names:
         assert f"{n}.mcap" in readme
     lg = read_log(ROOT / "sample_logs" / "static-bench.mcap")
-    assert abs(len(lg["imu"]) - 720001) <= 1
+    assert abs(len(lg["imu"]) - 360001) <= 1  # 2 h at 50 Hz
 
 
 def test_parquet_output(tmp_path, run):
