@@ -226,7 +226,7 @@ class TableCodec(Codec):
                 except TypeError:
                     ros = None
                 if ros is None or not re.fullmatch(r"[a-z][a-z0-9_]*", c):
-                    raise InputError(f"stream {stream!r}: column {c!r} ({dt}) cannot be written to MCAP")
+                    raise InputError(f"column {c!r} ({dt}) cannot be written to MCAP")
                 lines.append(f"{ros} {c}")
             definitions = dict(DEFINITIONS)
             definitions[short_name(msg_type)] = "\n".join(lines) + "\n"
@@ -412,16 +412,25 @@ def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: s
     topics = topics or {}
     w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression, level=level,
                    chunk_bytes=chunk_bytes)
+    src = log.source or "log"
     for stream, df in log.streams.items():
-        codec = codec_for_stream(stream, df)
-        t = df[TIME].to_numpy(dtype=np.int64)
-        values = _stamp_fields(t)
-        values.update(codec.encode(df))
-        meta = log.stream_meta.get(stream, {})
-        frame_id = meta.get("frame_id") or ("map" if stream in ("gps", "truth", "nav", "nav_fix", "nav_odom")
-                                            else "base_link")
-        strings = {"header.frame_id": frame_id, "child_frame_id": "base_link"}
-        rec = cdr.encode(codec.fields, values, len(df), strings, prefix=MESSAGE_HEADER)
+        try:
+            codec = codec_for_stream(stream, df)
+            t = df[TIME].to_numpy(dtype=np.int64)
+            values = _stamp_fields(t)
+            values.update(codec.encode(df))
+            meta = log.stream_meta.get(stream, {})
+            frame_id = meta.get("frame_id") or ("map" if stream in ("gps", "truth", "nav", "nav_fix", "nav_odom")
+                                                else "base_link")
+            strings = {"header.frame_id": frame_id, "child_frame_id": "base_link"}
+            rec = cdr.encode(codec.fields, values, len(df), strings, prefix=MESSAGE_HEADER)
+            lt = df["t_log"].to_numpy(dtype=np.int64) if "t_log" in df.columns else t
+            if len(lt) and lt.min() < 0:
+                raise InputError("log times before 1970 do not fit MCAP")
+        except InputError as exc:
+            raise InputError(f"{src}: stream {stream!r}: {exc}") from None
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise InputError(f"{src}: stream {stream!r} cannot be written to MCAP ({exc})") from None
         sid = w.add_schema(codec.msg_type, "ros2msg", codec.schema().encode())
         chan_meta = {"gins.stream": stream,
                      "gins.units": json.dumps(stream_units(stream, df.columns, meta))}
@@ -429,7 +438,6 @@ def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: s
                           if k not in ("topic", "type", "frame_id", "units")})
         cid = w.add_channel(topics.get(stream, meta.get("topic") or default_topic(stream)), sid,
                             "cdr", chan_meta)
-        lt = df["t_log"].to_numpy(dtype=np.int64) if "t_log" in df.columns else t
         w.add_messages(cid, rec, lt)
     if log.meta:
         w.add_metadata("gins", {k: str(v) for k, v in log.meta.items()})
