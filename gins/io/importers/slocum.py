@@ -26,6 +26,9 @@ FLIGHT = {".dbd", ".sbd", ".mbd"}
 SCIENCE = {".ebd", ".tbd", ".nbd"}
 
 
+MAX_TIME_S = 4e9  # Unix seconds: 2096
+
+
 def _ns(t) -> np.ndarray:
     return np.round(np.asarray(t, dtype=float) * NS).astype(np.int64)
 
@@ -35,9 +38,39 @@ def _get(d, name):
         t, v = d.get(name)
     except Exception:  # dbdreader raises its own errors for absent parameters
         return None
-    t, v = np.asarray(t, float), np.asarray(v, float)
-    ok = np.isfinite(t) & np.isfinite(v) & (t > 0)
+    try:
+        t, v = np.asarray(t, float).ravel(), np.asarray(v, float).ravel()
+    except (TypeError, ValueError):
+        return None
+    if len(t) != len(v):
+        return None
+    ok = np.isfinite(t) & np.isfinite(v) & (t > 0) & (t < MAX_TIME_S)  # beyond: damage (and int64 overflow)
     return t[ok], v[ok]
+
+
+def check_header(path: Path) -> None:
+    """Refuse a file whose ASCII header dbdreader would loop on forever.
+
+    dbdreader reads header lines until it has read ``num_ascii_tags`` of them; a
+    header without that tag, or whose tag comes after the count it gives, never
+    ends that loop (dbdreader 0.5). The header is checked here first, bounded.
+    """
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+    lines = head.split(b"\n")[:-1]  # complete lines only
+    if not lines or not lines[0].startswith(b"dbd_label:"):
+        raise InputError(f"{path}: not a Slocum binary log (no dbd_label header)")
+    for k, line in enumerate(lines[:1000], start=1):
+        key, _, value = line.partition(b":")
+        if key.strip() == b"num_ascii_tags":
+            try:
+                n = int(value.strip())
+            except ValueError:
+                break
+            if n >= k:
+                return
+            break
+    raise InputError(f"{path}: damaged Slocum header (no usable num_ascii_tags line)")
 
 
 def read_files(paths, cache_dir: str | None = None) -> Log:
@@ -52,6 +85,7 @@ def read_files(paths, cache_dir: str | None = None) -> Log:
             raise InputError(f"{p}: no such file")
         if p.suffix.lower() not in FLIGHT | SCIENCE:
             raise InputError(f"{p}: not a Slocum binary log (.dbd/.sbd/.ebd/.tbd)")
+        check_header(p)
     cache = cache_dir or next((str(p.parent / "cac") for p in paths if (p.parent / "cac").is_dir()), None)
     parts: dict[str, list[pd.DataFrame]] = {}
 
@@ -88,7 +122,7 @@ def read_files(paths, cache_dir: str | None = None) -> Log:
                 ts = _get(d, "sci_ctd41cp_timestamp")
                 pr = _get(d, "sci_water_pressure")
                 if ts is not None:
-                    ok = ts[1] > 1e8  # the CTD stamps 0 until it has a time
+                    ok = (ts[1] > 1e8) & (ts[1] < MAX_TIME_S)  # the CTD stamps 0 until it has a time
                     df = pd.DataFrame({"t": _ns(ts[0][ok]), "t_instrument": _ns(ts[1][ok])})
                     if pr is not None and len(pr[0]) == len(ts[0]):
                         df["pressure"] = pr[1][ok] * 1e5 + 101325.0
