@@ -100,3 +100,23 @@ def parse_seconds(pairs: tuple[str, ...], option: str) -> dict[str, float]:
 topic_option = click.option(
     "--topic", "topics", multiple=True, metavar="STREAM=TOPIC",
     help="MCAP topic of a stream, overriding the default (repeatable), e.g. imu=/imu/data.")
+
+
+def finite(low: float | None = None, high: float | None = None, low_open: bool = False):
+    """A click callback refusing NaN, infinities and values outside [low, high] (``low_open``: > low)."""
+
+    def check(ctx, param, value):
+        if value is None:
+            return value
+        import math
+
+        bad = not math.isfinite(value) or (low is not None and (value <= low if low_open else value < low)) \
+            or (high is not None and value > high)
+        if bad:
+            rng = f"{'>' if low_open else '>='} {low}" if low is not None else ""
+            if high is not None:
+                rng = f"{rng} and <= {high}" if rng else f"<= {high}"
+            raise click.BadParameter(f"{value!r}: must be a finite number{' ' + rng if rng else ''}")
+        return value
+
+    return check

@@ -6,7 +6,7 @@ import datetime as dt
 
 import click
 
-from gins.cli.common import dumps, parse_topics, run_command, topic_option
+from gins.cli.common import dumps, finite, parse_topics, run_command, topic_option
 from gins.io import read_log
 from gins.io.streams import STREAMS, Log
 from gins.timing import stream_timing
@@ -65,7 +65,7 @@ def format_info(d: dict) -> str:
 @click.command()
 @click.argument("log_path", metavar="LOG", type=click.Path())
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
-@click.option("--gap-factor", default=3.0, show_default=True,
+@click.option("--gap-factor", default=3.0, show_default=True, callback=finite(1.0, 1e9, low_open=True),
               help="An interval longer than this times the median one is a gap.")
 @click.option("--ignore-crc", is_flag=True, help="Read MCAP chunks whose CRC fails instead of dropping them.")
 @topic_option

@@ -7,7 +7,7 @@ import time
 
 import click
 
-from gins.cli.common import parse_seconds, run_command
+from gins.cli.common import finite, parse_seconds, run_command
 from gins.errors import InputError
 from gins.io import write_log
 from gins.profile import load
@@ -16,38 +16,50 @@ from gins.sim import simulate as run_simulation
 
 log = logging.getLogger(__name__)
 
+MAX_DURATION_S = 30 * 86400.0
+MAX_RATE_HZ = 10_000.0
+MAX_IMU_SAMPLES = 10_000_000  # about 28 h at 100 Hz: memory stays within a few GB
+
 
 def _delays(pairs) -> dict[str, float] | None:
     if not pairs:
         return None
     from gins.sim.simulate import DEFAULT_CLOCK_DELAYS
 
-    return {**DEFAULT_CLOCK_DELAYS, **parse_seconds(pairs, "--clock-delay")}
+    given = parse_seconds(pairs, "--clock-delay")
+    for k, v in given.items():
+        if not abs(v) < 3600:  # also NaN
+            raise click.BadParameter(f"{k}={v}: a delay must be finite and under an hour", param_hint="--clock-delay")
+    return {**DEFAULT_CLOCK_DELAYS, **given}
 
 
 @click.command()
 @click.argument("scenario", type=click.Choice(SCENARIOS))
 @click.option("-o", "--output", required=True, type=click.Path(), help="Output .mcap file (or Parquet folder).")
-@click.option("--duration", type=float, help="Seconds (default per scenario: bench 7200, tumble 600, "
+@click.option("--duration", type=float, callback=finite(0, MAX_DURATION_S, low_open=True),
+              help="Seconds (default per scenario: bench 7200, tumble 600, "
               "mag-glider 1800, trolley-line 300, trolley-rect 330, glider 3600).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same bytes).")
-@click.option("--imu-rate", type=float, help="IMU rate [Hz] (default: 1 for the trolleys, as in the "
+@click.option("--imu-rate", type=float, callback=finite(0, MAX_RATE_HZ, low_open=True),
+              help="IMU rate [Hz] (default: 1 for the trolleys, as in the "
               "paper; 100 for bench and tumble; 10 for the glider).")
 @click.option("--profile", "profile_path", type=click.Path(), help="Sensor constants (TOML profile); "
               "default: the built-in truth, as in calibration/sim-truth.toml.")
-@click.option("--start-lat", type=float, help="Start latitude [deg].")
-@click.option("--start-lon", type=float, help="Start longitude [deg].")
+@click.option("--start-lat", type=float, callback=finite(-89.0, 89.0), help="Start latitude [deg].")
+@click.option("--start-lon", type=float, callback=finite(-360.0, 360.0), help="Start longitude [deg].")
 @click.option("--date", default="2026-06-01", show_default=True, help="Date (YYYY-MM-DD): geomagnetic "
               "field and log epoch (12:00 UTC).")
 @click.option("--clock-delay", "delays", multiple=True, metavar="STREAM=SECONDS",
               help="Seconds added to a stream's stamps (default ahrs=0.35, mag=-0.12, gps=0.2); "
                    "`gins align` should find offset = -delay.")
-@click.option("--dropout", type=float, default=0.0, show_default=True,
+@click.option("--dropout", type=float, default=0.0, show_default=True, callback=finite(0.0, 0.99),
               help="Probability that an aiding sample (mag, ahrs, gps, speed, depth) is lost.")
-@click.option("--truth-rate", type=float, help="Rate of the truth stream [Hz]; must divide the IMU rate "
+@click.option("--truth-rate", type=float, callback=finite(0, MAX_RATE_HZ, low_open=True),
+              help="Rate of the truth stream [Hz]; must divide the IMU rate "
               "(default: the IMU rate).")
 @click.option("--no-clean", is_flag=True, help="Do not write the error-free imu_clean and mag_clean streams.")
-@click.option("--aiding-rate", type=float, help="Rate [Hz] of mag and ahrs (default per scenario).")
+@click.option("--aiding-rate", type=float, callback=finite(0, MAX_RATE_HZ, low_open=True),
+              help="Rate [Hz] of mag and ahrs (default per scenario).")
 @click.option("--zstd-level", type=click.IntRange(1, 22), default=1, show_default=True,
               help="MCAP chunk compression level (19: smallest files, slow).")
 @run_command
@@ -63,6 +75,12 @@ def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat
     trolley-rect     the paper's rectangle test
     glider-sawtooth  dives to 200 m at +-26 deg, current, GPS at the surface only
     """
+    from gins.sim.scenarios import DEFAULT_DURATION, DEFAULT_IMU_RATE
+
+    n = (duration or DEFAULT_DURATION[scenario]) * (imu_rate or DEFAULT_IMU_RATE[scenario])
+    if n > MAX_IMU_SAMPLES:
+        raise InputError(f"{output}: {n:.3g} IMU samples asked (duration x IMU rate), more than gins simulates "
+                         f"in one run ({MAX_IMU_SAMPLES:.0e}); shorten --duration or lower --imu-rate")
     if output.endswith((".parquet",)):
         raise InputError("output is a .mcap file or a folder name, not a .parquet file")
     prof = load(profile_path) if profile_path else None

@@ -27,12 +27,15 @@ log = logging.getLogger(__name__)
 def detect_format(path: str | os.PathLike) -> str:
     """``mcap`` or ``parquet`` for an existing input path; a clear error otherwise."""
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{path}: no such file or folder")
-    if p.is_dir():
-        return "parquet"
-    with open(p, "rb") as fh:
-        head = fh.read(8)
+    try:
+        if not p.exists():
+            raise InputError(f"{path}: no such file or folder")
+        if p.is_dir():
+            return "parquet"
+        with open(p, "rb") as fh:
+            head = fh.read(8)
+    except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a device that cannot be read
+        raise InputError(f"{path!r}: cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
     if head == MAGIC:
         return "mcap"
     if head[:4] == b"PAR1":
@@ -67,13 +70,30 @@ def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
 
     ``inputs`` are paths the output must not overwrite; ``level`` (zstd) applies to MCAP.
     """
-    check_not_input(path, [*inputs, *([lg.source] if lg.source else [])])
+    if "\x00" in os.fspath(path):
+        raise InputError(f"{path!r}: a path cannot hold a NUL byte")
+    out = Path(path)
+    if not out.name or out.name in (".", "..") or Path.cwd().resolve().is_relative_to(out.resolve()):
+        raise InputError(f"{path!r}: not a name for an output file or folder")
+    sources = [s for s in (lg.source or "").split(",") if s]
+    check_not_input(path, [*inputs, *sources])
     fmt = fmt or ("mcap" if str(path).endswith(".mcap") else "parquet")
-    if fmt == "mcap":
-        with atomic_file(path) as fh:
-            write_mcap(lg, fh, topics, level=level)
-    elif fmt == "parquet":
-        with atomic_dir(path) as tmp:
-            write_parquet_dir(lg, tmp)
-    else:
-        raise ValueError(f"unknown format {fmt!r}")
+    try:
+        if fmt == "mcap":
+            with atomic_file(path) as fh:
+                write_mcap(lg, fh, topics, level=level)
+        elif fmt == "parquet":
+            if out.is_dir():
+                other = sorted(p.name for p in out.iterdir() if not (p.is_file() and p.suffix == ".parquet"))
+                if other:
+                    raise InputError(f"{path}: the folder exists and holds more than <stream>.parquet files "
+                                     f"({', '.join(other[:3])}{', ...' if len(other) > 3 else ''}); "
+                                     "choose another output")
+            with atomic_dir(path) as tmp:
+                write_parquet_dir(lg, tmp)
+        else:
+            raise ValueError(f"unknown format {fmt!r}")
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
+        raise  # the CLI names the file
+    except OSError as exc:  # no space left, a name too long, a read-only file system, ...
+        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None

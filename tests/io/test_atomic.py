@@ -195,3 +195,23 @@ def test_no_unsafe_deserialisation_in_the_io_layer():
         text = f.read_text()
         for bad in ("pickle", "eval(", "exec(", "allow_pickle=True", "yaml.load(", "marshal"):
             assert bad not in text, f"{f}: {bad}"
+
+
+@pytest.mark.parametrize("name", ["", ".", ".."])
+def test_output_must_name_a_file_or_folder(tmp_path, run, monkeypatch, name):
+    sub = tmp_path / "a" / "b"
+    sub.mkdir(parents=True)
+    (sub / "keep.txt").write_text("mine")
+    monkeypatch.chdir(sub)
+    code, _, err = run("simulate", "trolley-line", "-o", name, "--duration", "5")
+    assert code == 2 and "not a name for an output" in err
+    assert (sub / "keep.txt").read_text() == "mine"
+
+
+def test_existing_folder_with_other_files_is_not_replaced(tmp_path, run):
+    out = tmp_path / "docs"
+    out.mkdir()
+    (out / "thesis.tex").write_text("years of work")
+    code, _, err = run("simulate", "trolley-line", "-o", out, "--duration", "5")
+    assert code == 2 and "holds more than <stream>.parquet files (thesis.tex)" in err
+    assert (out / "thesis.tex").read_text() == "years of work" and len(list(out.iterdir())) == 1

@@ -81,7 +81,7 @@ def read_files(paths, cache_dir: str | None = None) -> Log:
         raise InputError("reading Slocum files needs the package dbdreader (pip install dbdreader)") from None
     paths = [Path(p) for p in paths]
     for p in paths:
-        if not p.is_file():
+        if not os.path.isfile(p):  # (False, not an error, for a name too long)
             raise InputError(f"{p}: no such file")
         if p.suffix.lower() not in FLIGHT | SCIENCE:
             raise InputError(f"{p}: not a Slocum binary log (.dbd/.sbd/.ebd/.tbd)")

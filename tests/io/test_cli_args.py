@@ -1,0 +1,97 @@
+"""Fuzzed command lines for the I/O commands (info, convert, simulate, import): every one
+ends in success or a usage/input error (exit 2, one line), never an internal error.
+(No NUL bytes: a command line cannot carry them.)"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from gins.cli.main import cli
+from gins.io import write_log
+from tests.conftest import make_log
+
+ROOT = Path(__file__).resolve().parents[2]
+COMMANDS = [("info",), ("convert",), ("simulate",), ("import", "seaglider"), ("import", "slocum")]
+
+
+def _command(path: tuple[str, ...]) -> click.Command:
+    cmd = cli
+    for p in path:
+        cmd = cmd.commands[p]
+    return cmd
+
+
+def _options(path) -> list[str]:
+    return [o for p in _command(path).params if isinstance(p, click.Option) for o in p.opts]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("args")
+    write_log(make_log(40), d / "in.mcap")
+    write_log(make_log(40), d / "in_pq")
+    (d / "junk.nc").write_bytes(b"CDF\x01junk")
+    return d
+
+
+def _values(d: Path) -> list[str]:
+    return ["", "0", "-1", "1", "3", "1e308", "-1e308", "nan", "inf", "-inf", "abc", "imu=/imu", "=", "imu=",
+            "ahrs=x", "2026-13-45", "x" * 300, str(d / "in.mcap"), str(d / "in_pq"), str(d / "junk.nc"),
+            str(d / "nope.mcap"), str(d / "out.mcap"), str(d / "out_pq"), str(d / "in.mcap" / "sub.mcap"),
+            str(d / "deep" / ".." / "out2.mcap"), "/proc/self/mem", "/", str(ROOT / "calibration" / "sim-truth.toml"),
+            "glider-sawtooth", "trolley-line", "static-bench"]
+
+
+@settings(max_examples=200, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data())
+def test_fuzzed_command_lines(files, run, data):
+    path = data.draw(st.sampled_from(COMMANDS))
+    values = _values(files)
+    tokens = st.one_of(st.sampled_from(values), st.sampled_from(_options(path)))
+    base = {  # a valid command line, most of the time, that the fuzzed tokens follow
+        "info": [str(files / "in.mcap")],
+        "convert": [str(files / "in.mcap"), str(files / "o.mcap")],
+        "simulate": ["trolley-line", "-o", str(files / "s.mcap"), "--duration", "5"],
+        "seaglider": [str(files / "junk.nc"), "-o", str(files / "o.mcap")],
+        "slocum": [str(files / "x.dbd"), "-o", str(files / "o.mcap")],
+    }[path[-1]] if data.draw(st.booleans()) else []
+    pairs = st.tuples(st.sampled_from(_options(path)), st.sampled_from(values)).map(list)
+    extra = data.draw(st.lists(st.one_of(pairs, tokens.map(lambda t: [t])), max_size=4))
+    args = [*path, *base, *(t for group in extra for t in group)]
+    if path == ("simulate",):  # keep the simulations short: a bounded duration unless fuzzed in
+        args += ["--duration", data.draw(st.sampled_from(["5", "0.5", "-3", "nan", "1e12", "inf"]))]
+    code, out, err = run(*args)
+    event(f"{path[-1]} exit {code}")
+    assert code in (0, 2), (args, err)
+    assert "internal error" not in err and "Traceback" not in err, (args, err)
+    if code == 2 and err.startswith("gins: error:"):
+        assert len(err.strip().splitlines()) == 1, (args, err)
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "nan"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "1e12"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "5", "--imu-rate", "inf"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "5", "--imu-rate", "1e9"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "5", "--dropout", "nan"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "5", "--start-lat", "nan"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "5", "--start-lat", "95"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "5", "--truth-rate", "-1"],
+    ["simulate", "trolley-line", "-o", "{d}/s.mcap", "--duration", "5", "--clock-delay", "mag=nan"],
+    ["info", "{d}/in.mcap", "--gap-factor", "nan"],
+    ["info", "{d}/in.mcap", "--gap-factor", "-1"],
+    ["info", "{d}/" + "x" * 300 + ".mcap"],
+    ["convert", "{d}/in.mcap", "{d}/" + "x" * 300 + ".mcap"],
+    ["import", "slocum", "{d}/" + "x" * 300 + ".dbd", "-o", "{d}/o.mcap"],
+    ["import", "seaglider", "{d}/" + "x" * 300 + ".nc", "-o", "{d}/o.mcap"],
+])
+def test_bad_values_refused(files, run, args):
+    code, _, err = run(*[a.format(d=files) for a in args])
+    assert code == 2, err
+    assert err.startswith(("gins: error:", "Usage:")) and "internal error" not in err, err
