@@ -249,15 +249,22 @@ def valid_rows(rec: np.ndarray, base: int, fields: tuple[Field, ...]) -> np.ndar
     A row fails when its encapsulation header is not CDR little endian or its
     string lengths point past its end; ``decode`` needs every row to pass.
     """
+    return checked_layout(rec, base, fields)[0]
+
+
+def checked_layout(rec: np.ndarray, base: int, fields: tuple[Field, ...]) -> tuple[np.ndarray, np.ndarray | None]:
+    """(``valid_rows``, the rows' string sizes to hand to ``decode``; None without rows)."""
     n, width = rec.shape
     if n == 0 or width < base + 4:
-        return np.zeros(n, bool)
+        return np.zeros(n, bool), None
     enc = (rec[:, base] == ENCAPSULATION_CDR_LE[0]) & (rec[:, base + 1] == ENCAPSULATION_CDR_LE[1])
-    return enc & _string_sizes(rec, base, fields)[1]
+    sizes, fits = _string_sizes(rec, base, fields)
+    return enc & fits, sizes
 
 
 def decode(
-    rec: np.ndarray, base: int, fields: tuple[Field, ...], want: list[str] | None = None
+    rec: np.ndarray, base: int, fields: tuple[Field, ...], want: list[str] | None = None,
+    sizes: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Decode a batch of messages given as rows of bytes.
 
@@ -267,6 +274,7 @@ def decode(
     base : column where each CDR payload starts (its encapsulation header)
     fields : flattened message type
     want : names of the primitive fields to return (default: all)
+    sizes : the rows' string sizes from ``checked_layout`` (rows already checked), to skip that walk
 
     Returns
     -------
@@ -282,9 +290,10 @@ def decode(
                 for w in want}, {}
     if rec[0, base : base + 2].tobytes() != ENCAPSULATION_CDR_LE[:2]:
         raise ValueError("payload is not little-endian CDR")
-    sizes, fits = _string_sizes(rec, base, fields)
-    if not fits.all():
-        raise ValueError("message shorter than its layout")
+    if sizes is None:
+        sizes, fits = _string_sizes(rec, base, fields)
+        if not fits.all():
+            raise ValueError("message shorter than its layout")
     out: dict[str, np.ndarray] = {}
     strings: dict[str, str] = {}
     if len(strs) == 0 or np.all(sizes == sizes[0]):

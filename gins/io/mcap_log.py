@@ -341,14 +341,14 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ign
         if codec is None:
             skipped[ch.topic]["count"] += len(rec)
             return
-        ok = cdr.valid_rows(rec, MESSAGE_HEADER_SIZE, codec.fields)
+        ok, sizes = cdr.checked_layout(rec, MESSAGE_HEADER_SIZE, codec.fields)
         if not ok.all():
             undecodable[ch.topic] += int((~ok).sum())
-            rec, lt, order = rec[ok], lt[ok], order[ok]
+            rec, lt, order, sizes = rec[ok], lt[ok], order[ok], None
             if len(rec) == 0:
                 return
         v, s = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
-                          ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted])
+                          ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted], sizes=sizes)
         cols = {TIME: _stamp(v)}
         with np.errstate(all="ignore"):  # values from a file may be anything (inf, NaN): data, not errors
             cols.update(codec.decode(v))

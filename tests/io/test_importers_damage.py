@@ -28,8 +28,9 @@ def _cli_contract(run, args, root) -> int:
     lines = err.strip().splitlines()
     assert code in (0, 2), err
     assert "internal error" not in err and "Traceback" not in err, err
-    if code == 2:
-        assert len(lines) == 1 and lines[0].startswith(f"gins: error: {root}"), err
+    if code == 2:  # one error line, last; warnings (what was read and lost) may come before it
+        assert lines[-1].startswith(f"gins: error: {root}"), err
+        assert all(ln.startswith("gins: warning: ") for ln in lines[:-1]), err
     else:
         assert all(ln.startswith("gins: warning: ") for ln in lines), err
     return code
