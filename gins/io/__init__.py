@@ -27,12 +27,15 @@ log = logging.getLogger(__name__)
 def detect_format(path: str | os.PathLike) -> str:
     """``mcap`` or ``parquet`` for an existing input path; a clear error otherwise."""
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{path}: no such file or folder")
-    if p.is_dir():
-        return "parquet"
-    with open(p, "rb") as fh:
-        head = fh.read(8)
+    try:
+        if not p.exists():
+            raise InputError(f"{path}: no such file or folder")
+        if p.is_dir():
+            return "parquet"
+        with open(p, "rb") as fh:
+            head = fh.read(8)
+    except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a device that cannot be read
+        raise InputError(f"{path!r}: cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
     if head == MAGIC:
         return "mcap"
     if head[:4] == b"PAR1":
@@ -40,17 +43,19 @@ def detect_format(path: str | os.PathLike) -> str:
     raise InputError(f"{path}: not an MCAP file or a Parquet folder")
 
 
-def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True) -> Log:
+def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True,
+             ignore_crc: bool = False) -> Log:
     """Read a log from an MCAP file or a Parquet folder.
 
     Parameters
     ----------
     path : MCAP file, Parquet folder of ``<stream>.parquet``, or one such file
     topics : {stream: topic} overrides for MCAP input
-    warn : log the problems found (truncation, skipped topics) as warnings
+    warn : log the problems found (truncation, lost messages, skipped topics) as warnings
+    ignore_crc : MCAP: read chunks whose CRC fails instead of dropping them
     """
     fmt = detect_format(path)
-    lg = read_mcap(path, topics) if fmt == "mcap" else read_parquet_dir(path)
+    lg = read_mcap(path, topics, ignore_crc=ignore_crc) if fmt == "mcap" else read_parquet_dir(path)
     if warn:
         for p in lg.problems:
             log.warning(p)
@@ -60,20 +65,35 @@ def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn
 
 
 def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
-              topics: dict[str, str] | None = None, inputs=(), level: int = 1,
-              message_index: bool = True) -> None:
+              topics: dict[str, str] | None = None, inputs=(), level: int = 1) -> None:
     """Write a log atomically as MCAP (``*.mcap``) or a Parquet folder (anything else).
 
-    ``inputs`` are paths the output must not overwrite; ``level`` (zstd) and
-    ``message_index`` apply to MCAP.
+    ``inputs`` are paths the output must not overwrite; ``level`` (zstd) applies to MCAP.
     """
-    check_not_input(path, [*inputs, *([lg.source] if lg.source else [])])
+    if "\x00" in os.fspath(path):
+        raise InputError(f"{path!r}: a path cannot hold a NUL byte")
+    out = Path(path)
+    if not out.name or out.name in (".", "..") or Path.cwd().resolve().is_relative_to(out.resolve()):
+        raise InputError(f"{path!r}: not a name for an output file or folder")
+    sources = [s for s in (lg.source or "").split(",") if s]
+    check_not_input(path, [*inputs, *sources])
     fmt = fmt or ("mcap" if str(path).endswith(".mcap") else "parquet")
-    if fmt == "mcap":
-        with atomic_file(path) as fh:
-            write_mcap(lg, fh, topics, level=level, message_index=message_index)
-    elif fmt == "parquet":
-        with atomic_dir(path) as tmp:
-            write_parquet_dir(lg, tmp)
-    else:
-        raise ValueError(f"unknown format {fmt!r}")
+    try:
+        if fmt == "mcap":
+            with atomic_file(path) as fh:
+                write_mcap(lg, fh, topics, level=level)
+        elif fmt == "parquet":
+            if out.is_dir():
+                other = sorted(p.name for p in out.iterdir() if not (p.is_file() and p.suffix == ".parquet"))
+                if other:
+                    raise InputError(f"{path}: the folder exists and holds more than <stream>.parquet files "
+                                     f"({', '.join(other[:3])}{', ...' if len(other) > 3 else ''}); "
+                                     "choose another output")
+            with atomic_dir(path) as tmp:
+                write_parquet_dir(lg, tmp)
+        else:
+            raise ValueError(f"unknown format {fmt!r}")
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
+        raise  # the CLI names the file
+    except OSError as exc:  # no space left, a name too long, a read-only file system, ...
+        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None

@@ -53,8 +53,13 @@ def flatten(type_name: str, definitions: dict[str, str] | None = None) -> tuple[
     return _flatten(short_name(type_name), tuple(sorted(defs.items())))
 
 
+MAX_NESTING = 32  # nested message types deeper than this are refused (a cycle in a schema read from a file)
+
+
 @lru_cache(maxsize=256)
-def _flatten(type_name: str, defs_items: tuple) -> tuple[Field, ...]:
+def _flatten(type_name: str, defs_items: tuple, depth: int = 0) -> tuple[Field, ...]:
+    if depth > MAX_NESTING:
+        raise ValueError(f"message type {type_name} nests deeper than {MAX_NESTING} levels")
     defs = dict(defs_items)
     if type_name not in defs:
         raise KeyError(f"no definition for message type {type_name}")
@@ -69,7 +74,7 @@ def _flatten(type_name: str, defs_items: tuple) -> tuple[Field, ...]:
         else:
             if count is not None:
                 raise ValueError(f"arrays of messages ({name}) are not supported")
-            for sub in _flatten(ftype, defs_items):
+            for sub in _flatten(ftype, defs_items, depth + 1):
                 if isinstance(sub, Str):
                     out.append(Str(f"{name}.{sub.name}"))
                 else:
@@ -193,8 +198,73 @@ def _gather_u4(rec: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(rec[rows, pos[:, None] + np.arange(4)]).view("<u4")[:, 0]
 
 
+def _string_sizes(rec: np.ndarray, base: int, fields: tuple[Field, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's string sizes (n, n_strings) and whether its layout fits the row (bool (n,)).
+
+    Rows that share the first row's string lengths (the usual case) cost one
+    comparison a string; others are walked all at once, vectorized over rows.
+    """
+    n, width = rec.shape
+    n_str = sum(isinstance(f, Str) for f in fields)
+    pos, sizes0, uniform = 0, [], True
+    for f in fields:
+        if isinstance(f, Str):
+            pos = _align(pos, 4)
+            if base + 4 + pos + 4 > width:
+                uniform = False
+                break
+            words = np.ascontiguousarray(rec[:, base + 4 + pos : base + 8 + pos]).view("<u4")[:, 0]
+            if not np.all(words == words[0]):
+                uniform = False
+                break
+            sizes0.append(int(words[0]))
+            pos += 4 + sizes0[-1]
+        else:
+            pos = _align(pos, f.size) + f.size * f.count
+    if uniform:
+        sizes = np.broadcast_to(np.array(sizes0, dtype=np.int64), (n, n_str))
+        return sizes, np.full(n, base + 4 + pos <= width)
+    sizes = np.zeros((n, n_str), dtype=np.int64)
+    ok = np.ones(n, bool)
+    pos = np.zeros(n, dtype=np.int64)
+    k = 0
+    for f in fields:
+        if isinstance(f, Str):
+            pos = _align(pos, 4)
+            ok &= base + 4 + pos + 4 <= width
+            pos = np.where(ok, pos, 0)
+            sizes[:, k] = np.where(ok, _gather_u4(rec, base + 4 + pos), 0)
+            pos = pos + 4 + sizes[:, k]
+            ok &= base + 4 + pos <= width
+            pos = np.where(ok, pos, 0)
+            k += 1
+        else:
+            pos = _align(pos, f.size) + f.size * f.count
+    return sizes, ok & (base + 4 + pos <= width)
+
+
+def valid_rows(rec: np.ndarray, base: int, fields: tuple[Field, ...]) -> np.ndarray:
+    """Which rows hold a whole little-endian CDR message of this type (bool (n,)).
+
+    A row fails when its encapsulation header is not CDR little endian or its
+    string lengths point past its end; ``decode`` needs every row to pass.
+    """
+    return checked_layout(rec, base, fields)[0]
+
+
+def checked_layout(rec: np.ndarray, base: int, fields: tuple[Field, ...]) -> tuple[np.ndarray, np.ndarray | None]:
+    """(``valid_rows``, the rows' string sizes to hand to ``decode``; None without rows)."""
+    n, width = rec.shape
+    if n == 0 or width < base + 4:
+        return np.zeros(n, bool), None
+    enc = (rec[:, base] == ENCAPSULATION_CDR_LE[0]) & (rec[:, base + 1] == ENCAPSULATION_CDR_LE[1])
+    sizes, fits = _string_sizes(rec, base, fields)
+    return enc & fits, sizes
+
+
 def decode(
-    rec: np.ndarray, base: int, fields: tuple[Field, ...], want: list[str] | None = None
+    rec: np.ndarray, base: int, fields: tuple[Field, ...], want: list[str] | None = None,
+    sizes: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Decode a batch of messages given as rows of bytes.
 
@@ -204,6 +274,7 @@ def decode(
     base : column where each CDR payload starts (its encapsulation header)
     fields : flattened message type
     want : names of the primitive fields to return (default: all)
+    sizes : the rows' string sizes from ``checked_layout`` (rows already checked), to skip that walk
 
     Returns
     -------
@@ -219,22 +290,10 @@ def decode(
                 for w in want}, {}
     if rec[0, base : base + 2].tobytes() != ENCAPSULATION_CDR_LE[:2]:
         raise ValueError("payload is not little-endian CDR")
-    # Walk the strings row by row (vectorized over rows) to find each row's layout.
-    sizes = np.zeros((n, len(strs)), dtype=np.int64)
-    pos = np.zeros(n, dtype=np.int64)
-    k = 0
-    for f in fields:
-        if isinstance(f, Str):
-            pos = _align(pos, 4)
-            if np.any(base + 4 + pos + 4 > width):
-                raise ValueError("message shorter than its layout")
-            sizes[:, k] = _gather_u4(rec, base + 4 + pos)
-            pos = pos + 4 + sizes[:, k]
-            k += 1
-        else:
-            pos = _align(pos, f.size) + f.size * f.count
-    if np.any(base + 4 + pos > width):
-        raise ValueError("message shorter than its layout")
+    if sizes is None:
+        sizes, fits = _string_sizes(rec, base, fields)
+        if not fits.all():
+            raise ValueError("message shorter than its layout")
     out: dict[str, np.ndarray] = {}
     strings: dict[str, str] = {}
     if len(strs) == 0 or np.all(sizes == sizes[0]):
