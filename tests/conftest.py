@@ -8,9 +8,16 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from hypothesis import settings
 
 from gins.cli.main import cli
 from gins.io import Log
+
+# the same examples every run: CI never fails on a case a developer has not seen (the corpus in
+# tests/io/corpus keeps what broke before); run with HYPOTHESIS_PROFILE=explore for new examples
+settings.register_profile("ci", derandomize=True, deadline=None)
+settings.register_profile("explore", deadline=None)
+settings.load_profile(__import__("os").environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 T0 = 1_700_000_000 * 10**9

@@ -103,7 +103,16 @@ def _imu_arrays(lg: Log):
     return t[keep], x[keep, :3], x[keep, 3:], dropped
 
 
-def _noise(prof: dict):
+MIN_GM_T_S = 1.0   # s: a Gauss-Markov bias faster than this is white noise to the filter
+
+
+def _noise(prof: dict, warnings: list[str] | None = None):
+    """The IMU noise constants (T, K1, K2, K3, turn-on bias std) per sensor, each (3,).
+
+    A Gauss-Markov time constant shorter than ``MIN_GM_T_S`` (an Allan fit can return one when the
+    bias instability is weak) is stiff for the covariance integration and indistinguishable from
+    white noise at the filter's steps: its part is folded into the white noise (PSD K1^2, since the
+    process's variance is K1^2 / 2T over a correlation T) and the state keeps only the random walk."""
     try:
         g, a = prof["imu"]["gyro"], prof["imu"]["accel"]
     except (KeyError, TypeError):
@@ -113,6 +122,15 @@ def _noise(prof: dict):
     vals = {}
     for name, sec, key in (("g", g, "gyro"), ("a", a, "accel")):
         T, K1, K2, K3 = (np.array(axis_values(sec, k)) for k in ("T", "K1", "K2", "K3"))
+        fast = T < MIN_GM_T_S
+        if fast.any():
+            K3 = np.where(fast, np.sqrt(K3**2 + K1**2), K3)
+            K1 = np.where(fast, 0.0, K1)
+            T = np.where(fast, 1e6, T)
+            if warnings is not None:
+                axes = ", ".join("xyz"[i] for i in np.flatnonzero(fast))
+                warnings.append(f"profile imu.{key}.T on {axes} is below {MIN_GM_T_S:g} s: that Gauss-Markov part "
+                                "is treated as white noise")
         if "bias_init_std" not in sec:
             # an Allan fit says nothing of the turn-on bias (it changes from run to run)
             log.info("profile has no imu.%s.bias_init_std: using the default MEMS prior", key)
@@ -347,7 +365,7 @@ def _setup(lg: Log, prof: dict, filt: str, opts: Options) -> _Setup:
                                                        int(t_ns[0]))
     decl = _declination(lg, prof, opts, lat0, lon0, warnings)
     return _Setup(t_ns, gyro, accel, fixes, fixes_aid, _layout(opts, lg, fixes_aid is not None), lat0, lon0, h0,
-                  pos_std, h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof), warnings)
+                  pos_std, h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof, warnings), warnings)
 
 
 def _initial_attitude(lg: Log, opts: Options, su: _Setup, aiding: AidingData):

@@ -21,8 +21,9 @@ COMMANDS = [("info",), ("convert",), ("simulate",), ("import", "seaglider"), ("i
 
 def _command(path: tuple[str, ...]) -> click.Command:
     cmd = cli
+    ctx = click.Context(cli)
     for p in path:
-        cmd = cmd.commands[p]
+        cmd = cmd.get_command(ctx, p)  # the group is lazy: commands load on first use
     return cmd
 
 

@@ -175,3 +175,18 @@ def test_process_cli_writes_smoothed_forward_and_dives(tmp_path):
         assert (out / f).is_file()
     d = pd.read_parquet(out / "dives.parquet")
     assert len(d) == 1 and "dive 1: DAC east" in r.stdout
+
+
+def test_a_gauss_markov_time_shorter_than_the_filter_step_is_white_noise(dive, prof):
+    """An Allan fit can return T = 0.09 s (weak bias instability): stiff for the covariance RK4, it
+    made the filter run to NaN; folded into the white noise it gives the same solution as a slow T."""
+    import copy
+
+    fast = copy.deepcopy(prof)
+    fast["imu"]["accel"]["T"] = [fast["imu"]["accel"]["T"][0], 0.088, fast["imu"]["accel"]["T"][2]]
+    fast["imu"]["accel"]["K1"] = [fast["imu"]["accel"]["K1"][0], 1.2e-4, fast["imu"]["accel"]["K1"][2]]
+    r = run_filter(dive, fast, "ekf-rk4", Options(use=("heading", "tilt", "depth", "dr_velocity", "gps")))
+    assert any("treated as white noise" in w for w in r.warnings)
+    assert not r.meta["diverged"] and np.isfinite(r.nav[["lat", "lon", "heading"]].to_numpy()).all()
+    err = truth_errors(r.nav, dive["truth"], local_origin(dive["gps"], r.nav))
+    assert np.sqrt(np.mean(err["heading"] ** 2)) < 0.08   # measured 0.035 deg (forward)
