@@ -114,10 +114,10 @@ def glider(tmp: Path, write_figure: bool) -> str:
 
 
 def replace(text: str, name: str, table: str) -> str:
-    pat = re.compile(rf"(<!-- begin:{name} -->\n).*?(\n<!-- end:{name} -->)", re.S)
+    pat = re.compile(rf"(<!-- begin:{name} -->\n)(?:.*?\n)?(<!-- end:{name} -->)", re.S)
     if not pat.search(text):
         raise SystemExit(f"README.md has no <!-- begin:{name} --> ... <!-- end:{name} --> block")
-    return pat.sub(lambda m: m.group(1) + table + m.group(2), text)
+    return pat.sub(lambda m: m.group(1) + table + "\n" + m.group(2), text)
 
 
 def main() -> None:

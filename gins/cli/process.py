@@ -152,6 +152,8 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
         div = f"; DIVERGED at t = {s['diverged_at_s']:.0f} s" if s["diverged_at_s"] is not None else ""
         click.echo(f"{f}: {s['epochs']} epochs in {s['seconds']:.1f} s -> {s['output']}; measurements: {used}{div}")
         for d in s["dives"]:
-            click.echo(f"  dive {d['dive']}: DAC east {d['dac_e']:+.4f} +- {d['dac_e_std']:.4f}, north "
-                       f"{d['dac_n']:+.4f} +- {d['dac_n_std']:.4f} m/s, max depth {d['max_depth']:.0f} m")
+            dac = ("no current estimated (no fixes aiding, or no speed)" if d["dac_e"] != d["dac_e"] else
+                   f"DAC east {d['dac_e']:+.4f} +- {d['dac_e_std']:.4f}, north {d['dac_n']:+.4f} +- "
+                   f"{d['dac_n_std']:.4f} m/s")
+            click.echo(f"  dive {d['dive']}: {dac}, max depth {d['max_depth']:.0f} m")
 

@@ -109,13 +109,15 @@ def update(P, dx, y, H, dim, R, gate):
 
 
 @jit
-def inflate(P, touch, factor):
-    """Scale the covariance of the states in ``touch`` by ``factor`` (rows and columns by its root)."""
+def inflate(P, touch, Hd, factor):
+    """Scale the covariance of the states the measurement sees (in ``touch``, the model's blocks, and
+    with a non-zero column of ``Hd``) by ``factor`` (rows and columns by its root): a depth recovery
+    widens the vertical, not the horizontal it has no evidence about."""
     n = P.shape[0]
     d = np.ones(n)
     r = np.sqrt(factor)
     for i in range(n):
-        if touch[i]:
+        if touch[i] and np.abs(Hd[:, i]).max() > 0:
             d[i] = r
     return P * np.outer(d, d)
 
@@ -226,7 +228,7 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, ln, le, 
                 acc_dt += dt
             is_meas = j < m and t_m[j] <= t_end
             # --- predict the covariance (every cov_dt, and at each measurement)
-            if acc_dt > 0 and (acc_dt >= cov_dt or is_meas):
+            if acc_dt > 0 and (acc_dt >= cov_dt - 1e-9 or is_meas):  # sums of float steps fall just short
                 F = ins.system(x_cov, ln, le, a_cov, T_a, T_g, ns)
                 Qc = ins.noise(x_cov, ln, le, q_psd, ns)
                 P, dx, Phi = predict(P, dx, F, Qc, acc_dt, mode, record)
@@ -261,13 +263,14 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, ln, le, 
                 rejected_run[kind] += 1
                 if rejected_run[kind] >= recover_after:
                     # over-confident in what this sensor sees: inflate until the innovation fits, re-admit
-                    P = inflate(P, touch[kind], min(max(2.0 * nis[j] / dim, 2.0), MAX_INFLATION))
+                    P = inflate(P, touch[kind], H[:dim], min(max(2.0 * nis[j] / dim, 2.0), MAX_INFLATION))
                     P, dx, nis[j], ok = update(P, dx, y, H, dim, Rj, np.inf)
-                    acc[j] = 2
                     rejected_run[kind] = 0
-                    if recoveries[kind, 0] == 0:
-                        recoveries[kind, 1] = t_m[j]
-                    recoveries[kind, 0] += 1
+                    if ok:
+                        acc[j] = 2
+                        if recoveries[kind, 0] == 0:
+                            recoveries[kind, 1] = t_m[j]
+                        recoveries[kind, 0] += 1
             if ok and closed:
                 x = ins.inject(x, dx, ln, le)
                 if record:

@@ -290,7 +290,7 @@ SPEED_SCALE_STD = 0.05   # prior of the speed scale-factor error
 SPEED_SCALE_RW = 1e-6    # 1/sqrt(s)
 DIRECTION_STD_DEG = 1.0  # deg: the water-relative direction's noise (sideslip, angle-of-attack error)
 AOA_FULL_PITCH_DEG = 10.0
-AOA_STD_DEG = 3.0        # deg, prior of the angle of attack about the profile's [flight] aoa_deg (or 0)
+AOA_STD_DEG = 3.0        # deg, prior of an estimated angle of attack about the profile's aoa_deg (or 0)
 AOA_RW_DEG = 1e-3        # deg/sqrt(s)
 
 
@@ -356,13 +356,15 @@ def _setup(lg: Log, prof: dict, filt: str, opts: Options) -> _Setup:
     for i in np.flatnonzero(d > 5 * med)[:5]:
         warnings.append(f"IMU gap of {d[i]:.2f} s at t = {(t_ns[i] - t_ns[0]) / NS:.1f} s: propagated across it")
     fixes = valid_fixes(lg)
-    use_fixes = "gps" in opts.use and aids(opts.gps, fixes)
-    fixes_aid = None
-    if use_fixes:
-        keep = ~held_out(fixes["t"].to_numpy(), opts.holdout, lg.t0())
-        fixes_aid = fixes[keep] if keep.any() else None
-    lat0, lon0, h0, pos_std, h_std = _initial_position(lg, opts, fixes_aid if fixes_aid is not None else fixes,
-                                                       int(t_ns[0]))
+    kept = fixes
+    if fixes is not None and opts.holdout:
+        out = held_out(fixes["t"].to_numpy(), opts.holdout, lg.t0())
+        if not out.any():
+            warnings.append("--holdout-gps: no fix inside the window(s); nothing withheld")
+        kept = fixes[~out] if (~out).any() else None
+    fixes_aid = kept if ("gps" in opts.use and aids(opts.gps, fixes) and kept is not None) else None
+    # a held-out fix never enters the solution, the initial position included
+    lat0, lon0, h0, pos_std, h_std = _initial_position(lg, opts, kept, int(t_ns[0]))
     decl = _declination(lg, prof, opts, lat0, lon0, warnings)
     return _Setup(t_ns, gyro, accel, fixes, fixes_aid, _layout(opts, lg, fixes_aid is not None), lat0, lon0, h0,
                   pos_std, h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof, warnings), warnings)

@@ -32,10 +32,10 @@ def gain(Pp, Phi, Pm_next):
     if not (np.isfinite(Pp).all() and np.isfinite(Phi).all() and np.isfinite(Pm_next).all()):
         return np.zeros_like(Pp)  # a diverged forward pass: nothing to carry back
     d = 1.0 / np.sqrt(np.maximum(np.diag(Pm_next), 1e-300))
-    Pn = Pm_next * np.outer(d, d)
+    Pn = Pm_next * np.outer(d, d) + np.eye(len(d)) * 1e-12  # a state without variance (a fixed block)
     B = (Phi @ Pp) * d[:, None]          # D Phi P+
     At = np.linalg.solve(Pn, B) * d[:, None]
-    return At.T
+    return np.ascontiguousarray(At.T)
 
 
 @jit

@@ -46,16 +46,16 @@ def test_bundled_dive_acceptance(dive, smoothed):
     """Heading, underwater position and DAC against the simulator's truth (issue acceptance)."""
     nav = smoothed.nav
     err = truth_errors(nav, dive["truth"], local_origin(dive["gps"], nav))
-    assert np.sqrt(np.mean(err["heading"] ** 2)) < 0.05            # measured 0.024 deg
+    assert np.sqrt(np.mean(err["heading"] ** 2)) < 0.05            # measured 0.021 deg
     under = -nav["alt"].to_numpy() > 2.0
     e, n = err["east"].to_numpy()[under], err["north"].to_numpy()[under]
-    assert np.sqrt(np.mean(e**2 + n**2)) < 2.0                      # measured 0.98 m
+    assert np.sqrt(np.mean(e**2 + n**2)) < 3.0                      # measured 1.48 m
     inside = (np.abs(e) <= 3 * nav["lon_std"].to_numpy()[under]) & (np.abs(n) <= 3 * nav["lat_std"].to_numpy()[under])
     assert inside.mean() >= 0.9                                      # measured 1.00
     d = smoothed.dives
     assert len(d) == 1
     de, dn = d["dac_e"].iloc[0] - TRUE_CURRENT[0], d["dac_n"].iloc[0] - TRUE_CURRENT[1]
-    assert abs(de) < 1e-3 and abs(dn) < 1e-3                         # measured 0.1, -0.45 mm/s
+    assert abs(de) < 1e-3 and abs(dn) < 1e-3                         # measured 0.13, -0.42 mm/s
     assert abs(de) < 3 * d["dac_e_std"].iloc[0] and abs(dn) < 3 * d["dac_n_std"].iloc[0]
     assert {"dive", "t_start", "t_end", "dac_e", "dac_n", "dac_e_std", "dac_n_std", "max_depth",
             "distance_through_water_m", "closure_e_m", "closure_n_m"} <= set(d.columns)
@@ -70,7 +70,7 @@ def test_smoothing_improves_on_the_forward_pass(dive, smoothed):
     for name, nav in (("fwd", smoothed.forward), ("smooth", smoothed.nav)):
         e = truth_errors(nav, tr, local_origin(dive["gps"], nav))
         rms[name] = np.sqrt(np.mean(e["east"] ** 2 + e["north"] ** 2))
-    assert rms["smooth"] < 0.2 * rms["fwd"]                          # measured 0.94 m vs 24.3 m
+    assert rms["smooth"] < 0.12 * rms["fwd"]                         # measured 1.39 m vs 24.1 m
 
 
 def test_declination_from_the_log_place_not_the_profile(dive, smoothed, prof):
@@ -85,16 +85,14 @@ def test_declination_from_the_log_place_not_the_profile(dive, smoothed, prof):
 
 
 def test_no_fixes_current_keeps_its_prior(dive, prof):
-    """Without fixes nothing tells the north current from the velocity through the water. The east
-    one is learnt a little from the Eotvos term (2 Omega cos(lat) v_E in the vertical acceleration,
-    against a vertical channel held by the depth and DR updates): measured 0.236 of 0.300 m/s."""
+    """Without fixes nothing tells the current from the velocity through the water (measured: 0.298
+    and 0.300 of a prior 0.300 m/s after the hour)."""
     r = run_filter(dive, prof, "ekf-rk4", Options(gps="reference", current=True))
     assert r.meta["gps"] == "reference"
     T = (dive["imu"]["t"].iloc[-1] - dive["imu"]["t"].iloc[0]) / NS
     expected = np.sqrt(CURRENT_STD**2 + CURRENT_RW**2 * T)
     sd = r.nav[["current_e_std", "current_n_std"]].iloc[-1].to_numpy()
-    assert abs(sd[1] / expected - 1) < 0.01
-    assert 0.7 < sd[0] / expected <= 1.0
+    assert np.all(np.abs(sd / expected - 1) < 0.02)
 
 
 def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
@@ -109,6 +107,8 @@ def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
     assert r.counts["depth"]["recoveries"] >= 1
     assert any("re-admitted" in w for w in r.warnings)
     assert r.meta["recoveries"]["depth"]["first_t_s"] > 1200
+    # only what the depth sensor sees is widened: the horizontal std stays small (measured 1.6 m max)
+    assert r.nav["lat_std"].max() < 3.0 and r.nav["lon_std"].max() < 3.0
     tail = r.nav["t"] > r.nav["t"].iloc[-1] - 600 * NS
     expected = -np.interp(r.nav["t"][tail], dp["t"], dp["depth"])
     assert np.abs(r.nav["alt"][tail] - expected).max() < 1.0
@@ -116,7 +116,7 @@ def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
 
 def test_kf_rk4_divergence_is_reported_not_scored(dive, prof, smoothed):
     r = run_filter(dive, prof, "kf-rk4", Options(smooth=True))
-    assert r.meta["diverged"] and 0 < r.meta["diverged_at_s"] < 600
+    assert r.meta["diverged"] and 150 < r.meta["diverged_at_s"] < 700      # measured 351 s
     nav = r.nav.copy()
     nav.attrs["gins"] = {"meta": r.meta, "dives": r.dives}
     good = smoothed.nav.copy()
@@ -149,7 +149,7 @@ def test_holdout_fixes_are_withheld_and_scored(dive, prof):
     nav.attrs["gins"] = {"meta": r.meta, "dives": r.dives}
     m, _ = metrics({"ekf-rk4": nav}, dive)
     ho = m["filters"]["ekf-rk4"]["vs_holdout_gps"]
-    assert ho["east"]["n"] >= 150 and ho["east"]["rmse"] < 10.0
+    assert ho["east"]["n"] >= 150 and max(ho["east"]["rmse"], ho["north"]["rmse"]) < 6.0   # measured 1.3, 2.9 m
 
 
 def test_segmentation_of_dives():

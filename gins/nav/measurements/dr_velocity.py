@@ -14,7 +14,8 @@ and pitch makes it observable), else the profile's fixed ``[flight] aoa_deg``.
 The filter's own attitude is used, not the magnetometer and accelerometer angles, so that this
 measurement is not correlated with the heading and tilt updates (they would count the same
 compass error twice). The innovation is y = v_ins - v_ground(x) - z-independent terms;
-H: VEL +I, ATT -[(C u (1+k) s) x], CURRENT -I (east, north), SPEED_SCALE -C u s,
+H: VEL +I, ATT -[(C u (1+k) s) x] (and, inside the taper, -C (du/da)(da/dpitch) (1+k) s times the
+pitch row of the Euler Jacobian), CURRENT -I (east, north), SPEED_SCALE -C u s,
 AOA -C (du/da)(da/daoa) (1+k) s.
 R: the speed noise along the path, the direction noise (sideslip, angle-of-attack error) across it.
 """
@@ -24,6 +25,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from gins.nav.attitude import euler_jacobian
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DIRECTION_STD, MeasurementModel, Measurements
 from gins.nav.mechanization import quat_to_dcm
@@ -36,20 +38,24 @@ R_FLOOR = 1e-8  # (m/s)^2: keeps R positive definite at rest
 
 @jit
 def water_direction(C, aoa, mp):
-    """Unit water-relative direction u_b (body), d(u_b)/d(aoa), and the taper weight, for the pitch
-    of C and the angle-of-attack magnitude aoa [rad]."""
+    """The unit water-relative direction u_b (body) for the pitch of C and the angle-of-attack
+    magnitude aoa [rad]; d(u_b)/d(aoa); d(u_b)/d(pitch) (inside the taper the angle follows the
+    pitch); and the taper weight."""
     pitch = np.arctan2(C[2, 0], np.sqrt(C[2, 1] ** 2 + C[2, 2] ** 2))
-    w = min(abs(pitch) / mp[MP_AOA_FULL_PITCH], 1.0)
+    full = mp[MP_AOA_FULL_PITCH]
+    w = min(abs(pitch) / full, 1.0)
     da = -w * np.sign(pitch)
     a = aoa * da
-    return np.array([np.cos(a), 0.0, -np.sin(a)]), np.array([-np.sin(a), 0.0, -np.cos(a)]) * da, w
+    du_da = np.array([-np.sin(a), 0.0, -np.cos(a)])
+    da_dpitch = -aoa / full if abs(pitch) < full else 0.0
+    return np.array([np.cos(a), 0.0, -np.sin(a)]), du_da * da, du_da * da_dpitch, w
 
 
 @jit
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     aoa = x[ln[AOA]] if ln[AOA] >= 0 else mp[MP_AOA]
-    u_b, du_b, w = water_direction(C, aoa, mp)
+    u_b, du_b, du_dpitch, w = water_direction(C, aoa, mp)
     s = z[0]
     scale = 1.0 + x[ln[SPEED_SCALE]] if ln[SPEED_SCALE] >= 0 else 1.0
     u_n = C @ u_b
@@ -63,6 +69,9 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         H[i, le[VEL] + i] = 1.0
     a = le[ATT]
     H[:, a:a + 3] = -skew(v_w)
+    if du_dpitch[0] != 0.0 or du_dpitch[2] != 0.0:  # inside the taper: the angle moves with the pitch
+        J = euler_jacobian(C)
+        H[:, a:a + 3] -= np.outer(C @ du_dpitch * (scale * s), J[1])
     if le[CURRENT] >= 0:
         H[0, le[CURRENT]] = -1.0
         H[1, le[CURRENT] + 1] = -1.0

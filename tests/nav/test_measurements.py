@@ -1,0 +1,53 @@
+"""Every measurement model's H against finite differences of its own innovation, the error applied
+through the process model's injection (x_true = x (-) dx), so H's sign convention is checked too."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gins import frames
+from gins.nav.measurements import REGISTRY, innovation
+from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DECLINATION, MP_DIRECTION_STD, MP_SIZE
+from gins.nav.process import ins
+from gins.nav.state import ins_layout
+
+LAY = ins_layout(15, ("CURRENT", "SPEED_SCALE", "AOA"))
+Z = {"heading": [2e-5, -1e-5, -4e-5, 0.0], "tilt": [1.0, -0.5, 9.7, 0.0], "dr_velocity": [0.3, 0.0, 0.0, 0.0],
+     "depth": [-48.0, 0.0, 0.0, 0.0], "gps": [0.3 + 2e-6, 1.5 - 3e-6, 0.0, 0.0]}
+
+
+def _state(pitch_deg: float) -> np.ndarray:
+    x = np.zeros(LAY.n_nom)
+    x[LAY.n("ATT")] = frames.euler_to_quat(np.radians(40), np.radians(pitch_deg), np.radians(2))
+    x[LAY.n("POS")] = 0.3, 1.5, -50.0
+    x[LAY.n("VEL")] = 0.2, 0.1, -0.1
+    x[LAY.n("BA")] = 0.01, -0.02, 0.005
+    x[LAY.n("CURRENT")] = 0.05, -0.02
+    x[LAY.n("SPEED_SCALE")] = 0.03
+    x[LAY.n("AOA")] = np.radians(3)
+    return x
+
+
+@pytest.mark.parametrize("pitch", [5.0, -4.0, 20.0, -26.0])   # inside and outside the angle-of-attack taper
+@pytest.mark.parametrize("model", [m.name for m in REGISTRY])
+def test_H_equals_finite_differences(model, pitch):
+    code = next(m.code for m in REGISTRY if m.name == model)
+    mp = np.zeros(MP_SIZE)
+    mp[MP_DECLINATION], mp[MP_AOA], mp[MP_AOA_FULL_PITCH] = 0.1, np.radians(3), np.radians(10)
+    mp[MP_DIRECTION_STD] = 0.01
+    x, n = _state(pitch), LAY.n_err
+    z, Rz = np.array(Z[model]), np.eye(3) * 1e-4
+    _, H, dim, _ = innovation(code, x, np.zeros(n), LAY.nom, LAY.err, n, z, Rz, mp)
+    Hfd = np.zeros((3, n))
+    step = np.full(n, 1e-7)
+    step[LAY.e("POS")] = 1e-2   # metres: 1e-7 m of longitude is lost in the last bits of the radians
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = step[j]
+        xp, xm = ins.inject(x.copy(), -e, LAY.nom, LAY.err), ins.inject(x.copy(), e, LAY.nom, LAY.err)
+        yp = innovation(code, xp, np.zeros(n), LAY.nom, LAY.err, n, z, Rz, mp)[0]
+        ym = innovation(code, xm, np.zeros(n), LAY.nom, LAY.err, n, z, Rz, mp)[0]
+        Hfd[:, j] = (yp - ym) / (2 * step[j])
+    scale = max(np.abs(H[:dim]).max(), 1e-3)
+    assert np.abs(H[:dim] - Hfd[:dim]).max() <= 1e-5 * scale
