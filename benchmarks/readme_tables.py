@@ -104,12 +104,12 @@ def glider(tmp: Path, write_figure: bool) -> str:
                 continue
             uw = r["vs_truth"].get("underwater", {})
             for d in r.get("dives", []):
-                rows.append(f"| {title} | {f} | {r['vs_truth']['heading']['rmse']:.3f} | "
+                row_title, title = title, ""
+                rows.append(f"| {row_title} | {f} | {r['vs_truth']['heading']['rmse']:.3f} | "
                             f"{uw.get('horizontal', {}).get('rmse', float('nan')):.2f} | "
                             f"{100 * uw.get('inside_3sigma', float('nan')):.0f}% | {d['dive']} | "
                             f"{d['dac_e']:+.4f} ± {d['dac_e_std']:.4f} | {d['dac_n']:+.4f} ± {d['dac_n_std']:.4f} | "
                             f"{d.get('truth_dac_e', float('nan')):+.3f}, {d.get('truth_dac_n', float('nan')):+.3f} |")
-            title = ""
     return "\n".join(rows)
 
 
