@@ -91,9 +91,10 @@ def glider(tmp: Path, write_figure: bool) -> str:
     gins("simulate", "glider-sawtooth", "-o", mission, *MISSION)
     aoa = tmp / "aoa.toml"
     aoa.write_text((ROOT / "calibration" / "estimated.toml").read_text() + "\n[flight]\naoa_deg = 2.5\n")
-    runs.append(("two-dive mission, 2.5° angle of attack, speed log 3% high; profile without `[flight]`",
+    runs.append(("two-dive mission, 2.5° angle of attack, speed log 3% high; profile without `[flight]` "
+                 "(angle estimated)",
                  pipeline(mission, tmp / "m1", "--filters", "ekf-rk4")))
-    runs.append(("the same mission, profile with `[flight] aoa_deg = 2.5`",
+    runs.append(("the same mission, profile with `[flight] aoa_deg = 2.5` (speed scale estimated)",
                  pipeline(mission, tmp / "m2", "-p", aoa, "--filters", "ekf-rk4")))
     rows = ["| run | filter | heading [°] | horizontal underwater [m] | inside 3σ | dive | DAC east [m/s] | "
             "DAC north [m/s] | true DAC [m/s] |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]

@@ -64,9 +64,9 @@ class Options:
     gps: str = "auto"                   # auto | aid | reference (see gins.nav.fixes)
     holdout: tuple[tuple[float, float], ...] = ()   # (T0, T1) [s from the log start]: fixes withheld
     current: bool | None = None         # CURRENT block; None: on when fixes aid and the log has speed
-    speed_scale: bool | None = None     # SPEED_SCALE block; None: as the current
-    aoa_state: bool = False             # AOA block: estimate the angle of attack (experimental: with few
-                                        # dives it trades off against the speed scale and the current)
+    speed_scale: bool | None = None     # SPEED_SCALE block; None: with the current, when the AOA block is off
+    aoa_state: bool | None = None       # AOA block (estimated angle of attack); None: with the current, for a
+                                        # log with depth whose profile gives no [flight] aoa_deg
     declination_deg: float | None = None   # None: IGRF at the log's place and date
     aoa_deg: float | None = None        # None: the profile's [flight] aoa_deg, else 0
     smooth: bool = False                # RTS smoother (nav = smoothed, forward kept apart)
@@ -214,13 +214,20 @@ def _merge(blocks: list[tuple[int, Measurements]], t0: int):
     return t_m, kind, z, R
 
 
-def _layout(opts: Options, lg: Log, fixes_aid: bool) -> StateLayout:
+def _layout(opts: Options, lg: Log, prof: dict, fixes_aid: bool) -> StateLayout:
+    """The state's blocks. With fixes aiding and a speed log: CURRENT; then either the angle of attack
+    (AOA, when the profile gives none and depth pins the vertical) or the speed scale (SPEED_SCALE,
+    when the angle is given). Not both by default: on a dive of one heading they trade off along the
+    vertical channel (measured: 2.4 deg and -8% for a truth of 0 and 0), and an unknown angle fed
+    into the speed scale through the vertical spoils the horizontal speed (DAC 2.5 cm/s off)."""
     has_speed = "speed" in lg and "dr_velocity" in opts.use
     current = opts.current if opts.current is not None else (fixes_aid and has_speed)
-    scale = opts.speed_scale if opts.speed_scale is not None else current
-    aoa = opts.aoa_state and "depth" in lg
+    aoa_known = opts.aoa_deg is not None or "aoa_deg" in prof.get("flight", {})
+    aoa = opts.aoa_state if opts.aoa_state is not None else (current and not aoa_known)
+    aoa = aoa and "depth" in lg and has_speed
+    scale = opts.speed_scale if opts.speed_scale is not None else (current and not aoa)
     extra = (("CURRENT",) if current else ()) + (("SPEED_SCALE",) if scale and has_speed else ()) \
-        + (("AOA",) if aoa and has_speed else ())
+        + (("AOA",) if aoa else ())
     return ins_layout(opts.states, extra)
 
 
@@ -366,7 +373,7 @@ def _setup(lg: Log, prof: dict, filt: str, opts: Options) -> _Setup:
     # a held-out fix never enters the solution, the initial position included
     lat0, lon0, h0, pos_std, h_std = _initial_position(lg, opts, kept, int(t_ns[0]))
     decl = _declination(lg, prof, opts, lat0, lon0, warnings)
-    return _Setup(t_ns, gyro, accel, fixes, fixes_aid, _layout(opts, lg, fixes_aid is not None), lat0, lon0, h0,
+    return _Setup(t_ns, gyro, accel, fixes, fixes_aid, _layout(opts, lg, prof, fixes_aid is not None), lat0, lon0, h0,
                   pos_std, h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof, warnings), warnings)
 
 

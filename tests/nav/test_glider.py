@@ -59,7 +59,8 @@ def test_bundled_dive_acceptance(dive, smoothed):
     assert abs(de) < 3 * d["dac_e_std"].iloc[0] and abs(dn) < 3 * d["dac_n_std"].iloc[0]
     assert {"dive", "t_start", "t_end", "dac_e", "dac_n", "dac_e_std", "dac_n_std", "max_depth",
             "distance_through_water_m", "closure_e_m", "closure_n_m"} <= set(d.columns)
-    assert {"current_e", "current_n", "current_e_std", "current_n_std", "speed_scale"} <= set(nav.columns)
+    assert {"current_e", "current_n", "current_e_std", "current_n_std", "aoa", "aoa_std"} <= set(nav.columns)
+    assert abs(nav["aoa"].iloc[-1]) < 0.1 and nav["aoa_std"].iloc[-1] < 0.1   # truth 0; measured 0.01 +- 0.05 deg
     assert smoothed.forward is not None and len(smoothed.forward) == len(nav)
     assert smoothed.meta["gps"] == "aid" and smoothed.meta["smoothed"]
 
