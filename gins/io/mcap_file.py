@@ -67,6 +67,7 @@ MIN_MESSAGE_BODY = 22  # channel id, sequence, log time, publish time
 #: Largest decompressed chunk gins accepts [bytes]. Writers use about 1 MiB (gins, the
 #: ``mcap`` libraries) to 4 MiB (rosbag2); a larger claim is taken as damage.
 MAX_CHUNK_BYTES = 256 * 1024 * 1024
+MAX_COMPRESSION_RATIO = 1000   # uncompressed / compressed of a chunk; real logs reach tens
 
 _FOOTER_SIZE = 9 + 20
 _DATA_END_SIZE = 9 + 4
@@ -74,6 +75,21 @@ _DATA_END_SIZE = 9 + 4
 
 class McapFormatError(ValueError):
     """The bytes are not a readable MCAP file."""
+
+
+def _bad_chunk_indexes(chunks, statistics, data_end: int) -> str:
+    """Why a summary's chunk indexes cannot be trusted ('' if they can): each chunk once, none
+    overlapping another or past the data, as many as the statistics count. A summary that lists a
+    chunk 2000 times would otherwise read it 2000 times."""
+    spans = sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in chunks)
+    for (a0, a1), (b0, _) in zip(spans, spans[1:], strict=False):
+        if b0 < a1:
+            return f"repeat or overlap (bytes {a0}-{a1} and {b0})"
+    if spans and spans[-1][1] > data_end:
+        return f"point past the data (byte {spans[-1][1]})"
+    if statistics is not None and statistics.chunk_count != len(chunks):
+        return f"number {len(chunks)}, the statistics {statistics.chunk_count}"
+    return ""
 
 
 class _Damaged(Exception):
@@ -464,6 +480,10 @@ class McapReader:
         except Exception as exc:
             self._problem(f"the summary section is unreadable ({exc}); records read one by one")
             return None
+        bad = _bad_chunk_indexes(out["chunks"], out["statistics"], foot)
+        if bad:
+            self._problem(f"the summary's chunk indexes {bad}; summary ignored, records read one by one")
+            return None
         # the data end sits right before the summary
         de = f.summary_start - _DATA_END_SIZE
         if buf[de] == OP_DATA_END and struct.unpack_from("<Q", buf, de + 1)[0] == 4:
@@ -655,6 +675,9 @@ class McapReader:
         if usize > MAX_CHUNK_BYTES:
             raise _Damaged(f"{what}) claims {usize} bytes uncompressed, more than gins accepts "
                            f"({MAX_CHUNK_BYTES})")
+        if comp and usize > MAX_COMPRESSION_RATIO * max(csize, 1) and usize > 1 << 20:
+            raise _Damaged(f"{what}) claims {usize} bytes from {csize} compressed, a ratio no log reaches "
+                           f"(more than {MAX_COMPRESSION_RATIO}: a decompression bomb)")
         data = self._decompress(comp, buf, d0, d0 + csize, usize, what)
         if ucrc and zlib.crc32(data) != ucrc:
             n = n_idx or self._count_records(data)
@@ -771,7 +794,12 @@ class McapReader:
                     msgs.append((struct.unpack_from("<H", data, pos + 9)[0], pos, 9 + ln))
                 else:
                     self._lose(1, "a message record inside a chunk is shorter than a message header; skipped")
-            elif op in (OP_SCHEMA, OP_CHANNEL):
+            elif op not in (OP_SCHEMA, OP_CHANNEL):
+                # only schemas, channels and messages belong in a chunk: anything else is damage
+                self._problem(f"a record of opcode {op:#04x} inside a chunk, where only schemas, channels and "
+                              "messages belong; the rest of the chunk is skipped")
+                break
+            else:
                 if msgs:
                     self._dispatch(arr, msgs)
                     msgs = []

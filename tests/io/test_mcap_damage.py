@@ -420,3 +420,17 @@ def test_written_crcs_match_official_computation(tmp_path):
     de = summary_start - 13
     assert data[de] == mcap_file.OP_DATA_END
     assert struct.unpack_from("<I", data, de + 9)[0] == zlib.crc32(data[:de])
+
+
+@pytest.mark.parametrize("name, says", [
+    ("bomb-zero-records.mcap", "decompression bomb"),
+    ("bomb-messages.mcap", "decompression bomb"),
+    ("summary-chunk-index-x200.mcap", "repeat or overlap"),
+])
+def test_amplification_refused(name, says):
+    """A small file that decompresses to the cap, or a summary listing one chunk 200 times, once cost
+    tens of seconds and gigabytes: refused or read once, with a warning saying why."""
+    lg = read_log(CORPUS / name, warn=False)
+    assert any(says in p for p in lg.problems), lg.problems
+    for df in lg.streams.values():   # nothing read twice
+        assert not df["t"].duplicated().any()
