@@ -132,7 +132,8 @@ def test_cli_process(tmp_path, run):
         assert m.stream_meta["nav_fix"]["topic"] == "/nav/fix" and m.stream_meta["nav_odom"]["topic"] == "/nav/odom"
     # a log not aligned yet is aligned with the defaults first
     code, out, err = run("process", tmp_path / "raw.mcap", "-p", prof, "-o", tmp_path / "nav2")
-    assert code == 0, err and (tmp_path / "nav2" / "nav.parquet").is_file()
+    assert code == 0, err
+    assert (tmp_path / "nav2" / "nav.parquet").is_file()
     code, _, err = run("process", tmp_path / "raw.mcap", "-p", tmp_path / "none.toml", "-o", tmp_path / "n3")
     assert code == 2 and "none.toml" in err
     code, _, err = run("process", tmp_path / "raw.mcap", "-p", prof, "-o", tmp_path / "raw.mcap")
