@@ -386,6 +386,7 @@ class McapReader:
         self.channels: dict[int, Channel] = {}
         self.report = ReadReport()
         self._count = 0
+        self._chunks_lost = 0
         self._undeclared: dict[int, int] = {}
         self._last_time: int | None = None
 
@@ -574,7 +575,9 @@ class McapReader:
                 try:
                     self._chunk(buf, *pending, mi)
                 except _Damaged as exc:
-                    self._lose(0, f"{exc}: its messages lost")
+                    n = sum(len(v) for v in mi.values()) if mi else 0   # the index that follows the chunk
+                    self._lose(n, f"{exc}: {f'its {n}' if n else 'an unknown number of its'} messages lost")
+                    self._chunks_lost += 1
                 pending = None
             if loose:
                 self._dispatch(np.frombuffer(buf, np.uint8), loose)
@@ -618,8 +621,10 @@ class McapReader:
                 if op == OP_DATA_END and ln >= 4:
                     self._check_data_crc(buf, pos)
                 if buf[-len(MAGIC):] != MAGIC:
-                    self._problem("the file ends without its footer (cut after the data section: no "
-                                  "messages lost, but readers that seek by the index cannot open it)")
+                    lost = ("no messages lost" if not (self.report.messages_lost or self._chunks_lost) else
+                            "the losses above aside, nothing more lost")
+                    self._problem(f"the file ends without its footer or its footer is damaged ({lost}; readers "
+                                  "that seek by the index cannot open it)")
                 break
             else:
                 self._other_record(op, buf, pos, b0, b1)

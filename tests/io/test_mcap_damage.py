@@ -434,3 +434,24 @@ def test_amplification_refused(name, says):
     assert any(says in p for p in lg.problems), lg.problems
     for df in lg.streams.values():   # nothing read twice
         assert not df["t"].duplicated().any()
+
+
+def test_lost_chunk_counted_without_a_summary(tmp_path):
+    """A chunk that no longer decompresses, in a file whose footer is gone (so no summary): its
+    messages are counted from the message indexes that follow it, and the footer warning does not
+    claim that nothing was lost."""
+    src = Path(__file__).resolve().parents[2] / "sample_logs" / "glider-sawtooth.mcap"
+    data = bytearray(src.read_bytes())
+    with open(src, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    c = chunks[len(chunks) // 2]
+    d0 = data.index(b"zstd", c.chunk_start_offset) + 4 + 8   # the compression name, then the compressed size
+    data[d0:d0 + 16] = bytes(16)                        # the zstd frame header: no longer decompresses
+    data[-8:] = bytes(8)                                # the footer magic: the summary cannot be found
+    p = tmp_path / "damaged.mcap"
+    p.write_bytes(bytes(data))
+    whole, damaged = read_log(src, warn=False), read_log(p, warn=False)
+    lost = _n(whole) - _n(damaged)
+    assert lost > 0
+    assert any(f"its {lost} messages lost" in q for q in damaged.problems), damaged.problems
+    assert not any("no messages lost" in q for q in damaged.problems)
