@@ -25,7 +25,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from gins.nav.measurements import innovation
+from gins.nav.measurements import innovation_of_estimate
 from gins.nav.process import ins
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
 
@@ -250,8 +250,7 @@ def run(t, gyro, accel, t_m, kind_m, z_m, R_m, x0, P0, q_psd, T_a, T_g, ln, le, 
                 Phi_acc = np.eye(ns)
             # --- gate and update with measurement j, then feed back
             kind = kind_m[j]
-            y, H, dim, Rfull = innovation(kind, x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
-            y[:dim] -= H[:dim] @ dx
+            y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
             innov[j, :dim] = y[:dim]
             Rj = np.ascontiguousarray(Rfull[:dim, :dim])
             P, dx, nis[j], ok = update(P, dx, y, H, dim, Rj, gates[kind])

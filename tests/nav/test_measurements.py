@@ -51,3 +51,24 @@ def test_H_equals_finite_differences(model, pitch):
         Hfd[:, j] = (yp - ym) / (2 * step[j])
     scale = max(np.abs(H[:dim]).max(), 1e-3)
     assert np.abs(H[:dim] - Hfd[:dim]).max() <= 1e-5 * scale
+
+
+def test_heading_innovation_wrapped_after_the_error_estimate():
+    """Open loop: the free INS heading (10 deg) minus a large error estimate is compared with the
+    compass (340 deg); the innovation must be wrapped after H dx is taken off, not before."""
+    from gins.nav.measurements import innovation_of_estimate
+
+    code = next(m.code for m in REGISTRY if m.name == "heading")
+    x, n = _state(0.0), LAY.n_err
+    x[LAY.n("ATT")] = frames.euler_to_quat(np.radians(10), 0.0, 0.0)
+    B = np.array([0.0, 2e-5, -4e-5])                       # north and down, no declination
+    z = np.zeros(4)
+    z[:3] = frames.euler_to_dcm(np.radians(340), 0.0, 0.0).T @ B
+    mp = np.zeros(MP_SIZE)
+    _, H, _, _ = innovation(code, x, np.zeros(n), LAY.nom, LAY.err, n, z, np.eye(3), mp)
+    h = H[0, LAY.e("ATT")]
+    dx = np.zeros(n)
+    dx[LAY.e("ATT")] = h / (h @ h) * (2 * np.pi - 0.1)     # H dx = 2 pi - 0.1
+    y, _, _, _ = innovation_of_estimate(code, x, dx, LAY.nom, LAY.err, n, z, np.eye(3), mp)
+    expected = np.radians(30) - (2 * np.pi - 0.1) + 2 * np.pi   # 30 deg - (2 pi - 0.1), wrapped
+    assert abs(y[0] - expected) < 1e-9

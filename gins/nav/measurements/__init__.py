@@ -10,6 +10,7 @@ new module, one entry in ``REGISTRY`` and one line in ``innovation``.
 from __future__ import annotations
 
 import numba
+import numpy as np
 
 from gins.nav.measurements import depth, dr_velocity, gps, heading, tilt
 from gins.nav.measurements.base import MeasurementModel, Measurements
@@ -39,4 +40,17 @@ def innovation(code, x, dx, ln, le, n, z, Rz, mp):
     return depth.innovation(x, dx, ln, le, n, z, Rz, mp)
 
 
-__all__ = ["BY_CODE", "BY_NAME", "DOF", "N_KINDS", "REGISTRY", "MeasurementModel", "Measurements", "innovation"]
+@jit
+def innovation_of_estimate(code, x, dx, ln, le, n, z, Rz, mp):
+    """The innovation of the estimate x (-) dx, to first order y - H dx, with an angle wrapped to
+    +-pi *after* H dx is taken off: in the open loop (kf-rk4) the free INS's heading can be far from
+    the estimate's, and wrapping before would leave an innovation 2 pi off."""
+    y, H, dim, R = innovation(code, x, dx, ln, le, n, z, Rz, mp)
+    y[:dim] -= H[:dim] @ dx
+    if code == heading.CODE:
+        y[0] = (y[0] + np.pi) % (2 * np.pi) - np.pi
+    return y, H, dim, R
+
+
+__all__ = ["BY_CODE", "BY_NAME", "DOF", "N_KINDS", "REGISTRY", "MeasurementModel", "Measurements", "innovation",
+           "innovation_of_estimate"]
