@@ -58,14 +58,6 @@ def segment(t_depth: np.ndarray, depth: np.ndarray, t_fix: np.ndarray | None) ->
     return dives
 
 
-def underwater_mask(t: np.ndarray, dives: list[Dive]) -> np.ndarray:
-    """True at the stamps t [ns] inside a dive's underwater part."""
-    m = np.zeros(len(t), dtype=bool)
-    for d in dives:
-        m |= (t >= d.t_down) & (t <= d.t_up)
-    return m
-
-
 def epoch_groups(t_ep_ns: np.ndarray, dives: list[Dive]) -> np.ndarray:
     """The dive index (0-based) of each epoch in a dive's underwater part, -1 elsewhere."""
     g = np.full(len(t_ep_ns), -1, dtype=np.int64)

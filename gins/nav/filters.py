@@ -22,7 +22,6 @@ from gins.io.streams import Log
 from gins.nav import dives, engine
 from gins.nav.aiding import AidingData, interval_ns, log_date
 from gins.nav.attitude import euler_jacobian, euler_jacobians
-from gins.nav.dives import through_water_distance
 from gins.nav.fixes import GPS_MODES, aids, held_out, valid_fixes
 from gins.nav.initial_alignment import circular_mean, coarse_level
 from gins.nav.measurements import BY_CODE, REGISTRY, Measurements
@@ -619,7 +618,7 @@ def _dive_table(lg, lay, dvs, t0, t_m, kind_m, innov, forward, smooth) -> pd.Dat
         scale = 1.0
         if lay.has("SPEED_SCALE"):
             scale = 1.0 + float((smooth.nav if smooth is not None else forward)["speed_scale"].iloc[-1])
-        dist = np.array([through_water_distance(sp["t"].to_numpy(), sp["speed"].to_numpy(dtype=float) * scale,
+        dist = np.array([dives.through_water_distance(sp["t"].to_numpy(), sp["speed"].to_numpy(dtype=float) * scale,
                                                 d.t_down, d.t_up) for d in dvs])
     closure = np.full((k, 2), np.nan)
     tg = t0 + np.round(t_m * NS).astype(np.int64)

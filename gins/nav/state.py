@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 # block names: the index of a block in the layouts' offset arrays
-POS, VEL, ATT, BA, BG, BA_RW, BG_RW, CURRENT, SPEED_SCALE, HEADING_BIAS, AOA = range(11)
-N_BLOCKS = 11
+POS, VEL, ATT, BA, BG, BA_RW, BG_RW, CURRENT, SPEED_SCALE, AOA = range(10)
+N_BLOCKS = 10
 
 #: name -> (nominal dimension, error dimension, what it is)
 BLOCKS: dict[str, tuple[int, int, str]] = {
@@ -32,7 +32,6 @@ BLOCKS: dict[str, tuple[int, int, str]] = {
     "BG_RW": (3, 3, "gyro bias, random-walk part [rad/s] (21 states)"),
     "CURRENT": (2, 2, "ocean current east, north [m/s]"),
     "SPEED_SCALE": (1, 1, "speed-through-water scale factor error [-] (nominal 1 + k)"),
-    "HEADING_BIAS": (1, 1, "systematic heading error of the compass [rad]"),
     "AOA": (1, 1, "a glider's angle of attack at full pitch [rad] (the glide path is pitch minus it)"),
 }
 NAMES = tuple(BLOCKS)
