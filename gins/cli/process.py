@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -13,12 +14,15 @@ from gins.cli.common import dumps, parse_topics, run_command, topic_option
 log = logging.getLogger(__name__)
 
 
+VENDOR_SUFFIXES = (".nc", ".dbd", ".sbd")   # a Seaglider or Slocum file, imported on the fly
+
+
 def load_aligned(path: str, topics=None):
     """A log ready for the filter: aligned by ``gins align``, or aligned with its defaults now."""
     from gins.align import align
     from gins.io import read_log
 
-    if Path(path).suffix.lower() in (".nc", ".dbd", ".sbd"):  # a vendor's file: imported on the fly
+    if Path(path).suffix.lower() in VENDOR_SUFFIXES:  # a vendor's file: imported on the fly
         from gins.nav.mission import read_unit, units_of
 
         lg = read_unit(units_of([path])[0])
@@ -41,34 +45,107 @@ def run_dead_reckoning(lg, prof, opts, surface_drift: str = "model"):
                                       recover_after=opts.recover_after, smooth=opts.smooth))
 
 
-def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs, always_sub: bool = False,
-                surface_drift: str = "model") -> dict:
-    """Run each filter, write OUT[/filter]/nav.parquet (and the MCAP views); return a summary."""
-    from gins.io import write_log
-    from gins.nav.filters import run_filter
-    from gins.nav.output import solution_log
+def open_aligned(path: str, topics, scratch):
+    """The filter's input (``gins.nav.inputs.FilterInput``): an aligned Parquet folder read a batch
+    of rows at a time (the IMU and magnetometer into ``scratch``'s tables: bounded memory);
+    anything else (an MCAP file, a log not aligned yet) read, and aligned, in memory."""
+    from gins.io import detect_format
+    from gins.io.parquet import stream_readers
+    from gins.nav import inputs
 
+    if Path(path).suffix.lower() not in VENDOR_SUFFIXES and detect_format(path) == "parquet" and Path(path).is_dir():
+        _, meta, _ = stream_readers(path)
+        if "align" in meta:
+            return inputs.from_parquet(path, scratch)
+    return inputs.from_log(load_aligned(path, topics))
+
+
+def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs, always_sub: bool = False,
+                scratch: str | None = None, surface_drift: str = "model") -> dict:
+    """Run each filter, write OUT[/filter]/nav.parquet (and the MCAP views); return a summary.
+
+    ``lg`` is a log in memory or a ``FilterInput`` (see ``open_aligned``). The INS filters write
+    their solution as it is made, in row groups, and the smoother's records go to scratch files in
+    ``scratch`` (by default a folder beside the output); ``dr`` (a log without an IMU is small)
+    runs on a log in memory."""
+    from gins.io.atomic import scratch_dir
+    from gins.nav import inputs as nav_inputs
+
+    if scratch is None:
+        with scratch_dir(out_dir) as tmp:
+            return run_filters(lg, prof, filters, opts, out_dir, mcap, inputs, always_sub, str(tmp), surface_drift)
+    inp = None
     summary = {}
     for f in filters:
         t0 = time.perf_counter()
-        res = run_dead_reckoning(lg, prof, opts, surface_drift) if f == "dr" else run_filter(lg, prof, f, opts)
+        sub = Path(out_dir) / f if (len(filters) > 1 or always_sub) else Path(out_dir)
+        if f == "dr":
+            if isinstance(lg, nav_inputs.FilterInput):
+                raise ValueError("the dr filter runs on a log in memory, not a FilterInput")
+            res = _write_dr(lg, prof, opts, surface_drift, sub, inputs)
+        else:
+            if inp is None:
+                inp = lg if isinstance(lg, nav_inputs.FilterInput) else nav_inputs.from_log(lg)
+            res = _write_ins(inp, prof, f, opts, sub, inputs, Path(scratch) / f)
         for w in res.warnings:
             log.warning("%s: %s", f, w)
-        sub = Path(out_dir) / f if (len(filters) > 1 or always_sub) else Path(out_dir)
-        sol = solution_log(res.nav, res.meta, forward=res.forward, dives=res.dives, fixes=getattr(res, "fixes", None))
-        write_log(sol, sub, inputs=inputs)
         if mcap:
-            m = mcap if len(filters) == 1 else str(Path(mcap).with_suffix("")) + f"-{f}.mcap"
-            write_log(solution_log(res.nav, res.meta, ros_views=True), m, inputs=inputs)
-        last = res.nav.iloc[-1]
-        summary[f] = {"output": str(sub / "nav.parquet"), "epochs": len(res.nav), "counts": res.counts,
-                      "warnings": res.warnings, "seconds": time.perf_counter() - t0,
-                      "final_std": {k: float(last[k]) for k in ("lat_std", "lon_std", "heading_std")},
-                      "heading_source": res.meta.get("heading_source"), "speed_source": res.meta.get("speed_source"),
-                      "initial": res.meta["initial"], "diverged_at_s": res.meta["diverged_at_s"],
-                      "smoothed": res.meta["smoothed"], "gps": res.meta["gps"],
-                      "dives": [] if res.dives is None else res.dives.to_dict("records")}
+            _write_mcap_views(mcap, f, len(filters), sub, res.meta, inputs)
+        summary[f] = _summary(res, sub, time.perf_counter() - t0)
     return summary
+
+
+def _write_dr(lg, prof, opts, surface_drift: str, sub: Path, inputs):
+    """The dr filter on ``lg``; its solution, dives and fixes written to ``sub``."""
+    from gins.io import write_log
+    from gins.nav.output import solution_log
+
+    res = run_dead_reckoning(lg, prof, opts, surface_drift)
+    write_log(solution_log(res.nav, res.meta, forward=res.forward, dives=res.dives, fixes=res.fixes), sub,
+              inputs=inputs)
+    res.rows, res.last = len(res.nav), res.nav.iloc[-1]
+    return res
+
+
+def _write_ins(inp, prof, f: str, opts, sub: Path, inputs, scratch: Path):
+    """An INS filter over ``inp``, its solution written to ``sub`` in row groups as it is made."""
+    from gins.io import parquet_output
+    from gins.io.spill import Scratch
+    from gins.nav.filters import run
+    from gins.nav.output import ParquetSink
+
+    sources = [s for s in (inp.view.source or "").split(",") if s]
+    with parquet_output(sub, [*inputs, *sources]) as folder, Scratch(scratch) as tables:
+        sink = ParquetSink(folder)
+        try:
+            return run(inp, prof, f, opts, sink, tables)
+        finally:
+            sink.close()
+
+
+def _write_mcap_views(mcap: str, f: str, n_filters: int, sub: Path, meta: dict, inputs) -> None:
+    """The solution as MCAP (/nav, /nav/fix, /nav/odom): one file per filter when there are several."""
+    from gins.io import read_log, write_log
+    from gins.nav.output import solution_log
+
+    m = mcap if n_filters == 1 else str(Path(mcap).with_suffix("")) + f"-{f}.mcap"
+    nav = read_log(sub / "nav.parquet", warn=False)["nav"]   # the views need the whole solution
+    write_log(solution_log(nav, meta, ros_views=True), m, inputs=inputs)
+
+
+def _summary(res, sub: Path, seconds: float) -> dict:
+    last = res.last
+    return {"output": str(sub / "nav.parquet"), "epochs": res.rows, "counts": res.counts,
+            "warnings": res.warnings, "seconds": seconds,
+            "final_std": {k: float(last[k]) for k in ("lat_std", "lon_std", "heading_std")},
+            "heading_source": res.meta.get("heading_source"), "speed_source": res.meta.get("speed_source"),
+            "initial": res.meta["initial"], "diverged_at_s": res.meta["diverged_at_s"],
+            "smoothed": res.meta["smoothed"], "gps": res.meta["gps"],
+            "dives": [] if res.dives is None else res.dives.to_dict("records")}
+
+
+def filters_of(filt: str) -> list[str]:
+    return ["ekf-rk4", "ekf", "kf-rk4"] if filt == "all" else [filt]
 
 
 def default_filter(lg) -> str:
@@ -164,25 +241,27 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
       gins process dive.mcap -p glider.toml -o nav/ --smooth --holdout-gps 3000:3400
     """
     from gins import profile
-    from gins.io.atomic import check_not_input
+    from gins.io.atomic import check_not_input, scratch_dir
+    from gins.io.spill import Scratch
     from gins.nav.filters import Options
 
     check_not_input(output, [aligned, profile_path])
     if mcap:
         check_not_input(mcap, [aligned, profile_path])
     prof = profile.load(profile_path)
-    lg = load_aligned(aligned, parse_topics(topics))
-    if filt is None:
-        filt = default_filter(lg)
-    if smooth is None:
-        smooth = filt == "dr"
     opts = Options(substeps=substeps, states=int(states), init_lat=init_lat, init_lon=init_lon,
                    init_heading=init_heading, heading_std_deg=heading_std, speed_std=speed_std,
                    tilt_band_g=tilt_band, gate_probability=gate, smooth=smooth, gps=gps,
                    holdout=parse_holdout(holdout), declination_deg=declination)
-    filters = ["ekf-rk4", "ekf", "kf-rk4"] if filt == "all" else [filt]
-    summary = run_filters(lg, prof, filters, opts, output, mcap, [aligned, profile_path],
-                          surface_drift=surface_drift)
+    with scratch_dir(output) as tmp, Scratch(Path(tmp) / "input") as scratch:
+        inp = open_aligned(aligned, parse_topics(topics), scratch)
+        filt = filt or default_filter(inp.view)
+        if filt == "dr":
+            inp.close()
+            inp = load_aligned(aligned, parse_topics(topics))
+        opts = replace(opts, smooth=filt == "dr" if smooth is None else smooth)
+        summary = run_filters(inp, prof, filters_of(filt), opts, output, mcap, [aligned, profile_path],
+                              scratch=str(tmp), surface_drift=surface_drift)
     if as_json:
         click.echo(dumps(summary))
         return

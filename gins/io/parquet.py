@@ -32,6 +32,71 @@ def write_stream(path: str | os.PathLike, name: str, df, meta: dict | None = Non
     pq.write_table(table, path, compression="zstd", use_dictionary=False, write_statistics=True)
 
 
+ROW_GROUP_ROWS = 1 << 16
+
+
+class StreamWriter:
+    """One stream written to a Parquet file a chunk at a time, as a long run makes it; its gins
+    metadata, which may depend on the whole stream, goes into the file at ``close``.
+
+    The file holds what ``write_stream`` writes (same columns, types and metadata, zstd), in row
+    groups of ``ROW_GROUP_ROWS`` rows (the chunks are held until they make one: the writer keeps
+    about 40 kB of metadata per row group of 47 columns until it closes, 850 bytes a column chunk,
+    so that small row groups would grow with the log); complete only once closed (not atomic)."""
+
+    def __init__(self, path: str | os.PathLike, **meta: str):
+        self.path = Path(path)
+        self.meta = dict(meta)
+        self.columns: list[str] | None = None
+        self._w: pq.ParquetWriter | None = None
+        self._held: list[pa.Table] = []
+
+    def write(self, df) -> None:
+        table = pa.table({c: pa.array(np.asarray(df[c].to_numpy())) for c in df.columns})
+        if self._w is None:
+            self.columns = list(df.columns)
+            # without the Arrow schema in the file, its key-value metadata (added at close) is the
+            # schema's metadata to readers; the column types are the Parquet ones (int64, double, int8)
+            self._w = pq.ParquetWriter(self.path, table.schema, compression="zstd", use_dictionary=False,
+                                       write_statistics=True, store_schema=False)
+        self._held.append(table)
+        if sum(len(t) for t in self._held) >= ROW_GROUP_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._held:
+            rows = pa.concat_tables(self._held)   # the chunks as they are, one row group
+            self._w.write_table(rows, row_group_size=len(rows))
+            self._held = []
+
+    def close(self, name: str, log_meta: dict | None = None) -> None:
+        """Finish the file as stream ``name`` with the log's metadata ``log_meta``."""
+        info = {"stream": name, "units": stream_units(name, self.columns or [], self.meta), "meta": self.meta,
+                "log": log_meta or {}}
+        kv = {META_KEY.decode(): json.dumps(info)}
+        self._flush()
+        if hasattr(self._w, "add_key_value_metadata"):
+            self._w.add_key_value_metadata(kv)
+            self._w.close()
+            return
+        # an older pyarrow: copy the row groups into a file opened with the metadata
+        self._w.close()
+        body = self.path.with_name(self.path.name + ".body")
+        os.replace(self.path, body)
+        src = pq.ParquetFile(body)
+        with pq.ParquetWriter(self.path, src.schema_arrow.with_metadata(kv), compression="zstd", use_dictionary=False,
+                              write_statistics=True, store_schema=False) as w:
+            for i in range(src.num_row_groups):
+                w.write_table(src.read_row_group(i))
+        body.unlink()
+
+    def abort(self) -> None:
+        self._held = []
+        if self._w is not None:
+            self._w.close()
+        self.path.unlink(missing_ok=True)
+
+
 def write_parquet_dir(log: Log, folder: str | os.PathLike) -> None:
     """Write every stream of a log into ``folder`` (which must exist)."""
     folder = Path(folder)
@@ -51,19 +116,10 @@ def read_stream(path: str | os.PathLike):
     return read_stream_checked(path)[:4]
 
 
-def read_stream_checked(path: str | os.PathLike):
-    """Read one stream file: (name, DataFrame, stream meta, log meta, problems).
-
-    Refused with an ``InputError`` naming the file: not Parquet, no ``t`` column,
-    ``t`` not int64 nanoseconds (or a timestamp type), nulls in ``t``.
-    """
-    path = Path(path)
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowException, OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
+def _stream_info(path: Path, metadata) -> tuple[str, dict, list[str]]:
+    """(stream name, gins metadata, problems) of a stream file from its schema metadata."""
     problems = []
-    raw = (table.schema.metadata or {}).get(META_KEY)
+    raw = (metadata or {}).get(META_KEY)
     info = {}
     if raw:
         try:
@@ -74,11 +130,18 @@ def read_stream_checked(path: str | os.PathLike):
             problems.append(f"{path}: the gins metadata is not a JSON object; ignored")
             info = {}
     stem = info.get("stream") if isinstance(info.get("stream"), str) else path.stem
-    name = safe_stream_name(stem)
-    if TIME not in table.column_names:
+    return safe_stream_name(stem), info, problems
+
+
+def _check_columns(path: Path, names: list[str]) -> None:
+    if TIME not in names:
         raise InputError(f"{path}: stream table has no 't' column")
-    if len(set(table.column_names)) != len(table.column_names):
+    if len(set(names)) != len(names):
         raise InputError(f"{path}: column names repeat")
+
+
+def _frame(path: Path, table: pa.Table) -> pd.DataFrame:
+    """The table as a DataFrame with int64 ns times; an error for nulls or other types there."""
     for col in (TIME, "t_log"):
         if col in table.column_names and table.column(col).null_count:
             raise InputError(f"{path}: column {col!r} has {table.column(col).null_count} missing values")
@@ -94,7 +157,85 @@ def read_stream_checked(path: str | os.PathLike):
             df[col] = pd.to_datetime(df[col], utc=True).dt.tz_localize(None).astype("datetime64[ns]").astype(np.int64)
         else:
             raise InputError(f"{path}: column {col!r} must be int64 nanoseconds, found {kind}")
+    return df
+
+
+def read_stream_checked(path: str | os.PathLike):
+    """Read one stream file: (name, DataFrame, stream meta, log meta, problems).
+
+    Refused with an ``InputError`` naming the file: not Parquet, no ``t`` column,
+    ``t`` not int64 nanoseconds (or a timestamp type), nulls in ``t``.
+    """
+    path = Path(path)
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
+    name, info, problems = _stream_info(path, table.schema.metadata)
+    _check_columns(path, table.column_names)
+    df = _frame(path, table)
     return name, df, _str_dict(info.get("meta", {})), _str_dict(info.get("log", {})), problems
+
+
+BATCH_ROWS = 1 << 16
+
+
+class StreamReader:
+    """One stream file read a batch of rows at a time, with ``read_stream_checked``'s checks and
+    conversions: a long log's streams are never whole in memory.
+
+    Attributes: ``name``, ``meta`` and ``log_meta`` (str -> str), ``problems``, ``columns``, ``rows``."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        try:
+            with pq.ParquetFile(self.path) as f:
+                schema = f.schema_arrow
+                self.rows = int(f.metadata.num_rows)
+        except (pa.ArrowException, OSError, ValueError) as exc:
+            raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
+        self.name, info, self.problems = _stream_info(self.path, schema.metadata)
+        self.columns = list(schema.names)
+        _check_columns(self.path, self.columns)
+        self.meta = _str_dict(info.get("meta", {}))
+        self.log_meta = _str_dict(info.get("log", {}))
+
+    def batches(self, columns=None, rows: int | None = None):
+        """DataFrames of ``rows`` rows (default ``BATCH_ROWS``; the last fewer) with ``t`` and the
+        ``columns`` present (all: None)."""
+        rows = rows or BATCH_ROWS
+        want = [TIME] + [c for c in (self.columns if columns is None else columns) if c != TIME and c in self.columns]
+        read = want + (["t_log"] if "t_log" in self.columns and "t_log" not in want else [])
+        try:
+            # not pre-buffered: a pre-buffering reader keeps every row group's bytes it has read
+            with pq.ParquetFile(self.path, pre_buffer=False) as f:
+                for batch in f.iter_batches(batch_size=rows, columns=read, use_threads=False):
+                    df = _frame(self.path, pa.Table.from_batches([batch]))
+                    yield df[want] if len(read) > len(want) else df
+        except (pa.ArrowException, OSError, ValueError) as exc:
+            raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
+        pa.default_memory_pool().release_unused()
+
+
+def stream_readers(folder: str | os.PathLike) -> tuple[dict[str, StreamReader], dict[str, str], list[str]]:
+    """The stream files of a Parquet folder (or one file), as ``read_parquet_dir`` takes them,
+    without reading their rows: ({name: reader}, log meta, problems)."""
+    folder = Path(folder)
+    files = [folder] if folder.is_file() else sorted(folder.glob("*.parquet"))
+    if not files:
+        raise InputError(f"{folder}: no <stream>.parquet files in this folder")
+    readers: dict[str, StreamReader] = {}
+    meta: dict[str, str] = {}
+    problems: list[str] = []
+    for f in files:
+        r = StreamReader(f)
+        problems.extend(r.problems)
+        if r.name in readers:
+            problems.append(f"{f}: stream {r.name!r} already read from another file; skipped")
+            continue
+        readers[r.name] = r
+        meta.update(r.log_meta)
+    return readers, meta, problems
 
 
 def read_parquet_dir(folder: str | os.PathLike, streams: list[str] | None = None) -> Log:

@@ -21,7 +21,8 @@ from tests.conftest import T0, make_log
 ROOT = Path(__file__).resolve().parents[2]
 
 # Runs the gins CLI with a pause planted inside the atomic write, after some output
-# bytes are in the temporary (the first Parquet file of a folder; the chunks of an MCAP),
+# bytes are in the temporary (the first Parquet file of a folder, or the first row group
+# of a stream written as it is made; the chunks of an MCAP),
 # and says so on stdout: the test kills it there, mid-write, every time.
 _PAUSED = textwrap.dedent("""
     import sys, time
@@ -31,9 +32,13 @@ _PAUSED = textwrap.dedent("""
         print("MID-WRITE", flush=True)
         time.sleep(60)
 
-    orig_stream, orig_chunks = pq.write_stream, mf.McapWriter._write_chunks
+    orig_stream, orig_chunks, orig_rows = pq.write_stream, mf.McapWriter._write_chunks, pq.StreamWriter.write
     def write_stream(*a, **k):
         orig_stream(*a, **k)
+        pause()
+    def write_rows(self, df):   # a stream written as it is made (gins process)
+        orig_rows(self, df)
+        self._flush()
         pause()
     def write_chunks(self):
         orig_chunks(self)
@@ -42,6 +47,7 @@ _PAUSED = textwrap.dedent("""
     where = sys.argv[1]
     if where in ("any", "parquet"):
         pq.write_stream = write_stream
+        pq.StreamWriter.write = write_rows
     if where in ("any", "mcap"):
         mf.McapWriter._write_chunks = write_chunks
     from gins.cli.main import cli
