@@ -191,3 +191,27 @@ def test_a_gauss_markov_time_shorter_than_the_filter_step_is_white_noise(dive, p
     assert not r.meta["diverged"] and np.isfinite(r.nav[["lat", "lon", "heading"]].to_numpy()).all()
     err = truth_errors(r.nav, dive["truth"], local_origin(dive["gps"], r.nav))
     assert np.sqrt(np.mean(err["heading"] ** 2)) < 0.08   # measured 0.035 deg (forward)
+
+
+@pytest.fixture(scope="module")
+def fast_log_dive():
+    """A dive like the held-out mission's: current 0.10/0.05 m/s, angle of attack 2.5 deg and a speed
+    log 4% high, which the default profile (no [flight] aoa_deg) knows nothing about."""
+    from gins.sim.simulate import simulate
+    lg = simulate("glider-sawtooth", duration=3600.0, seed=1, current=(0.10, 0.05), aoa_deg=2.5,
+                  speed_scale=1.04, clean=False)
+    return align(lg, estimate=True).log
+
+
+def test_unestimated_speed_scale_widens_the_dac_std(fast_log_dive, prof):
+    """The filter estimates the angle of attack, not the speed scale (they trade off along the
+    vertical): the log's 4% scale error biases the DAC by about 4% of the water velocity, and the
+    reported DAC std must say so (a consider term; before it: errors of 0.4-1.2 cm/s at a reported
+    std of 0.05 cm/s, 10-30 sigma)."""
+    r = run_filter(fast_log_dive, prof, "ekf-rk4", Options(smooth=True))
+    assert "SPEED_SCALE" not in r.meta["blocks"] and "AOA" in r.meta["blocks"]
+    d = r.dives.iloc[0]
+    z = np.array([(d["dac_e"] - 0.10) / d["dac_e_std"], (d["dac_n"] - 0.05) / d["dac_n_std"]])
+    print("DAC errors [cm/s]", 100 * (d["dac_e"] - 0.10), 100 * (d["dac_n"] - 0.05), "z", z)
+    assert (np.abs(z) < 2.0).all(), z                  # measured z = -0.91, -0.94
+    assert np.abs(z).max() > 0.45, z                   # a std that covers by being huge fails
