@@ -306,11 +306,32 @@ def save(profile: dict, path: str | os.PathLike, header: str = "") -> None:
     """Write a profile atomically (with an optional comment header); it must pass ``validate``."""
     plain = _plain(profile)
     _walk(plain, "", str(path), [])
-    text = tomli_w.dumps(plain)
+    text = with_units(tomli_w.dumps(plain))
     if header:
         text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines()) + "\n" + text
     with atomic_file(path, "w") as f:
         f.write(text)
+
+
+SENSOR_UNIT = {"imu.gyro": "rad/s", "imu.accel": "m/s^2"}
+
+
+def with_units(text: str) -> str:
+    """TOML text with a comment line before each schema key: its unit and meaning."""
+    out, section = [], ""
+    for line in text.splitlines():
+        head = line.strip()
+        if head.startswith("[") and head.endswith("]") and not head.startswith("[["):
+            section = head.strip("[]").strip()
+        elif " = " in line and not line.startswith((" ", "\t")):
+            key = SCHEMA.get(section, {}).get(line.split(" = ", 1)[0].strip())
+            if key is not None:
+                unit = key.unit
+                if section in SENSOR_UNIT and unit.startswith("u"):   # u: the sensor's own unit
+                    unit = SENSOR_UNIT[section] + unit[1:]
+                out.append(f"# {line.split(' = ', 1)[0].strip()} [{unit}]: {key.doc}")
+        out.append(line)
+    return "\n".join(out) + ("\n" if text.endswith("\n") else "")
 
 
 def digest(profile: dict) -> str:

@@ -186,3 +186,19 @@ def test_fuzz_garbage_bytes(tmp_path, data):
         profile.load(path)
     except InputError as exc:
         assert str(exc).startswith(f"{path}: ")
+
+
+def test_a_written_profile_carries_its_units(tmp_path):
+    """Every schema key a command writes has a comment line with its unit before it, and the
+    file reads back to the same profile."""
+    from gins import profile as gp
+
+    prof = gp.load(ROOT / "calibration" / "estimated.toml")
+    gp.save(prof, tmp_path / "p.toml")
+    lines = (tmp_path / "p.toml").read_text().splitlines()
+    keyed = [i for i, ln in enumerate(lines) if " = " in ln and ln.split(" = ")[0] in ("T", "K1", "K2", "K3")]
+    assert keyed
+    assert all(lines[i - 1].startswith(f"# {lines[i].split(' = ')[0]} [") for i in keyed)
+    assert any(ln.startswith("# K3 [rad/s/sqrt(Hz)]:") for ln in lines)
+    assert any(ln.startswith("# K3 [m/s^2/sqrt(Hz)]:") for ln in lines)
+    assert gp.load(tmp_path / "p.toml") == prof

@@ -55,6 +55,22 @@ def _default(o):
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
+def json_option(fn):
+    """``--json``: the command's summary as one JSON object on stdout instead of its text."""
+    return click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")(fn)
+
+
+def log_summary(output, lg, **extra) -> dict:
+    """What a command that writes a log reports: the output, its streams with their row counts."""
+    streams = {name: len(df) for name, df in lg.streams.items()}
+    return {"output": str(output), "streams": streams, "samples": sum(streams.values()), **extra}
+
+
+def emit(summary: dict, text: str, as_json: bool) -> None:
+    """The summary as JSON (``--json``) or the text for a person."""
+    click.echo(dumps(summary) if as_json else text)
+
+
 def dumps(obj) -> str:
     """JSON text of an object that may hold numpy scalars and arrays (NaN -> null)."""
     return json.dumps(_nan_to_none(obj), default=_default, indent=2, allow_nan=False)

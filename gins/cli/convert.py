@@ -6,7 +6,7 @@ import logging
 
 import click
 
-from gins.cli.common import parse_topics, run_command, topic_option
+from gins.cli.common import emit, json_option, log_summary, parse_topics, run_command, topic_option
 from gins.io import read_log, write_log
 
 log = logging.getLogger(__name__)
@@ -20,9 +20,10 @@ log = logging.getLogger(__name__)
 @click.option("--stream", "streams", multiple=True, help="Only these streams (repeatable).")
 @click.option("--zstd-level", type=click.IntRange(1, 22), default=1, show_default=True,
               help="MCAP output: chunk compression level (19: smallest files, slow).")
+@json_option
 @topic_option
 @run_command
-def convert(src: str, dst: str, fmt: str | None, streams, zstd_level: int, topics) -> None:
+def convert(src: str, dst: str, fmt: str | None, streams, zstd_level: int, as_json: bool, topics) -> None:
     """Convert a log between MCAP and a Parquet folder (one <stream>.parquet per stream).
 
     The output is written atomically and never over the input. What a damaged
@@ -45,4 +46,4 @@ def convert(src: str, dst: str, fmt: str | None, streams, zstd_level: int, topic
     write_log(lg, dst, fmt, tmap, inputs=[src], level=zstd_level)
     n = sum(len(df) for df in lg.streams.values())
     log.info("wrote %s: %d streams, %d samples", dst, len(lg.streams), n)
-    click.echo(f"{dst}: {len(lg.streams)} streams, {n} samples")
+    emit(log_summary(dst, lg, input=str(src)), f"{dst}: {len(lg.streams)} streams, {n} samples", as_json)

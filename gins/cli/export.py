@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from gins.cli.common import run_command
+from gins.cli.common import emit, json_option, run_command
 
 
 @click.group("export")
@@ -19,8 +19,9 @@ def export() -> None:
               help="TOML with the platform, deployment, PI and institution (see below).")
 @click.option("--filter", "filter_name", metavar="NAME",
               help="The solution OUT/nav/NAME/ (default: dr when present, else the first found).")
+@json_option
 @run_command
-def og1(out, output, meta_path, filter_name) -> None:
+def og1(out, output, meta_path, filter_name, as_json) -> None:
     """The mission in OUT (a gins pipeline or process output folder, or one of its nav/<filter>/
     folders) as an OceanGliders 1.0 trajectory: netCDF-4, CF-1.10, dimension N_MEASUREMENTS.
 
@@ -53,5 +54,7 @@ def og1(out, output, meta_path, filter_name) -> None:
     ds = build(nav, dives, fixes, meta, nav_info=info, filter_name=name)
     write(ds, output, inputs=[out, meta_path])
     n = ds.sizes["N_MEASUREMENTS"]
-    click.echo(f"{output}: OG1 trajectory {meta.id}, {n} rows ({len(nav)} epochs of filter {name}, "
-               f"{len(fixes)} GPS fixes), {len(dives)} dive(s)")
+    emit({"output": str(output), "id": meta.id, "rows": int(n), "epochs": len(nav), "filter": name,
+          "fixes": len(fixes), "dives": len(dives)},
+         f"{output}: OG1 trajectory {meta.id}, {n} rows ({len(nav)} epochs of filter {name}, "
+         f"{len(fixes)} GPS fixes), {len(dives)} dive(s)", as_json)

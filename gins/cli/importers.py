@@ -6,7 +6,7 @@ import logging
 
 import click
 
-from gins.cli.common import parse_topics, run_command, topic_option
+from gins.cli.common import emit, json_option, log_summary, parse_topics, run_command, topic_option
 from gins.io import write_log
 
 log = logging.getLogger(__name__)
@@ -24,8 +24,9 @@ def import_group() -> None:
               help="Speed through the water: the basestation's hydrodynamic model (speed, glide_angle), its "
               "glide-slope model (speed_gsm, glide_angle_gsm), or none (model: gins's flight model runs in the "
               "navigator from the depth rate, the pitch and the recorded hd_a/hd_b/hd_c).")
+@json_option
 @run_command
-def seaglider(files, output, speed_source) -> None:
+def seaglider(files, output, speed_source, as_json) -> None:
     """Seaglider basestation netCDF dives (files, or folders of p*.nc) into streams: mag (raw counts,
     FLU), ahrs (eng_head made true, eng_pitchAng, eng_rollAng), depth, gps (the dive's fixes), speed
     (the basestation's flight model, with its glide angle) and dr (the basestation's dead reckoning);
@@ -43,8 +44,9 @@ def seaglider(files, output, speed_source) -> None:
     lg = read_dives(paths, speed_source)
     write_log(lg, output, inputs=paths)
     n = sum(len(df) for df in lg.streams.values())
-    click.echo(f"{output}: {len(paths)} dive(s), speed {speed_source}, streams {', '.join(sorted(lg.streams))}, "
-               f"{n} samples")
+    emit(log_summary(output, lg, inputs=[str(p) for p in paths], speed_source=speed_source),
+         f"{output}: {len(paths)} dive(s), speed {speed_source}, streams {', '.join(sorted(lg.streams))}, "
+         f"{n} samples", as_json)
 
 
 @import_group.command()
@@ -52,8 +54,9 @@ def seaglider(files, output, speed_source) -> None:
 @click.option("-o", "--output", required=True, type=click.Path(), help="Output .mcap file or Parquet folder.")
 @click.option("--cache", type=click.Path(),
               help="Folder of the .cac sensor-list cache (default: cac/ beside the files).")
+@json_option
 @run_command
-def slocum(files, output, cache) -> None:
+def slocum(files, output, cache, as_json) -> None:
     """Teledyne Slocum .dbd/.ebd files (through dbdreader) into streams: ahrs (m_heading, magnetic,
     m_pitch, m_roll), depth, gps (surface fixes), dr (the glider's own dead reckoning), water_velocity
     and water_velocity_final (m_water_vx/vy, m_final_water_vx/vy) and ctd (the science record time
@@ -70,7 +73,8 @@ def slocum(files, output, cache) -> None:
     lg = read_files(files, cache)
     write_log(lg, output, inputs=list(files))
     n = sum(len(df) for df in lg.streams.values())
-    click.echo(f"{output}: {len(files)} file(s), streams {', '.join(sorted(lg.streams))}, {n} samples")
+    emit(log_summary(output, lg, inputs=list(files)),
+         f"{output}: {len(files)} file(s), streams {', '.join(sorted(lg.streams))}, {n} samples", as_json)
 
 
 @import_group.command()
@@ -80,8 +84,9 @@ def slocum(files, output, cache) -> None:
               help="Instance of multi-instance topics (sensor_mag, sensor_gyro, ...; default: the first).")
 @click.option("--raw-imu", is_flag=True,
               help="The IMU from sensor_gyro + sensor_accel (raw, one instance) instead of sensor_combined.")
+@json_option
 @run_command
-def ulog(file, output, instance, raw_imu) -> None:
+def ulog(file, output, instance, raw_imu, as_json) -> None:
     """PX4 ULog flight log (through pyulog) into streams, FRD/NED made FLU/ENU: imu (sensor_combined),
     mag (vehicle_magnetometer, gauss -> T), ahrs (vehicle_attitude, the autopilot's estimate), gps
     (vehicle_gps_position, eph/epv as std), baro (barometric altitude) and speed (true airspeed). The
@@ -97,9 +102,11 @@ def ulog(file, output, instance, raw_imu) -> None:
     lg = read_ulog(file, instance=instance, raw_imu=raw_imu)
     write_log(lg, output, inputs=[file])
     n = sum(len(df) for df in lg.streams.values())
-    click.echo(f"{output}: streams {', '.join(sorted(lg.streams))}, {n} samples; declination "
-               f"{float(lg.meta['declination_deg']):g} deg ({lg.meta['declination_source']}), "
-               f"time base {lg.meta['time_base'].split(' ')[0]}")
+    emit(log_summary(output, lg, input=str(file), declination_deg=float(lg.meta["declination_deg"]),
+                     declination_source=lg.meta["declination_source"], time_base=lg.meta["time_base"]),
+         f"{output}: streams {', '.join(sorted(lg.streams))}, {n} samples; declination "
+         f"{float(lg.meta['declination_deg']):g} deg ({lg.meta['declination_source']}), "
+         f"time base {lg.meta['time_base'].split(' ')[0]}", as_json)
 
 
 @import_group.command()
@@ -112,9 +119,10 @@ def ulog(file, output, instance, raw_imu) -> None:
               help="World frame of the IMU's orientation (REP-103: enu; some drivers: nwu or ned).")
 @click.option("--heading-reference", type=click.Choice(["magnetic", "true"]), default="magnetic",
               show_default=True, help="North of the IMU orientation's heading.")
+@json_option
 @topic_option
 @run_command
-def rosbag(bag, output, imu_mount, orientation_frame, heading_reference, topics) -> None:
+def rosbag(bag, output, imu_mount, orientation_frame, heading_reference, as_json, topics) -> None:
     """ROS 1 bag or ROS 2 bag folder (through rosbags, no ROS needed) into streams, topics chosen by type:
     imu and ahrs (sensor_msgs/Imu, its orientation when filled), mag (MagneticField), gps (NavSatFix,
     covariance as std), speed (Odometry or TwistStamped), depth (FluidPressure). --topic STREAM=TOPIC
@@ -132,5 +140,6 @@ def rosbag(bag, output, imu_mount, orientation_frame, heading_reference, topics)
     write_log(lg, output, inputs=[bag])
     n = sum(len(df) for df in lg.streams.values())
     mount = lg.stream_meta.get("imu", lg.stream_meta.get("ahrs", {})).get("mount_source")
-    click.echo(f"{output}: streams {', '.join(sorted(lg.streams))}, {n} samples"
-               + (f"; IMU mount: {mount}" if mount else ""))
+    emit(log_summary(output, lg, input=str(bag), imu_mount=mount),
+         f"{output}: streams {', '.join(sorted(lg.streams))}, {n} samples" + (f"; IMU mount: {mount}" if mount else ""),
+         as_json)

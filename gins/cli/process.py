@@ -61,10 +61,11 @@ def open_aligned(path: str, topics, scratch):
 
 
 def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs, always_sub: bool = False,
-                scratch: str | None = None, surface_drift: str = "model") -> dict:
+                scratch: str | None = None, surface_drift: str = "model", progress=None) -> dict:
     """Run each filter, write OUT[/filter]/nav.parquet (and the MCAP views); return a summary.
 
-    ``lg`` is a log in memory or a ``FilterInput`` (see ``open_aligned``). The INS filters write
+    ``lg`` is a log in memory or a ``FilterInput`` (see ``open_aligned``); ``progress`` a
+    ``gins.cli.terminal.Progress`` (a bar per INS filter's forward pass), or None. The INS filters write
     their solution as it is made, in row groups, and the smoother's records go to scratch files in
     ``scratch`` (by default a folder beside the output); ``dr`` (a log without an IMU is small)
     runs on a log in memory."""
@@ -73,7 +74,8 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs,
 
     if scratch is None:
         with scratch_dir(out_dir) as tmp:
-            return run_filters(lg, prof, filters, opts, out_dir, mcap, inputs, always_sub, str(tmp), surface_drift)
+            return run_filters(lg, prof, filters, opts, out_dir, mcap, inputs, always_sub, str(tmp), surface_drift,
+                               progress)
     inp = None
     summary = {}
     for f in filters:
@@ -86,7 +88,12 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs,
         else:
             if inp is None:
                 inp = lg if isinstance(lg, nav_inputs.FilterInput) else nav_inputs.from_log(lg)
-            res = _write_ins(inp, prof, f, opts, sub, inputs, Path(scratch) / f)
+            if progress is not None:
+                progress.step(f"{f}: forward pass" + (" (then the smoother)" if opts.smooth else ""), 1.0)
+            res = _write_ins(inp, prof, f, opts, sub, inputs, Path(scratch) / f,
+                             None if progress is None else progress.update)
+            if progress is not None:
+                progress.done()
         for w in res.warnings:
             log.warning("%s: %s", f, w)
         if mcap:
@@ -107,7 +114,7 @@ def _write_dr(lg, prof, opts, surface_drift: str, sub: Path, inputs):
     return res
 
 
-def _write_ins(inp, prof, f: str, opts, sub: Path, inputs, scratch: Path):
+def _write_ins(inp, prof, f: str, opts, sub: Path, inputs, scratch: Path, progress=None):
     """An INS filter over ``inp``, its solution written to ``sub`` in row groups as it is made."""
     from gins.io import parquet_output
     from gins.io.spill import Scratch
@@ -118,7 +125,7 @@ def _write_ins(inp, prof, f: str, opts, sub: Path, inputs, scratch: Path):
     with parquet_output(sub, [*inputs, *sources]) as folder, Scratch(scratch) as tables:
         sink = ParquetSink(folder)
         try:
-            return run(inp, prof, f, opts, sink, tables)
+            return run(inp, prof, f, opts, sink, tables, progress=progress)
         finally:
             sink.close()
 
@@ -241,6 +248,7 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
       gins process dive.mcap -p glider.toml -o nav/ --smooth --holdout-gps 3000:3400
     """
     from gins import profile
+    from gins.cli.terminal import Progress
     from gins.io.atomic import check_not_input, scratch_dir
     from gins.io.spill import Scratch
     from gins.nav.filters import Options
@@ -261,7 +269,7 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
             inp = load_aligned(aligned, parse_topics(topics))
         opts = replace(opts, smooth=filt == "dr" if smooth is None else smooth)
         summary = run_filters(inp, prof, filters_of(filt), opts, output, mcap, [aligned, profile_path],
-                              scratch=str(tmp), surface_drift=surface_drift)
+                              scratch=str(tmp), surface_drift=surface_drift, progress=Progress())
     if as_json:
         click.echo(dumps(summary))
         return

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import time
 from pathlib import Path
 
 import click
@@ -70,24 +69,6 @@ def report(navs, reference, output, as_json, topics) -> None:
             click.echo(f"report: {Path(output) / 'report.html'}")
 
 
-class _Progress:
-    """Step messages with elapsed time on stderr, for steps over a second, when stderr is a terminal."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-
-    def step(self, i: int, n: int, what: str):
-        self.t0 = time.perf_counter()
-        self.what = f"[{i}/{n}] {what}"
-        if self.enabled:
-            click.echo(f"{self.what} ...", err=True)
-
-    def done(self):
-        el = time.perf_counter() - self.t0
-        if self.enabled and el > 1.0:
-            click.echo(f"{self.what}: done in {el:.1f} s", err=True)
-
-
 def _default(path: str, what: str) -> str:
     p = Path(path)
     if p.exists():
@@ -121,11 +102,12 @@ def _default(path: str, what: str) -> str:
 @click.option("-j", "--jobs", type=click.IntRange(1, 256), default=None,
               help="Missions: dives processed in parallel (default: the core count).")
 @click.option("--force", is_flag=True, help="Missions: re-process dives already done.")
+@click.option("--json", "as_json", is_flag=True, help="Print metrics.json on stdout instead of the tables.")
 @topic_option
 @click.pass_context
 @run_command
 def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, smooth, gps, holdout, surface_drift,
-             declination, speed_source, init_lat, init_lon, init_heading, jobs, force, topics) -> None:
+             declination, speed_source, init_lat, init_lon, init_heading, jobs, force, as_json, topics) -> None:
     """Align, process with all three filters, report: the main job, in one command.
 
     Without arguments: the bundled sample_logs/trolley-rect.mcap with
@@ -143,6 +125,7 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
     from gins import profile
     from gins.align import align
     from gins.cli.process import default_filter, parse_holdout, run_filters
+    from gins.cli.terminal import Progress
     from gins.io import read_log, write_log
     from gins.io.atomic import check_not_input
     from gins.nav.filters import Options
@@ -151,15 +134,15 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
     profile_path = profile_path or _default("calibration/estimated.toml", "profile")
     log_paths = list(log_paths) or [_default("sample_logs/trolley-rect.mcap", "LOG")]
     check_not_input(output, [*log_paths, profile_path])
-    quiet = logging.getLogger("gins").level >= logging.ERROR
-    pr = _Progress(sys.stderr.isatty() and not quiet)
+    pr = Progress()
     out = Path(output)
     prof = profile.load(profile_path)
     if _is_mission(log_paths):
-        _mission(log_paths, prof, out, smooth, holdout, surface_drift, declination, speed_source, jobs, force, quiet)
+        _mission(log_paths, prof, out, smooth, holdout, surface_drift, declination, speed_source, jobs, force,
+                 as_json)
         return
     log_path = log_paths[0]
-    pr.step(1, 3, f"aligning {log_path}")
+    pr.step(f"[1/3] aligning {log_path}")
     lg = read_log(log_path, parse_topics(topics))
     res = align(lg, estimate=estimate_offsets)
     write_log(res.log, out / "aligned", inputs=[log_path])
@@ -171,17 +154,19 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
     bad = [f for f in names if f not in ("ekf-rk4", "ekf", "kf-rk4", "dr")]
     if bad or not names:
         raise click.BadParameter(f"unknown filter(s) {', '.join(bad) or '(none)'}", param_hint="--filters")
-    pr.step(2, 3, f"processing with {', '.join(names)}")
+    pr.done()
     opts = Options(smooth=smooth, gps=gps, holdout=parse_holdout(holdout), declination_deg=declination,
                    init_lat=init_lat, init_lon=init_lon, init_heading=init_heading)
     run_filters(res.log, prof, names, opts, str(out / "nav"), None, [log_path, profile_path], always_sub=True,
-                surface_drift=surface_drift)
-    pr.done()
-    pr.step(3, 3, "reporting")
+                surface_drift=surface_drift, progress=pr)
+    pr.step("[3/3] reporting")
     sols = dict(load_solution(str(out / "nav" / f)) for f in names)
     m = build_report(sols, res.log, str(out / "report"), title=f"gins pipeline: {Path(log_path).name}")
     pr.done()
     m.pop("_figures", None)
+    if as_json:
+        click.echo(dumps(m))
+        return
     _show(m)
     click.echo(f"report: {out / 'report' / 'report.html'}")
 
@@ -200,24 +185,31 @@ def _is_mission(paths) -> bool:
 
 
 def _mission(paths, prof, out: Path, smooth, holdout, surface_drift, declination, speed_source, jobs, force,
-             quiet) -> None:
+             as_json: bool) -> None:
     """Dead-reckon a mission's dives in parallel, merge them, and write the mission report."""
     from gins.cli.process import parse_holdout
+    from gins.cli.terminal import Progress
     from gins.nav.dead_reckoning import DrOptions
     from gins.nav.mission import run_mission
     from gins.report.mission import mission_report
 
     opts = DrOptions(surface_drift=surface_drift, holdout=parse_holdout(holdout), declination_deg=declination,
                      smooth=smooth)
-    show = sys.stderr.isatty() and not quiet
+    pr = Progress()
+    failed = []
 
     def progress(i, n, name, error):
-        if show:
-            click.echo(f"[{i}/{n}] {name}: {'failed: ' + error if error else 'done'}", err=True)
+        if i == 1 or pr.what == "":
+            pr.step("dives", n)
+        if error:
+            failed.append(name)
+        pr.advance()
 
     log.warning("a mission of vendor files (no IMU): the dead-reckoning filter (dr), dive by dive")
-    res = run_mission(paths, prof, opts, str(out), jobs=jobs, force=force, speed_source=speed_source,
-                      progress=progress)
+    with pr:
+        res = run_mission(paths, prof, opts, str(out), jobs=jobs, force=force, speed_source=speed_source,
+                          progress=progress)
+        pr.done()
     for w in res.warnings:
         log.warning("%s", w)
     for name, err in res.failed.items():
@@ -225,9 +217,13 @@ def _mission(paths, prof, out: Path, smooth, holdout, surface_drift, declination
     if not len(res.nav):
         raise InputError("no dive of the mission could be processed")
     m = mission_report(res, str(out / "report"))
-    click.echo(f"{len(res.done)} dive(s) processed, {len(res.skipped)} already done, {len(res.failed)} failed "
-               f"-> {out / 'nav' / 'dr'}")
-    click.echo(m["table"])
-    click.echo(f"report: {out / 'report' / 'report.html'}")
+    if as_json:
+        m.pop("table", None)
+        click.echo(dumps(m))
+    else:
+        click.echo(f"{len(res.done)} dive(s) processed, {len(res.skipped)} already done, {len(res.failed)} failed "
+                   f"-> {out / 'nav' / 'dr'}")
+        click.echo(m["table"])
+        click.echo(f"report: {out / 'report' / 'report.html'}")
     if res.failed:
         raise SystemExit(1)

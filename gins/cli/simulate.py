@@ -7,7 +7,7 @@ import time
 
 import click
 
-from gins.cli.common import finite, parse_seconds, run_command
+from gins.cli.common import emit, finite, json_option, log_summary, parse_seconds, run_command
 from gins.errors import InputError
 from gins.io import write_log
 from gins.profile import load
@@ -70,9 +70,11 @@ def _delays(pairs) -> dict[str, float] | None:
               "(default 0 for glider-sawtooth, 3 for glider-noimu).")
 @click.option("--speed-scale", type=float, default=1.0, show_default=True,
               help="glider-sawtooth: the speed log reads this times the true speed through the water.")
+@json_option
 @run_command
 def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat, start_lon, date,
-             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, current, aoa_deg, speed_scale) -> None:
+             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, current, aoa_deg, speed_scale,
+             as_json) -> None:
     """Simulate SCENARIO into a log with ground truth.
 
     \b
@@ -113,8 +115,9 @@ def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat
     write_log(lg, output, inputs=[profile_path] if profile_path else [], level=zstd_level)
     n = sum(len(df) for df in lg.streams.values())
     log.info("simulated in %.2f s", time.perf_counter() - t0)
-    click.echo(f"{output}: {scenario}, {float(lg.meta['sim.duration_s']):.0f} s, "
-               f"{len(lg.streams)} streams ({', '.join(lg.streams)}), {n} samples")
+    emit(log_summary(output, lg, scenario=scenario, duration_s=float(lg.meta["sim.duration_s"]), seed=seed),
+         f"{output}: {scenario}, {float(lg.meta['sim.duration_s']):.0f} s, "
+         f"{len(lg.streams)} streams ({', '.join(lg.streams)}), {n} samples", as_json)
 
 
 def _current(text: str | None):

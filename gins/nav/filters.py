@@ -406,7 +406,7 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
 
 def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, sink, scratch: Scratch,
         window: int | None = None, max_epochs: int | None = None, rows: int | None = None,
-        block: int | None = None) -> NavResult:
+        block: int | None = None, progress=None) -> NavResult:
     """Run ``filt`` over ``inp``, a window at a time, writing the solution to ``sink`` as it is made.
 
     The sink gets the forward solution's chunks under ``FORWARD`` (named ``forward`` when a smoothed
@@ -414,7 +414,8 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     the smoother's records go into ``scratch``'s tables. ``window`` (IMU intervals), ``max_epochs``
     (aiding epochs per engine chunk), ``rows`` (rows per chunk of the smoothed solution) and
     ``block`` (epochs per block of the backward pass; None: the modules' defaults) bound the
-    memory; the solution does not depend on them.
+    memory; the solution does not depend on them. ``progress(fraction)``, when given, is called
+    after each chunk of the forward pass with the fraction of the log's time span done.
     """
     opts = opts or Options()
     window = window or windows.WINDOW
@@ -469,6 +470,8 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
             covs.append(ch.covs[:, nine][:, :, nine])
         last = df.iloc[-1]
         n_rows += len(df)
+        if progress is not None:
+            progress(min(1.0, (ch.t_ns[-1] - t0) / max(c.t_last - t0, 1)))
     if counts.total.sum() == 0:
         raise InputError(f"{view.source}: no usable aiding measurements (mag heading, tilt, DR speed, depth, GPS)")
     recov = state.recoveries

@@ -62,16 +62,18 @@ def metrics(res) -> dict:
     return out
 
 
-def table(dv: pd.DataFrame) -> str:
+def table(dv: pd.DataFrame, styled: bool = False) -> str:
     """The per-dive table as text: ours beside the vehicle's."""
+    from gins.cli.terminal import table as text_table
+
     if not len(dv):
         return "(no dives)"
-    lines = ["dive  DAC east [m/s]      vehicle   DAC north [m/s]     vehicle   max depth",
-             "----  ------------------  --------  ------------------  --------  ---------"]
-    for _, r in dv.iterrows():
-        lines.append(f"{str(r['dive']):>4}  {r['dac_e']:+.4f} +- {r['dac_e_std']:.4f}  {r['vehicle_dac_e']:+.4f}   "
-                     f"{r['dac_n']:+.4f} +- {r['dac_n_std']:.4f}  {r['vehicle_dac_n']:+.4f}   {r['max_depth']:7.0f} m")
-    return "\n".join(lines)
+    rows = [[str(r["dive"]), f"{r['dac_e']:+.4f} +- {r['dac_e_std']:.4f}", f"{r['vehicle_dac_e']:+.4f}",
+             f"{r['dac_n']:+.4f} +- {r['dac_n_std']:.4f}", f"{r['vehicle_dac_n']:+.4f}", f"{r['max_depth']:.0f}"]
+            for _, r in dv.iterrows()]
+    return text_table("Dives: depth-averaged current (+-1 sigma) beside the vehicle's",
+                      ["dive", "DAC east [m/s]", "vehicle", "DAC north [m/s]", "vehicle", "max depth [m]"], rows,
+                      styled)
 
 
 def _figures(res, out: Path) -> list[str]:

@@ -6,8 +6,6 @@ import base64
 import html
 from pathlib import Path
 
-import click
-
 ROWS = [("vs_ahrs", "heading", "Heading (deg)"), ("vs_ahrs", "pitch", "Pitch (deg)"), ("vs_ahrs", "roll", "Roll (deg)"),
         ("vs_gps", "east", "East (m)"), ("vs_gps", "north", "North (m)"), ("vs_gps", "up", "Up (m)")]
 TRUTH_ROWS = [("vs_truth", q, f"{q.capitalize()} ({'deg' if q in ('heading', 'pitch', 'roll') else 'm'})")
@@ -54,20 +52,13 @@ def dive_rows(metrics: dict) -> list[list[str]]:
 
 
 def terminal_table(metrics: dict, title: str, rows=ROWS, styled: bool = False) -> str:
+    """The table (``rows``: ROWS, TRUTH_ROWS or "dives") as text, "" when it has no rows."""
+    from gins.cli.terminal import table
+
     t = table_rows(metrics, rows) if rows != "dives" else dive_rows(metrics)
     if len(t) <= 1:
         return ""
-    w = [max(len(r[i]) for r in t) for i in range(len(t[0]))]
-    line = "+" + "+".join("-" * (x + 2) for x in w) + "+"
-    out = [title, line]
-    for k, r in enumerate(t):
-        cells = [f" {c:<{w[i]}} " if i == 0 else f" {c:>{w[i]}} " for i, c in enumerate(r)]
-        txt = "|" + "|".join(cells) + "|"
-        out.append(click.style(txt, bold=True) if styled and k == 0 else txt)
-        if k == 0:
-            out.append(line)
-    out.append(line)
-    return "\n".join(out)
+    return table(title, t[0], t[1:], styled)
 
 
 def _html_table(metrics: dict, rows, title: str) -> str:
