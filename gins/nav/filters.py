@@ -30,6 +30,7 @@ from gins.io.streams import Log
 from gins.nav import dives, engine, inputs, smoothing, windows
 from gins.nav.aiding import AidingData, log_date
 from gins.nav.attitude import euler_jacobian, euler_jacobians
+from gins.nav.consider import Consider, DiveFlight
 from gins.nav.diagnostics import Counts, Divergence, NisWindows, add_nis_columns, chi2_ppf
 from gins.nav.fixes import GPS_MODES, aids, held_out, valid_fixes
 from gins.nav.initial_alignment import circular_mean, coarse_level
@@ -200,6 +201,13 @@ def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_star
 INIT_FIX_WINDOW_S = 120.0
 
 
+def usable_depth(lg: Log) -> bool:
+    """The log has a depth stream with at least one finite depth."""
+    if "depth" not in lg.streams or "depth" not in lg["depth"].columns:
+        return False
+    return bool(np.isfinite(lg["depth"]["depth"].to_numpy(dtype=float)).any())
+
+
 def _layout(opts: Options, lg: Log, prof: dict, fixes_aid: bool) -> StateLayout:
     """The state's blocks. With fixes aiding and a speed log: CURRENT; then either the angle of attack
     (AOA, when the profile gives none and depth pins the vertical) or the speed scale (SPEED_SCALE,
@@ -209,9 +217,11 @@ def _layout(opts: Options, lg: Log, prof: dict, fixes_aid: bool) -> StateLayout:
     has_speed = "speed" in lg and "dr_velocity" in opts.use
     current = opts.current if opts.current is not None else (fixes_aid and has_speed)
     aoa_known = opts.aoa_deg is not None or "aoa_deg" in prof.get("flight", {})
+    has_depth = usable_depth(lg)
     aoa = opts.aoa_state if opts.aoa_state is not None else (current and not aoa_known)
-    aoa = aoa and "depth" in lg and has_speed
-    scale = opts.speed_scale if opts.speed_scale is not None else (current and not aoa)
+    aoa = aoa and has_depth and has_speed
+    # without depth the vertical is free: a scale fed by it runs away (measured: -58% +- 1.4%)
+    scale = opts.speed_scale if opts.speed_scale is not None else (current and not aoa and has_depth)
     extra = (("CURRENT",) if current else ()) + (("SPEED_SCALE",) if scale and has_speed else ()) \
         + (("AOA",) if aoa else ())
     return ins_layout(opts.states, extra)
@@ -284,6 +294,7 @@ SPEED_SCALE_RW = 1e-6    # 1/sqrt(s)
 DIRECTION_STD_DEG = 1.0  # deg: the water-relative direction's noise (sideslip, angle-of-attack error)
 AOA_FULL_PITCH_DEG = 10.0
 AOA_STD_DEG = 3.0        # deg, prior of an estimated angle of attack about the profile's aoa_deg (or 0)
+AOA_GIVEN_STD_DEG = 0.5  # deg, the uncertainty of a profile's aoa_deg without its aoa_std_deg
 AOA_RW_DEG = 1e-3        # deg/sqrt(s)
 
 
@@ -356,7 +367,11 @@ def _setup(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options) -> _Se
     # a held-out fix never enters the solution, the initial position included
     lat0, lon0, h0, pos_std, h_std = _initial_position(lg, opts, kept, c.t_first)
     decl = _declination(lg, prof, opts, lat0, lon0, warnings)
-    return _Setup(c, fixes, fixes_aid, _layout(opts, lg, prof, fixes_aid is not None), lat0, lon0, h0, pos_std,
+    lay = _layout(opts, lg, prof, fixes_aid is not None)
+    if lay.has("CURRENT") and not usable_depth(lg):
+        warnings.append("no usable depth: the angle of attack and the speed scale are not estimated (their "
+                        "uncertainty is carried into the current's)")
+    return _Setup(c, fixes, fixes_aid, lay, lat0, lon0, h0, pos_std,
                   h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof, warnings), warnings)
 
 
@@ -447,7 +462,7 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     counts, nisw, divg = Counts(), NisWindows(), Divergence(_vmax(view))
     closure = np.full((len(dvs), 2), np.nan)
     closed_dive = np.zeros(len(dvs), dtype=bool)
-    fmeans = _DiveMeans(dvs) if (dvs and lay.has("CURRENT")) else None
+    flight = DiveFlight(dvs) if (dvs and lay.has("CURRENT")) else None
     nine = np.r_[lay.e("POS"), lay.e("VEL"), lay.e("ATT")]
     covs, last, n_rows = [], None, 0
     for ch in windows.forward(inp, win, model, state, record, bool(opts.keep_cov), window, max_epochs):
@@ -461,8 +476,8 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
         nisw.feed(ch.m_t, ch.m_kind, ch.m_nis)
         divg.feed(ch.m_t, ch.m_acc)
         _closures(dvs, closure, closed_dive, t0, ch)
-        if fmeans is not None:
-            fmeans.feed(df)
+        if flight is not None:
+            flight.feed(df)
         if record:
             rec.add(ch.r0, t_rows, ch.out, ch.cov, ch.dx_out, ch.hist)
             met.append({"row": ch.m_row, "kind": ch.m_kind, "nis": ch.m_nis, "acc": ch.m_acc})
@@ -494,11 +509,14 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
             "aoa_deg": float(mp[MP_AOA] / DEG)}
     sink.finish(FORWARD, "forward" if smooth else "nav", meta)
     sm = None
+    cons = _consider(lay, prof, opts)
+    meta["consider"] = {"speed_scale_std": cons.scale_std, "aoa_std_deg": cons.aoa_std / DEG}
     if smooth:
-        sm, last = _smooth(inp, lay, rec, met, dvs, scratch, sink, t0, rows, block)
+        widen = (lambda df: cons.widen(df, flight)) if flight is not None else None
+        sm, last = _smooth(inp, lay, rec, met, dvs, scratch, sink, t0, rows, block, widen)
         sink.finish(NAV, "nav", meta)
-    scale_std = float(prof.get("aiding", {}).get("speed_scale_std", SPEED_SCALE_STD))
-    dives_df = _dive_table(view, lay, dvs, closure, fmeans, sm, last, scale_std) if dvs else None
+    div_ns = None if diverged_at is None else t0 + int(round(diverged_at * NS))
+    dives_df = _dive_table(view, lay, dvs, closure, flight, sm, last, cons, div_ns) if dvs else None
     if dives_df is not None:
         sink.table("dives", dives_df, meta)
     nav_cov = np.concatenate(covs) if opts.keep_cov else None
@@ -506,8 +524,9 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
 
 
 def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Scratch, sink, t0: int, rows: int,
-            block: int):
-    """The backward pass and the smoothed solution, a chunk of rows at a time, into ``sink``."""
+            block: int, widen=None):
+    """The backward pass and the smoothed solution, a chunk of rows at a time, into ``sink``
+    (each chunk through ``widen``, the consider stds, when given)."""
     group_of, cols, nom = None, np.zeros(0, np.int64), np.zeros(0, np.int64)
     if dvs and lay.has("CURRENT"):
         def group_of(t):
@@ -521,9 +540,25 @@ def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Sc
         i0, i1 = met.search("row", r0, "left"), met.search("row", r0 + len(df) - 1, "right")
         m = met.read(i0, i1)
         add_nis_columns(df, r0, m["row"], m["kind"], m["nis"], m["acc"])
+        if widen is not None:
+            widen(df)
         sink.write(NAV, df)
         last = df.iloc[-1]
     return sm, last
+
+
+def _consider(lay: StateLayout, prof: dict, opts: Options) -> Consider:
+    """The flight constants the state leaves out, with their stds (``gins.nav.consider``): the speed
+    scale (``[aiding] speed_scale_std``) when it is not estimated, the angle of attack (the
+    profile's ``[flight] aoa_std_deg``, else ``AOA_GIVEN_STD_DEG`` for a given angle and
+    ``AOA_STD_DEG`` for none) when it is not."""
+    if not lay.has("CURRENT"):
+        return Consider()
+    aid, fl = prof.get("aiding", {}), prof.get("flight", {})
+    scale = 0.0 if lay.has("SPEED_SCALE") else float(aid.get("speed_scale_std", SPEED_SCALE_STD))
+    given = opts.aoa_deg is not None or "aoa_deg" in fl
+    aoa = 0.0 if lay.has("AOA") else float(fl.get("aoa_std_deg", AOA_GIVEN_STD_DEG if given else AOA_STD_DEG)) * DEG
+    return Consider(scale, aoa)
 
 
 def _counts(kind_m, acc, recov) -> dict:
@@ -566,50 +601,6 @@ def _closures(dvs, closure, done, t0: int, ch: windows.Chunk) -> None:
                 done[i] = True
 
 
-class _DiveMeans:
-    """The forward solution's means over each dive's underwater part: the current, its std, and the
-    velocity through the water (ground velocity minus current, east and north)."""
-
-    COLS = ("current_e", "current_n", "current_e_std", "current_n_std")
-
-    def __init__(self, dvs):
-        self.dvs = dvs
-        self.sum = np.zeros((len(dvs), 6))
-        self.n = np.zeros((len(dvs), 6), dtype=np.int64)
-
-    def feed(self, df: pd.DataFrame) -> None:
-        tn = df["t"].to_numpy()
-        for i, d in enumerate(self.dvs):
-            sel = (tn >= d.t_down) & (tn <= d.t_up)
-            if sel.any():   # NaN skipped, as pandas' mean does
-                v = df.loc[sel, list(self.COLS)].to_numpy()
-                w = df.loc[sel, ["v_e", "v_n"]].to_numpy() - v[:, :2]
-                v = np.column_stack([v, w])
-                self.sum[i] += np.nansum(v, axis=0)
-                self.n[i] += (~np.isnan(v)).sum(axis=0)
-
-    def means(self):
-        m = np.where(self.n > 0, self.sum / np.maximum(self.n, 1), np.nan)
-        return m[:, :2], m[:, 2:4]
-
-    def water_velocity(self) -> np.ndarray:
-        """(k, 2) [m/s] the mean velocity through the water, east and north, of each dive."""
-        return np.where(self.n[:, 4:] > 0, self.sum[:, 4:] / np.maximum(self.n[:, 4:], 1), np.nan)
-
-
-def scale_consider_std(water_velocity: np.ndarray, scale_std: float) -> np.ndarray:
-    """The DAC error [m/s] (east, north) an unestimated speed-scale error of std ``scale_std`` makes.
-
-    The fixes pin a dive's displacement, the mean of (1 + k) w + c over it with w the velocity
-    through the water; a current estimated with k = 0 is off by k times the dive's mean w. So a
-    speed scale left out of the state (the filter estimates the angle of attack instead: the two
-    trade off along a glider's vertical channel) is a "consider" parameter (Schmidt) whose std
-    enters the DAC's as ``scale_std * |mean w|`` per component (checked on simulated dives with a
-    log 4% high: predicted -0.36/-1.00 and -0.92/-0.53 cm/s, the filter's errors -0.44/-1.20 and
-    -1.07/-0.61)."""
-    return np.abs(water_velocity) * scale_std
-
-
 def _segment_dives(lg: Log, su: _Setup) -> list:
     if "depth" not in lg.streams or "depth" not in lg["depth"].columns:
         return []
@@ -618,10 +609,12 @@ def _segment_dives(lg: Log, su: _Setup) -> list:
     return dives.segment(dp["t"].to_numpy(), dp["depth"].to_numpy(dtype=float), fx)
 
 
-def _dive_table(lg, lay, dvs, closure, fmeans, smooth, last, scale_std: float) -> pd.DataFrame:
-    """The per-dive table: DAC (the mean current over the underwater part, with its std from the
-    smoothed cross-covariances, widened by an unestimated speed scale of std ``scale_std``: see
-    ``scale_consider_std``), distance through the water, the forward filter's closure."""
+def _dive_table(lg, lay, dvs, closure, flight, smooth, last, cons: Consider, diverged_t_ns: int | None) -> pd.DataFrame:
+    """The per-dive table: DAC (the mean smoothed current over the underwater part, its std from
+    the smoothed cross-covariances; without the smoother the forward current once the surfacing
+    fix is in), widened by the flight constants the state leaves out (``gins.nav.consider``);
+    distance through the water; the forward filter's closure. Nothing for a dive that ends after
+    the solution diverged."""
     k = len(dvs)
     dac = np.full((k, 2), np.nan)
     dac_std = np.full((k, 2), np.nan)
@@ -630,11 +623,12 @@ def _dive_table(lg, lay, dvs, closure, fmeans, smooth, last, scale_std: float) -
         dac[has] = smooth.group_mean[has]
         dac_std[has] = np.sqrt(np.maximum(np.diagonal(smooth.group_cov, axis1=1, axis2=2)[has], 0))
     elif lay.has("CURRENT"):
-        # the forward errors are strongly correlated in time: the mean std bounds the mean's
-        dac, dac_std = fmeans.means()
-    if lay.has("CURRENT") and not lay.has("SPEED_SCALE") and fmeans is not None:
-        extra = scale_consider_std(fmeans.water_velocity(), scale_std)
-        dac_std = np.sqrt(dac_std ** 2 + np.nan_to_num(extra) ** 2)
+        dac, dac_std = flight.current_after()
+    if lay.has("CURRENT"):
+        dac_std = np.hypot(dac_std, cons.current_std(flight))
+    if diverged_t_ns is not None:
+        gone = np.array([d.t_end >= diverged_t_ns for d in dvs])
+        dac[gone], dac_std[gone], closure[gone] = np.nan, np.nan, np.nan
     dist = np.full(k, np.nan)
     if "speed" in lg.streams and "speed" in lg["speed"].columns:
         sp = lg["speed"]

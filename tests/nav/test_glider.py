@@ -5,6 +5,7 @@ twice those."""
 
 from __future__ import annotations
 
+import copy
 import subprocess
 import sys
 from pathlib import Path
@@ -57,10 +58,14 @@ def test_bundled_dive_acceptance(dive, smoothed):
     de, dn = d["dac_e"].iloc[0] - TRUE_CURRENT[0], d["dac_n"].iloc[0] - TRUE_CURRENT[1]
     assert abs(de) < 1e-3 and abs(dn) < 1e-3                         # measured 0.13, -0.42 mm/s
     assert abs(de) < 3 * d["dac_e_std"].iloc[0] and abs(dn) < 3 * d["dac_n_std"].iloc[0]
+    # the std carries the 5% speed-scale prior (not estimated beside the angle of attack): not smaller,
+    # and not wider than that explains
+    assert d["dac_e_std"].iloc[0] < 0.012 and d["dac_n_std"].iloc[0] < 0.032      # measured 0.0057, 0.0157
     assert {"dive", "t_start", "t_end", "dac_e", "dac_n", "dac_e_std", "dac_n_std", "max_depth",
             "distance_through_water_m", "closure_e_m", "closure_n_m"} <= set(d.columns)
     assert {"current_e", "current_n", "current_e_std", "current_n_std", "aoa", "aoa_std"} <= set(nav.columns)
-    assert abs(nav["aoa"].iloc[-1]) < 0.1 and nav["aoa_std"].iloc[-1] < 0.1   # truth 0; measured 0.01 +- 0.05 deg
+    # truth 0; measured 0.013 deg, +- 1.39 (0.05 from the depth rate, the rest the speed scale's 5%)
+    assert abs(nav["aoa"].iloc[-1]) < 0.1 and 0.7 < nav["aoa_std"].iloc[-1] < 2.8
     assert smoothed.forward is not None and len(smoothed.forward) == len(nav)
     assert smoothed.meta["gps"] == "aid" and smoothed.meta["smoothed"]
 
@@ -129,6 +134,30 @@ def test_kf_rk4_divergence_is_reported_not_scored(dive, prof, smoothed):
 
     table = terminal_table(m, "t", TRUTH_ROWS)
     assert "diverged at t =" in table and "e+0" not in table
+    d = r.dives.iloc[0]                                    # the dive ends after the divergence
+    assert np.isnan([d["dac_e"], d["dac_n"], d["dac_e_std"], d["closure_e_m"]]).all()
+
+
+def test_forward_dac_is_the_current_once_the_surfacing_fix_is_in(dive, prof, smoothed):
+    """Without the smoother the DAC is the forward current after the surfacing fix (the mean of the
+    forward current over the dive, which has not seen that fix, was 1.3 cm/s off, 2.7 sigma with a
+    hold-out)."""
+    r = run_filter(dive, prof, "ekf-rk4", Options())
+    d, s = r.dives.iloc[0], smoothed.dives.iloc[0]
+    assert abs(d["dac_e"] - TRUE_CURRENT[0]) < 5e-3 and abs(d["dac_n"] - TRUE_CURRENT[1]) < 1e-3  # -2.7, -0.2 mm/s
+    assert abs(d["dac_e"] - s["dac_e"]) < 5e-3 and abs(d["dac_n"] - s["dac_n"]) < 1e-3
+
+
+def test_without_depth_the_flight_constants_are_not_estimated(dive, prof):
+    """No depth: the vertical is free, and a speed scale fed by it ran away (-58% +- 1.4%, the
+    altitude 118 m off against a 4 m std). Now neither the scale nor the angle of attack is
+    estimated, the user is told, and their uncertainty goes into the current's."""
+    lg = copy.copy(dive)
+    lg.streams = {k: v for k, v in dive.streams.items() if k != "depth"}
+    r = run_filter(lg, prof, "ekf-rk4", Options())
+    assert "SPEED_SCALE" not in r.meta["blocks"] and "AOA" not in r.meta["blocks"] and "CURRENT" in r.meta["blocks"]
+    assert any("no usable depth" in w for w in r.warnings)
+    assert r.meta["consider"]["speed_scale_std"] > 0 and r.meta["consider"]["aoa_std_deg"] > 0
 
 
 def test_gps_auto_mode():
@@ -212,6 +241,10 @@ def test_unestimated_speed_scale_widens_the_dac_std(fast_log_dive, prof):
     assert "SPEED_SCALE" not in r.meta["blocks"] and "AOA" in r.meta["blocks"]
     d = r.dives.iloc[0]
     z = np.array([(d["dac_e"] - 0.10) / d["dac_e_std"], (d["dac_n"] - 0.05) / d["dac_n_std"]])
-    print("DAC errors [cm/s]", 100 * (d["dac_e"] - 0.10), 100 * (d["dac_n"] - 0.05), "z", z)
-    assert (np.abs(z) < 2.0).all(), z                  # measured z = -0.91, -0.94
-    assert np.abs(z).max() > 0.45, z                   # a std that covers by being huge fails
+    assert (np.abs(z) < 1.5).all(), z                  # measured z = -0.72, -0.74
+    assert np.abs(z).max() > 0.36, z                   # a std that covers by being huge fails
+    nav = r.nav                                        # the smoothed current's std and the angle's too
+    inside = (np.abs(nav["current_e"] - 0.10) < 3 * nav["current_e_std"]) & \
+        (np.abs(nav["current_n"] - 0.05) < 3 * nav["current_n_std"])
+    assert inside.mean() > 0.9                         # measured 1.00 (0 % before)
+    assert abs(2.5 - nav["aoa"].iloc[-1]) < 2 * nav["aoa_std"].iloc[-1]   # 1.37 +- 1.47 for 2.5 (23 sigma before)

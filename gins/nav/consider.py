@@ -1,0 +1,125 @@
+"""Consider parameters (Schmidt) of a glider's flight: the constants the filter does not estimate,
+whose uncertainty it must still carry into the current's.
+
+Between two surface fixes the fixes pin a dive's displacement, so the current is what the fixes
+leave once the velocity through the water is subtracted; any error of that velocity goes into the
+current. The filter estimates the angle of attack (``AOA``) from the depth rate when the profile
+gives none, and then leaves the speed scale out (they trade off along the vertical); when the
+profile gives the angle it estimates the speed scale (``SPEED_SCALE``) instead. Either way the
+constant left out is absorbed through the vertical channel, and its error ends in the horizontal
+speed (glide-path angle gamma, horizontal water velocity w):
+
+- scale error k, angle estimated: the angle absorbs k (sin gamma_m = sin gamma / (1 + k)), and the
+  horizontal speed reads (1 + k / cos^2 gamma) too fast: the current is off by -k w / cos^2 gamma,
+  the angle of attack by k tan gamma [rad];
+- angle error d, scale estimated: the scale absorbs it through the vertical (1 + k = sin gamma /
+  sin gamma_m), and the horizontal speed is off by d / (sin gamma cos gamma).
+
+``DiveFlight`` accumulates over each dive's underwater rows the means these need; ``Consider`` turns
+them into stds added in quadrature to the current's (the DAC table, and the smoothed solution's
+``current_*_std`` and ``aoa_std``). The sensitivities are first order; gamma is clipped to
+[``GAMMA_MIN_DEG``, ``GAMMA_MAX_DEG``] (near an inflection the glide angle is not defined).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+GAMMA_MIN_DEG = 10.0
+GAMMA_MAX_DEG = 60.0
+CURRENT_COLS = ("current_e", "current_n", "current_e_std", "current_n_std")
+
+
+def glide_sensitivities(w_h: np.ndarray, v_u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: (1 / cos^2 gamma, 1 / (sin gamma cos gamma), tan gamma) of the glide path whose
+    horizontal water velocity is ``w_h`` (n, 2) [m/s] and vertical velocity ``v_u`` (n,) [m/s]."""
+    h = np.hypot(w_h[:, 0], w_h[:, 1])
+    lo, hi = np.tan(np.radians(GAMMA_MIN_DEG)), np.tan(np.radians(GAMMA_MAX_DEG))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tan_g = np.clip(np.abs(v_u) / h, lo, hi)
+    tan_g = np.where(np.isfinite(tan_g), tan_g, lo)
+    sec2 = 1.0 + tan_g ** 2
+    return sec2, sec2 / tan_g, tan_g
+
+
+class DiveFlight:
+    """Over each dive's underwater rows of the forward solution: the mean current and its std, the
+    mean of w / cos^2 gamma and of w / (sin gamma cos gamma) (east, north) and of tan gamma; and the
+    forward current at the first row at or after the dive's last fix (``t_end``: the filter has then
+    seen the surfacing fix)."""
+
+    def __init__(self, dvs):
+        self.dvs = dvs
+        k = len(dvs)
+        self.sum = np.zeros((k, 9))
+        self.n = np.zeros((k, 9), dtype=np.int64)
+        self.after = np.full((k, 4), np.nan)
+
+    def feed(self, df: pd.DataFrame) -> None:
+        tn = df["t"].to_numpy()
+        for i, d in enumerate(self.dvs):
+            sel = (tn >= d.t_down) & (tn <= d.t_up)
+            if sel.any():   # NaN skipped, as pandas' mean does
+                cur = df.loc[sel, list(CURRENT_COLS)].to_numpy()
+                w = df.loc[sel, ["v_e", "v_n"]].to_numpy() - cur[:, :2]
+                sec2, f_aoa, tan_g = glide_sensitivities(w, df.loc[sel, "v_u"].to_numpy())
+                v = np.column_stack([cur, w * sec2[:, None], w * f_aoa[:, None], tan_g])
+                self.sum[i] += np.nansum(v, axis=0)
+                self.n[i] += (~np.isnan(v)).sum(axis=0)
+            if np.isnan(self.after[i, 0]):
+                at = np.flatnonzero(tn >= d.t_end)
+                if len(at) and d.t_end > d.t_up:
+                    self.after[i] = df.loc[df.index[at[0]], list(CURRENT_COLS)].to_numpy(dtype=float)
+
+    def _mean(self, cols: slice) -> np.ndarray:
+        return np.where(self.n[:, cols] > 0, self.sum[:, cols] / np.maximum(self.n[:, cols], 1), np.nan)
+
+    def mean_current(self) -> tuple[np.ndarray, np.ndarray]:
+        """(k, 2) the mean forward current and (k, 2) the mean of its std over each dive."""
+        m = self._mean(slice(0, 4))
+        return m[:, :2], m[:, 2:]
+
+    def current_after(self) -> tuple[np.ndarray, np.ndarray]:
+        """(k, 2) the forward current and its std once the surfacing fix is in (NaN without one)."""
+        return self.after[:, :2], self.after[:, 2:]
+
+
+@dataclass(frozen=True)
+class Consider:
+    """The unestimated flight constants' stds: the speed scale [-] and the angle of attack [rad]
+    (0 for a constant the state estimates)."""
+
+    scale_std: float = 0.0
+    aoa_std: float = 0.0
+
+    def current_std(self, fl: DiveFlight) -> np.ndarray:
+        """(k, 2) [m/s] the std each dive's current gains from the constants left out."""
+        sc = np.abs(fl._mean(slice(4, 6))) * self.scale_std
+        an = np.abs(fl._mean(slice(6, 8))) * self.aoa_std
+        return np.nan_to_num(np.hypot(sc, an))
+
+    def aoa_std_gain(self, fl: DiveFlight) -> float:
+        """[rad] the std an estimated angle of attack gains from the speed scale left out (the
+        largest over the dives: one angle for the log)."""
+        tan_g = fl._mean(slice(8, 9))[:, 0]
+        return float(np.nanmax(tan_g, initial=0.0)) * self.scale_std
+
+    def widen(self, df: pd.DataFrame, fl: DiveFlight) -> None:
+        """Add the consider stds to a solution chunk's ``current_*_std`` (each row by the dive it is
+        in; rows outside the dives by the largest of them) and ``aoa_std`` [deg], in place."""
+        if not (self.scale_std or self.aoa_std) or not len(fl.dvs):
+            return
+        per_dive = self.current_std(fl)
+        rows = np.tile(per_dive.max(axis=0), (len(df), 1))
+        tn = df["t"].to_numpy()
+        for i, d in enumerate(fl.dvs):
+            sel = (tn >= d.t_down) & (tn <= d.t_up)
+            rows[sel] = per_dive[i]
+        for j, c in enumerate(("current_e_std", "current_n_std")):
+            if c in df:
+                df[c] = np.hypot(df[c].to_numpy(), rows[:, j])
+        if "aoa_std" in df:
+            df["aoa_std"] = np.hypot(df["aoa_std"].to_numpy(), np.degrees(self.aoa_std_gain(fl)))
