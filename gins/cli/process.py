@@ -278,7 +278,8 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
         used = ", ".join(f"{k} {v['used']}/{v['total']}" + (f" ({v['rejected']} gated)" if v["rejected"] else "")
                          for k, v in c.items() if v["total"])
         div = f"; DIVERGED at t = {s['diverged_at_s']:.0f} s" if s["diverged_at_s"] is not None else ""
-        click.echo(f"{f}: {s['epochs']} epochs in {s['seconds']:.1f} s -> {s['output']}; measurements: {used}{div}")
+        click.echo(f"{f}: {s['epochs']} epochs in {s['seconds']:.1f} s -> {s['output']}; GPS fixes {s['gps']} "
+                   f"(--gps); measurements: {used}{div}")
         for d in s["dives"]:
             dac = ("no current estimated (no fixes aiding, or no speed)" if d["dac_e"] != d["dac_e"] else
                    f"DAC east {d['dac_e']:+.4f} +- {d['dac_e_std']:.4f}, north {d['dac_n']:+.4f} +- "
