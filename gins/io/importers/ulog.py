@@ -11,8 +11,8 @@ preference, and what it becomes:
   specific forces are means over the sampling interval ending at the stamp
   (``gyro_integral_dt``), so ``t`` is the middle of that interval;
 - ``mag``: ``vehicle_magnetometer``, else the magnetometer inside old-format
-  ``sensor_combined`` (each new sample once), else ``sensor_mag`` (raw). Gauss ->
-  tesla, FRD -> FLU;
+  ``sensor_combined`` (each sample once: a repeated value is not a new sample),
+  else ``sensor_mag`` (raw). Gauss -> tesla, FRD -> FLU;
 - ``ahrs``: ``vehicle_attitude``, the autopilot's attitude q (FRD body -> NED),
   made our q_b^n (FLU -> ENU) and marine Euler angles. Its yaw is magnetic plus
   the declination the autopilot used (``EKF2_MAG_DECL`` or ``ATT_MAG_DECL``,
@@ -78,6 +78,21 @@ def px4_quat_to_ours(q: np.ndarray) -> np.ndarray:
     """
     C = C_ENU_NED @ frames.quat_to_dcm(q) @ C_FRD_FLU
     return frames.dcm_to_quat(C)
+
+
+def first_of_repeats(v: np.ndarray) -> np.ndarray:
+    """Mask (n,) of the rows of ``v`` (n, 3) that differ from the row before in any component.
+
+    Old-format ``sensor_combined`` repeats the last magnetometer sample in every IMU row, and about
+    one sample in nine again 10 ms later under a new ``magnetometer_timestamp_relative`` (sample.ulg:
+    6,759 distinct stamps, 5,997 distinct samples): a repeat is the same measurement, not a new one
+    (its noise would count twice), so each sample is kept once, at its first stamp."""
+    v = np.asarray(v, dtype=float)
+    keep = np.ones(len(v), dtype=bool)
+    if len(v) > 1:
+        same = (v[1:] == v[:-1]) | (np.isnan(v[1:]) & np.isnan(v[:-1]))
+        keep[1:] = ~same.all(axis=1)
+    return keep
 
 
 # --- reading
@@ -243,11 +258,13 @@ def _mag(b: _Builder, top: _Topics) -> None:
         d = sc[0]
         rel = _col(d, "magnetometer_timestamp_relative", path, "sensor_combined")
         t = _col(d, "timestamp", path, "sensor_combined") + np.where(rel == RELATIVE_INVALID, np.nan, rel)
-        m = frd_to_flu(_vec(d, "magnetometer_ga[{}]", path, "sensor_combined")) * GAUSS
-        b.add("mag", t, {"mag_x": m[:, 0], "mag_y": m[:, 1], "mag_z": m[:, 2]}, "sensor_combined (magnetometer)",
+        ga = _vec(d, "magnetometer_ga[{}]", path, "sensor_combined")
+        new = first_of_repeats(ga)
+        m = frd_to_flu(ga[new]) * GAUSS
+        b.add("mag", t[new], {"mag_x": m[:, 0], "mag_y": m[:, 1], "mag_z": m[:, 2]}, "sensor_combined (magnetometer)",
               dedupe=True, frame_id="base_link",
-              source="PX4 sensor_combined magnetometer_ga (calibrated onboard; each sample once, at "
-                     "timestamp + magnetometer_timestamp_relative), gauss -> T, FRD -> FLU")
+              source="PX4 sensor_combined magnetometer_ga (calibrated onboard; each sample once, at the "
+                     "timestamp + magnetometer_timestamp_relative of its first row), gauss -> T, FRD -> FLU")
         return
     if "sensor_mag" in top:
         d, k = top.get("sensor_mag")

@@ -1,8 +1,9 @@
 """Tilt: the mean specific force over an aiding interval as the direction of gravity in the body frame.
 
 The bias-corrected specific force at rest is ``C^T g_up + b_a``, so z = f - b_a_est - C_est^T g_up
-= C^T [g_up x] phi - d b_a. Used only while |f| is close to g; the centripetal acceleration of a
-turn (rate x speed) and the vehicle's own accelerations widen the noise.
+= C^T [g_up x] phi - d b_a. Used only while |f| is close to g and the vehicle is not rotating fast
+(``still``); the centripetal acceleration of a turn (rate x speed) and the vehicle's own
+accelerations widen the noise.
 """
 
 from __future__ import annotations
@@ -17,6 +18,31 @@ from gins.nav.state import ATT, BA, BA_RW, POS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 CODE = 1
+MAX_RATE_DEG_S = 30.0   # default [aiding] tilt_max_rate_deg_s
+HOLD_S = 0.5            # default [aiding] tilt_hold_s
+
+
+def still(t: np.ndarray, rate: np.ndarray, max_rate: float, hold_ns: float) -> np.ndarray:
+    """Mask (k,) of the epochs t [ns] (sorted) farther than ``hold_ns`` from every epoch whose
+    rotation rate ``rate`` (k,) exceeds ``max_rate`` (same units).
+
+    A rotating body's accelerometer reads the rotation too (the centripetal and tangential
+    acceleration of its distance from the centre of rotation), and an oscillation's rate passes
+    through zero where its angular acceleration peaks: so not only the fast epochs but their
+    neighbours within ``hold_ns`` are kept out. PX4's ``sample.ulg``: 4 s of hand-held rotations at
+    up to 190 deg/s, the specific force 0.6 m/s^2 (mean) from gravity's direction, against a tilt
+    noise of 0.03 m/s^2 (the epochs are rejected, and after ten in a row the gating recovery
+    inflates the accelerometer bias's covariance and lets the motion into the bias: 49 deg of pitch
+    error). The epochs are those of one window of the log: a fast epoch within ``hold_ns`` of the
+    window's edge does not reach across it."""
+    t = np.asarray(t)
+    fast = t[np.asarray(rate) > max_rate]
+    if not len(fast):
+        return np.ones(len(t), dtype=bool)
+    i = np.searchsorted(fast, t)
+    after = np.where(i < len(fast), fast[np.minimum(i, len(fast) - 1)] - t, np.inf)
+    before = np.where(i > 0, t - fast[np.maximum(i - 1, 0)], np.inf)
+    return np.minimum(after, before) > hold_ns
 
 
 @jit
@@ -46,7 +72,11 @@ class Tilt(MeasurementModel):
         f_mean = aiding.imu_window_mean(t, "accel")
         w_mean = aiding.imu_window_mean(t, "gyro")
         spd = aiding.speed_at(t)
-        ok = np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < aiding.opts.tilt_band_g
+        aid = aiding.aid
+        rate = np.degrees(np.linalg.norm(w_mean, axis=1))
+        ok = (np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < aiding.opts.tilt_band_g) \
+            & still(t, rate, float(aid.get("tilt_max_rate_deg_s", MAX_RATE_DEG_S)),
+                    float(aid.get("tilt_hold_s", HOLD_S)) * 1e9)
         var = (aiding.accel_white_var_per_window + aiding.tilt_dynamic_std**2
                + ((np.linalg.norm(w_mean, axis=1) * spd) ** 2)[:, None])
         if not ok.any():
