@@ -169,8 +169,9 @@ def _declination(lg: Log, prof: dict, opts: Options, lat, lon, warnings: list[st
 
 def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_start: int):
     """(lat, lon [rad], h [m], horizontal std, vertical std [m]) at the IMU's first sample: the option,
-    else the first fix within ``INIT_FIX_WINDOW_S`` of it; h from the depth sample nearest that time
-    (std: the profile's depth_std), else from the fix (std: its v_std)."""
+    else the first fix within ``INIT_FIX_WINDOW_S`` of it, else the log's home position (``_home``);
+    h from the depth sample nearest that time (std: the profile's depth_std), else from the fix
+    (std: its v_std)."""
     h = 0.0
     h_std = None
     if "depth" in lg and len(lg["depth"]) and "depth" in lg["depth"].columns:
@@ -192,9 +193,25 @@ def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_star
                 if "v_std" in fixes.columns and np.isfinite(r["v_std"]) and r["v_std"] > 0:
                     h_std = float(r["v_std"])
             return float(r["lat"]) * DEG, float(r["lon"]) * DEG, h, max(std, 0.01), h_std
-        raise InputError(f"{lg.source}: no GPS fix within {INIT_FIX_WINDOW_S:.0f} s of the IMU's start "
-                         f"(the nearest is {dt_[i] / NS:.0f} s away); give --init-lat and --init-lon")
+        if _home(lg) is None:
+            raise InputError(f"{lg.source}: no GPS fix within {INIT_FIX_WINDOW_S:.0f} s of the IMU's start "
+                             f"(the nearest is {dt_[i] / NS:.0f} s away); give --init-lat and --init-lon")
+    home = _home(lg)
+    if home is not None:
+        return home[0] * DEG, home[1] * DEG, h, opts.init_pos_std, h_std
     raise InputError(f"{lg.source}: no initial position: the log has no GPS fix; give --init-lat and --init-lon")
+
+
+def _home(lg: Log) -> tuple[float, float] | None:
+    """The log's home position (lat, lon [deg]) from its metadata (``home_lat``/``home_lon``, as
+    ``gins import ulog`` records a PX4 home position), None without a valid one."""
+    try:
+        lat, lon = float(lg.meta["home_lat"]), float(lg.meta["home_lon"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    if np.isfinite(lat) and np.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180:
+        return lat, lon
+    return None
 
 
 INIT_FIX_WINDOW_S = 120.0

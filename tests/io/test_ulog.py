@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from gins import frames
 from gins.errors import InputError
 from gins.io import read_log
-from gins.io.importers.ulog import frd_to_flu, ned_to_enu, px4_quat_to_ours, read_ulog
+from gins.io.importers.ulog import first_of_repeats, frd_to_flu, ned_to_enu, px4_quat_to_ours, read_ulog
 from gins.units import NS
 
 pytest.importorskip("pyulog")
@@ -97,7 +97,7 @@ def test_sample_ulg_streams_and_metadata(sample):
     lg = sample
     assert sorted(lg.streams) == ["ahrs", "imu", "mag"]  # no GPS, no barometer sample, no airspeed
     assert len(lg["imu"]) == 17070 and len(lg["ahrs"]) == 6461
-    assert len(lg["mag"]) == 6759  # each magnetometer sample once (sensor_combined repeats them)
+    assert len(lg["mag"]) == 5997  # each magnetometer sample once (sensor_combined repeats them)
     assert lg.meta["declination_deg"] == "0.0" and lg.meta["declination_source"] == "ATT_MAG_DECL"
     assert lg.stream_meta["ahrs"]["heading_reference"] == "magnetic"
     assert lg.meta["time_base"].startswith("boot")
@@ -269,3 +269,82 @@ def test_damaged_real_ulog(tmp_path_factory, run, cut, flips):
         lg = read_log(root / "o.mcap")
         for df in lg.streams.values():
             assert df["t"].is_monotonic_increasing
+
+
+def test_first_of_repeats_known_case():
+    v = np.array([[1, 2, 3], [1, 2, 3], [1, 2, 4], [1, 2, 4], [1, 2, 3], [np.nan, 0, 0], [np.nan, 0, 0]], float)
+    assert first_of_repeats(v).tolist() == [True, False, True, False, True, True, False]
+    assert first_of_repeats(np.zeros((0, 3))).tolist() == []
+
+
+def test_sample_ulg_against_pyulog_fields(sample):
+    """Every converted stream against the ULog's own fields read here with pyulog, converted by other
+    routes: FRD -> FLU by negating y and z, PX4's q through scipy's aerospace Z-Y-X Euler angles (the
+    same numbers as our marine heading/pitch/roll), the magnetometer each distinct sample once."""
+    from pyulog import ULog
+    from scipy.spatial.transform import Rotation
+
+    u = ULog(str(_real("sample.ulg")))
+    d = {x.name: x.data for x in u.data_list}
+    sc, va = d["sensor_combined"], d["vehicle_attitude"]
+    sign = np.array([1.0, -1.0, -1.0])
+    gyro = np.stack([sc[f"gyro_rad[{i}]"] for i in range(3)], -1) * sign
+    acc = np.stack([sc[f"accelerometer_m_s2[{i}]"] for i in range(3)], -1) * sign
+    imu = sample["imu"]
+    np.testing.assert_array_equal(imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy(), gyro)
+    np.testing.assert_array_equal(imu[["accel_x", "accel_y", "accel_z"]].to_numpy(), acc)
+    # the middle of the integration interval (gyro_integral_dt [s] in this old log, mostly 4 ms) ending at the stamp
+    mid_us = sc["timestamp"].astype(float) - sc["gyro_integral_dt"].astype(float) * 1e6 / 2
+    assert np.abs(imu["t"].to_numpy() - mid_us * 1000).max() <= 1.0
+    q = np.stack([va[f"q[{i}]"] for i in (1, 2, 3, 0)], -1)
+    yaw, pitch, roll = Rotation.from_quat(q).as_euler("ZYX", degrees=True).T
+    a = sample["ahrs"]
+    np.testing.assert_array_equal(a["t"].to_numpy(), va["timestamp"].astype(np.int64) * 1000)
+    assert np.abs(frames.wrap_180(a["heading"].to_numpy() - yaw)).max() < 1e-9
+    assert np.abs(a["pitch"].to_numpy() - pitch).max() < 1e-9
+    assert np.abs(frames.wrap_180(a["roll"].to_numpy() - roll)).max() < 1e-9
+    ga = np.stack([sc[f"magnetometer_ga[{i}]"] for i in range(3)], -1)
+    t_mag = sc["timestamp"].astype(np.int64) + sc["magnetometer_timestamp_relative"].astype(np.int64)
+    distinct = np.r_[True, np.any(ga[1:] != ga[:-1], axis=1)]
+    assert distinct.sum() == 5997 and len(np.unique(t_mag)) == 6759  # the issue's count, not the stamps'
+    m = sample["mag"]
+    np.testing.assert_allclose(m[["mag_x", "mag_y", "mag_z"]].to_numpy(), ga[distinct] * sign * 1e-4, rtol=1e-15)
+    np.testing.assert_array_equal(m["t"].to_numpy(), t_mag[distinct] * 1000)
+
+
+def _attitude_rms(nav: pd.DataFrame, ahrs: pd.DataFrame) -> dict[str, float]:
+    """RMS [deg] of the solution's heading/pitch/roll minus the reference's, interpolated to its
+    stamps (the heading unwrapped first, the difference wrapped)."""
+    t, ta = nav["t"].to_numpy(), ahrs["t"].to_numpy()
+    out = {}
+    for c in ("heading", "pitch", "roll"):
+        ref = np.interp(t, ta, np.degrees(np.unwrap(np.radians(ahrs[c].to_numpy()))))
+        out[c] = float(np.sqrt(np.mean(frames.wrap_180(nav[c].to_numpy() - ref) ** 2)))
+    return out
+
+
+def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
+    """The issue's goal on the real flight: ekf-rk4 (forward) with calibration/px4-auav-x21.toml
+    against PX4's vehicle_attitude, pitch/roll <= 1 deg and heading <= 3 deg RMS with at most 10%
+    of any sensor's updates gated. Measured: heading 0.34, pitch 0.075, roll 0.076 deg; 1 of 5,997
+    heading and 1 of 5,609 tilt updates gated. Without the tilt's rotation gate (the same profile
+    with tilt_max_rate_deg_s beyond the log's rates) the in-motion tilt updates are rejected, the
+    gating recovery lets the rotation into the accelerometer bias and the pitch is tens of degrees
+    off (measured 49 deg with default-mems before the fix)."""
+    from gins import profile
+    from gins.align import align
+    from gins.nav.filters import Options, run_filter
+
+    prof = profile.load(Path(__file__).resolve().parents[2] / "calibration" / "px4-auav-x21.toml")
+    al = align(sample, estimate=True).log
+    opts = Options(init_lat=47.4, init_lon=8.5, declination_deg=float(sample.meta["declination_deg"]))
+    res = run_filter(al, prof, "ekf-rk4", opts)
+    rms = _attitude_rms(res.nav, al["ahrs"])
+    assert rms["pitch"] < 0.15 and rms["roll"] < 0.15 and rms["heading"] < 0.7, rms
+    for name in ("heading", "tilt"):
+        c = res.counts[name]
+        assert c["rejected"] <= 0.01 * c["total"], (name, c)
+    assert res.counts["tilt"]["total"] >= 0.9 * res.counts["heading"]["total"]  # the rotation gate: 6.5%
+    loose = {**prof, "aiding": {**prof.get("aiding", {}), "tilt_max_rate_deg_s": 1e4}}
+    bad = _attitude_rms(run_filter(al, loose, "ekf-rk4", opts).nav, al["ahrs"])
+    assert bad["pitch"] > 10, bad

@@ -107,6 +107,14 @@ def test_bad_input():
     with pytest.raises(InputError, match="init-lat"):
         run_filter(al, SIM_TRUTH)
     assert np.isfinite(run_filter(al, SIM_TRUTH, opts=Options(init_lat=45.78, init_lon=126.68)).nav["lat"]).all()
+    # ... but a home position in the log's metadata (gins import ulog records PX4's) is one
+    al.meta.update(home_lat="45.5", home_lon="126.25")
+    nav = run_filter(al, SIM_TRUTH).nav
+    assert nav["lat"].iloc[0] == pytest.approx(45.5, abs=1e-4) and nav["lon"].iloc[0] == pytest.approx(126.25, abs=1e-4)
+    al.meta.update(home_lat="nan")
+    with pytest.raises(InputError, match="init-lat"):
+        run_filter(al, SIM_TRUTH)
+    del al.meta["home_lat"], al.meta["home_lon"]
     # missing streams
     al.streams = {"imu": bad["imu"], "gps": bad["gps"]}
     with pytest.raises(InputError, match="mag"):

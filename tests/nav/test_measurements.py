@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gins import frames
 from gins.nav.measurements import REGISTRY, innovation
@@ -73,3 +75,30 @@ def test_heading_innovation_wrapped_after_the_error_estimate():
     y, _, _, _ = innovation_of_estimate(code, x, dx, LAY.nom, LAY.err, n, z, np.eye(3), mp)
     expected = np.radians(30) - (2 * np.pi - 0.1) + 2 * np.pi   # 30 deg - (2 pi - 0.1), wrapped
     assert abs(y[0] - expected) < 1e-9
+
+
+def test_tilt_still_known_case():
+    """Epochs within the hold of a fast one are out, on both sides, and an epoch exactly at the hold's
+    distance too (the hold is inclusive); no fast epoch: every epoch in."""
+    from gins.nav.measurements.tilt import still
+
+    t = np.arange(10) * 100  # ns
+    rate = np.array([0, 0, 0, 0, 50, 0, 0, 0, 0, 40.0])
+    assert still(t, rate, 30.0, 150).tolist() == [True, True, True, False, False, False, True, True, False, False]
+    assert still(t, rate, 30.0, 200).tolist() == [True, True] + [False] * 8
+    assert still(t, rate, 60.0, 200).all()
+    assert still(t, rate, 30.0, 0).tolist() == [True] * 4 + [False] + [True] * 4 + [False]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10_000), st.floats(0, 100)), min_size=1, max_size=40),
+       st.floats(0, 100), st.integers(0, 3000))
+def test_tilt_still_against_brute_force(pairs, max_rate, hold):
+    from gins.nav.measurements.tilt import still
+
+    pairs = sorted(pairs)
+    t = np.array([p[0] for p in pairs], dtype=np.int64)
+    rate = np.array([p[1] for p in pairs])
+    want = [all(abs(int(ti) - int(tj)) > hold for tj, rj in zip(t, rate, strict=True)
+                if rj > max_rate) for ti in t]
+    assert still(t, rate, max_rate, hold).tolist() == want
