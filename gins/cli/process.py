@@ -203,7 +203,8 @@ def parse_holdout(holdout) -> tuple[tuple[float, float], ...]:
               help="RK4 (or Euler) sub-steps per IMU interval.")
 @click.option("--states", type=click.Choice(["15", "21"]), default="15", show_default=True,
               help="15: one Gauss-Markov bias per axis; 21: Gauss-Markov and random-walk parts apart.")
-@click.option("--init-lat", type=float, help="Initial latitude [deg] (default: the first GPS fix).")
+@click.option("--init-lat", type=float,
+              help="Initial latitude [deg] (default: the first GPS fix, else the log's home position).")
 @click.option("--init-lon", type=float, help="Initial longitude [deg].")
 @click.option("--init-heading", type=float, help="Initial heading [deg] (default: from the magnetometer).")
 @click.option("--heading-std", type=float,

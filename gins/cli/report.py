@@ -115,7 +115,8 @@ def _default(path: str, what: str) -> str:
 @click.option("--speed-source", type=click.Choice(["hdm", "gsm", "model"]), default="hdm", show_default=True,
               help="Seaglider dives: the basestation's hydrodynamic-model speed (hdm), its glide-slope speed "
                    "(gsm), or our own flight model (model).")
-@click.option("--init-lat", type=float, help="Initial latitude [deg] (default: the first GPS fix).")
+@click.option("--init-lat", type=float,
+              help="Initial latitude [deg] (default: the first GPS fix, else the log's home position).")
 @click.option("--init-lon", type=float, help="Initial longitude [deg].")
 @click.option("--init-heading", type=float, help="Initial heading [deg] (default: from the magnetometer).")
 @click.option("-j", "--jobs", type=click.IntRange(1, 256), default=None,

@@ -1,0 +1,118 @@
+"""PX4 sample.ulg through gins against the autopilot: the README's real-flight figure and table.
+
+    gins import ulog ../shared/realdata/px4-ulog/sample.ulg -o sample.mcap
+    gins pipeline sample.mcap -p calibration/px4-auav-x21.toml -o px4-out --filters ekf-rk4 \\
+        --init-lat 47.4 --init-lon 8.5 --declination 0
+    python benchmarks/px4_flight.py px4-out [--figure docs/figures/px4-sample-attitude.png] [--variants]
+
+Reads the pipeline's ``aligned/`` and ``nav/ekf-rk4/`` (smoothed ``nav.parquet`` and the filter's
+``forward.parquet``), prints the RMS of heading, pitch and roll minus the autopilot's
+``vehicle_attitude`` (interpolated to the solution's stamps; computed here, not by ``gins
+report``) and draws the figure: the attitude beside the autopilot's, the differences, and the
+rotation rate. ``--variants`` also runs ekf-rk4 (forward) on the same aligned log with the
+default-mems profile and with the tilt's rotation gate off, to show what each change did.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from gins import frames, profile
+from gins.io import read_log
+from gins.units import NS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def differences(nav: pd.DataFrame, ahrs: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Heading/pitch/roll of ``nav`` minus the reference's at nav's stamps [deg] (heading wrapped)."""
+    t, ta = nav["t"].to_numpy(), ahrs["t"].to_numpy()
+    out = {}
+    for c in ("heading", "pitch", "roll"):
+        ref = np.interp(t, ta, np.degrees(np.unwrap(np.radians(ahrs[c].to_numpy()))))
+        out[c] = frames.wrap_180(nav[c].to_numpy() - ref)
+    return out
+
+
+def rms(d: dict[str, np.ndarray]) -> str:
+    return " / ".join(f"{np.sqrt(np.mean(d[c] ** 2)):.3f}" for c in ("heading", "pitch", "roll"))
+
+
+def variants(aligned, declination: float) -> None:
+    from gins.nav.filters import Options, run_filter
+
+    opts = Options(init_lat=47.4, init_lon=8.5, declination_deg=declination)
+    px4 = profile.load(ROOT / "calibration" / "px4-auav-x21.toml")
+    runs = {"default-mems": profile.load(ROOT / "calibration" / "default-mems.toml"),
+            "px4-auav-x21, tilt rotation gate off": {**px4, "aiding": {"tilt_max_rate_deg_s": 1e4}},
+            "px4-auav-x21": px4}
+    for name, prof in runs.items():
+        res = run_filter(aligned, prof, "ekf-rk4", opts)
+        c = res.counts
+        gated = ", ".join(f"{k} {c[k]['rejected']}/{c[k]['total']}" for k in ("heading", "tilt"))
+        rec = ", ".join(f"{k} {c[k]['recoveries']}" for k in ("heading", "tilt"))
+        print(f"forward, {name}: heading / pitch / roll RMS {rms(differences(res.nav, aligned['ahrs']))} deg; "
+              f"gated {gated}; recoveries {rec}")
+
+
+def figure(nav: pd.DataFrame, ahrs: pd.DataFrame, imu: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t0 = imu["t"].iloc[0]
+    t, ta, ti = ((x["t"].to_numpy() - t0) / NS for x in (nav, ahrs, imu))
+    d = differences(nav, ahrs)
+    fig, ax = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    for k, c in enumerate(("heading", "pitch", "roll")):
+        if c != "heading":
+            ax[0].plot(ta, ahrs[c], color=f"C{k}", lw=3, alpha=0.35, label=f"{c}, autopilot")
+            ax[0].plot(t, nav[c], color=f"C{k}", lw=0.8, label=f"{c}, gins ekf-rk4")
+        ax[1 + (k > 0)].plot(t, d[c], color=f"C{k}", lw=0.8,
+                             label=f"{c}: RMS {np.sqrt(np.mean(d[c] ** 2)):.2f} deg")
+    ax[0].set_ylabel("pitch, roll [deg]")
+    ax[0].legend(ncol=2, fontsize=8, loc="upper right")
+    ax[1].set_ylabel("heading diff [deg]")
+    ax[2].set_ylabel("pitch, roll diff [deg]")
+    for a in ax[1:3]:
+        a.axhline(0, color="k", lw=0.5)
+        a.legend(fontsize=8)
+    w = np.degrees(np.linalg.norm(imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy(), axis=1))
+    ax[3].plot(ti, w, color="k", lw=0.6)
+    ax[3].axhline(30, color="C3", lw=0.8, ls="--", label="tilt update gate (30 deg/s, 0.5 s hold)")
+    ax[3].set_ylabel("|rate| [deg/s]")
+    ax[3].set_xlabel("time from the first IMU sample [s]")
+    ax[3].legend(fontsize=8)
+    fig.suptitle("PX4 sample.ulg (AUAV-X2.1): gins ekf-rk4 + RTS smoother vs the autopilot's vehicle_attitude")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"figure: {path}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path, help="the gins pipeline output folder")
+    ap.add_argument("--figure", type=Path, default=None)
+    ap.add_argument("--variants", action="store_true")
+    a = ap.parse_args()
+    aligned = read_log(a.out / "aligned")
+    ahrs = aligned["ahrs"]
+    nav = pd.read_parquet(a.out / "nav" / "ekf-rk4" / "nav.parquet")
+    fwd_path = a.out / "nav" / "ekf-rk4" / "forward.parquet"
+    print(f"smoothed: heading / pitch / roll RMS {rms(differences(nav, ahrs))} deg")
+    if fwd_path.exists():
+        print(f"forward:  heading / pitch / roll RMS {rms(differences(pd.read_parquet(fwd_path), ahrs))} deg")
+    if a.figure:
+        figure(nav, ahrs, aligned["imu"], a.figure)
+    if a.variants:
+        variants(aligned, float(aligned.meta.get("declination_deg", 0.0)))
+
+
+if __name__ == "__main__":
+    main()
