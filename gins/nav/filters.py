@@ -148,12 +148,20 @@ def _noise(prof: dict, warnings: list[str] | None = None):
 
 
 def _declination(lg: Log, prof: dict, opts: Options, lat, lon, warnings: list[str]) -> float:
-    """Declination [rad]: --declination, else IGRF at the log's place and date.
+    """Declination [rad]: --declination, else the log's ``declination_deg`` when it has no date
+    (``time_base`` boot), else IGRF at the log's place and date.
 
     A profile's ``declination_deg`` records where the magnetometer was calibrated and is never
     applied to a log elsewhere; it is reported when it differs from the log's by more than 0.5 deg."""
     if opts.declination_deg is not None:
         return float(opts.declination_deg) * DEG
+    if str(lg.meta.get("time_base", "")).startswith("boot") and "declination_deg" in lg.meta:
+        # no date (a PX4 log without GPS time): IGRF would be evaluated in 1970; the log's own
+        # declination (the autopilot's) is what its attitude used, so the two compare like for like
+        d = float(lg.meta["declination_deg"])
+        warnings.append(f"the log has no date (time since boot): declination {d:.2f} deg from the log "
+                        f"({lg.meta.get('declination_source', 'its metadata')}), not IGRF; give --declination")
+        return d * DEG
     try:
         d = geomag.declination_deg(geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, log_date(lg)))
     except InputError as exc:

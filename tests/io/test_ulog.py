@@ -345,6 +345,13 @@ def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
         c = res.counts[name]
         assert c["rejected"] <= 0.01 * c["total"], (name, c)
     assert res.counts["tilt"]["total"] >= 0.9 * res.counts["heading"]["total"]  # the rotation gate: 6.5%
+    # without --declination: the log has no date, so the autopilot's declination, not IGRF in 1970
+    lg = read_ulog(_real("sample.ulg"))
+    lg.meta["declination_deg"] = "2.5"
+    one_s = align(lg, estimate=True).log
+    one_s.streams = {k: v[v["t"] < v["t"].iloc[0] + NS] for k, v in one_s.streams.items()}
+    r = run_filter(one_s, prof, "ekf-rk4", Options(init_lat=47.4, init_lon=8.5))
+    assert r.meta["declination_deg"] == 2.5 and any("no date" in w for w in r.warnings)
     loose = {**prof, "aiding": {**prof.get("aiding", {}), "tilt_max_rate_deg_s": 1e4}}
     bad = _attitude_rms(run_filter(al, loose, "ekf-rk4", opts).nav, al["ahrs"])
     assert bad["pitch"] > 10, bad
