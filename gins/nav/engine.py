@@ -31,12 +31,12 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from gins.nav.gating import measure_update
 from gins.nav.measurements import innovation_of_estimate
 from gins.nav.process import ins
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
 
 MODE_EKF_RK4, MODE_EKF, MODE_KF_RK4 = 0, 1, 2
-MAX_INFLATION = 1e6  # one recovery scales a covariance by at most this
 SUMMARY_EXTRA = 15   # covariance summary per epoch: the diagonal, then the ATT block (9), bias sums (6)
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -142,43 +142,6 @@ def interpolation_noise(P, le, gyro, accel, t, k):
     for i in range(3):
         P[a + i, a + i] += eg
         P[v + i, v + i] += ea
-
-
-@jit
-def update(P, dx, y, H, dim, R, gate):
-    """Gate the innovation by its NIS; if accepted, the Kalman update (Joseph form).
-
-    Returns (P, dx, nis, accepted)."""
-    Hd = H[:dim]
-    S = Hd @ P @ Hd.T + R
-    v = y[:dim]
-    if not (np.isfinite(S).all() and np.isfinite(v).all()):
-        return P, dx, np.inf, False
-    dS = np.diag(S)
-    if dS.min() <= 0 or abs(np.linalg.det(S / np.sqrt(np.outer(dS, dS)))) < 1e-12:
-        return P, dx, np.inf, False  # a singular innovation covariance: nothing to learn from it
-    Si = np.linalg.inv(S)
-    nis = v @ Si @ v
-    if nis > gate:
-        return P, dx, nis, False
-    K = P @ Hd.T @ Si
-    IKH = np.eye(P.shape[0]) - K @ Hd
-    P = IKH @ P @ IKH.T + K @ R @ K.T
-    return 0.5 * (P + P.T), dx + K @ v, nis, True
-
-
-@jit
-def inflate(P, touch, Hd, factor):
-    """Scale the covariance of the states the measurement sees (in ``touch``, the model's blocks, and
-    with a non-zero column of ``Hd``) by ``factor`` (rows and columns by its root): a depth recovery
-    widens the vertical, not the horizontal it has no evidence about."""
-    n = P.shape[0]
-    d = np.ones(n)
-    r = np.sqrt(factor)
-    for i in range(n):
-        if touch[i] and np.abs(Hd[:, i]).max() > 0:
-            d[i] = r
-    return P * np.outer(d, d)
 
 
 @jit
@@ -328,23 +291,13 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
             y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
             innov[j, :dim] = y[:dim]
             Rj = np.ascontiguousarray(Rfull[:dim, :dim])
-            P, dx, nis[j], ok = update(P, dx, y, H, dim, Rj, gates[kind])
-            if ok:
-                acc[j] = 1
-                rejected_run[kind] = 0
-            else:
-                acc[j] = 0
-                rejected_run[kind] += 1
-                if rejected_run[kind] >= recover_after:
-                    # over-confident in what this sensor sees: inflate until the innovation fits, re-admit
-                    P = inflate(P, touch[kind], H[:dim], min(max(2.0 * nis[j] / dim, 2.0), MAX_INFLATION))
-                    P, dx, nis[j], ok = update(P, dx, y, H, dim, Rj, np.inf)
-                    rejected_run[kind] = 0
-                    if ok:
-                        acc[j] = 2
-                        if recoveries[kind, 0] == 0:
-                            recoveries[kind, 1] = t_m[j]
-                        recoveries[kind, 0] += 1
+            P, dx, _, _, nis[j], acc[j], recovered = measure_update(P, dx, y, H, dim, Rj, gates[kind], touch[kind],
+                                                                    rejected_run, kind, recover_after)
+            ok = acc[j] > 0
+            if recovered:
+                if recoveries[kind, 0] == 0:
+                    recoveries[kind, 1] = t_m[j]
+                recoveries[kind, 0] += 1
             if ok and closed:
                 x = ins.inject(x, dx, ln, le)
                 if record:
