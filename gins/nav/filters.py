@@ -114,8 +114,28 @@ def _default_mems() -> dict:
     return mod.DEFAULT_MEMS
 
 
+def imu_mount(prof: dict) -> np.ndarray:
+    """The profile's ``[imu] mount`` C_s^b (sensor to body), the identity (FLU) when absent."""
+    spec = prof.get("imu", {}).get("mount", "flu") if isinstance(prof.get("imu"), dict) else "flu"
+    try:
+        return frames.mount_matrix(spec)
+    except ValueError as exc:
+        raise InputError(f"profile imu.mount: {exc}") from None
+
+
+def body_axes(values: np.ndarray, mount: np.ndarray, std: bool) -> np.ndarray:
+    """Per-sensor-axis constants (3,) as per-body-axis ones through the mount C_s^b: a std's
+    variance is the diagonal of ``C diag(v^2) C^T`` (exact for the presets, whose axes map onto
+    the body's one to one; the off-diagonal part of a general rotation is dropped), a time
+    constant the same weighted mean."""
+    w = np.asarray(mount) ** 2
+    v = np.asarray(values, dtype=float)
+    return np.sqrt(w @ v**2) if std else w @ v
+
+
 def _noise(prof: dict, warnings: list[str] | None = None):
-    """The IMU noise constants (T, K1, K2, K3, turn-on bias std) per sensor, each (3,).
+    """The IMU noise constants (T, K1, K2, K3, turn-on bias std) per sensor, each (3,), on the body
+    axes (the profile gives them on the sensor's: ``body_axes`` through the ``[imu] mount``).
 
     A Gauss-Markov time constant shorter than ``MIN_GM_T_S`` (an Allan fit can return one when the
     bias instability is weak) is stiff for the covariance integration and indistinguishable from
@@ -126,6 +146,7 @@ def _noise(prof: dict, warnings: list[str] | None = None):
     except (KeyError, TypeError):
         raise InputError("profile lacks [imu.gyro] / [imu.accel] noise constants") from None
     DEFAULT_MEMS = _default_mems()
+    mount = imu_mount(prof)
 
     vals = {}
     for name, sec, key in (("g", g, "gyro"), ("a", a, "accel")):
@@ -143,7 +164,7 @@ def _noise(prof: dict, warnings: list[str] | None = None):
             # an Allan fit says nothing of the turn-on bias (it changes from run to run)
             log.info("profile has no imu.%s.bias_init_std: using the default MEMS prior", key)
         b0 = np.array(axis_values(sec, "bias_init_std", DEFAULT_MEMS["imu"][key]["bias_init_std"]))
-        vals[name] = (T, K1, K2, K3, b0)
+        vals[name] = (body_axes(T, mount, False), *(body_axes(k, mount, True) for k in (K1, K2, K3, b0)))
     return vals
 
 
@@ -421,6 +442,7 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     max_epochs = max_epochs or windows.MAX_EPOCHS
     rows = rows or smoothing.ROWS
     block = block or smoothing.BLOCK
+    inp = inputs.with_imu_mount(inp, imu_mount(prof))   # the IMU in the body frame from here on
     su = _setup(inp, prof, filt, opts)
     lay, c, view = su.lay, su.consts, inp.view
     heading_std = _heading_std(inp, prof, opts, su)

@@ -12,7 +12,7 @@ for the exact medians.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -101,7 +101,7 @@ class FilterInput:
     the aiding is prepared over the whole log at once, as it always gives the same numbers)."""
 
     view: LogView
-    imu: MemoryTable | SpillTable
+    imu: MemoryTable | SpillTable | MountedImu
     imu_dropped: int
     mag: MemoryTable | SpillTable | None
     windowed: bool
@@ -115,6 +115,45 @@ class FilterInput:
         """Magnetometer rows i0..i1-1 as the stream's columns."""
         d = self.mag.read(i0, i1)
         return pd.DataFrame(d)
+
+
+class MountedImu:
+    """The IMU table read in the body frame: rates and specific forces turned by the mount
+    ``C_s^b`` (``v^b = C_s^b v^s``) as they are read; stamps as they are. The one place where the
+    profile's ``[imu] mount`` is applied (``with_imu_mount``)."""
+
+    def __init__(self, table: MemoryTable | SpillTable, mount: np.ndarray):
+        self.table = table
+        self.mount = np.array(mount, dtype=np.float64)
+        self.spec = table.spec
+
+    @property
+    def n(self) -> int:
+        return self.table.n
+
+    def read(self, i0: int, i1: int, columns=None) -> dict[str, np.ndarray]:
+        d = self.table.read(i0, i1, columns)
+        for c in ("gyro", "accel"):
+            if c in d:
+                d[c] = np.ascontiguousarray(d[c] @ self.mount.T)
+        return d
+
+    def search(self, column: str, value, side: str = "left") -> int:
+        return self.table.search(column, value, side)
+
+    def close(self) -> None:
+        self.table.close()
+
+
+def with_imu_mount(inp: FilterInput, mount: np.ndarray) -> FilterInput:
+    """``inp`` with its IMU read in the body frame through ``mount`` (3x3 ``C_s^b``); ``inp``
+    itself unchanged (the same input may serve several filters). The identity leaves it as it is."""
+    mount = np.asarray(mount, dtype=np.float64)
+    if np.array_equal(mount, np.eye(3)):
+        return inp
+    if isinstance(inp.imu, MountedImu):
+        raise ValueError("the IMU mount is already applied")
+    return replace(inp, imu=MountedImu(inp.imu, mount))
 
 
 def _sorted(t: np.ndarray) -> bool:
