@@ -9,7 +9,12 @@ One loop serves the three filters of DESIGN section 7; they differ only where th
 
 The process model (``gins.nav.process.ins``) propagates the nominal state over each input
 interval; the measurement models (``gins.nav.measurements``) give innovations, Jacobians and
-noise. Errors are estimated minus true; innovations are predicted minus measured.
+noise. Errors are estimated minus true (``dx = x_est - x_true``, the nominal corrected as
+``x (-) dx``). Each innovation y is signed so that y = H dx to first order, and the update is
+dx + K y: for heading, depth, GPS and AHRS heading y = h(x) - z, the INS's value minus the
+measured one; for the DR velocity the INS velocity minus the speed's velocity over the ground
+(along the filter's attitude, plus its current); for tilt y = z - h(x), the measured specific
+force minus the INS's (its H is -dh/dx to match).
 
 Gating recovery: after ``recover_after`` rejections in a row of one sensor, the covariance of the
 blocks that sensor observes is inflated until its innovation fits, and the measurement is used

@@ -189,9 +189,21 @@ def _declination(lg: Log, prof: dict, opts: Options, lat, lon, warnings: list[st
 
 
 def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_start: int):
-    """(lat, lon [rad], h [m], horizontal std, vertical std [m]) at the IMU's first sample: the option,
-    else the first fix within ``INIT_FIX_WINDOW_S`` of it; h from the depth sample nearest that time
-    (std: the profile's depth_std), else from the fix (std: its v_std)."""
+    """The initial position at the IMU's first valid sample ``t_start`` [ns]: (lat, lon [rad],
+    h [m], horizontal std [m], vertical std [m] or None).
+
+    Horizontal: ``--init-lat/--init-lon`` (std ``opts.init_pos_std``), else the fix nearest in
+    time to ``t_start`` (before or after it), which must be within ``INIT_FIX_WINDOW_S``; its std
+    is the fix's ``h_std`` when given, else ``opts.init_pos_std``, at least 1 cm. ``fixes`` are
+    the fixes the run may use (held-out ones removed).
+
+    Height: -depth of the depth sample nearest ``t_start`` when it is finite and within
+    ``INIT_FIX_WINDOW_S`` (std 1 m); a log with a depth stream never takes its height from a fix
+    (h = 0 when no depth sample is near). A log without depth takes the fix's ``alt`` (0 when
+    absent) with its ``v_std`` as the std when positive; with the option's position it stays 0.
+    A vertical std of None leaves the choice to the caller (``_setup``: max(horizontal, 1 m)).
+
+    Raises ``InputError`` when no fix is within the window or the log has none (and no option)."""
     h = 0.0
     h_std = None
     if "depth" in lg and len(lg["depth"]) and "depth" in lg["depth"].columns:

@@ -28,7 +28,8 @@ jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 @jit
 def innovation(code, x, dx, ln, le, n, z, Rz, mp):
-    """Innovation (predicted - measured), H (3, n), dimension and R for a measurement of ``code``."""
+    """Innovation (y = H dx to first order: see ``base``), H (3, n), dimension and R for a measurement
+    of ``code``."""
     if code == heading.CODE:
         return heading.innovation(x, dx, ln, le, n, z, Rz, mp)
     if code == tilt.CODE:

@@ -2,7 +2,8 @@
 measurements are prepared from a log (times, values z, noise covariance R) for the compiled update.
 
 The compiled part of each model is ``innovation(x, dx, ln, le, n, z, Rz, mp) -> (y, H, dim, R)``:
-the innovation *predicted minus measured*, its Jacobian in the error state (rows ``:dim`` used)
+the innovation, signed so that y = H dx to first order (predicted minus measured, except tilt's
+measured minus predicted: see ``gins.nav.engine``), its Jacobian in the error state (rows ``:dim`` used)
 and its noise covariance (``dim`` x ``dim``), for the nominal state x (layout ``ln``), the current
 error estimate dx (layout ``le``, zero in a closed loop), the measurement's values z (``Z_WIDTH``),
 its prepared covariance Rz (3, 3) and the run's parameters ``mp``.
