@@ -63,13 +63,14 @@ class EngineModel:
     touch: np.ndarray
     recover_after: int
     mp: np.ndarray
+    curvature: bool = True
 
     def as_tuple(self) -> tuple:
         f = np.ascontiguousarray
         return (f(self.q_psd, dtype=np.float64), f(self.T_a, dtype=np.float64), f(self.T_g, dtype=np.float64),
                 f(self.ln, dtype=np.int64), f(self.le, dtype=np.int64), int(self.mode), int(self.n_sub),
                 float(self.cov_dt), f(self.gates, dtype=np.float64), f(self.touch, dtype=np.bool_),
-                int(self.recover_after), f(self.mp, dtype=np.float64))
+                int(self.recover_after), f(self.mp, dtype=np.float64), bool(self.curvature))
 
 
 @dataclass
@@ -106,43 +107,65 @@ def _riccati(P, F, Qc):
 
 
 @jit
-def predict(P, dx, F, Qc, dt, mode, want_phi):
-    """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt.
+def predict(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi):
+    """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt [s].
 
-    RK4 of dP/dt = FP + PF^T + GQG^T, of d(dx)/dt = F dx and of dPhi/dt = F Phi, or Phi = I + F dt
-    for ``MODE_EKF``. Returns (P, dx, Phi); Phi is the identity when not wanted."""
+    RK4 of dP/dt = F P + P F^T + G Q G^T, of d(dx)/dt = F dx and of dPhi/dt = F Phi with F and
+    GQG^T re-linearized along the step: (F0, Q0) at its start (k1), their mean at the middle
+    (k2, k3), (F1, Q1) at its end (k4) (the mean of the ends is the middle's F to second order
+    in dt, RK4's own error order for a step whose F changes linearly). ``MODE_EKF``: the
+    paper's first-order step, Phi = I + F0 dt, P = Phi P Phi^T + Q0 dt.
+    Returns (P, dx, Phi); Phi is the identity when not wanted."""
     n = P.shape[0]
     if mode == MODE_EKF:
-        Phi = np.eye(n) + F * dt
-        P = Phi @ P @ Phi.T + Qc * dt
+        Phi = np.eye(n) + F0 * dt
+        P = Phi @ P @ Phi.T + Q0 * dt
         return 0.5 * (P + P.T), Phi @ dx, Phi
-    k1 = _riccati(P, F, Qc)
-    k2 = _riccati(P + 0.5 * dt * k1, F, Qc)
-    k3 = _riccati(P + 0.5 * dt * k2, F, Qc)
-    k4 = _riccati(P + dt * k3, F, Qc)
+    Fm = 0.5 * (F0 + F1)
+    Qm = 0.5 * (Q0 + Q1)
+    k1 = _riccati(P, F0, Q0)
+    k2 = _riccati(P + 0.5 * dt * k1, Fm, Qm)
+    k3 = _riccati(P + 0.5 * dt * k2, Fm, Qm)
+    k4 = _riccati(P + dt * k3, F1, Q1)
     P = P + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     if want_phi:
-        Fd = F * dt
-        F2 = Fd @ Fd
-        Phi = np.eye(n) + Fd + F2 / 2.0 + F2 @ Fd / 6.0 + F2 @ F2 / 24.0  # RK4 of dPhi/dt = F Phi
+        eye = np.eye(n)
+        c2 = Fm @ (eye + 0.5 * dt * F0)
+        c3 = Fm @ (eye + 0.5 * dt * c2)
+        c4 = F1 @ (eye + dt * c3)
+        Phi = eye + dt / 6.0 * (F0 + 2 * c2 + 2 * c3 + c4)
         return 0.5 * (P + P.T), Phi @ dx, Phi
-    d1 = F @ dx
-    d2 = F @ (dx + 0.5 * dt * d1)
-    d3 = F @ (dx + 0.5 * dt * d2)
-    d4 = F @ (dx + dt * d3)
+    d1 = F0 @ dx
+    d2 = Fm @ (dx + 0.5 * dt * d1)
+    d3 = Fm @ (dx + 0.5 * dt * d2)
+    d4 = F1 @ (dx + dt * d3)
     return 0.5 * (P + P.T), dx + dt / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4), np.eye(n)
+
+
+UNIFORM_RATIO = 1.5   # neighbouring IMU intervals further apart than this: no curvature estimate
 
 
 @jit
 def interpolation_noise(P, le, gyro, accel, t, k):
-    """The IMU is interpolated linearly between samples: the curvature it misses (second difference
-    over 12, per interval) enters the covariance as model noise; it matters at the paper's 1 s
-    sample time in turns and vanishes at 100 Hz."""
-    dtk = t[k + 1] - t[k]
-    d2g = gyro[k + 1] - 2.0 * gyro[k] + gyro[k - 1]
-    d2a = accel[k + 1] - 2.0 * accel[k] + accel[k - 1]
-    eg = (d2g[0] ** 2 + d2g[1] ** 2 + d2g[2] ** 2) * (dtk / 12.0) ** 2 / 3.0
-    ea = (d2a[0] ** 2 + d2a[1] ** 2 + d2a[2] ** 2) * (dtk / 12.0) ** 2 / 3.0
+    """The IMU is interpolated linearly between samples: the curvature it misses enters the
+    covariance as model noise, for the interval k (t[k] .. t[k+1]). The curvature f'' is the
+    second divided difference of samples k-1, k, k+1, ``2 ((f[k+1]-f[k])/h2 - (f[k]-f[k-1])/h1)
+    / (h1 + h2)`` (intervals h1, h2: exact for a parabola, any spacing); the straight line
+    misses the interval's integral by f'' h2^3 / 12, its norm spread over the three axes as
+    variance (attitude from the gyro, velocity from the accelerometer). It matters at the paper's
+    1 s sample time in turns and vanishes at 100 Hz. Where the intervals differ by more than
+    ``UNIFORM_RATIO`` (a gap, or the interval after one) three samples cannot tell a gap's
+    curvature from its neighbour's noise: nothing is added (the gap's process noise, Q dt,
+    still grows with its length)."""
+    h1 = t[k] - t[k - 1]
+    h2 = t[k + 1] - t[k]
+    if h1 <= 0.0 or h2 <= 0.0 or max(h1, h2) > UNIFORM_RATIO * min(h1, h2):
+        return
+    w = 2.0 / (h1 + h2) * h2**3 / 12.0   # the integral's miss per unit of the rate difference change
+    d2g = (gyro[k + 1] - gyro[k]) / h2 - (gyro[k] - gyro[k - 1]) / h1
+    d2a = (accel[k + 1] - accel[k]) / h2 - (accel[k] - accel[k - 1]) / h1
+    eg = (d2g[0] ** 2 + d2g[1] ** 2 + d2g[2] ** 2) * w**2 / 3.0
+    ea = (d2a[0] ** 2 + d2a[1] ** 2 + d2a[2] ** 2) * w**2 / 3.0
     a, v = le[ATT], le[VEL]
     for i in range(3):
         P[a + i, a + i] += eg
@@ -223,7 +246,8 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
 
     ``model``: q_psd (n,) continuous noise densities, T_a, T_g (3,) Gauss-Markov times [s], ln, le
     the layout's offsets, mode, n_sub, cov_dt [s], gates (n_kinds,) chi-square gates, touch
-    (n_kinds, n) the states each kind observes, recover_after, mp the measurement parameters.
+    (n_kinds, n) the states each kind observes, recover_after, mp the measurement parameters,
+    curvature: add the interpolation noise (``interpolation_noise``).
     ``state``: x, P, dx, Phi (from the last aiding epoch), x_cov, a_cov (the linearization point
     of the pending covariance step), acc_dt (1,) [s] (its length so far), rejected (n_kinds,) runs
     of rejections, recoveries (n_kinds, 2) count and time of the first.
@@ -238,7 +262,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     epochs (t, k, P-, P+, Phi, x+, dx-, dx+, jump; k the global interval); dx_out (rows, n) the
     open loop's error estimate per row (closed loop: (1, n) zeros).
     """
-    q_psd, T_a, T_g, ln, le, mode, n_sub, cov_dt, gates, touch, recover_after, mp = model
+    q_psd, T_a, T_g, ln, le, mode, n_sub, cov_dt, gates, touch, recover_after, mp, curvature = model
     s_x, s_P, s_dx, s_Phi, s_xcov, s_acov, s_accdt, rejected_run, recoveries = state
     n = len(t)
     m = len(t_m)
@@ -274,6 +298,9 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     a_cov = s_acov.copy()
     acc_dt = s_accdt[0]
     use_rk4 = mode != MODE_EKF
+    lin_ok = False          # F0, Q0 hold the linearization at (x_cov, a_cov)
+    F0 = np.zeros((ns, ns))
+    Q0 = np.zeros((ns, ns))
     j = 0
     e = first_rec - 1
 
@@ -289,7 +316,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
             h_Phi[0] = np.eye(ns)
             h_x[0] = x
     for k in range(k_start, n - 1):
-        if g0 + k > 0:
+        if curvature and g0 + k > 0:
             interpolation_noise(P, le, gyro, accel, t, k)
         ta = t[k]
         ga = gyro[k].copy()
@@ -304,19 +331,25 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
             gb = gyro[k] + fb * (gyro[k + 1] - gyro[k])
             ab = accel[k] + fb * (accel[k + 1] - accel[k])
             if dt > 0:
-                x = ins.propagate(x, ln, ga, aa, gb, ab, dt, n_sub, use_rk4)
+                x = ins.propagate(x, ln, ga, aa, gb, ab, dt, n_sub, use_rk4, T_a, T_g)
                 acc_dt += dt
             is_meas = j < m and t_m[j] <= t_end
             # --- predict the covariance (every cov_dt, and at each measurement)
             if acc_dt > 0 and (acc_dt >= cov_dt - 1e-9 or is_meas):  # sums of float steps fall just short
-                F = ins.system(x_cov, ln, le, a_cov, T_a, T_g, ns)
-                Qc = ins.noise(x_cov, ln, le, q_psd, ns)
-                P, dx, Phi = predict(P, dx, F, Qc, acc_dt, mode, record)
+                # F and GQG^T at the step's start (x_cov, a_cov: the last step's end, unless an
+                # update moved the state since) and at its end (x, ab)
+                if not lin_ok:
+                    F0 = ins.system(x_cov, ln, le, a_cov, T_a, T_g, ns)
+                    Q0 = ins.noise(x_cov, ln, le, q_psd, ns)
+                F1 = ins.system(x, ln, le, ab, T_a, T_g, ns)
+                Q1 = ins.noise(x, ln, le, q_psd, ns)
+                P, dx, Phi = predict(P, dx, F0, F1, Q0, Q1, acc_dt, mode, record)
                 if record:
                     Phi_acc = Phi @ Phi_acc
                 acc_dt = 0.0
                 x_cov = x.copy()
                 a_cov = ab.copy()
+                F0, Q0, lin_ok = F1, Q1, True
             if not is_meas:
                 break
             first = j == 0 or t_m[j - 1] != t_m[j]
@@ -356,6 +389,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                     h_jump[e] += dx
                 dx[:] = 0.0
                 x_cov = x.copy()
+                lin_ok = False
             last = j + 1 >= m or t_m[j + 1] != t_m[j]
             if record and last:
                 h_Pp[e] = P

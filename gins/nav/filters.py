@@ -79,6 +79,8 @@ class Options:
     aoa_deg: float | None = None        # None: the profile's [flight] aoa_deg, else 0
     smooth: bool = False                # RTS smoother (nav = smoothed, forward kept apart)
     recover_after: int = 10             # rejections in a row of one sensor before its blocks inflate
+    curvature_noise: bool = True        # the IMU interpolation's missed curvature as model noise
+                                        # (engine.interpolation_noise; off only to measure what it buys)
 
 
 @dataclass
@@ -259,6 +261,19 @@ def _initial_state(lay: StateLayout, psi0, pitch0, roll0, lat0, lon0, h0, aoa0) 
     return x0
 
 
+def bias_time_constants(lay: StateLayout, nz: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The time constants [s] (3,) of the BA and BG blocks, for the accelerometer and the gyro.
+
+    The simulator's bias (and the profile's model, DESIGN section 4) is a constant turn-on bias
+    plus a random walk plus a Gauss-Markov part. With 21 states BA/BG are the Gauss-Markov part
+    (its T; nominal and error decay alike) and BA_RW/BG_RW the turn-on bias with its random walk;
+    with 15 states BA/BG are the whole bias, the turn-on bias does not decay: T = inf, a random
+    walk (see ``_prior_and_noise``)."""
+    if lay.has("BA_RW"):
+        return nz["a"][0].astype(float), nz["g"][0].astype(float)
+    return np.full(3, np.inf), np.full(3, np.inf)
+
+
 def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_std, h_std, C0):
     """P0 and the continuous noise densities q (per error state) of each block."""
     Ta, K1a, K2a, K3a, b0a = nz["a"]
@@ -286,6 +301,9 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
         q[e("BA_RW")] = K2a**2
         q[e("BG_RW")] = K2g**2
     else:
+        # one random-walk state per axis: the turn-on bias, the Gauss-Markov part's variance in
+        # the prior and its driving noise K1^2/T^2 (its increments over times short against T)
+        # as more random walk
         P0[e("BA"), e("BA")] = np.diag(b0a**2 + K1a**2 / (2 * Ta))
         P0[e("BG"), e("BG")] = np.diag(b0g**2 + K1g**2 / (2 * Tg))
         q[e("BA")] = (K1a / Ta) ** 2 + K2a**2
@@ -466,9 +484,10 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     P0, q_psd = _prior_and_noise(lay, su.nz, opts, prof.get("aiding", {}), su.pos_std, su.h_std,
                                  frames.euler_to_dcm(psi0, pitch0, roll0))
     gates = np.array([chi2_ppf(opts.gate_probability, m.dof) for m in REGISTRY])
-    model = engine.EngineModel(q_psd, su.nz["a"][0].astype(float), su.nz["g"][0].astype(float), lay.nom, lay.err,
+    T_a, T_g = bias_time_constants(lay, su.nz)
+    model = engine.EngineModel(q_psd, T_a, T_g, lay.nom, lay.err,
                                FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates, _touch_matrix(lay),
-                               int(opts.recover_after), mp)
+                               int(opts.recover_after), mp, bool(opts.curvature_noise))
     state = engine.EngineState.initial(x0, P0, inp.imu.read(0, 1, ["accel"])["accel"][0], len(REGISTRY))
     closed = FILTERS[filt] != engine.MODE_KF_RK4
     dvs = _segment_dives(view, su)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -59,21 +60,39 @@ def test_three_filters_bounded_on_sample_logs(name):
         assert np.hypot(rms[0], rms[1]) < horizontal and np.degrees(rms[6:9]).max() < attitude
 
 
+def _turn_on_drawn(seed: int) -> dict:
+    """SIM_TRUTH with the turn-on biases drawn from the filter's prior (``bias_init_std``): a
+    consistency test needs truths distributed as the filter believes (SIM_TRUTH's own
+    ``bias_init`` is one fixed draw, the same for every seed)."""
+    prof = copy.deepcopy(SIM_TRUTH)
+    rng = np.random.default_rng(seed + 1000)
+    for k in ("gyro", "accel"):
+        sec = prof["imu"][k]
+        sec["bias_init"] = list(rng.standard_normal(3) * np.array(sec["bias_init_std"]))
+    return prof
+
+
 def test_nees_consistency_over_20_seeds():
-    """Time-averaged NEES of ekf-rk4 (9 navigation states) inside the two-sided 95% band of 20 runs."""
+    """Time-averaged NEES of ekf-rk4 (9 navigation states) inside the two-sided 95% band of 20 runs,
+    and what the curvature noise (engine.interpolation_noise) buys at the trolley's 1 Hz: without
+    it the filter is over-confident in attitude in the turns."""
     seeds = range(300, 320)
-    means = []
+    means = {True: [], False: []}
     for seed in seeds:
-        lg = simulate("trolley-rect", seed=seed)
+        lg = simulate("trolley-rect", seed=seed, profile=_turn_on_drawn(seed))
         al = align(lg, offsets=json.loads(lg.meta["sim.true_offsets_s"])).log
-        res = run_filter(al, SIM_TRUTH, "ekf-rk4", Options(keep_cov=True))
-        e = _errors(res.nav, al["truth"])
-        nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(res.covariances), e)
-        means.append(nees[10:])
-    avg = float(np.mean(means))
+        for curvature in (True, False):
+            res = run_filter(al, SIM_TRUTH, "ekf-rk4", Options(keep_cov=True, curvature_noise=curvature))
+            e = _errors(res.nav, al["truth"])
+            nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(res.covariances), e)
+            means[curvature].append(nees[10:])
     n = len(seeds)
     lo, hi = chi2.ppf([0.025, 0.975], 9 * n) / n
+    avg, avg_off = float(np.mean(means[True])), float(np.mean(means[False]))
+    print(f"NEES {avg:.2f}, without the curvature noise {avg_off:.2f}, band [{lo:.2f}, {hi:.2f}]")
+    # measured 8.66 and 12.28 (attitude alone 3.45 and 6.75 for 3 dof); band [7.24, 10.95]
     assert lo <= avg <= hi, f"time-averaged NEES {avg:.2f} outside [{lo:.2f}, {hi:.2f}]"
+    assert avg_off > hi
 
 
 def test_21_states_and_substeps():

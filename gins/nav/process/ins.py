@@ -2,8 +2,9 @@
 
 Inputs are IMU samples (rate [rad/s] and specific force [m/s^2], FLU), linearly
 interpolated within an interval. The nominal state holds q_b^n, v^n, (lat, lon, h),
-the biases and any optional blocks (current, speed scale), which the INS holds
-constant; their error dynamics are random walks (``q_psd``) or Gauss-Markov decay.
+the biases and any optional blocks (current, speed scale). The Gauss-Markov bias parts (BA, BG)
+decay with their time constants T, nominal and error alike (T = inf: a random walk); every
+other block is held constant and its error is a random walk (``q_psd``).
 """
 
 from __future__ import annotations
@@ -37,8 +38,11 @@ def core(x, ln):
 
 
 @jit
-def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4):
-    """The nominal state after dt [s], the IMU going linearly from (g0, a0) to (g1, a1)."""
+def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g):
+    """The nominal state after dt [s], the IMU going linearly from (g0, a0) to (g1, a1).
+
+    The Gauss-Markov bias blocks BA, BG decay as their error model says (``decay_biases``);
+    every other block is held constant."""
     # the INS core sits first, in its own order (state.ins_layout): without random-walk bias parts it
     # is the first 16 elements as they are
     plain = ln[BA_RW] < 0 and ln[ATT] == 0 and ln[VEL] == 4 and ln[POS] == 7 and ln[BA] == 10 and ln[BG] == 13
@@ -50,7 +54,18 @@ def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4):
     x[ln[ATT]:ln[ATT] + 4] = xc[0:4]
     x[ln[VEL]:ln[VEL] + 3] = xc[4:7]
     x[ln[POS]:ln[POS] + 3] = xc[7:10]
+    decay_biases(x, ln, T_a, T_g, dt)
     return x
+
+
+@jit
+def decay_biases(x, ln, T_a, T_g, dt):
+    """The nominal Gauss-Markov biases after dt [s]: b e^(-dt/T) per axis, the expected value of
+    a first-order Gauss-Markov process, so that the nominal and its error (F = -1/T,
+    ``error_model``) decay alike. T = inf (the 15-state bias, a random walk) holds it."""
+    for i in range(3):
+        x[ln[BA] + i] *= np.exp(-dt / T_a[i])
+        x[ln[BG] + i] *= np.exp(-dt / T_g[i])
 
 
 @jit
