@@ -51,12 +51,40 @@ class DiveFlight:
     forward current at the first row at or after the dive's last fix (``t_end``: the filter has then
     seen the surfacing fix)."""
 
+    BLOCK = 4096   # rows: sums are made a fixed block of a dive's rows at a time, so that they do not
+    # depend on how the solution is cut into chunks (to the bit)
+
     def __init__(self, dvs):
         self.dvs = dvs
         k = len(dvs)
-        self.sum = np.zeros((k, 9))
-        self.n = np.zeros((k, 9), dtype=np.int64)
+        self._sum = np.zeros((k, 9))
+        self._n = np.zeros((k, 9), dtype=np.int64)
+        self._pending: list[list[np.ndarray]] = [[] for _ in range(k)]
         self.after = np.full((k, 4), np.nan)
+
+    def _add(self, i: int, v: np.ndarray, final: bool = False) -> None:
+        rows = np.concatenate([*self._pending[i], v]) if self._pending[i] else v
+        cut = len(rows) if final else len(rows) - len(rows) % self.BLOCK
+        for a in range(0, cut, self.BLOCK):
+            blk = rows[a:min(a + self.BLOCK, cut)]
+            self._sum[i] += np.nansum(blk, axis=0)
+            self._n[i] += (~np.isnan(blk)).sum(axis=0)
+        self._pending[i] = [rows[cut:]] if cut < len(rows) else []
+
+    @property
+    def sum(self) -> np.ndarray:
+        self._flush()
+        return self._sum
+
+    @property
+    def n(self) -> np.ndarray:
+        self._flush()
+        return self._n
+
+    def _flush(self) -> None:
+        for i in range(len(self.dvs)):
+            if self._pending[i]:
+                self._add(i, np.zeros((0, 9)), final=True)
 
     def feed(self, df: pd.DataFrame) -> None:
         tn = df["t"].to_numpy()
@@ -66,9 +94,7 @@ class DiveFlight:
                 cur = df.loc[sel, list(CURRENT_COLS)].to_numpy()
                 w = df.loc[sel, ["v_e", "v_n"]].to_numpy() - cur[:, :2]
                 sec2, f_aoa, tan_g = glide_sensitivities(w, df.loc[sel, "v_u"].to_numpy())
-                v = np.column_stack([cur, w * sec2[:, None], w * f_aoa[:, None], tan_g])
-                self.sum[i] += np.nansum(v, axis=0)
-                self.n[i] += (~np.isnan(v)).sum(axis=0)
+                self._add(i, np.column_stack([cur, w * sec2[:, None], w * f_aoa[:, None], tan_g]))
             if np.isnan(self.after[i, 0]):
                 at = np.flatnonzero(tn >= d.t_end)
                 if len(at) and d.t_end > d.t_up:

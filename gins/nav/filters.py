@@ -80,6 +80,8 @@ class Options:
     aoa_deg: float | None = None        # None: the profile's [flight] aoa_deg, else 0
     smooth: bool = False                # RTS smoother (nav = smoothed, forward kept apart)
     recover_after: int = 10             # rejections in a row of one sensor before its blocks inflate
+    curvature_noise: bool = True        # the IMU interpolation's missed curvature as model noise
+                                        # (engine.interpolation_noise; off only to measure what it buys)
 
 
 @dataclass
@@ -115,8 +117,28 @@ def _default_mems() -> dict:
     return mod.DEFAULT_MEMS
 
 
+def imu_mount(prof: dict) -> np.ndarray:
+    """The profile's ``[imu] mount`` C_s^b (sensor to body), the identity (FLU) when absent."""
+    spec = prof.get("imu", {}).get("mount", "flu") if isinstance(prof.get("imu"), dict) else "flu"
+    try:
+        return frames.mount_matrix(spec)
+    except ValueError as exc:
+        raise InputError(f"profile imu.mount: {exc}") from None
+
+
+def body_axes(values: np.ndarray, mount: np.ndarray, std: bool) -> np.ndarray:
+    """Per-sensor-axis constants (3,) as per-body-axis ones through the mount C_s^b: a std's
+    variance is the diagonal of ``C diag(v^2) C^T`` (exact for the presets, whose axes map onto
+    the body's one to one; the off-diagonal part of a general rotation is dropped), a time
+    constant the same weighted mean."""
+    w = np.asarray(mount) ** 2
+    v = np.asarray(values, dtype=float)
+    return np.sqrt(w @ v**2) if std else w @ v
+
+
 def _noise(prof: dict, warnings: list[str] | None = None):
-    """The IMU noise constants (T, K1, K2, K3, turn-on bias std) per sensor, each (3,).
+    """The IMU noise constants (T, K1, K2, K3, turn-on bias std) per sensor, each (3,), on the body
+    axes (the profile gives them on the sensor's: ``body_axes`` through the ``[imu] mount``).
 
     A Gauss-Markov time constant shorter than ``MIN_GM_T_S`` (an Allan fit can return one when the
     bias instability is weak) is stiff for the covariance integration and indistinguishable from
@@ -127,6 +149,7 @@ def _noise(prof: dict, warnings: list[str] | None = None):
     except (KeyError, TypeError):
         raise InputError("profile lacks [imu.gyro] / [imu.accel] noise constants") from None
     DEFAULT_MEMS = _default_mems()
+    mount = imu_mount(prof)
 
     vals = {}
     for name, sec, key in (("g", g, "gyro"), ("a", a, "accel")):
@@ -144,7 +167,7 @@ def _noise(prof: dict, warnings: list[str] | None = None):
             # an Allan fit says nothing of the turn-on bias (it changes from run to run)
             log.info("profile has no imu.%s.bias_init_std: using the default MEMS prior", key)
         b0 = np.array(axis_values(sec, "bias_init_std", DEFAULT_MEMS["imu"][key]["bias_init_std"]))
-        vals[name] = (T, K1, K2, K3, b0)
+        vals[name] = (body_axes(T, mount, False), *(body_axes(k, mount, True) for k in (K1, K2, K3, b0)))
     return vals
 
 
@@ -177,10 +200,22 @@ def _declination(lg: Log, prof: dict, opts: Options, lat, lon, warnings: list[st
 
 
 def _initial_position(lg: Log, opts: Options, fixes: pd.DataFrame | None, t_start: int):
-    """(lat, lon [rad], h [m], horizontal std, vertical std [m]) at the IMU's first sample: the option,
-    else the first fix within ``INIT_FIX_WINDOW_S`` of it, else the log's home position (``_home``);
-    h from the depth sample nearest that time (std: the profile's depth_std), else from the fix
-    (std: its v_std)."""
+    """The initial position at the IMU's first valid sample ``t_start`` [ns]: (lat, lon [rad],
+    h [m], horizontal std [m], vertical std [m] or None).
+
+    Horizontal: ``--init-lat/--init-lon`` (std ``opts.init_pos_std``), else the fix nearest in
+    time to ``t_start`` (before or after it), which must be within ``INIT_FIX_WINDOW_S``; its std
+    is the fix's ``h_std`` when given, else ``opts.init_pos_std``, at least 1 cm. ``fixes`` are
+    the fixes the run may use (held-out ones removed). Without such a fix: the log's home position
+    (``_home``, e.g. a PX4 log's), std ``opts.init_pos_std``.
+
+    Height: -depth of the depth sample nearest ``t_start`` when it is finite and within
+    ``INIT_FIX_WINDOW_S`` (std 1 m); a log with a depth stream never takes its height from a fix
+    (h = 0 when no depth sample is near). A log without depth takes the fix's ``alt`` (0 when
+    absent) with its ``v_std`` as the std when positive; with the option's position it stays 0.
+    A vertical std of None leaves the choice to the caller (``_setup``: max(horizontal, 1 m)).
+
+    Raises ``InputError`` when neither an option, a fix within the window nor a home position gives it."""
     h = 0.0
     h_std = None
     if "depth" in lg and len(lg["depth"]) and "depth" in lg["depth"].columns:
@@ -261,6 +296,19 @@ def _initial_state(lay: StateLayout, psi0, pitch0, roll0, lat0, lon0, h0, aoa0) 
     return x0
 
 
+def bias_time_constants(lay: StateLayout, nz: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The time constants [s] (3,) of the BA and BG blocks, for the accelerometer and the gyro.
+
+    The simulator's bias (and the profile's model, DESIGN section 4) is a constant turn-on bias
+    plus a random walk plus a Gauss-Markov part. With 21 states BA/BG are the Gauss-Markov part
+    (its T; nominal and error decay alike) and BA_RW/BG_RW the turn-on bias with its random walk;
+    with 15 states BA/BG are the whole bias, the turn-on bias does not decay: T = inf, a random
+    walk (see ``_prior_and_noise``)."""
+    if lay.has("BA_RW"):
+        return nz["a"][0].astype(float), nz["g"][0].astype(float)
+    return np.full(3, np.inf), np.full(3, np.inf)
+
+
 def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_std, h_std, C0):
     """P0 and the continuous noise densities q (per error state) of each block."""
     Ta, K1a, K2a, K3a, b0a = nz["a"]
@@ -288,6 +336,9 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
         q[e("BA_RW")] = K2a**2
         q[e("BG_RW")] = K2g**2
     else:
+        # one random-walk state per axis: the turn-on bias, the Gauss-Markov part's variance in
+        # the prior and its driving noise K1^2/T^2 (its increments over times short against T)
+        # as more random walk
         P0[e("BA"), e("BA")] = np.diag(b0a**2 + K1a**2 / (2 * Ta))
         P0[e("BG"), e("BG")] = np.diag(b0g**2 + K1g**2 / (2 * Tg))
         q[e("BA")] = (K1a / Ta) ** 2 + K2a**2
@@ -462,6 +513,7 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     max_epochs = max_epochs or windows.MAX_EPOCHS
     rows = rows or smoothing.ROWS
     block = block or smoothing.BLOCK
+    inp = inputs.with_imu_mount(inp, imu_mount(prof))   # the IMU in the body frame from here on
     su = _setup(inp, prof, filt, opts)
     lay, c, view = su.lay, su.consts, inp.view
     heading_std = _heading_std(inp, prof, opts, su)
@@ -473,9 +525,10 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     P0, q_psd = _prior_and_noise(lay, su.nz, opts, prof.get("aiding", {}), su.pos_std, su.h_std,
                                  frames.euler_to_dcm(psi0, pitch0, roll0))
     gates = np.array([chi2_ppf(opts.gate_probability, m.dof) for m in REGISTRY])
-    model = engine.EngineModel(q_psd, su.nz["a"][0].astype(float), su.nz["g"][0].astype(float), lay.nom, lay.err,
+    T_a, T_g = bias_time_constants(lay, su.nz)
+    model = engine.EngineModel(q_psd, T_a, T_g, lay.nom, lay.err,
                                FILTERS[filt], int(opts.substeps), float(opts.cov_dt), gates, _touch_matrix(lay),
-                               int(opts.recover_after), mp)
+                               int(opts.recover_after), mp, bool(opts.curvature_noise))
     state = engine.EngineState.initial(x0, P0, inp.imu.read(0, 1, ["accel"])["accel"][0], len(REGISTRY))
     closed = FILTERS[filt] != engine.MODE_KF_RK4
     dvs = _segment_dives(view, su)

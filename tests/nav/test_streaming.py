@@ -139,17 +139,19 @@ def test_glider_on_disk_in_pieces_equals_in_memory(glider, glider_smoothed, tmp_
 
 
 def test_glider_forward_dac_in_pieces(glider):
-    """Without the smoother the dive's DAC is the forward solution's mean over the dive, summed
-    chunk by chunk (measured: 2e-16 relative from one pandas mean)."""
+    """Without the smoother the dive's DAC is the forward current once the surfacing fix is in (the
+    first row at or after t_end), its std widened by the consider terms; neither depends on the
+    pieces the log is cut into."""
     prof = profile.load(ROOT / "calibration" / "estimated.toml")
     res, frames = _run(glider, prof, "ekf-rk4", Options(), window=5003, max_epochs=400)
+    ref, _ = _run(glider, prof, "ekf-rk4", Options())
     nav = frames["nav"]
     assert len(res.dives)
     for _, d in res.dives.iterrows():
-        sel = (nav["t"] >= d["t_down"]) & (nav["t"] <= d["t_up"])
-        want = nav.loc[sel, ["current_e", "current_n", "current_e_std", "current_n_std"]].mean().to_numpy()
-        got = d[["dac_e", "dac_n", "dac_e_std", "dac_n_std"]].to_numpy(dtype=float)
-        np.testing.assert_allclose(got, want, rtol=1e-15, atol=0)
+        row = nav[nav["t"] >= d["t_end"]].iloc[0]
+        assert d["dac_e"] == row["current_e"] and d["dac_n"] == row["current_n"]
+        assert d["dac_e_std"] >= row["current_e_std"] and d["dac_n_std"] >= row["current_n_std"]
+    _same(res.dives, ref.dives, 0.0)
 
 
 def _records(rng, N: int, n: int):
