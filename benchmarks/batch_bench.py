@@ -1,20 +1,30 @@
-"""gins batch throughput: dives per second on 1 and 2 workers, and a 1,000-dive fleet end to end.
+"""gins batch throughput on a simulated fleet of small dives: dives per second on 1 and 2 workers,
+and a 1,000-dive fleet end to end, against a loop of ``gins process`` (one command per log) in the
+same run.
 
-    python benchmarks/batch_bench.py [--dives N] [--fleet N] [--gliders G] [--readme]
+    python benchmarks/batch_bench.py [--dives 200] [--fleet 1000] [--gliders 50] [--peer 10] [--readme]
 
-The fleets are made in a temporary folder (never in the repository): glider folders of symbolic
-links to the five real SG167 dives (``../shared/realdata/seaglider-sg167/p16700{93..97}.nc``),
-each folder holding each dive once (a Seaglider file carries its own dive number, so a glider
-cannot have one twice), as many folders as the fleet needs. Every figure is a wall-clock
-time of ``gins batch`` as a user runs it (``python -m gins.cli.main batch ... --json``, a fresh
-process: start-up, imports and the compiled kernels' cache load included); dives per second
-counts the dives processed. ``--readme`` writes the table into README.md between
-``<!-- begin:batch-bench -->`` and ``<!-- end:batch-bench -->``.
+The fleet: ``--gliders`` gliders, ``--fleet`` dives in all, each dive its own ``gins simulate
+glider-noimu`` log (``--duration 1000 --dive-depth 20``: 5 min at the surface, a 6-min dive to
+22 m, the surfacing; ahrs and depth every 4 s, a fix a minute at the surface), MCAP files named
+``SRC/g<NNN>/dive<NNNN>.mcap``; each glider its own current, start and seeds, dive k on day k. It
+is made once into a cache folder under /tmp (``--cache``; a ``complete.json`` written last marks a
+finished one) and reused by later runs. The 1-vs-2-worker runs take the first gliders' dives
+(``--dives``), the end-to-end run the whole fleet, each into a new output folder through a tree
+of symbolic links to the cache.
+
+Every figure is the wall clock of ``gins batch`` as a user runs it (``python -m gins.cli.main
+batch ... --json``, a fresh process: start-up, imports and the compiled kernels' cache load
+included); dives per second counts the dives processed. The peer: the first ``--peer`` dives
+each through ``gins process LOG -p PROFILE -o OUT`` in its own process, one after another (what a
+data centre does today without ``gins batch``), its dives per second extrapolated. ``--readme``
+writes the table into README.md between ``<!-- begin:batch-bench -->`` and ``<!-- end:batch-bench -->``.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import re
@@ -22,23 +32,79 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import date, timedelta
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SG167 = ROOT.parent / "shared" / "realdata" / "seaglider-sg167"
-DIVES = [f"p16700{n}.nc" for n in (93, 94, 95, 96, 97)]
 PROFILE = ROOT / "calibration" / "default-mems.toml"
+DIVE = {"duration": 1000.0, "dive_depth": 20.0}   # one dive to ~22 m, with the surface before and after
+START = date(2026, 6, 1)
 
 
-def make_fleet(root: Path, dives: int) -> tuple[Path, int]:
-    """Glider folders of links to the five real dives, ``dives`` links in all; (SRC, gliders)."""
-    src = root / "fleet"
-    gliders = -(-dives // len(DIVES))
-    for k in range(dives):
-        d = src / f"sg{k // len(DIVES) + 1:03d}"
+def _dive_spec(glider: int, k: int) -> dict:
+    """The simulator's arguments for glider ``glider``'s dive ``k`` (deterministic)."""
+    import numpy as np
+
+    rng = np.random.default_rng([glider, 7])
+    ce, cn = rng.uniform(-0.2, 0.2, 2)
+    return {**DIVE, "seed": glider * 100_000 + k, "current": (float(ce), float(cn)),
+            "start_lat": 10.0 + 0.5 * glider % 40 + 0.002 * k, "start_lon": 80.0 + 0.3 * glider % 60 + 0.002 * k,
+            "date": (START + timedelta(days=k)).isoformat()}
+
+
+def _simulate_one(args: tuple[str, int, int]) -> None:
+    from gins.io import write_log
+    from gins.sim.simulate import simulate
+
+    path, glider, k = args
+    write_log(simulate("glider-noimu", **_dive_spec(glider, k)), path)   # atomic: a kill leaves no half file
+
+
+def fleet_cache(cache: Path, dives: int, gliders: int) -> tuple[Path, float | None]:
+    """The cached fleet (made now when absent): (its folder of glider folders, seconds it took to make
+    now, or None when it was there)."""
+    import gins
+
+    key = hashlib.sha256(json.dumps([dives, gliders, DIVE, gins.__version__]).encode()).hexdigest()[:12]
+    root = cache / f"fleet-{dives}x{gliders}-{key}"
+    src = root / "src"
+    if (root / "complete.json").is_file():
+        return src, None
+    per = -(-dives // gliders)
+    jobs = []
+    for n in range(dives):
+        g, k = n // per + 1, n % per + 1
+        d = src / f"g{g:03d}"
         d.mkdir(parents=True, exist_ok=True)
-        os.symlink(SG167 / DIVES[k % len(DIVES)], d / DIVES[k % len(DIVES)])
-    return src, gliders
+        p = d / f"dive{k:04d}.mcap"
+        if not p.is_file():
+            jobs.append((str(p), g, k))
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        list(pool.map(_simulate_one, jobs, chunksize=8))
+    took = time.perf_counter() - t0
+    (root / "complete.json").write_text(json.dumps({"dives": dives, "gliders": gliders, "dive": DIVE,
+                                                    "made_in_s": took}))
+    return src, took
+
+
+def linked(src: Path, dst: Path, dives: int) -> tuple[Path, int, int]:
+    """A tree of links to the first ``dives`` dives of the cached fleet: (SRC, dives, gliders)."""
+    n = 0
+    gl = 0
+    for g in sorted(src.iterdir()):
+        if n >= dives:
+            break
+        d = dst / g.name
+        d.mkdir(parents=True)
+        gl += 1
+        for f in sorted(g.glob("*.mcap")):
+            if n >= dives:
+                break
+            os.symlink(f, d / f.name)
+            n += 1
+    return dst, n, gl
 
 
 def median_per_dive(out: Path) -> str:
@@ -62,33 +128,58 @@ def run(src: Path, out: Path, *args: str) -> tuple[float, dict]:
     return wall, json.loads(p.stdout)
 
 
+def peer(src: Path, out: Path, n: int) -> tuple[float, int]:
+    """The first ``n`` dives, one ``gins process`` each in its own process: (seconds, dives)."""
+    files = sorted(src.glob("*/*.mcap"))[:n]
+    t0 = time.perf_counter()
+    for k, f in enumerate(files):
+        cmd = [sys.executable, "-m", "gins.cli.main", "-q", "process", str(f), "-p", str(PROFILE),
+               "-o", str(out / f"{k}")]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        if p.returncode:
+            raise SystemExit(f"gins process {f} failed ({p.returncode}): {p.stderr.strip()}")
+    return time.perf_counter() - t0, len(files)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--dives", type=int, default=200, help="dives in the 1-vs-2-worker fleet")
-    ap.add_argument("--fleet", type=int, default=1000, help="dives in the big fleet")
+    ap.add_argument("--dives", type=int, default=200, help="dives in the 1-vs-2-worker runs")
+    ap.add_argument("--fleet", type=int, default=1000, help="dives in the whole fleet")
+    ap.add_argument("--gliders", type=int, default=50, help="gliders in the whole fleet")
+    ap.add_argument("--peer", type=int, default=10, help="dives the gins process loop runs")
+    ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "gins-batch-fleet",
+                    help="where the simulated fleet is kept between runs")
     ap.add_argument("--readme", action="store_true", help="write the table into README.md")
     a = ap.parse_args()
-    if not all((SG167 / f).is_file() for f in DIVES):
-        raise SystemExit(f"the real SG167 dives are not in {SG167}")
+    cached, made = fleet_cache(a.cache, a.fleet, a.gliders)
+    print(f"fleet: {cached}" + (f" (simulated now in {made:.0f} s)" if made is not None else " (cached)"),
+          flush=True)
+    size = sum(f.stat().st_size for f in cached.glob("*/*.mcap"))
     rows = []
     with tempfile.TemporaryDirectory(prefix="gins-batch-bench-") as tmp:
         tmp = Path(tmp)
-        small, ng = make_fleet(tmp / "small", a.dives)
+        small, n_small, g_small = linked(cached, tmp / "small", a.dives)
+        pw, pn = peer(small, tmp / "peer", a.peer)
+        rows.append((f"{pn} of those dives", "peer: `gins process` per dive, one after another",
+                     f"{pw:.1f} s", f"{pn / pw:.2f}", "", "0"))
+        print(rows[-1], flush=True)
         rates = {}
         for label, args in (("1 worker (`-j 1`, in the driver's process)", ["-j", "1"]),
                             ("2 workers (`-j 2`, process pool)", ["-j", "2"]),
                             ("2 workers (`--dask local:2`)", ["--dask", "local:2"])):
-            wall, s = run(small, tmp / f"out-{len(rates)}", *args)
+            out = tmp / f"out-{len(rates)}"
+            wall, s = run(small, out, *args)
             n = s["dives_processed"]
             rates[label] = n / wall
-            rows.append((f"{n} dives, {ng} gliders", label, f"{wall:.1f} s", f"{n / wall:.2f}",
-                         median_per_dive(tmp / f"out-{len(rates) - 1}"), f"{s['failed']}"))
+            rows.append((f"{n} dives, {g_small} gliders", label, f"{wall:.1f} s", f"{n / wall:.2f}",
+                         median_per_dive(out), f"{s['failed']}"))
             print(rows[-1], flush=True)
-        big, ng = make_fleet(tmp / "big", a.fleet)
+        big, n_big, g_big = linked(cached, tmp / "big", a.fleet)
         wall, s = run(big, tmp / "out-big", "-j", "2")
         n = s["dives_processed"]
-        rows.append((f"{n} dives, {ng} gliders", "2 workers (`-j 2`), end to end", f"{wall:.1f} s",
-                     f"{n / wall:.2f}", median_per_dive(tmp / "out-big"), f"{s['failed']}"))
+        big_rate = n / wall
+        rows.append((f"{n} dives, {g_big} gliders", "2 workers (`-j 2`), end to end", f"{wall:.1f} s",
+                     f"{big_rate:.2f}", median_per_dive(tmp / "out-big"), f"{s['failed']}"))
         print(rows[-1], flush=True)
         wall2, s2 = run(big, tmp / "out-big", "-j", "2")
         rows.append(("the same, run again", f"all {s2['skipped']} skipped (hashing every input)",
@@ -99,9 +190,13 @@ def main() -> None:
             "| --- | --- | --- | --- | --- | --- |\n")
     table = head + "\n".join("| " + " | ".join(r) + " |" for r in rows)
     one, two = rates["1 worker (`-j 1`, in the driver's process)"], rates["2 workers (`-j 2`, process pool)"]
+    peer_rate = pn / pw
     table += (f"\n\n2 workers / 1: **{two / one:.2f}x** (pool), "
-              f"{rates['2 workers (`--dask local:2`)'] / one:.2f}x (Dask); {os.cpu_count()} cores, "
-              f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min) at the end.")
+              f"{rates['2 workers (`--dask local:2`)'] / one:.2f}x (Dask); against the `gins process` loop: "
+              f"{one / peer_rate:.1f}x on 1 worker, {big_rate / peer_rate:.1f}x for the {n_big}-dive fleet on 2. "
+              f"The fleet: {n_big} simulated dives ({size / 1e6:.0f} MB of MCAP), {g_big} gliders. "
+              f"{os.cpu_count()} cores, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
+              "(1 / 5 / 15 min) at the end.")
     print(table)
     if a.readme:
         readme = ROOT / "README.md"

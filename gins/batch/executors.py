@@ -1,7 +1,9 @@
 """Where a batch's inputs run: in this process, on a local process pool, or on a Dask cluster.
 
 Every executor takes the same tasks (small dicts of paths and settings, see
-``gins.batch.worker``) and yields the same summaries as they finish, in completion order; the
+``gins.batch.worker``; or a glider's calibration, ``gins.batch.calibration``) and the function
+that runs one (``fn``, default ``process_input``), and yields the same summaries as they finish,
+in completion order; the
 outputs depend on the task alone, so they are the same bit for bit whichever runs them.
 """
 
@@ -32,7 +34,8 @@ def _failed(task: dict, error: str) -> dict:
 
 
 # imported once by the fork server, so that each worker process starts with them
-PRELOAD = ["gins.batch.worker", "gins.nav.mission", "gins.nav.dead_reckoning", "gins.nav.filters", "gins.align"]
+PRELOAD = ["gins.batch.worker", "gins.batch.calibration", "gins.nav.mission",
+            "gins.nav.dead_reckoning", "gins.nav.filters", "gins.align"]
 
 
 def _watch_driver(driver: int, every_s: float = 1.0) -> None:
@@ -57,9 +60,9 @@ class Inline:
     name = "inline"
     workers = 1
 
-    def run(self, tasks: list[dict], profile: dict) -> Iterator[dict]:
+    def run(self, tasks: list[dict], profile: dict, fn: Callable = process_input) -> Iterator[dict]:
         for t in tasks:
-            yield process_input(t, profile)
+            yield fn(t, profile)
 
     def close(self) -> None:
         pass
@@ -87,7 +90,7 @@ class Pool:
                                          initargs=(os.getpid(),))
         return self._pool
 
-    def run(self, tasks: list[dict], profile: dict) -> Iterator[dict]:
+    def run(self, tasks: list[dict], profile: dict, fn: Callable = process_input) -> Iterator[dict]:
         queue = deque(tasks)
         suspects: deque[dict] = deque()   # in flight when a worker died: run one at a time
         deaths: dict[str, int] = {}
@@ -96,10 +99,10 @@ class Pool:
         while queue or suspects or running:
             while not running and suspects:
                 t = suspects.popleft()
-                running[pool.submit(process_input, t, profile)] = t
+                running[pool.submit(fn, t, profile)] = t
             while queue and not suspects and len(running) < 2 * self.workers:   # one queued per worker
                 t = queue.popleft()
-                running[pool.submit(process_input, t, profile)] = t
+                running[pool.submit(fn, t, profile)] = t
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             broken = False
             for fut in done:
@@ -162,13 +165,13 @@ class Dask:
         self.workers = max(1, sum(w.get("nthreads", 1) for w in
                                   self.client.scheduler_info().get("workers", {}).values()))
 
-    def run(self, tasks: list[dict], profile: dict) -> Iterator[dict]:
+    def run(self, tasks: list[dict], profile: dict, fn: Callable = process_input) -> Iterator[dict]:
         from distributed import as_completed
 
         if not tasks:
             return
         prof = self.client.scatter(profile, broadcast=True)
-        futures = {self.client.submit(process_input, t, prof, pure=False, key=f"gins-batch-{t['key']}"): t
+        futures = {self.client.submit(fn, t, prof, pure=False, key=f"gins-batch-{t['key']}"): t
                    for t in tasks}
         for fut in as_completed(futures):
             t = futures[fut]

@@ -3,7 +3,8 @@
 A log is an MCAP file (``*.mcap``), a Parquet log folder (a folder holding ``*.parquet`` files), a
 Seaglider dive (``p*.nc``) or a Slocum segment (``*.dbd`` or ``*.sbd``, read with its ``.ebd`` /
 ``.tbd`` beside it). The glider is the first folder level under the source (``SRC/<glider>/...``);
-logs directly in the source belong to a glider named after the source folder itself.
+logs directly in the source belong to a glider named after the source folder itself. The source
+may be an fsspec URL (``gins.batch.remote``): its inputs' files are then URLs.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from gins.batch import remote
 from gins.errors import InputError
 
 SLOCUM_FLIGHT = (".dbd", ".sbd")
@@ -61,11 +63,63 @@ def _is_parquet_folder(d: Path) -> bool:
     return any(e.is_file() and e.name.endswith(".parquet") and not e.name.startswith(".") for e in d.iterdir())
 
 
+def _discover_url(src: str) -> tuple[list[Input], list[str]]:
+    """``discover`` for a source given by URL (the same rules, on the listing fsspec gives)."""
+    root, children = remote.tree(src)
+    root_glider = root.rstrip("/").rsplit("/", 1)[-1]
+    inputs: list[Input] = []
+    ignored: list[str] = []
+
+    def rel(url: str) -> str:
+        return url[len(root.rstrip("/")) + 1:]
+
+    def glider_of(url: str) -> str:
+        parts = rel(url).split("/")
+        return parts[0] if len(parts) > 1 else root_glider
+
+    def parquet_folder(url: str) -> bool:
+        return any(not d and n.endswith(".parquet") and not n.startswith(".") for n, d, _ in children.get(url, []))
+
+    def walk(d: str) -> None:
+        entries = children.get(d, [])
+        names = {n.lower(): u for n, isdir, u in entries if not isdir}
+        for name, isdir, url in entries:
+            if name.startswith("."):
+                continue
+            if isdir:
+                if name.startswith("_"):
+                    continue
+                if parquet_folder(url):
+                    inputs.append(Input(rel(url), "parquet", (url,), glider_of(url)))
+                else:
+                    walk(url)
+                continue
+            p = Path(name)
+            kind = _kind(p)
+            if kind is None:
+                if p.suffix.lower() not in (".ebd", ".tbd", ".cac"):
+                    ignored.append(rel(url))
+                continue
+            files: tuple[str, ...] = (url,)
+            if kind == "slocum":
+                sci = p.with_suffix(SLOCUM_SCIENCE[p.suffix.lower()]).name.lower()
+                files += (names[sci],) if sci in names else ()
+            inputs.append(Input(rel(url), kind, files, glider_of(url)))
+
+    if parquet_folder(root):
+        raise InputError(f"{src}: a Parquet log folder; give the folder that holds the gliders' folders")
+    walk(root)
+    return inputs, ignored
+
+
 def discover(src: str | os.PathLike) -> tuple[list[Input], list[str]]:
-    """Every log under ``src`` in path order, and the files passed over (relative paths).
+    """Every log under ``src`` (a folder, or an fsspec URL) in path order, and the files passed
+    over (relative paths).
 
     Hidden files and folders (a leading ``.``) and folders whose name starts with ``_`` are not
     looked into; symbolic links are followed (a folder reached twice is read once)."""
+    if remote.is_url(src):
+        return _discover_url(str(src))
     root = Path(src)
     if not root.is_dir():
         raise InputError(f"{src}: not a folder")
@@ -129,7 +183,7 @@ def check_glider_id(glider: str) -> str:
 
 
 def _hash_file(h, path: str) -> None:
-    with open(path, "rb") as fh:
+    with remote.open_binary(path) as fh:
         while block := fh.read(CHUNK):
             h.update(block)
 
@@ -137,9 +191,8 @@ def _hash_file(h, path: str) -> None:
 def _members(inp: Input) -> list[tuple[str, str]]:
     """(name, path) of the files an input's hash covers, in name order."""
     if inp.kind == "parquet":
-        d = Path(inp.path)
-        return sorted((e.name, str(e)) for e in d.iterdir() if e.is_file() and not e.name.startswith("."))
-    return sorted((os.path.basename(f), f) for f in inp.files)
+        return remote.files_in(inp.path)
+    return sorted((f.rstrip("/").rsplit("/", 1)[-1], f) for f in inp.files)
 
 
 def input_sha256(inp: Input) -> str:
@@ -155,7 +208,7 @@ def input_sha256(inp: Input) -> str:
         _hash_file(h, members[0][1])
         return h.hexdigest()
     for name, path in members:
-        h.update(name.encode() + b"\0" + os.path.getsize(path).to_bytes(8, "big"))
+        h.update(name.encode() + b"\0" + remote.size(path).to_bytes(8, "big"))
         _hash_file(h, path)
     return h.hexdigest()
 

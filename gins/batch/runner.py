@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import gins
-from gins.batch import executors, manifest, partition
+from gins.batch import calibration, executors, manifest, partition, remote
 from gins.batch.dives import DiveTables
 from gins.batch.inputs import Input, discover, hash_all
 from gins.batch.worker import FILTERS, Settings, one_line
@@ -35,7 +35,7 @@ from gins.errors import InputError
 
 FLUSH_S = 2.0
 WORK = "_work"
-OURS = {manifest.NAME, partition.NAV_DIR, partition.DIVES_DIR, "report", WORK}
+OURS = {manifest.NAME, partition.NAV_DIR, partition.DIVES_DIR, calibration.CAL_DIR, "report", WORK}
 
 
 @dataclass
@@ -52,6 +52,7 @@ class BatchResult:
     workers: int = 1
     elapsed_s: float = 0.0
     report: str | None = None
+    calibrations: dict[str, calibration.GliderCalibration] = field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
         c = {s: 0 for s in manifest.STATUSES}
@@ -79,6 +80,8 @@ class BatchResult:
                 "removed": self.removed, "ignored": self.ignored, "gliders": gliders,
                 "failures": [{"input": r["input"], "glider": r["glider"], "error": r["error"]}
                              for r in sorted(self.rows.values(), key=lambda r: r["input"]) if r["status"] == "failed"],
+                "calibrations": {g: {"digest": c.digest, "dives": (c.record or {}).get("dives", []),
+                                     "error": c.error} for g, c in sorted(self.calibrations.items())},
                 "manifest": str(Path(self.out) / manifest.NAME), "report": self.report}
 
 
@@ -119,6 +122,7 @@ class _Run:
         self.profile_sha = profile_sha
         self.settings = settings
         self.options_sha = manifest.options_sha(settings.as_dict())
+        self.calibrations: dict[str, calibration.GliderCalibration] = {}
         self.version = gins.__version__
         self.progress = progress
         self.rows: dict[str, dict] = {}
@@ -140,6 +144,13 @@ class _Run:
             if s is not None:
                 s.discard(row["input"])
 
+    def options_of(self, folder_glider: str) -> str:
+        """The options hash of a glider's inputs: the settings, and its shared calibration's digest."""
+        c = self.calibrations.get(folder_glider)
+        if c is None or c.digest is None:
+            return self.options_sha
+        return manifest.options_sha({**self.settings.as_dict(), "mag_calibration": c.digest})
+
     # --- rows ---
     def row(self, inp: Input, sha: str, status: str, res: dict | None = None, error: str | None = None,
             dives=(), outputs=()) -> dict:
@@ -149,7 +160,7 @@ class _Run:
                 "dives": [int(d) for d in dives], "outputs": list(outputs), "epochs": int(res.get("epochs", 0)),
                 "dive_rows": 0 if res.get("dive_rows") is None or status == "failed" else len(res["dive_rows"]),
                 "warnings": list(res.get("warnings", [])), "profile_sha": self.profile_sha,
-                "options_sha": self.options_sha, "gins_version": self.version,
+                "options_sha": self.options_of(inp.folder_glider), "gins_version": self.version,
                 "read_s": float(res.get("read_s", 0.0)), "filter_s": float(res.get("filter_s", 0.0)),
                 "write_s": float(res.get("write_s", 0.0)), "total_s": float(res.get("total_s", 0.0)),
                 "cpu_s": float(res.get("cpu_s", 0.0)),
@@ -252,10 +263,15 @@ def run_batch(src: str | os.PathLike, profile_path: str | os.PathLike, out: str 
     bad = [f for f in settings.filters if f not in FILTERS]
     if bad or not settings.filters:
         raise InputError(f"unknown filter(s) {', '.join(bad) or '(none)'}; choose from {', '.join(FILTERS)}")
-    src, out = Path(src), Path(out)
-    if not src.is_dir():
-        raise InputError(f"{src}: no such folder")
-    check_not_input(out, [src, profile_path])
+    out = Path(remote.local_out(str(out)))
+    if remote.is_url(str(src)):   # read by URL (gins.batch.remote); listed (and refused if absent) below
+        src = str(src)
+        check_not_input(out, [profile_path])
+    else:
+        src = Path(src)
+        if not src.is_dir():
+            raise InputError(f"{src}: no such folder")
+        check_not_input(out, [src, profile_path])
     prof = profile.load(profile_path)
     _check_out(out)
     ex = executor or executors.make(jobs, dask, os.cpu_count)   # a cluster out of reach: said before any work
@@ -267,6 +283,48 @@ def run_batch(src: str | os.PathLike, profile_path: str | os.PathLike, out: str 
     finally:
         if executor is None:
             ex.close()
+
+
+def _calibrations(run: _Run, inputs: list[Input], hashes: dict, prof: dict, ex, progress,
+                  quiet: bool) -> dict[str, calibration.GliderCalibration]:
+    """Each glider's shared magnetometer calibration (``gins.batch.calibration``): the one kept
+    under OUT when made from the same dives, profile and version, else fitted now on the executor
+    (a task per glider), before any dive is dispatched."""
+    if run.settings.glider_from:
+        return {}
+    by = calibration.seaglider_dives(inputs)
+    cals, keys, tasks = {}, {}, []
+    for g, dives in by.items():
+        keys[g] = calibration.key_of(dives, hashes, run.profile_sha, run.settings.speed_source, run.version)
+        kept = calibration.load(run.out, g, keys[g])
+        if kept is not None:
+            cals[g] = kept
+        else:
+            tasks.append(calibration.task(g, keys[g], dives, run.settings.speed_source, quiet))
+    for k, res in enumerate(ex.run(tasks, prof, fn=calibration.calibrate)):
+        c = calibration.from_result(res, keys[res["glider"]])
+        calibration.save(run.out, c)
+        cals[c.glider] = c
+        if progress is not None:
+            progress({"stage": "calibration", "done": k + 1, "total": len(tasks), "glider": c.glider,
+                      "error": c.error})
+    calibration.remove_others(run.out, set(by))
+    return cals
+
+
+def _calibration_fields(c: calibration.GliderCalibration | None) -> dict:
+    """What a dive's task carries of its glider's calibration: the profile sections to apply, their
+    digest, and the warning line its manifest row gets."""
+    if c is None:
+        return {}
+    if c.error is not None:
+        return {"note": f"no glider-wide magnetometer calibration ({c.error}); this dive fits its own"}
+    if c.patch is None:
+        return {}
+    n = len((c.record or {}).get("dives", []))
+    return {"profile_patch": c.patch, "calibration_digest": c.digest,
+            "note": f"magnetometer calibrated once for glider {c.glider} from {n} dive(s) ({c.digest}); "
+                    "every dive applies it"}
 
 
 def _run_locked(src, out, prof, profile_sha, settings, ex, retry_failed, report, progress, t_start,
@@ -282,6 +340,8 @@ def _run_locked(src, out, prof, profile_sha, settings, ex, retry_failed, report,
     for rel in removed:
         run.drop_outputs(rows.pop(rel))
     hashes = hash_all(inputs)
+    quiet_tasks = ex.name != "dask"   # a Dask worker may be a thread of this process: keep its logging
+    run.calibrations = _calibrations(run, inputs, hashes, prof, ex, progress, quiet_tasks)
 
     # what the dataset holds must be what the manifest says is done
     recorded = {(r["glider"], r["input"]) for r in rows.values() if r["status"] in ("done", "skipped")}
@@ -297,7 +357,7 @@ def _run_locked(src, out, prof, profile_sha, settings, ex, retry_failed, report,
             rows[inp.rel] = run.row(inp, "", "failed",
                                     error=one_line(f"{sha.filename or inp.path}: cannot be read ({sha.strerror})"))
             continue
-        same = manifest.reusable(row, sha, run.profile_sha, run.options_sha, run.version)
+        same = manifest.reusable(row, sha, run.profile_sha, run.options_of(inp.folder_glider), run.version)
         if same and row["status"] in ("done", "skipped") and run.intact(row):
             row["status"] = "skipped"
         elif same and row["status"] == "failed" and not retry_failed:
@@ -309,15 +369,15 @@ def _run_locked(src, out, prof, profile_sha, settings, ex, retry_failed, report,
         if r["input"] not in todo_rel and (r["status"] != "failed" or r["dives"]):
             run.claim(r)
 
-    meta = {"src": str(src.resolve()), "profile": profile_path, "profile_sha": profile_sha,
-            "settings": settings.as_dict(), "gins_version": run.version}
+    meta = {"src": src if isinstance(src, str) else str(src.resolve()), "profile": profile_path,
+            "profile_sha": profile_sha, "settings": settings.as_dict(), "gins_version": run.version}
     result = BatchResult(str(src), str(out), rows, removed=removed, ignored=ignored, executor=ex.name,
-                         workers=ex.workers)
-    quiet_tasks = ex.name != "dask"   # a Dask worker may be a thread of this process: keep its logging
+                         workers=ex.workers, calibrations=run.calibrations)
     tasks = [{"rel": i.rel, "key": f"{run.staging.name}-{_key(i.rel)}", "kind": i.kind, "files": list(i.files),
               "glider": i.folder_glider,
               "sha256": hashes[i.rel], "settings": settings.as_dict(), "profile_sha": profile_sha,
-              "version": run.version, "staging": str((run.staging / _key(i.rel)).absolute()), "quiet": quiet_tasks}
+              "version": run.version, "staging": str((run.staging / _key(i.rel)).absolute()), "quiet": quiet_tasks,
+              **_calibration_fields(run.calibrations.get(i.folder_glider))}
              for i in todo]
     counts = {"done": 0, "failed": 0, "skipped": len(inputs) - len(todo)}
     last_flush = time.perf_counter()

@@ -22,6 +22,7 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 
+from gins.batch import remote
 from gins.errors import GinsError, InputError
 
 INS_FILTERS = ("ekf-rk4", "ekf", "kf-rk4")
@@ -68,7 +69,7 @@ class _Capture(logging.Handler):
 
 
 @contextlib.contextmanager
-def _captured(sink: list[str], quiet: bool):
+def captured(sink: list[str], quiet: bool):
     """Collect the task's gins log warnings (and Python warnings) into ``sink``; with ``quiet``
     (a worker process, or the driver running a task itself) nothing reaches stderr meanwhile."""
     logger = logging.getLogger("gins")
@@ -135,6 +136,8 @@ def _solve(task: dict, prof: dict, res: dict) -> None:
     from gins.nav.mission import dive_number, read_unit
 
     settings = Settings(**{**task["settings"], "filters": tuple(task["settings"]["filters"])})
+    if task.get("profile_patch"):   # the glider's shared magnetometer calibration (gins.batch.calibration)
+        prof = {**prof, **task["profile_patch"]}
     unit = _unit(task)
     t0 = time.perf_counter()
     lg = read_unit(unit, settings.speed_source)
@@ -185,7 +188,8 @@ def _solve(task: dict, prof: dict, res: dict) -> None:
     number = np.concatenate([k for _, k in navs])
     res["epochs"] = int(len(nav))
     log_meta = {"gins.version": task["version"], "batch.input": task["rel"], "batch.input_sha256": task["sha256"],
-                "batch.glider": res["glider"], "batch.profile_sha": task["profile_sha"], **metas}
+                "batch.glider": res["glider"], "batch.profile_sha": task["profile_sha"],
+                "batch.mag_calibration": task.get("calibration_digest") or "none", **metas}
     staged = []
     with atomic_dir(task["staging"]) as tmp:
         for n in np.unique(number):
@@ -211,9 +215,13 @@ def process_input(task: dict, profile: dict) -> dict:
            "outputs": [], "epochs": 0, "warnings": [], "filters": [], "dive_rows": None,
            "read_s": 0.0, "filter_s": 0.0, "write_s": 0.0, "total_s": 0.0, "cpu_s": 0.0}
     t0, c0 = time.perf_counter(), time.process_time()
-    with _captured(res["warnings"], task.get("quiet", True)):
+    if task.get("note"):
+        res["warnings"].append(task["note"])
+    names: dict[str, str] = {}   # a fetched copy's path: its URL
+    with captured(res["warnings"], task.get("quiet", True)):
         try:
-            _solve(task, profile, res)
+            with remote.fetched(task["files"], task["kind"] == "parquet", names) as files:
+                _solve({**task, "files": files}, profile, res)
             res["ok"] = True
         except GinsError as exc:
             res["error"] = one_line(exc)
@@ -221,6 +229,9 @@ def process_input(task: dict, profile: dict) -> dict:
             res["error"] = one_line(f"{task['files'][0]}: out of memory")
         except Exception as exc:  # a library choking on a damaged file, or a bug: this input fails alone
             res["error"] = one_line(f"{task['files'][0]}: {type(exc).__name__}: {exc}")
+    if names:
+        res["error"] = remote.renamed(res["error"], names)
+        res["warnings"] = [remote.renamed(w, names) for w in res["warnings"]]
     res["total_s"] = time.perf_counter() - t0
     res["cpu_s"] = time.process_time() - c0
     return res

@@ -33,6 +33,9 @@ class _Progress:
     def __call__(self, e: dict) -> None:
         if self.quiet:
             return
+        if e.get("stage") == "calibration":
+            self._calibration(e)
+            return
         if self.tty:
             n = e["done"] + e["failed"] + e["skipped"]
             width = 24
@@ -51,6 +54,20 @@ class _Progress:
             self.last, self.pending = now, None
         else:
             self.pending = e
+
+    def _calibration(self, e: dict) -> None:
+        """A glider's shared magnetometer calibration done (before its dives are dispatched)."""
+        clear = "\r\x1b[K" if self.tty else ""
+        if e["error"]:
+            self.stream.write(f"{clear}gins batch: glider {e['glider']}: no shared magnetometer calibration "
+                              f"({e['error']}); each dive fits its own\n")
+        text = f"gins batch: magnetometer calibrations {e['done']}/{e['total']} gliders"
+        if self.tty:
+            self.stream.write(f"\r\x1b[K{text}" + ("\n" if e["done"] == e["total"] else ""))
+        elif e["done"] == e["total"] or time.perf_counter() - self.last >= PLAIN_EVERY_S:
+            self.stream.write(text + "\n")
+            self.last = time.perf_counter()
+        self.stream.flush()
 
     def close(self) -> None:
         if self.quiet:
@@ -78,6 +95,10 @@ def summary_table(s: dict) -> str:
     rate = f", {s['dives_per_s']:.2f} dives/s" if s["dives_per_s"] else ""
     lines.append(f"{s['inputs']} input(s) in {s['elapsed_s']:.1f} s ({s['processed']} processed on "
                  f"{s['executor']} x{s['workers']}{rate}) -> {s['out']}")
+    shared = {g: c for g, c in s.get("calibrations", {}).items() if c["digest"]}
+    if shared:
+        lines.append("magnetometer calibrated once per glider: " + ", ".join(
+            f"{g} (from {len(c['dives'])} dives)" for g, c in shared.items()))
     if s["removed"]:
         lines.append(f"removed from the dataset (no longer under SRC): {', '.join(s['removed'])}")
     if s["report"]:
@@ -116,9 +137,13 @@ def batch(src, profile_path, output, jobs, dask, filters, surface_drift, speed_s
     """Every log under SRC (MCAP, Parquet folders, Seaglider p*.nc, Slocum *.dbd), grouped by glider,
     through the pipeline into one dataset, resumable.
 
-    The glider is the first folder level under SRC (or --glider-from a metadata
-    key). A log with an IMU is aligned and run through the INS filters with the
-    smoother (--filters); one without (a Seaglider dive, a Slocum segment) is
+    SRC is a folder or an fsspec URL (s3://bucket/fleet, memory://..., file://...;
+    each worker fetches its own input). OUT is a folder (or a file:// URL). The
+    glider is the first folder level under SRC (or --glider-from a metadata
+    key). A glider's Seaglider dives share one magnetometer calibration, fitted
+    once on up to 10 of them as gins pipeline fits a mission's. A log with an
+    IMU is aligned and run through the INS filters with the smoother
+    (--filters); one without (a Seaglider dive, a Slocum segment) is
     dead-reckoned (dr). OUT/manifest.parquet holds a row per input (its
     SHA-256, status, error, durations, outputs, the profile's hash, the gins
     version); a second run skips what is done with the same input, profile,
@@ -130,6 +155,7 @@ def batch(src, profile_path, output, jobs, dask, filters, surface_drift, speed_s
       gins batch fleet/ -p glider.toml -o out-fleet/ -j 2
       gins batch fleet/ -p glider.toml -o out-fleet/ --dask tcp://scheduler:8786
       gins batch fleet/ -p glider.toml -o out-fleet/ --dask local:4 --json
+      gins batch s3://centre/fleet -p glider.toml -o /shared/out-fleet --dask tcp://scheduler:8786
     """
     from gins.batch import Settings, run_batch
 

@@ -70,9 +70,12 @@ def _delays(pairs) -> dict[str, float] | None:
               "(default 0 for glider-sawtooth, 3 for glider-noimu).")
 @click.option("--speed-scale", type=float, default=1.0, show_default=True,
               help="glider-sawtooth: the speed log reads this times the true speed through the water.")
+@click.option("--dive-depth", type=float, metavar="M",
+              help="Gliders: planned dive depth [m] (default 200; 20 m: a dive of ~7 min).")
 @run_command
 def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat, start_lon, date,
-             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, current, aoa_deg, speed_scale) -> None:
+             delays, dropout, truth_rate, no_clean, aiding_rate, zstd_level, current, aoa_deg, speed_scale,
+             dive_depth) -> None:
     """Simulate SCENARIO into a log with ground truth.
 
     \b
@@ -107,7 +110,7 @@ def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat
                         start_lat=start_lat, start_lon=start_lon, date=date,
                         clock_delays=_delays(delays), dropout=dropout, truth_rate=truth_rate,
                         clean=not no_clean, aiding_rate=aiding_rate, current=_current(current),
-                        aoa_deg=aoa_deg, speed_scale=speed_scale)
+                        aoa_deg=aoa_deg, speed_scale=speed_scale, dive_depth=dive_depth)
     if profile_path:
         lg.meta["sim.profile_path"] = str(profile_path)
     write_log(lg, output, inputs=[profile_path] if profile_path else [], level=zstd_level)

@@ -138,7 +138,7 @@ def glider_plan(duration: float, depth_max: float = 200.0, u: float = 0.3, glide
 GLIDER_CURRENT = (0.05, 0.03)
 
 
-def _glider(lat, lon, duration, rate, current=None, aoa_deg=0.0, imu: bool = True):
+def _glider(lat, lon, duration, rate, current=None, aoa_deg=0.0, imu: bool = True, depth_max: float = 200.0):
     """glider-sawtooth (imu: an IMU, a speed log, mag and ahrs at the IMU rate, GPS at 1 Hz at the
     surface) or glider-noimu (no IMU, no speed log, no magnetometer: ahrs and depth every 4 s, a fix
     a minute at the surface; the speed through the water is for a flight model to find). The angle of
@@ -146,12 +146,12 @@ def _glider(lat, lon, duration, rate, current=None, aoa_deg=0.0, imu: bool = Tru
     trajectory's tanh taper, 1 - 6e-5 of it at the 26 deg of the cruise), so the true speed is
     |w| / sin(|pitch| + aoa) there, the flight model's relation (glider-noimu: from |pitch| = 10 deg,
     where the flight model starts to trust it)."""
-    speed, pitch, heading, n_dives, cruise = glider_plan(duration)
+    speed, pitch, heading, n_dives, cruise = glider_plan(duration, depth_max=depth_max)
     roll = Channel(0.0).sine(1.0 * DEG, 1 / 40.0).sine(0.3 * DEG, 1 / 11.0, 1.0)
     ce, cn = GLIDER_CURRENT if current is None else current
     traj = Trajectory(heading, pitch, roll, speed, lat, lon, 0.0, current_n=(ce, cn, 0.0),
                       duration=duration, aoa=aoa_deg * DEG)
-    notes = [f"{n_dives} dive(s) planned to 200 m at +-26 deg of pitch (deeper with an angle of attack), "
+    notes = [f"{n_dives} dive(s) planned to {depth_max:g} m at +-26 deg of pitch (deeper with an angle of attack), "
              "0.3 m/s through the water, "
              f"current ({ce}, {cn}) m/s east/north" + (f", angle of attack {aoa_deg} deg" if aoa_deg else "")]
     if n_dives == 0:
@@ -174,8 +174,9 @@ def _glider(lat, lon, duration, rate, current=None, aoa_deg=0.0, imu: bool = Tru
 
 def build(name: str, duration: float | None = None, imu_rate: float | None = None,
           lat_deg: float | None = None, lon_deg: float | None = None, current=None,
-          aoa_deg: float | None = None) -> Scenario:
-    """The scenario ``name`` with its defaults for anything not given."""
+          aoa_deg: float | None = None, dive_depth: float | None = None) -> Scenario:
+    """The scenario ``name`` with its defaults for anything not given (``dive_depth`` [m]: the
+    gliders' planned dive depth, default 200)."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
     duration = DEFAULT_DURATION[name] if duration is None else float(duration)
@@ -190,4 +191,5 @@ def build(name: str, duration: float | None = None, imu_rate: float | None = Non
     if name in ("trolley-line", "trolley-rect"):
         return _trolley(lat, lon, duration, rate, rect=name == "trolley-rect")
     aoa = DEFAULT_AOA_DEG[name] if aoa_deg is None else aoa_deg
-    return _glider(lat, lon, duration, rate, current, aoa, imu=name == "glider-sawtooth")
+    return _glider(lat, lon, duration, rate, current, aoa, imu=name == "glider-sawtooth",
+                   depth_max=200.0 if dive_depth is None else float(dive_depth))

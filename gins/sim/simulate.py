@@ -39,7 +39,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
              aiding_rate: float | None = None, current: tuple[float, float] | None = None,
              aoa_deg: float | None = None, speed_scale: float = 1.0,
              ahrs_rms_deg: tuple[float, float] | None = None,
-             clock_drift_ppm: dict[str, float] | None = None) -> Log:
+             clock_drift_ppm: dict[str, float] | None = None, dive_depth: float | None = None) -> Log:
     """Simulate a scenario; returns the log (write it with ``gins.io.write_log``).
 
     Parameters
@@ -66,6 +66,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     clock_drift_ppm : {stream: ppm}: the stream's clock runs fast by this rate, its stamps
         ``t + delay + ppm 1e-6 t`` (t from the log start); `gins align --drift` should find
         drift = -ppm with the offset -delay at the start (recorded as ``sim.clock_drift_ppm``)
+    dive_depth : a glider's planned dive depth [m] (default 200; e.g. 20 for dives of ~7 min)
     """
     prof = SIM_TRUTH if profile is None else profile
     if duration is not None and duration <= 0:
@@ -75,8 +76,10 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     if not 0 <= dropout < 1:
         raise InputError("dropout must be in [0, 1)")
     glider = scenario in scenarios.GLIDERS
-    if not glider and (current is not None or aoa_deg is not None or speed_scale != 1.0):
-        raise InputError("--current, --aoa and --speed-scale apply to the glider scenarios only")
+    if not glider and (current is not None or aoa_deg is not None or speed_scale != 1.0 or dive_depth is not None):
+        raise InputError("--current, --aoa, --speed-scale and --dive-depth apply to the glider scenarios only")
+    if dive_depth is not None and not 10.0 <= dive_depth <= 1000.0:
+        raise InputError("dive depth must be in [10, 1000] m")
     if not (0.5 <= speed_scale <= 2.0) or not (aoa_deg is None or 0.0 <= aoa_deg <= 15.0):
         raise InputError("speed scale must be in [0.5, 2] and the angle of attack in [0, 15] deg")
     if scenario == "glider-noimu" and speed_scale != 1.0:
@@ -87,7 +90,8 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
         if truth_rate <= 0:
             raise InputError("truth rate must be positive")
         imu_rate, truth_rate = truth_rate, None   # the truth's epochs are the (absent) IMU's
-    sc = scenarios.build(scenario, duration, imu_rate, start_lat, start_lon, current=current, aoa_deg=aoa_deg)
+    sc = scenarios.build(scenario, duration, imu_rate, start_lat, start_lon, current=current, aoa_deg=aoa_deg,
+                         dive_depth=dive_depth)
     if ahrs_rms_deg is not None:
         if len(ahrs_rms_deg) != 2 or min(ahrs_rms_deg) < 0:
             raise InputError("AHRS RMS must be two non-negative angles (heading, pitch/roll) [deg]")

@@ -205,7 +205,9 @@ def test_changed_profile_reruns_everything(ref, tmp_path):
     assert new["nav/glider=sim/dive=2/nav.parquet"] != old["nav/glider=sim/dive=2/nav.parquet"]
 
 
-def test_one_changed_dive_reruns_alone(ref, tmp_path):
+def test_one_changed_dive_reruns_its_glider(ref, tmp_path):
+    """A changed Seaglider dive changes its glider's shared magnetometer calibration (fitted on its
+    dives): that glider's dives run again with it, the other gliders' stay."""
     need_sg167()
     src, out = _clone(ref, tmp_path)
     link = src / "sg167" / "p1670097.nc"
@@ -213,15 +215,18 @@ def test_one_changed_dive_reruns_alone(ref, tmp_path):
     os.symlink(SG167 / "p1670095.nc", link)        # the file changed: it now holds dive 95
     code, stdout, _ = _batch(src, "-p", PROFILE, "-o", out, "-j", 1, "--json")
     s = json.loads(stdout)
-    assert s["processed"] == 1
+    assert sorted(s["calibrations"]) == ["sg167"] and s["calibrations"]["sg167"]["digest"] != \
+        ref.summary["calibrations"]["sg167"]["digest"]
+    assert s["processed"] == 2
     m = _manifest(out)
     r = m.loc["sg167/p1670097.nc"]
     assert r["status"] == "done" and list(r["dives"]) == [95]   # the number the file holds, not its name
     assert r["input_sha256"] == hashlib.sha256((SG167 / "p1670095.nc").read_bytes()).hexdigest()
-    assert m.loc["sg167/p1670096.nc", "status"] == "skipped"
+    assert m.loc["sg167/p1670096.nc", "status"] == "done"       # the glider's new calibration
+    assert set(m.loc[["sim/dive0001.mcap", "sim/dive0002.mcap"], "status"]) == {"skipped"}
     new, old = tree_digest(out), tree_digest(ref.out)
     assert "nav/glider=sg167/dive=95/nav.parquet" in new and "nav/glider=sg167/dive=97/nav.parquet" not in new
-    assert new["nav/glider=sg167/dive=96/nav.parquet"] == old["nav/glider=sg167/dive=96/nav.parquet"]
+    assert new["nav/glider=sim/dive=2/nav.parquet"] == old["nav/glider=sim/dive=2/nav.parquet"]
     dv = read_stream(out / "dives/glider=sg167/dives.parquet")[1]
     assert list(dv["dive"]) == [95, 96]
 
