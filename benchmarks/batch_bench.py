@@ -5,8 +5,8 @@ same run.
     python benchmarks/batch_bench.py [--dives 200] [--fleet 1000] [--gliders 50] [--peer 10] [--readme]
 
 The fleet: ``--gliders`` gliders, ``--fleet`` dives in all, each dive its own ``gins simulate
-glider-noimu`` log (``--duration 1000 --dive-depth 20``: 5 min at the surface, a 6-min dive to
-22 m, the surfacing; ahrs and depth every 4 s, a fix a minute at the surface), MCAP files named
+glider-noimu`` log (``--duration 1000 --dive-depth 20``: 5 min at the surface, a 5.5-min dive
+to 22 m, the surfacing; ahrs and depth every 4 s, a fix a minute at the surface), MCAP files named
 ``SRC/g<NNN>/dive<NNNN>.mcap``; each glider its own current, start and seeds, dive k on day k. It
 is made once into a cache folder under /tmp (``--cache``; a ``complete.json`` written last marks a
 finished one) and reused by later runs. The 1-vs-2-worker runs take the first gliders' dives

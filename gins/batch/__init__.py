@@ -4,7 +4,8 @@
 >>> res = run_batch("fleet/", "calibration/default-mems.toml", "out-fleet/", jobs=2)
 >>> res.summary()["done"]
 
-``inputs`` finds the logs and hashes them, ``worker`` runs one input (on a pool process or a Dask
+``inputs`` finds the logs and hashes them (``remote``: by fsspec URL), ``calibration`` fits each
+glider's magnetometer once for its dives, ``worker`` runs one input (on a pool process or a Dask
 worker), ``executors`` says where, ``partition`` lays out the dataset, ``dives`` keeps each
 glider's dive table, ``manifest`` the record a run resumes from, ``runner`` drives a run and
 ``report`` writes the per-glider summary.

@@ -35,7 +35,7 @@ def _failed(task: dict, error: str) -> dict:
 
 # imported once by the fork server, so that each worker process starts with them
 PRELOAD = ["gins.batch.worker", "gins.batch.calibration", "gins.nav.mission",
-            "gins.nav.dead_reckoning", "gins.nav.filters", "gins.align"]
+           "gins.nav.dead_reckoning", "gins.nav.filters", "gins.align"]
 
 
 def _watch_driver(driver: int, every_s: float = 1.0) -> None:

@@ -20,7 +20,8 @@ dive_rows      rows it has in its glider's dives.parquet
 warnings       what the readers and filters warned about (at most 20 lines)
 profile_sha    ``gins.profile.digest`` of the profile
 options_sha    SHA-256 (16 hex) of the settings that decide the outputs (filters, surface drift,
-               speed source, glider key)
+               speed source, glider key, and the digest of the glider's shared magnetometer
+               calibration when it has one: ``gins.batch.calibration``)
 gins_version   the gins version that made the outputs
 read_s ...     seconds to read (and align), to filter and smooth, to write, and in all
                (``total_s``); ``cpu_s`` the worker's CPU seconds (below total_s on a busy machine)

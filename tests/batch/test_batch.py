@@ -446,3 +446,52 @@ def test_report_a_row_per_glider(ref):
     assert g["sim"]["filter"] == "dr" and g["sim"]["dac_e"] == pytest.approx(dv["dac_e"].mean(), rel=1e-12)
     assert [f["input"] for f in rep["failures"]] == ["sim/dive0003.mcap"]
     assert "sim/dive0003.mcap" in (ref.out / "report" / "report.html").read_text()
+
+
+class _Tty:
+    def __init__(self):
+        self.text = ""
+
+    def isatty(self):
+        return True
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_on_a_terminal():
+    """On a terminal: one line redrawn, a bar over the inputs with the done/failed counts; a failure
+    on a line of its own; the calibrations' count before."""
+    from gins.cli.batch import _Progress
+
+    tty = _Tty()
+    p = _Progress(quiet=False, stream=tty)
+    p({"stage": "calibration", "done": 1, "total": 1, "glider": "sg167", "error": None})
+    p({"done": 1, "failed": 0, "skipped": 2, "total": 8, "input": "g/a.mcap", "error": None})
+    p({"done": 1, "failed": 1, "skipped": 2, "total": 8, "input": "g/b.mcap", "error": "g/b.mcap: truncated"})
+    p.close()
+    frames = tty.text.split("\r\x1b[K")
+    assert frames[1] == "gins batch: magnetometer calibrations 1/1 gliders\n"
+    assert frames[2].startswith("[#########...............] gins batch: 3/8 inputs: 1 done, 0 failed, 2 skipped")
+    assert frames[3] == "gins batch: g/b.mcap failed: g/b.mcap: truncated\n"
+    assert frames[4].startswith("[############............] gins batch: 4/8 inputs: 1 done, 1 failed, 2 skipped")
+    assert tty.text.endswith("\n")
+
+
+def test_changed_settings_rerun(tmp_path, sim_logs):
+    """Another --surface-drift: the same input and profile, other outputs: run again."""
+    src = tmp_path / "fleet"
+    (src / "g").mkdir(parents=True)
+    shutil.copy(sim_logs["dr"], src / "g" / "dive0002.mcap")
+    out = tmp_path / "out"
+    a = run_batch(src, PROFILE, out, jobs=1)
+    first = tree_digest(out)
+    b = run_batch(src, PROFILE, out, jobs=1, settings=Settings(surface_drift="none"))
+    assert b.processed == ["g/dive0002.mcap"]
+    assert b.rows["g/dive0002.mcap"]["options_sha"] != a.rows["g/dive0002.mcap"]["options_sha"]
+    assert tree_digest(out)["nav/glider=g/dive=2/nav.parquet"] != first["nav/glider=g/dive=2/nav.parquet"]
+    c = run_batch(src, PROFILE, out, jobs=1, settings=Settings(surface_drift="none"))
+    assert c.processed == [] and c.rows["g/dive0002.mcap"]["status"] == "skipped"

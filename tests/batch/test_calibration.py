@@ -100,3 +100,31 @@ def test_no_shared_calibration_with_glider_from(tmp_path):
     r = run_batch(src.parent, PROFILE, tmp_path / "out", jobs=1, settings=Settings(glider_from="speed_source"))
     assert r.rows[f"x/{SG_DIVES[0]}"]["glider"] == "hdm"   # (any key: the log's speed source)
     assert r.calibrations == {} and not (tmp_path / "out" / "calibration").exists()
+
+
+def test_a_slocum_segment_is_what_gins_pipeline_gives(tmp_path):
+    """A Slocum segment (flight file, science file, the cac/ sensor lists beside them) through the
+    batch: the dr filter, dive number from the name, the mission path's DAC for the same segment."""
+    import pytest
+
+    d = SG167.parent / "slocum-dbdreader"
+    if not d.is_dir():
+        pytest.skip(f"real Slocum segments absent ({d})")
+    pytest.importorskip("dbdreader")
+    from gins.batch import run_batch
+    from gins.nav.dead_reckoning import DrOptions
+    from gins.nav.mission import run_mission
+
+    src = tmp_path / "fleet" / "amadeus"
+    src.mkdir(parents=True)
+    for f in ("amadeus-2014-204-05-000.dbd", "amadeus-2014-204-05-000.ebd", "cac"):
+        (src / f).symlink_to(d / f)
+    r = run_batch(src.parent, PROFILE, tmp_path / "out", jobs=1)
+    row = r.rows["amadeus/amadeus-2014-204-05-000.dbd"]
+    assert (row["status"], row["kind"], row["filters"], row["dives"]) == ("done", "slocum", "dr", [0]), row["error"]
+    mission = run_mission([src / "amadeus-2014-204-05-000.dbd"], profile.load(PROFILE), DrOptions(),
+                          str(tmp_path / "m"), jobs=1)
+    mine = read_stream(tmp_path / "out/dives/glider=amadeus/dives.parquet")[1]
+    assert len(mine) == len(mission.dives) == 1
+    for c in ("dac_e", "dac_n", "dac_e_std", "dac_n_std"):
+        np.testing.assert_array_equal(mine[c].to_numpy(), mission.dives[c].to_numpy(), err_msg=c)

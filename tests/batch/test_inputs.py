@@ -75,3 +75,4 @@ def test_glider_ids(tmp_path):
             check_glider_id(bad)
     with pytest.raises(InputError, match="not a folder"):
         discover(tmp_path / "missing")
+
