@@ -117,12 +117,11 @@ def _epoch_local_dives(nav: pd.DataFrame, dives: pd.DataFrame | None) -> np.ndar
     return dive_numbers(nav["t"].to_numpy(), dvs)
 
 
-def _run_one(filt: str, lg, aligned, prof: dict, settings: Settings):
+def _run_one(filt: str, aligned, prof: dict, settings: Settings):
     if filt == "dr":
         from gins.nav.dead_reckoning import DrOptions, run_dr
 
-        return run_dr(aligned if aligned is not None else lg, prof,
-                      DrOptions(surface_drift=settings.surface_drift, smooth=True))
+        return run_dr(aligned, prof, DrOptions(surface_drift=settings.surface_drift, smooth=True))
     from gins.nav.filters import Options, run_filter
 
     return run_filter(aligned, prof, filt, Options(smooth=True))
@@ -153,11 +152,12 @@ def _solve(task: dict, prof: dict, res: dict) -> None:
     res["glider"] = check_glider_id(glider)
     has_imu = "imu" in lg and len(lg["imu"]) > 0
     filters = list(settings.filters) if has_imu else ["dr"]
-    aligned = None
-    if has_imu:
+    aligned = lg
+    if "align" not in lg.meta:   # as gins pipeline does: sorted, duplicate stamps dropped (and the INS's clocks)
         from gins.align import align
 
-        aligned = lg if "align" in lg.meta else align(lg).log
+        no_imu_ref = "ahrs" if "ahrs" in lg and len(lg["ahrs"]) else "imu"   # (align's own choice, unsaid)
+        aligned = align(lg).log if has_imu else align(lg, reference=no_imu_ref).log
     res["read_s"] = time.perf_counter() - t0
     res["filters"] = filters
 
@@ -167,7 +167,7 @@ def _solve(task: dict, prof: dict, res: dict) -> None:
     whole = task["kind"] in ("seaglider", "slocum")
     navs, dive_rows, metas = [], [], {}
     for f in filters:
-        r = _run_one(f, lg, aligned, prof, settings)
+        r = _run_one(f, aligned, prof, settings)
         nav = r.nav
         number = fleet_dives(_epoch_local_dives(nav, r.dives), first, whole)
         nav = nav.drop(columns=["dive"], errors="ignore")

@@ -495,3 +495,23 @@ def test_changed_settings_rerun(tmp_path, sim_logs):
     assert tree_digest(out)["nav/glider=g/dive=2/nav.parquet"] != first["nav/glider=g/dive=2/nav.parquet"]
     c = run_batch(src, PROFILE, out, jobs=1, settings=Settings(surface_drift="none"))
     assert c.processed == [] and c.rows["g/dive0002.mcap"]["status"] == "skipped"
+
+
+def test_a_log_with_stamps_out_of_order_is_aligned_first(tmp_path, sim_logs):
+    """A dr log whose ahrs stamps come out of order and twice: aligned (sorted, duplicates dropped)
+    as gins pipeline does, so the same solution as the clean log (unaligned: another DAC)."""
+    from gins.io import read_log, write_log
+
+    src = tmp_path / "fleet"
+    (src / "g").mkdir(parents=True)
+    shutil.copy(sim_logs["dr"], src / "g" / "dive0002.mcap")
+    lg = read_log(sim_logs["dr"])
+    a = lg["ahrs"]
+    lg.streams["ahrs"] = a.iloc[np.r_[0:500, 560:440:-1, 560:len(a), 1000:1001]].reset_index(drop=True)
+    (src / "h").mkdir()
+    write_log(lg, src / "h" / "dive0002.mcap")
+    r = run_batch(src, PROFILE, tmp_path / "out", jobs=1)
+    assert {k: v["status"] for k, v in r.rows.items()} == {"g/dive0002.mcap": "done", "h/dive0002.mcap": "done"}
+    clean = read_stream(tmp_path / "out/nav/glider=g/dive=2/nav.parquet")[1]
+    shuffled = read_stream(tmp_path / "out/nav/glider=h/dive=2/nav.parquet")[1]
+    pd.testing.assert_frame_equal(clean, shuffled)
