@@ -15,7 +15,10 @@ of symbolic links to the cache.
 
 Every figure is the wall clock of ``gins batch`` as a user runs it (``python -m gins.cli.main
 batch ... --json``, a fresh process: start-up, imports and the compiled kernels' cache load
-included); dives per second counts the dives processed. The peer: the first ``--peer`` dives
+included); dives per second counts the dives processed. CPU seconds, which a machine shared
+with other jobs does not inflate as it does the wall clock: the driver's own (finding, hashing,
+publishing, the manifest; ``driver_cpu_s`` in the ``--json`` summary) and the tasks' on their
+workers (the manifest's ``cpu_s``), per dive; the peer's, every process's. The peer: the first ``--peer`` dives
 each through ``gins process LOG -p PROFILE -o OUT`` in its own process, one after another (what a
 data centre does today without ``gins batch``), its dives per second extrapolated. ``--readme``
 writes the table into README.md between ``<!-- begin:batch-bench -->`` and ``<!-- end:batch-bench -->``.
@@ -28,6 +31,7 @@ import hashlib
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -117,28 +121,46 @@ def median_per_dive(out: Path) -> str:
     return f"{m['total_s'].median():.3f} / {m['cpu_s'].median():.3f}" if len(m) else ""
 
 
-def run(src: Path, out: Path, *args: str) -> tuple[float, dict]:
+def _cpu_children() -> float:
+    """CPU seconds (user + system) of every finished child process and its own waited-for children."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def cpu_per_dive(out: Path, s: dict) -> str:
+    """CPU seconds a dive cost: the driver's own (its summary's ``driver_cpu_s``) and the tasks' on
+    their workers (the manifest's ``cpu_s``), over the dives processed (worker start-up not counted)."""
+    import pandas as pd
+
+    m = pd.read_parquet(out / "manifest.parquet")
+    n = max(s["dives_processed"], 1)
+    return f"{s['driver_cpu_s'] / n:.3f} + {m['cpu_s'].sum() / n:.3f}"
+
+
+def run(src: Path, out: Path, *args: str) -> tuple[float, float, dict]:
+    """(wall clock, CPU seconds of its process tree as far as it waited for them, the --json summary)
+    of one gins batch."""
     cmd = [sys.executable, "-m", "gins.cli.main", "-q", "batch", str(src), "-p", str(PROFILE), "-o", str(out),
            "--json", "--no-report", *args]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_children()
     p = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu_children() - c0
     if p.returncode not in (0, 1):
         raise SystemExit(f"gins batch failed ({p.returncode}): {p.stderr.strip()}")
-    return wall, json.loads(p.stdout)
+    return wall, cpu, json.loads(p.stdout)
 
 
-def peer(src: Path, out: Path, n: int) -> tuple[float, int]:
-    """The first ``n`` dives, one ``gins process`` each in its own process: (seconds, dives)."""
+def peer(src: Path, out: Path, n: int) -> tuple[float, float, int]:
+    """The first ``n`` dives, one ``gins process`` each in its own process: (seconds, CPU seconds, dives)."""
     files = sorted(src.glob("*/*.mcap"))[:n]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_children()
     for k, f in enumerate(files):
         cmd = [sys.executable, "-m", "gins.cli.main", "-q", "process", str(f), "-p", str(PROFILE),
                "-o", str(out / f"{k}")]
         p = subprocess.run(cmd, capture_output=True, text=True)
         if p.returncode:
             raise SystemExit(f"gins process {f} failed ({p.returncode}): {p.stderr.strip()}")
-    return time.perf_counter() - t0, len(files)
+    return time.perf_counter() - t0, _cpu_children() - c0, len(files)
 
 
 def main() -> None:
@@ -159,35 +181,36 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="gins-batch-bench-") as tmp:
         tmp = Path(tmp)
         small, n_small, g_small = linked(cached, tmp / "small", a.dives)
-        pw, pn = peer(small, tmp / "peer", a.peer)
+        pw, pc, pn = peer(small, tmp / "peer", a.peer)
         rows.append((f"{pn} of those dives", "peer: `gins process` per dive, one after another",
-                     f"{pw:.1f} s", f"{pn / pw:.2f}", "", "0"))
+                     f"{pw:.1f} s", f"{pn / pw:.2f}", f"{pc / pn:.3f} in all", "", "0"))
         print(rows[-1], flush=True)
         rates = {}
         for label, args in (("1 worker (`-j 1`, in the driver's process)", ["-j", "1"]),
                             ("2 workers (`-j 2`, process pool)", ["-j", "2"]),
                             ("2 workers (`--dask local:2`)", ["--dask", "local:2"])):
             out = tmp / f"out-{len(rates)}"
-            wall, s = run(small, out, *args)
+            wall, cpu, s = run(small, out, *args)
             n = s["dives_processed"]
             rates[label] = n / wall
             rows.append((f"{n} dives, {g_small} gliders", label, f"{wall:.1f} s", f"{n / wall:.2f}",
-                         median_per_dive(out), f"{s['failed']}"))
+                         cpu_per_dive(out, s), median_per_dive(out), f"{s['failed']}"))
             print(rows[-1], flush=True)
         big, n_big, g_big = linked(cached, tmp / "big", a.fleet)
-        wall, s = run(big, tmp / "out-big", "-j", "2")
+        wall, cpu, s = run(big, tmp / "out-big", "-j", "2")
         n = s["dives_processed"]
         big_rate = n / wall
         rows.append((f"{n} dives, {g_big} gliders", "2 workers (`-j 2`), end to end", f"{wall:.1f} s",
-                     f"{big_rate:.2f}", median_per_dive(tmp / "out-big"), f"{s['failed']}"))
+                     f"{big_rate:.2f}", cpu_per_dive(tmp / "out-big", s), median_per_dive(tmp / "out-big"),
+                     f"{s['failed']}"))
         print(rows[-1], flush=True)
-        wall2, s2 = run(big, tmp / "out-big", "-j", "2")
+        wall2, cpu2, s2 = run(big, tmp / "out-big", "-j", "2")
         rows.append(("the same, run again", f"all {s2['skipped']} skipped (hashing every input)",
-                     f"{wall2:.1f} s", "", "", f"{s2['failed']}"))
+                     f"{wall2:.1f} s", "", f"{s2['driver_cpu_s']:.1f} in all (driver)", "", f"{s2['failed']}"))
         print(rows[-1], flush=True)
     load = os.getloadavg()
-    head = ("| fleet | run | wall clock | dives/s | median s per dive on its worker (wall / CPU) | failed |\n"
-            "| --- | --- | --- | --- | --- | --- |\n")
+    head = ("| fleet | run | wall clock | dives/s | CPU s per dive: driver + tasks | median s per dive on its "
+            "worker (wall / CPU) | failed |\n| --- | --- | --- | --- | --- | --- | --- |\n")
     table = head + "\n".join("| " + " | ".join(r) + " |" for r in rows)
     one, two = rates["1 worker (`-j 1`, in the driver's process)"], rates["2 workers (`-j 2`, process pool)"]
     peer_rate = pn / pw

@@ -51,6 +51,7 @@ class BatchResult:
     executor: str = "inline"
     workers: int = 1
     elapsed_s: float = 0.0
+    driver_cpu_s: float = 0.0
     report: str | None = None
     calibrations: dict[str, calibration.GliderCalibration] = field(default_factory=dict)
 
@@ -74,7 +75,8 @@ class BatchResult:
         ran = [self.rows[k] for k in self.processed if k in self.rows]
         dives_ran = sum(len(r["dives"]) for r in ran if r["status"] == "done")
         return {"src": self.src, "out": self.out, "executor": self.executor, "workers": self.workers,
-                "elapsed_s": self.elapsed_s, "inputs": len(self.rows), **self.counts(),
+                "elapsed_s": self.elapsed_s, "driver_cpu_s": self.driver_cpu_s, "inputs": len(self.rows),
+                **self.counts(),
                 "processed": len(self.processed), "dives_processed": dives_ran,
                 "dives_per_s": dives_ran / self.elapsed_s if self.elapsed_s > 0 else None,
                 "removed": self.removed, "ignored": self.ignored, "gliders": gliders,
@@ -258,7 +260,7 @@ def run_batch(src: str | os.PathLike, profile_path: str | os.PathLike, out: str 
     from gins import profile
     from gins.io.atomic import check_not_input
 
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     settings = settings or Settings()
     bad = [f for f in settings.filters if f not in FILTERS]
     if bad or not settings.filters:
@@ -278,8 +280,12 @@ def run_batch(src: str | os.PathLike, profile_path: str | os.PathLike, out: str 
     try:
         out.mkdir(parents=True, exist_ok=True)
         with _locked(out):
-            return _run_locked(src, out, prof, profile.digest(prof), settings, ex, retry_failed, report, progress,
-                               t_start, str(profile_path))
+            res = _run_locked(src, out, prof, profile.digest(prof), settings, ex, retry_failed, report, progress,
+                              t_start, str(profile_path))
+        # the driver's own CPU: finding, hashing, publishing, the manifest (not the inputs it ran itself)
+        own = sum(res.rows[k]["cpu_s"] for k in res.processed if k in res.rows) if ex.name == "inline" else 0.0
+        res.driver_cpu_s = max(0.0, time.process_time() - c_start - own)
+        return res
     finally:
         if executor is None:
             ex.close()
