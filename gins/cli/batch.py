@@ -97,8 +97,9 @@ def summary_table(s: dict) -> str:
                  f"{s['executor']} x{s['workers']}{rate}) -> {s['out']}")
     shared = {g: c for g, c in s.get("calibrations", {}).items() if c["digest"]}
     if shared:
-        lines.append("magnetometer calibrated once per glider: " + ", ".join(
-            f"{g} (from {len(c['dives'])} dives)" for g, c in shared.items()))
+        named = [f"{g} (from {len(c['dives'])} dives)" for g, c in shared.items()]
+        lines.append(f"magnetometer calibrated once per glider ({len(named)}): " + ", ".join(named[:5])
+                     + (", ..." if len(named) > 5 else ""))
     if s["removed"]:
         lines.append(f"removed from the dataset (no longer under SRC): {', '.join(s['removed'])}")
     if s["report"]:

@@ -128,3 +128,21 @@ def test_a_slocum_segment_is_what_gins_pipeline_gives(tmp_path):
     assert len(mine) == len(mission.dives) == 1
     for c in ("dac_e", "dac_n", "dac_e_std", "dac_n_std"):
         np.testing.assert_array_equal(mine[c].to_numpy(), mission.dives[c].to_numpy(), err_msg=c)
+
+
+def test_a_damaged_dive_fails_alone_and_the_others_share_the_calibration(ref, tmp_path):
+    need_sg167()
+    from gins.batch import run_batch
+
+    src = tmp_path / "fleet" / "sg167"
+    src.mkdir(parents=True)
+    for f in SG_DIVES:
+        (src / f).symlink_to(SG167 / f)
+    (src / "p1670098.nc").write_bytes((SG167 / "p1670095.nc").read_bytes()[:20000])   # truncated
+    r = run_batch(src.parent, PROFILE, tmp_path / "out", jobs=1)
+    assert r.rows["sg167/p1670098.nc"]["status"] == "failed" and "p1670098.nc" in r.rows["sg167/p1670098.nc"]["error"]
+    assert [r.rows[f"sg167/{f}"]["status"] for f in SG_DIVES] == ["done", "done"]
+    # fitted on the two readable dives: the reference fleet's calibration
+    assert r.calibrations["sg167"].digest == ref.summary["calibrations"]["sg167"]["digest"]
+    # (the record names the dives picked, the unreadable one too: gins.nav.mission's record)
+    assert {"p1670096", "p1670097"} <= set(r.calibrations["sg167"].record["dives"])
