@@ -205,7 +205,9 @@ def test_changed_profile_reruns_everything(ref, tmp_path):
     assert new["nav/glider=sim/dive=2/nav.parquet"] != old["nav/glider=sim/dive=2/nav.parquet"]
 
 
-def test_one_changed_dive_reruns_alone(ref, tmp_path):
+def test_one_changed_dive_reruns_its_glider(ref, tmp_path):
+    """A changed Seaglider dive changes its glider's shared magnetometer calibration (fitted on its
+    dives): that glider's dives run again with it, the other gliders' stay."""
     need_sg167()
     src, out = _clone(ref, tmp_path)
     link = src / "sg167" / "p1670097.nc"
@@ -213,15 +215,18 @@ def test_one_changed_dive_reruns_alone(ref, tmp_path):
     os.symlink(SG167 / "p1670095.nc", link)        # the file changed: it now holds dive 95
     code, stdout, _ = _batch(src, "-p", PROFILE, "-o", out, "-j", 1, "--json")
     s = json.loads(stdout)
-    assert s["processed"] == 1
+    assert sorted(s["calibrations"]) == ["sg167"] and s["calibrations"]["sg167"]["digest"] != \
+        ref.summary["calibrations"]["sg167"]["digest"]
+    assert s["processed"] == 2
     m = _manifest(out)
     r = m.loc["sg167/p1670097.nc"]
     assert r["status"] == "done" and list(r["dives"]) == [95]   # the number the file holds, not its name
     assert r["input_sha256"] == hashlib.sha256((SG167 / "p1670095.nc").read_bytes()).hexdigest()
-    assert m.loc["sg167/p1670096.nc", "status"] == "skipped"
+    assert m.loc["sg167/p1670096.nc", "status"] == "done"       # the glider's new calibration
+    assert set(m.loc[["sim/dive0001.mcap", "sim/dive0002.mcap"], "status"]) == {"skipped"}
     new, old = tree_digest(out), tree_digest(ref.out)
     assert "nav/glider=sg167/dive=95/nav.parquet" in new and "nav/glider=sg167/dive=97/nav.parquet" not in new
-    assert new["nav/glider=sg167/dive=96/nav.parquet"] == old["nav/glider=sg167/dive=96/nav.parquet"]
+    assert new["nav/glider=sim/dive=2/nav.parquet"] == old["nav/glider=sim/dive=2/nav.parquet"]
     dv = read_stream(out / "dives/glider=sg167/dives.parquet")[1]
     assert list(dv["dive"]) == [95, 96]
 
@@ -441,3 +446,72 @@ def test_report_a_row_per_glider(ref):
     assert g["sim"]["filter"] == "dr" and g["sim"]["dac_e"] == pytest.approx(dv["dac_e"].mean(), rel=1e-12)
     assert [f["input"] for f in rep["failures"]] == ["sim/dive0003.mcap"]
     assert "sim/dive0003.mcap" in (ref.out / "report" / "report.html").read_text()
+
+
+class _Tty:
+    def __init__(self):
+        self.text = ""
+
+    def isatty(self):
+        return True
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_on_a_terminal():
+    """On a terminal: one line redrawn, a bar over the inputs with the done/failed counts; a failure
+    on a line of its own; the calibrations' count before."""
+    from gins.cli.batch import _Progress
+
+    tty = _Tty()
+    p = _Progress(quiet=False, stream=tty)
+    p({"stage": "calibration", "done": 1, "total": 1, "glider": "sg167", "error": None})
+    p({"done": 1, "failed": 0, "skipped": 2, "total": 8, "input": "g/a.mcap", "error": None})
+    p({"done": 1, "failed": 1, "skipped": 2, "total": 8, "input": "g/b.mcap", "error": "g/b.mcap: truncated"})
+    p.close()
+    frames = tty.text.split("\r\x1b[K")
+    assert frames[1] == "gins batch: magnetometer calibrations 1/1 gliders\n"
+    assert frames[2].startswith("[#########...............] gins batch: 3/8 inputs: 1 done, 0 failed, 2 skipped")
+    assert frames[3] == "gins batch: g/b.mcap failed: g/b.mcap: truncated\n"
+    assert frames[4].startswith("[############............] gins batch: 4/8 inputs: 1 done, 1 failed, 2 skipped")
+    assert tty.text.endswith("\n")
+
+
+def test_changed_settings_rerun(tmp_path, sim_logs):
+    """Another --surface-drift: the same input and profile, other outputs: run again."""
+    src = tmp_path / "fleet"
+    (src / "g").mkdir(parents=True)
+    shutil.copy(sim_logs["dr"], src / "g" / "dive0002.mcap")
+    out = tmp_path / "out"
+    a = run_batch(src, PROFILE, out, jobs=1)
+    first = tree_digest(out)
+    b = run_batch(src, PROFILE, out, jobs=1, settings=Settings(surface_drift="none"))
+    assert b.processed == ["g/dive0002.mcap"]
+    assert b.rows["g/dive0002.mcap"]["options_sha"] != a.rows["g/dive0002.mcap"]["options_sha"]
+    assert tree_digest(out)["nav/glider=g/dive=2/nav.parquet"] != first["nav/glider=g/dive=2/nav.parquet"]
+    c = run_batch(src, PROFILE, out, jobs=1, settings=Settings(surface_drift="none"))
+    assert c.processed == [] and c.rows["g/dive0002.mcap"]["status"] == "skipped"
+
+
+def test_a_log_with_stamps_out_of_order_is_aligned_first(tmp_path, sim_logs):
+    """A dr log whose ahrs stamps come out of order and twice: aligned (sorted, duplicates dropped)
+    as gins pipeline does, so the same solution as the clean log (unaligned: another DAC)."""
+    from gins.io import read_log, write_log
+
+    src = tmp_path / "fleet"
+    (src / "g").mkdir(parents=True)
+    shutil.copy(sim_logs["dr"], src / "g" / "dive0002.mcap")
+    lg = read_log(sim_logs["dr"])
+    a = lg["ahrs"]
+    lg.streams["ahrs"] = a.iloc[np.r_[0:500, 560:440:-1, 560:len(a), 1000:1001]].reset_index(drop=True)
+    (src / "h").mkdir()
+    write_log(lg, src / "h" / "dive0002.mcap")
+    r = run_batch(src, PROFILE, tmp_path / "out", jobs=1)
+    assert {k: v["status"] for k, v in r.rows.items()} == {"g/dive0002.mcap": "done", "h/dive0002.mcap": "done"}
+    clean = read_stream(tmp_path / "out/nav/glider=g/dive=2/nav.parquet")[1]
+    shuffled = read_stream(tmp_path / "out/nav/glider=h/dive=2/nav.parquet")[1]
+    pd.testing.assert_frame_equal(clean, shuffled)
