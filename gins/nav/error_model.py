@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from gins.nav.mechanization import OMEGA, gravity, quat_to_dcm, radii, rates
+from gins.nav.mechanization import C_BA, C_P, C_Q, C_V, OMEGA, gravity, quat_to_dcm, radii, rates
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -76,12 +76,12 @@ def system_matrix(xc, accel, T_a, T_g, le, n):
     """F (n, n) at the INS core state xc (16: q, v, lat/lon/h, total accel and gyro biases) for the raw
     specific force ``accel`` (3,); T_a, T_g (3,) [s] the Gauss-Markov time constants."""
     F = np.zeros((n, n))
-    C = quat_to_dcm(xc[0:4])
-    v = xc[4:7]
-    lat, h = xc[7], xc[9]
+    C = quat_to_dcm(xc[C_Q:C_Q + 4])
+    v = xc[C_V:C_V + 3]
+    lat, h = xc[C_P], xc[C_P + 2]
     rn, _ = radii(lat)
     wie, wen = rates(lat, h, v)
-    f_n = C @ (accel - xc[10:13])
+    f_n = C @ (accel - xc[C_BA:C_BA + 3])
     Fpp, dwie_dp, dwen_dp, dwen_dv = position_jacobians(lat, h, v)
     eye = np.eye(3)
     put(F, le, POS, POS, Fpp)

@@ -25,6 +25,12 @@ radii = jit(earth.radii)
 gravity = jit(earth.gravity)
 
 
+
+# The mechanization's own 16-element vector (its "core", in this order whatever the state layout):
+# attitude quaternion (w, x, y, z), velocity ENU [m/s], position (lat, lon [rad], h [m]),
+# accelerometer bias [m/s^2], gyro bias [rad/s]; ``process.ins.core`` gathers it from the state.
+C_Q, C_V, C_P, C_BA, C_BG, CORE_SIZE = 0, 4, 7, 10, 13, 16
+
 @jit
 def quat_to_dcm(q):
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -63,13 +69,13 @@ def rates(lat, h, v):
 @jit
 def derivative(x, gyro, accel):
     """d(nominal)/dt for nominal x (16,) and raw IMU gyro (3,), accel (3,)."""
-    q = x[0:4]
-    v = x[4:7]
-    lat, h = x[7], x[9]
+    q = x[C_Q:C_Q + 4]
+    v = x[C_V:C_V + 3]
+    lat, h = x[C_P], x[C_P + 2]
     C = quat_to_dcm(q)
     wie, wen = rates(lat, h, v)
-    w_ib = gyro - x[13:16]
-    f_b = accel - x[10:13]
+    w_ib = gyro - x[C_BG:C_BG + 3]
+    f_b = accel - x[C_BA:C_BA + 3]
     w_in = wie + wen
     w_nb = w_ib - C.T @ w_in
     dq = 0.5 * quat_mul(q, np.array([0.0, w_nb[0], w_nb[1], w_nb[2]]))
@@ -77,19 +83,19 @@ def derivative(x, gyro, accel):
     cor = 2.0 * wie + wen
     dv = C @ f_b + g - np.cross(cor, v)
     rn, re = radii(lat)
-    out = np.zeros(16)
-    out[0:4] = dq
-    out[4:7] = dv
-    out[7] = v[1] / (rn + h)
-    out[8] = v[0] / ((re + h) * np.cos(lat))
-    out[9] = v[2]
+    out = np.zeros(CORE_SIZE)
+    out[C_Q:C_Q + 4] = dq
+    out[C_V:C_V + 3] = dv
+    out[C_P] = v[1] / (rn + h)
+    out[C_P + 1] = v[0] / ((re + h) * np.cos(lat))
+    out[C_P + 2] = v[2]
     return out
 
 
 @jit
 def _normalize(x):
-    n = np.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
-    x[0:4] /= n
+    n = np.sqrt(x[C_Q] ** 2 + x[C_Q + 1] ** 2 + x[C_Q + 2] ** 2 + x[C_Q + 3] ** 2)
+    x[C_Q:C_Q + 4] /= n
     return x
 
 
@@ -144,7 +150,7 @@ def integrate(x0, t, gyro, accel, n_sub, use_rk4, hold_h):
         else:
             x = euler_step(x, gyro[k], accel[k], gyro[k + 1], accel[k + 1], dt, n_sub)
         if not np.isnan(hold_h[k + 1]):
-            x[9] = hold_h[k + 1]
+            x[C_P + 2] = hold_h[k + 1]
             x[6] = 0.0 if np.isnan(hold_h[k]) else (hold_h[k + 1] - hold_h[k]) / dt
         out[k + 1] = x
     return out

@@ -13,8 +13,8 @@ import numba
 import numpy as np
 
 from gins.nav.error_model import system_matrix
+from gins.nav.mechanization import C_BA, C_BG, C_P, C_Q, C_V, CORE_SIZE, quat_mul, quat_to_dcm
 from gins.nav.mechanization import euler_step as _euler_step
-from gins.nav.mechanization import quat_mul, quat_to_dcm
 from gins.nav.mechanization import rk4_step as _rk4_step
 from gins.nav.process.position import correct_position
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, ERR_DIM, POS, VEL
@@ -25,15 +25,15 @@ jit = numba.njit(cache=True, fastmath=False, nogil=True)
 @jit
 def core(x, ln):
     """The INS core vector (16): q, v, lat/lon/h, total accelerometer and gyro biases."""
-    xc = np.empty(16)
-    xc[0:4] = x[ln[ATT]:ln[ATT] + 4]
-    xc[4:7] = x[ln[VEL]:ln[VEL] + 3]
-    xc[7:10] = x[ln[POS]:ln[POS] + 3]
-    xc[10:13] = x[ln[BA]:ln[BA] + 3]
-    xc[13:16] = x[ln[BG]:ln[BG] + 3]
+    xc = np.empty(CORE_SIZE)
+    xc[C_Q:C_Q + 4] = x[ln[ATT]:ln[ATT] + 4]
+    xc[C_V:C_V + 3] = x[ln[VEL]:ln[VEL] + 3]
+    xc[C_P:C_P + 3] = x[ln[POS]:ln[POS] + 3]
+    xc[C_BA:C_BA + 3] = x[ln[BA]:ln[BA] + 3]
+    xc[C_BG:C_BG + 3] = x[ln[BG]:ln[BG] + 3]
     if ln[BA_RW] >= 0:
-        xc[10:13] += x[ln[BA_RW]:ln[BA_RW] + 3]
-        xc[13:16] += x[ln[BG_RW]:ln[BG_RW] + 3]
+        xc[C_BA:C_BA + 3] += x[ln[BA_RW]:ln[BA_RW] + 3]
+        xc[C_BG:C_BG + 3] += x[ln[BG_RW]:ln[BG_RW] + 3]
     return xc
 
 
@@ -45,15 +45,16 @@ def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g):
     every other block is held constant."""
     # the INS core sits first, in its own order (state.ins_layout): without random-walk bias parts it
     # is the first 16 elements as they are
-    plain = ln[BA_RW] < 0 and ln[ATT] == 0 and ln[VEL] == 4 and ln[POS] == 7 and ln[BA] == 10 and ln[BG] == 13
-    xc = x[:16] if plain else core(x, ln)
+    plain = ln[BA_RW] < 0 and ln[ATT] == C_Q and ln[VEL] == C_V and ln[POS] == C_P and ln[BA] == C_BA \
+        and ln[BG] == C_BG
+    xc = x[:CORE_SIZE] if plain else core(x, ln)
     if use_rk4:
         xc = _rk4_step(xc, g0, a0, g1, a1, dt, n_sub)
     else:
         xc = _euler_step(xc, g0, a0, g1, a1, dt, n_sub)
-    x[ln[ATT]:ln[ATT] + 4] = xc[0:4]
-    x[ln[VEL]:ln[VEL] + 3] = xc[4:7]
-    x[ln[POS]:ln[POS] + 3] = xc[7:10]
+    x[ln[ATT]:ln[ATT] + 4] = xc[C_Q:C_Q + 4]
+    x[ln[VEL]:ln[VEL] + 3] = xc[C_V:C_V + 3]
+    x[ln[POS]:ln[POS] + 3] = xc[C_P:C_P + 3]
     decay_biases(x, ln, T_a, T_g, dt)
     return x
 
