@@ -162,6 +162,9 @@ class Dask:
                 self.client = Client(address, timeout=30)
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+            except (ValueError, TypeError) as exc:   # distributed's address parsing
+                raise InputError(f"--dask {address}: not a scheduler address such as tcp://host:8786 or "
+                                 f"local:N ({exc})") from None
         self.workers = max(1, sum(w.get("nthreads", 1) for w in
                                   self.client.scheduler_info().get("workers", {}).values()))
 

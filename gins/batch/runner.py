@@ -337,6 +337,9 @@ def _run_locked(src, out, prof, profile_sha, settings, ex, retry_failed, report,
                 profile_path) -> BatchResult:
     run = _Run(src, out, profile_sha, settings, progress)
     inputs, ignored = discover(src)
+    if not inputs:   # an unmounted share or a mistyped folder must not empty the dataset
+        raise InputError(f"{src}: no logs found (MCAP files, Parquet folders, Seaglider p*.nc, Slocum .dbd)"
+                         + (f"; {len(ignored)} other file(s) passed over" if ignored else ""))
     rows, _ = manifest.read(out / manifest.NAME)
     run.rows = rows
     shutil.rmtree(run.staging.parent, ignore_errors=True)   # a killed run's unpublished files

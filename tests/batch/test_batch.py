@@ -377,6 +377,9 @@ def test_progress_on_stderr_and_quiet(tmp_path, sim_logs):
     (["{src}", "-o", "{src}/out"], "would overwrite the input", True),
     (["{src}", "-o", "{tmp}/foreign"], "not a gins batch output", True),
     (["{src}", "-o", "{tmp}/o", "--dask", "local:0"], "local:N", True),
+    (["{src}", "-o", "{tmp}/o", "--dask", "bogus"], "not a scheduler address", True),
+    (["{src}", "-o", "{tmp}/o", "--dask", "http://x:1"], "not a scheduler address", True),
+    (["{src}", "-o", "{tmp}/o"], "no logs found", True),      # an empty SRC never empties the dataset
     (["{src}", "-o", "{tmp}/o", "--filters", "ekf,bogus"], "unknown filter", False),   # click's usage error
     (["{src}", "-o", "{tmp}/o", "-j", "2", "--dask", "local:1"], "not both", False),
 ])
