@@ -53,10 +53,16 @@ def open_aligned(path: str, topics, scratch):
     from gins.io.parquet import stream_readers
     from gins.nav import inputs
 
-    if Path(path).suffix.lower() not in VENDOR_SUFFIXES and detect_format(path) == "parquet" and Path(path).is_dir():
+    fmt = None if Path(path).suffix.lower() in VENDOR_SUFFIXES else detect_format(path)
+    if fmt == "parquet" and Path(path).is_dir():
         _, meta, _ = stream_readers(path)
         if "align" in meta:
             return inputs.from_parquet(path, scratch)
+    elif fmt == "mcap":
+        inp = inputs.from_mcap(path, scratch, topics)
+        if "align" in inp.view.meta:
+            return inp
+        inp.close()
     return inputs.from_log(load_aligned(path, topics))
 
 

@@ -365,6 +365,34 @@ def _rows(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
     return np.concatenate(parts)
 
 
+class _File:
+    """An open file read by position (``os.pread``): every read is a copy of the bytes asked for,
+    so memory is what one read asks for (a record, a chunk), never the file's size, and no view of
+    the file outlives a read."""
+
+    def __init__(self, fh: BinaryIO):
+        self.fd = fh.fileno()
+        self.size = os.fstat(self.fd).st_size
+
+    def read(self, pos: int, n: int) -> bytes:
+        """The ``n`` bytes at ``pos`` (fewer only where the file ends)."""
+        n = max(0, min(n, self.size - pos))
+        parts, got = [], 0
+        while got < n:
+            b = os.pread(self.fd, n - got, pos + got)
+            if not b:
+                break
+            parts.append(b)
+            got += len(b)
+        return parts[0] if len(parts) == 1 else b"".join(parts)
+
+
+def _max_chunk_record() -> int:
+    """Largest chunk record gins reads [bytes]: a header and at most ``MAX_CHUNK_BYTES`` compressed
+    (zstd and lz4 grow incompressible data by well under 1/64)."""
+    return MAX_CHUNK_BYTES + MAX_CHUNK_BYTES // 64 + 4096
+
+
 class McapReader:
     """Read an MCAP file's messages, batched, into a sink; never trusts a length.
 
@@ -372,6 +400,8 @@ class McapReader:
     channel, ``records`` as a uint8 array (n, L): message records of one length,
     the 31-byte record header followed by the payload; ``order`` numbers the
     messages in file order (records of different lengths come in separate calls).
+    The file is read a record or a chunk at a time (``os.pread``): memory is one
+    chunk (at most ``MAX_CHUNK_BYTES`` decompressed), whatever the file's size.
 
     Parameters
     ----------
@@ -382,6 +412,8 @@ class McapReader:
     def __init__(self, path: str | os.PathLike, ignore_crc: bool = False):
         self.path = os.fspath(path)
         self.ignore_crc = ignore_crc
+        self._f: _File | None = None
+        self._on_chunk: Callable[[], None] | None = None
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.report = ReadReport()
@@ -391,23 +423,35 @@ class McapReader:
         self._last_time: int | None = None
 
     # ------------------------------------------------------------ top level
-    def read(self, sink: MessageSink) -> ReadReport:
+    def read(self, sink: MessageSink, on_chunk: Callable[[], None] | None = None) -> ReadReport:
+        """Read every message into ``sink``; ``on_chunk()`` is called after each chunk's messages
+        (a streaming caller hands them on there)."""
         with open(self.path, "rb") as fh:
-            buf = fh.read()  # memory: the file's size; every slice below is bounded by it
-        size = len(buf)
-        self.report.file_size = size
-        if size < len(MAGIC) or buf[: len(MAGIC)] != MAGIC:
-            raise McapFormatError("not an MCAP file (bad magic bytes)")
-        self._sink = sink
-        summary = self._summary(buf)
-        if summary is not None and summary["chunks"]:
-            self.report.indexed = True
-            self._read_indexed(buf, summary)
-        else:
-            self._read_linear(buf)
+            self._f = _File(fh)
+            self._sink, self._on_chunk = sink, on_chunk
+            try:
+                self._read_file()
+            finally:
+                self._f = None
         for cid, n in sorted(self._undeclared.items()):
             self._lose(n, f"{n} messages on channel {cid}, which no Channel record declares, skipped")
         return self.report
+
+    def _read_file(self) -> None:
+        size = self._f.size
+        self.report.file_size = size
+        if size < len(MAGIC) or self._f.read(0, len(MAGIC)) != MAGIC:
+            raise McapFormatError("not an MCAP file (bad magic bytes)")
+        summary = self._summary()
+        if summary is not None and summary["chunks"]:
+            self.report.indexed = True
+            self._read_indexed(summary)
+        else:
+            self._read_linear()
+
+    def _chunk_done(self) -> None:
+        if self._on_chunk is not None:
+            self._on_chunk()
 
     def _problem(self, what: str) -> None:
         if len(self.report.problems) < 50:
@@ -421,13 +465,14 @@ class McapReader:
 
     def _cut(self, pos: int, size: int, what: str) -> None:
         self.report.truncated = True
-        self.report.bytes_lost = max(self.report.bytes_lost, size - pos)
+        self.report.bytes_lost += size - pos
         after = f"; messages after {when(self._last_time)} lost" if self._last_time is not None else ""
         self._problem(f"{what}: the last {size - pos} bytes are unreadable{after}")
 
     @staticmethod
-    def _frame(buf: bytes, pos: int, end: int) -> tuple[int, int, int]:
-        """(opcode, body start, body end) of the record at ``pos``; _Damaged unless it fits before ``end``."""
+    def _frame_in(buf: bytes, pos: int, end: int) -> tuple[int, int, int]:
+        """(opcode, body start, body end) of the record at ``pos`` of ``buf``; _Damaged unless it
+        fits before ``end``."""
         if pos < 0 or pos + 9 > end:
             raise _Damaged(f"no record header at byte {pos}")
         op, ln = struct.unpack_from("<BQ", buf, pos)
@@ -436,15 +481,33 @@ class McapReader:
                            f"more than the {end - pos - 9} left")
         return op, pos + 9, pos + 9 + ln
 
+    def _record(self, pos: int, cap: int = MAX_CHUNK_BYTES) -> tuple[int, bytes]:
+        """(opcode, body) of the record at byte ``pos`` of the file; _Damaged unless it fits in the
+        file and in ``cap`` bytes."""
+        size = self._f.size
+        if pos < 0 or pos + 9 > size:
+            raise _Damaged(f"no record header at byte {pos}")
+        op, ln = struct.unpack("<BQ", self._f.read(pos, 9))
+        if ln > size - pos - 9:
+            raise _Damaged(f"record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, "
+                           f"more than the {size - pos - 9} left")
+        if ln > cap:
+            raise _Damaged(f"record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, more than gins reads "
+                           f"({cap})")
+        return op, self._f.read(pos + 9, ln)
+
     # --------------------------------------------------------------- summary
-    def _summary(self, buf: bytes) -> dict | None:
+    def _summary(self) -> dict | None:
         """Schemas, channels, chunk and metadata indexes from a summary whose CRC checks, else None."""
-        size = len(buf)
+        size = self._f.size
         foot = size - len(MAGIC) - _FOOTER_SIZE
-        if foot < len(MAGIC) or buf[-len(MAGIC):] != MAGIC or buf[foot] != OP_FOOTER:
+        if foot < len(MAGIC):
+            return None
+        tail = self._f.read(foot, _FOOTER_SIZE + len(MAGIC))
+        if tail[-len(MAGIC):] != MAGIC or tail[0] != OP_FOOTER:
             return None
         try:
-            f = _parse(mr.Footer, buf[foot + 9 : foot + _FOOTER_SIZE])
+            f = _parse(mr.Footer, tail[9:_FOOTER_SIZE])
         except Exception:
             return None
         if f.summary_start == 0:
@@ -453,15 +516,21 @@ class McapReader:
             self._problem(f"the footer's summary offset {f.summary_start} lies outside the file; "
                           "summary ignored, records read one by one")
             return None
-        if f.summary_crc and zlib.crc32(memoryview(buf)[f.summary_start : foot + _FOOTER_SIZE - 4]) != f.summary_crc:
+        if foot - f.summary_start > MAX_CHUNK_BYTES:
+            self._problem(f"the summary section claims {foot - f.summary_start} bytes, more than gins reads "
+                          f"({MAX_CHUNK_BYTES}); summary ignored, records read one by one")
+            return None
+        # the summary and the footer up to its CRC, which covers them
+        buf = self._f.read(f.summary_start, foot + _FOOTER_SIZE - 4 - f.summary_start)
+        if f.summary_crc and zlib.crc32(buf) != f.summary_crc:
             self._problem("the summary section fails its CRC; summary ignored, records read one by one")
             return None
         out: dict = {"chunks": [], "metadata": [], "statistics": None, "schemas": {}, "channels": {}}
-        pos = f.summary_start
-        end = f.summary_offset_start if f.summary_start <= f.summary_offset_start <= foot else foot
+        pos = 0
+        end = (f.summary_offset_start if f.summary_start <= f.summary_offset_start <= foot else foot) - f.summary_start
         try:
             while pos < end:
-                op, b0, b1 = self._frame(buf, pos, end)
+                op, b0, b1 = self._frame_in(buf, pos, end)
                 body = buf[b0:b1]
                 if op == OP_SCHEMA:
                     s = _parse(mr.Schema, body)
@@ -487,27 +556,32 @@ class McapReader:
             return None
         # the data end sits right before the summary
         de = f.summary_start - _DATA_END_SIZE
-        if buf[de] == OP_DATA_END and struct.unpack_from("<Q", buf, de + 1)[0] == 4:
-            self._check_data_crc(buf, de)
+        rec = self._f.read(de, _DATA_END_SIZE)
+        if rec[0] == OP_DATA_END and struct.unpack_from("<Q", rec, 1)[0] == 4:
+            self._check_data_crc(de, struct.unpack_from("<I", rec, 9)[0])
         return out
 
-    def _check_data_crc(self, buf: bytes, data_end: int) -> None:
-        want = struct.unpack_from("<I", buf, data_end + 9)[0]
-        if want and zlib.crc32(memoryview(buf)[:data_end]) != want:
+    def _check_data_crc(self, data_end: int, want: int) -> None:
+        """The CRC of the bytes before the data end record at ``data_end``, read 16 MiB at a time."""
+        if not want:
+            return
+        crc, step = 0, 1 << 24
+        for a in range(0, data_end, step):
+            crc = zlib.crc32(self._f.read(a, min(step, data_end - a)), crc)
+        if crc != want:
             self._problem("the data section fails its CRC (the file was damaged; chunks are checked "
                           "by their own CRCs)")
 
     # ------------------------------------------------------- indexed reading
-    def _read_indexed(self, buf: bytes, summary: dict) -> None:
+    def _read_indexed(self, summary: dict) -> None:
         for s in summary["schemas"].values():
             self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
         for c in summary["channels"].values():
             self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
-        size = len(buf)
         try:
-            op, b0, b1 = self._frame(buf, len(MAGIC), size)
+            op, body = self._record(len(MAGIC))
             if op == OP_HEADER:
-                h = _parse(mr.Header, buf[b0:b1])
+                h = _parse(mr.Header, body)
                 self.report.profile, self.report.library = h.profile, h.library
         except MemoryError:
             raise
@@ -515,36 +589,49 @@ class McapReader:
             self._problem("the header record is unreadable")
         for m in summary["metadata"]:
             try:
-                op, b0, b1 = self._frame(buf, m.offset, size)
+                op, body = self._record(m.offset)
                 if op != OP_METADATA:
                     raise _Damaged(f"no metadata record at byte {m.offset}")
-                md = _parse(mr.Metadata, buf[b0:b1])
+                md = _parse(mr.Metadata, body)
                 self.report.metadata[md.name] = dict(md.metadata)
             except MemoryError:
                 raise
             except Exception as exc:
                 self._problem(f"metadata {m.name!r} unreadable ({exc})")
         for ci in sorted(summary["chunks"], key=lambda c: c.chunk_start_offset):
-            mi = self._message_indexes(buf, ci.message_index_offsets, size)
             span = f"{when(ci.message_start_time)} to {when(ci.message_end_time)}"
+            base = ci.chunk_start_offset
+            # the chunk and its message indexes, which follow it, in one read
+            region = self._f.read(base, min(ci.chunk_length, _max_chunk_record())
+                                  + min(ci.message_index_length, MAX_CHUNK_BYTES))
+            mi = self._message_indexes(region, base, ci.message_index_offsets)
             try:
-                op, b0, b1 = self._frame(buf, ci.chunk_start_offset, size)
+                op, b0, b1 = self._frame_in(region, 0, len(region)) if len(region) >= 9 else (None, 0, 0)
+                if op is None or b1 > len(region):
+                    op, body = self._record(base, _max_chunk_record())
+                    region, b0, b1 = body, 0, len(body)
                 if op != OP_CHUNK:
-                    raise _Damaged(f"the chunk index points at byte {ci.chunk_start_offset}, where no chunk is")
-                self._chunk(buf, ci.chunk_start_offset, b0, b1, mi)
+                    raise _Damaged(f"the chunk index points at byte {base}, where no chunk is")
+                self._chunk(region, base, b0, b1, mi)
             except _Damaged as exc:
                 n = sum(len(v) for v in mi.values()) if mi else 0
                 self._lose(n, f"{exc}: {n or 'its'} messages ({span}) lost")
+            del region
+            self._chunk_done()
 
-    def _message_indexes(self, buf: bytes, offsets: dict[int, int], end: int) -> dict[int, np.ndarray] | None:
-        """{channel: (n, 2) uint64 (log time, offset)} of one chunk, or None if any is unreadable."""
+    def _message_indexes(self, region: bytes, base: int, offsets: dict[int, int]) -> dict[int, np.ndarray] | None:
+        """{channel: (n, 2) uint64 (log time, offset)} of one chunk, or None if any is unreadable;
+        each index is found in ``region`` (the file's bytes from ``base``) or read from the file."""
         out = {}
         for cid, off in offsets.items():
             try:
-                op, b0, b1 = self._frame(buf, off, end)
-                if op != OP_MESSAGE_INDEX:
-                    return None
-                got = self._parse_mi(buf, b0, b1)
+                rel = off - base
+                if 0 <= rel and rel + 9 <= len(region):
+                    op, b0, b1 = self._frame_in(region, rel, len(region))
+                    got = self._parse_mi(region, b0, b1) if op == OP_MESSAGE_INDEX else None
+                else:
+                    op, body = self._record(off)
+                    got = self._parse_mi(body, 0, len(body)) if op == OP_MESSAGE_INDEX else None
             except _Damaged:
                 return None
             if got is None or got[0] != cid:
@@ -562,26 +649,33 @@ class McapReader:
         return cid, np.frombuffer(buf, dtype="<u8", count=n // 8, offset=b0 + 6).reshape(-1, 2)
 
     # -------------------------------------------------------- linear reading
-    def _read_linear(self, buf: bytes) -> None:
-        size = len(buf)
+    def _read_linear(self) -> None:
+        f = self._f
+        size = f.size
         pos = len(MAGIC)
-        pending: tuple[int, int, int] | None = None
+        pending: tuple[int, bytes | None, int] | None = None   # a chunk: (position, body, length)
         mi: dict[int, np.ndarray] | None = {}
-        loose: list[tuple[int, int, int]] = []  # unchunked messages: (channel, start, length)
+        loose = bytearray()                      # unchunked message records, back to back
+        at: list[tuple[int, int, int]] = []      # and where each is in ``loose``: (channel, start, length)
 
         def flush():
-            nonlocal pending, loose
+            nonlocal pending, loose, at
             if pending is not None:
+                cpos, body, ln = pending
                 try:
-                    self._chunk(buf, *pending, mi)
+                    if body is None:
+                        raise _Damaged(f"the chunk at byte {cpos} claims {ln} bytes, more than gins reads "
+                                       f"({_max_chunk_record()})")
+                    self._chunk(body, cpos, 0, len(body), mi)
                 except _Damaged as exc:
                     n = sum(len(v) for v in mi.values()) if mi else 0   # the index that follows the chunk
                     self._lose(n, f"{exc}: {f'its {n}' if n else 'an unknown number of its'} messages lost")
                     self._chunks_lost += 1
                 pending = None
-            if loose:
-                self._dispatch(np.frombuffer(buf, np.uint8), loose)
-                loose = []
+            if at:
+                self._dispatch(np.frombuffer(bytes(loose), np.uint8), at)
+                loose, at = bytearray(), []
+            self._chunk_done()
 
         while True:
             if pos + 9 > size:
@@ -591,54 +685,69 @@ class McapReader:
                 else:
                     self._cut(pos, size, f"the file ends at byte {size}, before its data end and summary")
                 break
-            op, ln = struct.unpack_from("<BQ", buf, pos)
+            op, ln = struct.unpack("<BQ", f.read(pos, 9))
             b0, b1 = pos + 9, pos + 9 + ln
             if ln > size - b0:
                 flush()
+                q = self._resync(pos + 1)
+                if q is not None:
+                    self._skip(pos, op, ln, q)
+                    pos = q
+                    continue
                 if op == OP_CHUNK:
-                    self._salvage_chunk(buf, b0, size)
+                    self._salvage_chunk(b0, size)
                 self._cut(pos, size, f"the record at byte {pos} (opcode 0x{op:02x}) is cut short or its "
                                      f"length ({ln} bytes) is damaged")
                 break
             if op == OP_MESSAGE_INDEX and pending is not None:
-                got = self._parse_mi(buf, b0, b1)
+                got = self._parse_mi(f.read(b0, ln), 0, ln) if ln <= MAX_CHUNK_BYTES else None
                 if got is None or mi is None or got[0] in mi:
                     mi = None  # an unusable index: the chunk is walked instead
                 else:
                     mi[got[0]] = got[1]
                 pos = b1
                 continue
-            if op != OP_MESSAGE or pending is not None:
+            if op != OP_MESSAGE or pending is not None or len(loose) >= 1 << 22:
                 flush()
             if op == OP_CHUNK:
-                pending, mi = (pos, b0, b1), {}
+                pending, mi = (pos, f.read(b0, ln) if ln <= _max_chunk_record() else None, ln), {}
             elif op == OP_MESSAGE:
                 if ln < MIN_MESSAGE_BODY:
                     self._lose(1, f"the message record at byte {pos} is shorter than a message header; skipped")
+                elif ln > MAX_CHUNK_BYTES:
+                    self._lose(1, f"the message record at byte {pos} claims {ln} bytes, more than gins reads; "
+                                  "skipped")
                 else:
-                    loose.append((struct.unpack_from("<H", buf, b0)[0], pos, 9 + ln))
+                    rec = f.read(pos, 9 + ln)
+                    at.append((struct.unpack_from("<H", rec, 9)[0], len(loose), 9 + ln))
+                    loose += rec
             elif op in (OP_DATA_END, OP_FOOTER):
                 if op == OP_DATA_END and ln >= 4:
-                    self._check_data_crc(buf, pos)
-                if buf[-len(MAGIC):] != MAGIC:
+                    self._check_data_crc(pos, struct.unpack("<I", f.read(b0, 4))[0])
+                if f.read(size - len(MAGIC), len(MAGIC)) != MAGIC:
                     lost = ("no messages lost" if not (self.report.messages_lost or self._chunks_lost) else
                             "the losses above aside, nothing more lost")
                     self._problem(f"the file ends without its footer or its footer is damaged ({lost}; readers "
                                   "that seek by the index cannot open it)")
                 break
             else:
-                self._other_record(op, buf, pos, b0, b1)
+                self._other_record(op, pos, b0, ln)
             pos = b1
 
-    def _other_record(self, op: int, buf: bytes, pos: int, b0: int, b1: int) -> None:
+    def _other_record(self, op: int, pos: int, b0: int, ln: int) -> None:
+        if op not in (OP_SCHEMA, OP_CHANNEL, OP_HEADER, OP_METADATA):
+            return   # attachments, indexes, statistics, records of later versions: not needed
         try:
+            if ln > MAX_CHUNK_BYTES:
+                raise _Damaged(f"it claims {ln} bytes, more than gins reads ({MAX_CHUNK_BYTES})")
+            body = self._f.read(b0, ln)
             if op in (OP_SCHEMA, OP_CHANNEL):
-                self._definition(op, buf[b0:b1])
+                self._definition(op, body)
             elif op == OP_HEADER:
-                h = _parse(mr.Header, buf[b0:b1])
+                h = _parse(mr.Header, body)
                 self.report.profile, self.report.library = h.profile, h.library
-            elif op == OP_METADATA:
-                md = _parse(mr.Metadata, buf[b0:b1])
+            else:
+                md = _parse(mr.Metadata, body)
                 self.report.metadata[md.name] = dict(md.metadata)
         except MemoryError:
             raise
@@ -652,6 +761,99 @@ class McapReader:
         else:
             c = _parse(mr.Channel, body)
             self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+
+    # ------------------------------------------------- resynchronization
+    def _resync(self, start: int) -> int | None:
+        """Byte position of the first plausible chunk record at or after ``start``, or None: opcode
+        0x06, a header whose lengths agree (record = 40 bytes + name + compressed size, a known
+        compression, times in order, at most ``MAX_CHUNK_BYTES`` uncompressed) and a payload that
+        decompresses to its size and passes its CRC. The file is scanned 4 MiB at a time, once."""
+        f, size = self._f, self._f.size
+        step, head = 1 << 22, 9 + 40 + 4   # record header, chunk header with a name of up to 4 bytes
+        pos = start
+        while pos + head <= size:
+            arr = np.frombuffer(f.read(pos, step + head), np.uint8)
+            lim = min(step, len(arr) - head + 1)
+            cand = np.flatnonzero(arr[:lim] == OP_CHUNK)
+            if len(cand):
+                ln, t0, t1, usize = (_u64s(arr, cand + k) for k in (1, 9, 17, 25))
+                name = (_u64s(arr, cand + 37) & 0xFFFFFFFF).astype(np.int64)
+                room = np.uint64(size - 9) - (pos + cand).astype(np.uint64)   # bytes after each header
+                ok = (t0 <= t1) & (usize <= MAX_CHUNK_BYTES) & (ln <= room)
+                fits = np.zeros(len(cand), bool)
+                for n in (0, 3, 4):
+                    csize = _u64s(arr, cand + 41 + n)
+                    fits |= ok & (name == n) & (ln == csize + np.uint64(40 + n))
+                for c in cand[fits].tolist():
+                    if self._plausible_chunk(pos + c):
+                        return pos + c
+            pos += lim
+        return None
+
+    def _plausible_chunk(self, pos: int) -> bool:
+        """True if the record at ``pos`` is a chunk that decompresses and passes its CRC (a chunk
+        without a CRC: whose records fill it exactly)."""
+        try:
+            op, body = self._record(pos, _max_chunk_record())
+            start, end, usize, ucrc, comp, csize, d0 = self._chunk_header(body, 0, len(body))
+            if op != OP_CHUNK or comp not in ("", "zstd", "lz4") or d0 + csize != len(body):
+                return False
+            data = self._decompress(comp, body, d0, d0 + csize, usize, f"the chunk at byte {pos} (")
+        except _Damaged:
+            return False
+        if ucrc:
+            return zlib.crc32(data) == ucrc
+        p = 0
+        while p + 9 <= len(data):
+            rop, rln = struct.unpack_from("<BQ", data, p)
+            if rop not in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
+                return False
+            p += 9 + rln
+        return p == len(data)
+
+    def _skip(self, pos: int, op: int, ln: int, q: int) -> None:
+        """Say what was lost between a record whose length is damaged (at ``pos``) and the next
+        plausible chunk (at ``q``): the bytes, and the messages of a damaged chunk (those of its
+        decodable prefix are read; its message indexes, if found, count the rest)."""
+        before = self._count
+        if op == OP_CHUNK:
+            self._salvage_chunk(pos + 9, q)
+            self._chunk_done()
+        got = self._count - before
+        indexed = self._indexed_before(pos + 9, q) if op == OP_CHUNK else None
+        self.report.bytes_lost += q - pos
+        what = (f"the record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, more than the file holds: "
+                f"its length is damaged; bytes {pos} to {q} ({q - pos} bytes) skipped to the next chunk")
+        if op != OP_CHUNK:
+            self._problem(f"{what}; no chunk lost")
+        elif indexed is not None:
+            lost = max(indexed - got, 0)
+            self._lose(lost, f"{what}; of the damaged chunk's {indexed} messages {got} read, {lost} lost")
+        else:
+            self._chunks_lost += 1
+            self._problem(f"{what}; of the damaged chunk {got} messages read, an unknown number lost")
+
+    def _indexed_before(self, lo: int, q: int) -> int | None:
+        """Messages counted by a run of message index records ending at byte ``q`` and starting
+        after ``lo`` (those of a damaged chunk), or None if there is none."""
+        if q - lo > 2 * _max_chunk_record():
+            return None
+        buf = self._f.read(lo, q - lo)
+        arr = np.frombuffer(buf, np.uint8)
+        end = len(buf)
+        for p in np.flatnonzero(arr == OP_MESSAGE_INDEX).tolist():
+            n, r = 0, p
+            while r + 15 <= end:
+                rop, rln = struct.unpack_from("<BQ", buf, r)
+                fits = rop == OP_MESSAGE_INDEX and rln <= end - r - 9
+                got = self._parse_mi(buf, r + 9, r + 9 + rln) if fits else None
+                if got is None or 15 + len(got[1]) * 16 != 9 + rln:
+                    break
+                n += len(got[1])
+                r += 9 + rln
+            if r == end:
+                return n
+        return None
 
     # ---------------------------------------------------------------- chunks
     @staticmethod
@@ -720,10 +922,13 @@ class McapReader:
             raise _Damaged(f"{what}) decompresses to {len(data)} bytes, not the {usize} its header says")
         return data
 
-    def _salvage_chunk(self, buf: bytes, b0: int, size: int) -> None:
-        """Messages from the decodable prefix of a chunk cut by the end of the file."""
+    def _salvage_chunk(self, b0: int, end: int) -> None:
+        """Messages from the decodable prefix of a chunk whose body starts at byte ``b0`` and is
+        cut at byte ``end`` (the end of the file, or the next chunk)."""
+        buf = self._f.read(b0, min(end - b0, _max_chunk_record()))
+        size = len(buf)
         try:
-            _, _, usize, _, comp, _, d0 = self._chunk_header(buf, b0, size)
+            _, _, usize, _, comp, _, d0 = self._chunk_header(buf, 0, size)
         except _Damaged:
             return
         limit = min(usize, MAX_CHUNK_BYTES)

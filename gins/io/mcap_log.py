@@ -316,31 +316,22 @@ def _codec_for_channel(stream: str, schema) -> Codec | None:
 
 
 # ---------------------------------------------------------------- reading
-def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ignore_crc: bool = False) -> Log:
-    """Read an MCAP log into streams.
+class _Decoder:
+    """The sink of ``McapReader``: each channel's messages decoded into columns (``read_mcap``'s
+    rules: topics to streams, the codec of each message type, what is skipped and why); the
+    decoded pieces go to ``keep(cid, stream, cols)``."""
 
-    Parameters
-    ----------
-    path : the MCAP file
-    topics : {stream: topic} overrides of the default topics (DESIGN section 2)
-    ignore_crc : read chunks whose CRC fails instead of dropping them
+    def __init__(self, path: str, topics: dict[str, str], keep):
+        self.path, self.topics, self.keep = path, topics, keep
+        self.codecs: dict[int, tuple[str, Codec | None]] = {}
+        self.strings: dict[int, dict[str, str]] = {}
+        self.skipped: dict[str, dict] = {}
+        self.undecodable: dict[str, int] = defaultdict(int)
 
-    Topics of types gins does not know are skipped and listed in ``Log.skipped``.
-    A damaged file is read as far as it can be (a file cut short up to its last
-    intact message); ``Log.problems`` names the file and says what was lost.
-    """
-    path = os.fspath(path)
-    topics = topics or {}
-    reader = McapReader(path, ignore_crc=ignore_crc)
-    pieces: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
-    codecs: dict[int, tuple[str, Codec | None]] = {}
-    strings: dict[int, dict[str, str]] = {}
-    skipped: dict[str, dict] = {}
-    undecodable: dict[str, int] = defaultdict(int)
-
-    def sink(ch, schema, rec, lt, order):
+    def __call__(self, ch, schema, rec, lt, order):
+        codecs, skipped = self.codecs, self.skipped
         if ch.id not in codecs:
-            stream = _stream_name(ch.topic, ch.metadata, topics)
+            stream = _stream_name(ch.topic, ch.metadata, self.topics)
             codec = None
             reason = ""
             if schema is None or ch.message_encoding != "cdr":
@@ -362,60 +353,135 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ign
             return
         ok, sizes = cdr.checked_layout(rec, MESSAGE_HEADER_SIZE, codec.fields)
         if not ok.all():
-            undecodable[ch.topic] += int((~ok).sum())
+            self.undecodable[ch.topic] += int((~ok).sum())
             rec, lt, order, sizes = rec[ok], lt[ok], order[ok], None
             if len(rec) == 0:
                 return
-        v, s = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
-                          ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted], sizes=sizes)
+        v, strs = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
+                             ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted], sizes=sizes)
         cols = {TIME: _stamp(v)}
         with np.errstate(all="ignore"):  # values from a file may be anything (inf, NaN): data, not errors
             cols.update(codec.decode(v))
         cols["_log_time"] = lt
         cols["_order"] = order
-        pieces[ch.id].append(cols)
-        strings.setdefault(ch.id, s)
+        self.keep(ch.id, stream, cols)
+        self.strings.setdefault(ch.id, strs)
 
+    def stream_meta(self, reader, cid: int) -> dict[str, str]:
+        ch = reader.channels[cid]
+        meta = {k[5:]: v for k, v in ch.metadata.items() if k.startswith("gins.") and k != "gins.stream"}
+        schema = reader.schemas.get(ch.schema_id)
+        meta.update({"topic": ch.topic, "type": schema.name if schema else "",
+                     "frame_id": self.strings.get(cid, {}).get("header.frame_id", "")})
+        return meta
+
+    def problems(self, report, n: int) -> list[str]:
+        """The read's problems as ``Log.problems`` says them (``n`` messages read in all)."""
+        for topic, k in self.undecodable.items():
+            report.messages_lost += k
+            report.problems.append(f"topic {topic}: {k} messages are not valid CDR of their type; skipped")
+        if report.truncated:
+            return [f"{self.path}: file is truncated ({'; '.join(report.problems)}); "
+                    f"{report.bytes_lost} of {report.file_size} bytes lost, {n} messages recovered"]
+        out = [f"{self.path}: {p}" for p in report.problems]
+        if report.messages_lost:
+            out.append(f"{self.path}: {report.messages_lost} messages lost in all, {n} read")
+        return out
+
+
+def _ordered(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """One channel's pieces joined, in file order (records of different lengths come apart)."""
+    cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    order = cols.pop("_order")
+    if np.any(np.diff(order) < 0):
+        idx = np.argsort(order, kind="stable")
+        cols = {k: v[idx] for k, v in cols.items()}
+    return cols
+
+
+def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ignore_crc: bool = False) -> Log:
+    """Read an MCAP log into streams.
+
+    Parameters
+    ----------
+    path : the MCAP file
+    topics : {stream: topic} overrides of the default topics (DESIGN section 2)
+    ignore_crc : read chunks whose CRC fails instead of dropping them
+
+    Topics of types gins does not know are skipped and listed in ``Log.skipped``.
+    A damaged file is read as far as it can be (a file cut short up to its last
+    intact message); ``Log.problems`` names the file and says what was lost.
+    """
+    path = os.fspath(path)
+    reader = McapReader(path, ignore_crc=ignore_crc)
+    pieces: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
+    dec = _Decoder(path, topics or {}, lambda cid, stream, cols: pieces[cid].append(cols))
     try:
-        report = reader.read(sink)
+        report = reader.read(dec)
     except McapFormatError as exc:
         raise InputError(f"{path}: {exc}") from None
-    log = Log(source=path, skipped=skipped)
-    gins_meta = report.metadata.get("gins", {})
-    log.meta.update(gins_meta)
-    for cid, (stream, codec) in codecs.items():
+    log = Log(source=path, skipped=dec.skipped)
+    log.meta.update(report.metadata.get("gins", {}))
+    for cid, (stream, codec) in dec.codecs.items():
         if codec is None or not pieces[cid]:
             continue
-        ch = reader.channels[cid]
-        parts = pieces[cid]
-        cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-        order = cols.pop("_order")
-        if np.any(np.diff(order) < 0):  # pieces of different lengths: back to file order
-            idx = np.argsort(order, kind="stable")
-            cols = {k: v[idx] for k, v in cols.items()}
+        cols = _ordered(pieces[cid])
         lt = cols.pop("_log_time")
         if not np.array_equal(lt, cols[TIME]):
             cols["t_log"] = lt
         if stream in log.streams:  # same stream on two topics: keep the first, say so
-            log.problems.append(f"{path}: topic {ch.topic} maps to stream {stream!r} already read; skipped")
+            log.problems.append(f"{path}: topic {reader.channels[cid].topic} maps to stream {stream!r} already read; "
+                                "skipped")
             continue
-        meta = {k[5:]: v for k, v in ch.metadata.items() if k.startswith("gins.") and k != "gins.stream"}
-        schema = reader.schemas.get(ch.schema_id)
-        meta.update({"topic": ch.topic, "type": schema.name if schema else "",
-                     "frame_id": strings.get(cid, {}).get("header.frame_id", "")})
-        log.add(stream, pd.DataFrame(cols), **meta)
-    for topic, n in undecodable.items():
-        report.messages_lost += n
-        report.problems.append(f"topic {topic}: {n} messages are not valid CDR of their type; skipped")
-    n = sum(len(df) for df in log.streams.values())
-    if report.truncated:
-        log.problems.append(f"{path}: file is truncated ({'; '.join(report.problems)}); "
-                            f"{report.bytes_lost} of {report.file_size} bytes lost, "
-                            f"{n} messages recovered")
-    else:
-        log.problems.extend(f"{path}: {p}" for p in report.problems)
-        if report.messages_lost:
-            log.problems.append(f"{path}: {report.messages_lost} messages lost in all, {n} read")
+        log.add(stream, pd.DataFrame(cols), **dec.stream_meta(reader, cid))
+    log.problems.extend(dec.problems(report, sum(len(df) for df in log.streams.values())))
+    return log
+
+
+def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None = None,
+                ignore_crc: bool = False) -> Log:
+    """Read an MCAP log a chunk at a time: ``on_rows(stream, df)`` gets each chunk's rows of each
+    stream (``t`` and the decoded columns, in file order), as ``read_mcap`` would give them; the
+    file is read a chunk at a time (``McapReader``), so memory does not grow with it.
+
+    Returns a Log without rows: the metadata, each stream's metadata, ``skipped`` and
+    ``problems`` (and ``counts``, the rows of each stream, in ``meta``-less ``Log.stream_meta``
+    order) of the read."""
+    path = os.fspath(path)
+    reader = McapReader(path, ignore_crc=ignore_crc)
+    held: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
+    owner: dict[str, int] = {}
+    counts: dict[str, int] = {}
+    dup: list[int] = []
+    dec = _Decoder(path, topics or {}, lambda cid, stream, cols: held[cid].append(cols))
+
+    def chunk_done():
+        for cid, parts in held.items():
+            stream = dec.codecs[cid][0]
+            if owner.setdefault(stream, cid) != cid:   # same stream on two topics: the first keeps it
+                if cid not in dup:
+                    dup.append(cid)
+                continue
+            cols = _ordered(parts)
+            cols.pop("_log_time")
+            counts[stream] = counts.get(stream, 0) + len(cols[TIME])
+            on_rows(stream, pd.DataFrame(cols))
+        held.clear()
+
+    try:
+        report = reader.read(dec, chunk_done)
+    except McapFormatError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    chunk_done()
+    log = Log(source=path, skipped=dec.skipped)
+    log.meta.update(report.metadata.get("gins", {}))
+    for stream, cid in owner.items():
+        log.stream_meta[stream] = dec.stream_meta(reader, cid)
+    for cid in dup:
+        log.problems.append(f"{path}: topic {reader.channels[cid].topic} maps to stream {dec.codecs[cid][0]!r} "
+                            "already read; skipped")
+    log.problems.extend(dec.problems(report, sum(counts.values())))
+    log.counts = counts
     return log
 
 

@@ -218,6 +218,49 @@ def from_parquet(folder, scratch: Scratch) -> FilterInput:
     return FilterInput(view, imu, dropped, mag, windowed)
 
 
+def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> FilterInput:
+    """The filter's input from an MCAP file, read a chunk at a time (``gins.io.mcap_log.stream_mcap``):
+    the IMU and the magnetometer go into ``scratch``'s tables, the small streams are kept whole
+    (their columns the filter reads), any other stream only for its first stamp."""
+    source = str(path)
+    imu = scratch.table("imu", IMU_SPEC, index=("t",))
+    mag = scratch.table("mag", {"t": np.int64, **{c: np.float64 for c in MAG_COLUMNS}}, index=("t",))
+    cl = ImuCleaner()
+    small: dict[str, list[pd.DataFrame]] = {}
+    firsts: list[int] = []
+    state = {"windowed": True, "mag_last": None}
+
+    def on_rows(stream: str, df: pd.DataFrame) -> None:
+        t = df["t"].to_numpy()
+        firsts.append(int(t.min()))
+        if stream == "imu":
+            tt, x = imu_values(source, df)
+            keep = cl.keep(tt, x)
+            imu.append({"t": tt[keep], "gyro": x[keep, :3], "accel": x[keep, 3:]})
+        elif stream == "mag":
+            mag_columns(source, df.columns)
+            last = state["mag_last"]
+            state["windowed"] &= _sorted(t) and (last is None or t[0] >= last)
+            state["mag_last"] = t[-1]
+            mag.append({c: df[c].to_numpy(dtype=np.int64 if c == "t" else np.float64) for c in mag.spec})
+        elif stream in SMALL_STREAMS:
+            cols = SMALL_STREAMS[stream]
+            keep_cols = list(df.columns) if cols is None else ["t"] + [c for c in cols if c in df.columns]
+            small.setdefault(stream, []).append(df[keep_cols])
+
+    from gins.io.mcap_log import stream_mcap
+
+    lg = stream_mcap(path, on_rows, topics)
+    for p in lg.problems:
+        log.warning(p)
+    for topic, sk in lg.skipped.items():
+        log.info("%s: topic %s skipped: %s", path, topic, sk["reason"])
+    frames = {name: pd.concat(parts, ignore_index=True) for name, parts in small.items()}
+    windowed = state["windowed"] and all(_sorted(df["t"].to_numpy()) for df in frames.values())
+    view = LogView(frames, lg.counts, lg.meta, lg.stream_meta, source, min(firsts) if firsts else None)
+    return FilterInput(view, imu, cl.dropped, mag if "mag" in lg.counts else None, windowed)
+
+
 @dataclass(frozen=True)
 class LogConstants:
     """What the filter needs of the whole log before it starts.
