@@ -1,14 +1,15 @@
 """Peak memory of ``gins process`` against log length: a glider log of 1, 6 (and 24) hours at
-100 Hz IMU, magnetometer 10 Hz, speed, depth and GPS 1 Hz, aligned into a Parquet folder, run
-with and without ``--smooth``; each run in its own process, its peak resident set size read
-from ``wait4``. The peer is the same command on a one-minute log (what the interpreter, the
-libraries and the compiled kernels take before any data), and each peak is also given as a
-ratio to the 1 h one: bounded memory means a ratio near 1.
+100 Hz IMU, magnetometer 10 Hz, speed, depth and GPS 1 Hz, aligned, read from a Parquet folder
+and from an MCAP file, run with and without ``--smooth``; each run in its own process, its peak
+resident set size read from ``wait4``. The peer is the same command on a one-minute log (what
+the interpreter, the libraries and the compiled kernels take before any data), and each peak is
+also given as a ratio to the 1 h one of the same input: bounded memory means a ratio near 1.
 
-    python benchmarks/memory_bench.py [--hours 1 6 24] [--cache /tmp/gins-membench]
+    python benchmarks/memory_bench.py [--hours 1 6 24] [--input parquet mcap] [--cache /tmp/gins-membench]
 
-The logs are simulated once (``gins simulate glider-sawtooth``, then ``gins align``) and kept in
-the cache folder (24 h: about 1.1 GB of Parquet; simulating it takes some 5 GB of memory for a
+The logs are simulated once (``gins simulate glider-sawtooth``, then ``gins align``), converted
+to MCAP (``gins convert``: the aligned log, zstd chunks of 1 MiB) and kept in the cache folder
+(24 h: some 180 MB of Parquet, 1.4 GB of MCAP; simulating it takes some 5 GB of memory for a
 few minutes). Target (issue 14): at most 500 MB for any length, smoother included.
 """
 
@@ -63,30 +64,44 @@ def make_log(cache: Path, hours: float) -> Path:
     return folder
 
 
+def make_mcap(folder: Path) -> Path:
+    """The aligned log of a Parquet folder as one MCAP file beside it (converted once)."""
+    path = folder.with_name(folder.name + ".mcap")
+    if not path.is_file():
+        print(f"converting {folder.name} to MCAP ...", flush=True)
+        subprocess.run(_gins("-q", "convert", str(folder), str(path)), check=True)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, nargs="+", default=[1.0, 6.0])
+    ap.add_argument("--input", nargs="+", choices=["parquet", "mcap"], default=["parquet", "mcap"])
     ap.add_argument("--cache", default="/tmp/gins-membench")
     args = ap.parse_args()
     cache = Path(args.cache)
     hours = sorted(set(args.hours) | {1.0})
     logs = {h: make_log(cache, h) for h in [1 / 60, *hours]}
+    inputs = {kind: {h: (folder if kind == "parquet" else make_mcap(folder)) for h, folder in logs.items()}
+              for kind in args.input}
     out = cache / "out"
     rows = []
-    for smooth in ("--no-smooth", "--smooth"):
-        for h, folder in logs.items():
-            shutil.rmtree(out, ignore_errors=True)
-            peak, wall, _ = measure(_gins("-q", "process", str(folder), "-p", str(PROFILE), "-o", str(out), smooth))
-            rows.append((h, smooth, peak, wall))
-            print(f"  {h * 60:5.0f} min {smooth:12s} peak {peak:6.0f} MB in {wall:6.1f} s", flush=True)
+    for kind, paths in inputs.items():
+        for smooth in ("--no-smooth", "--smooth"):
+            for h, path in paths.items():
+                shutil.rmtree(out, ignore_errors=True)
+                peak, wall, _ = measure(_gins("-q", "process", str(path), "-p", str(PROFILE), "-o", str(out),
+                                              smooth))
+                rows.append((kind, h, smooth, peak, wall))
+                print(f"  {kind:8s} {h * 60:5.0f} min {smooth:12s} peak {peak:6.0f} MB in {wall:6.1f} s", flush=True)
     shutil.rmtree(out, ignore_errors=True)
-    print("\ngins process, glider log, 100 Hz IMU, mag 10 Hz, speed/depth/GPS 1 Hz, aligned Parquet in and out")
-    print(f"{'log':>8} {'IMU epochs':>11} {'mode':>12} {'peak RSS':>10} {'vs 1 h':>7} {'wall':>8}")
-    for h, smooth, peak, wall in rows:
-        ref = next(p for hh, s, p, _ in rows if hh == 1.0 and s == smooth)
+    print("\ngins process, glider log, 100 Hz IMU, mag 10 Hz, speed/depth/GPS 1 Hz, aligned log in, Parquet out")
+    print(f"{'input':>8} {'log':>8} {'IMU epochs':>11} {'mode':>12} {'peak RSS':>10} {'vs 1 h':>7} {'wall':>8}")
+    for kind, h, smooth, peak, wall in rows:
+        ref = next(p for k, hh, s, p, _ in rows if k == kind and hh == 1.0 and s == smooth)
         label = f"{h:g} h" if h >= 1 else "1 min"
-        print(f"{label:>8} {int(h * 360000) + 1:>11,} {smooth.strip('-'):>12} {peak:>7.0f} MB {peak / ref:>7.2f} "
-              f"{wall:>6.1f} s")
+        print(f"{kind:>8} {label:>8} {int(h * 360000) + 1:>11,} {smooth.strip('-'):>12} {peak:>7.0f} MB "
+              f"{peak / ref:>7.2f} {wall:>6.1f} s")
     print("(1 min: the peer, the interpreter, libraries and compiled kernels before any data; target <= 500 MB)")
 
 

@@ -489,3 +489,113 @@ def test_ignore_crc_on_every_command_reading_logs(tmp_path, run):
         sub = cal.get_command(click.Context(cal), name)
         if any(getattr(prm, "name", "") == "topics" for prm in sub.params):
             assert "--ignore-crc" in opts(sub), name
+
+
+# ------------------------------------------------ a damaged record length
+def _linear_file(tmp_path, n: int = 400) -> tuple[Log, bytearray, list]:
+    """A gins file of small zstd chunks, its bytes, its chunk indexes; the footer's magic is then
+    zeroed by the tests, so that the summary cannot be found and the records are walked."""
+    lg = make_log(n)
+    p = tmp_path / "intact.mcap"
+    with open(p, "wb") as f:
+        write_mcap(lg, f, compression="zstd", chunk_bytes=4096)
+    data = p.read_bytes()
+    return read_log(p, warn=False), bytearray(data), _chunks(data)
+
+
+@pytest.mark.parametrize("value", [2**62, 2**40, 10**9])
+@pytest.mark.parametrize("payload", ["intact", "damaged"])
+def test_damaged_chunk_length_resyncs_at_next_chunk(tmp_path, value, payload):
+    """A chunk in the middle of a file without a summary has a record length past the end of the
+    file: the reader scans on to the next chunk, reads every message of every chunk after it, and
+    says which bytes it skipped; the damaged chunk's messages are read from its decodable prefix
+    (all of them when only its length is damaged), or, when its payload is damaged too, counted as
+    lost from the message indexes that follow it."""
+    whole, data, chunks = _linear_file(tmp_path)
+    k = len(chunks) // 2
+    c, nxt = chunks[k], chunks[k + 1]
+    in_chunk = _messages_in_chunk(bytes(data), c)
+    data[c.chunk_start_offset + 1 : c.chunk_start_offset + 9] = struct.pack("<Q", value)
+    if payload == "damaged":
+        d0 = data.index(b"zstd", c.chunk_start_offset) + 4 + 8
+        data[d0:d0 + 16] = bytes(16)   # the zstd frame header: no longer decompresses
+    data[-8:] = bytes(8)
+    p = tmp_path / "damaged.mcap"
+    p.write_bytes(bytes(data))
+    got = _check_outcome(p, whole)
+    skipped = nxt.chunk_start_offset - c.chunk_start_offset
+    said = [q for q in got.problems if f"bytes {c.chunk_start_offset} to {nxt.chunk_start_offset} ({skipped} bytes) "
+            "skipped to the next chunk" in q]
+    assert len(said) == 1, got.problems
+    if payload == "intact":
+        assert _same(got, whole)
+        assert f"of the damaged chunk's {in_chunk} messages {in_chunk} read, 0 lost" in said[0]
+    else:
+        assert _n(got) == _n(whole) - in_chunk
+        assert f"of the damaged chunk's {in_chunk} messages 0 read, {in_chunk} lost" in said[0]
+        assert any(f"{in_chunk} messages lost in all, {_n(got)} read" in q for q in got.problems)
+        later = [df["t"].to_numpy() for df in whole.streams.values()]
+        after = sum(int((t > c.message_end_time).sum()) for t in later)
+        back = sum(int((df["t"].to_numpy() > c.message_end_time).sum()) for df in got.streams.values())
+        assert after > 0 and back == after   # every message of every chunk after the damaged one
+
+
+def test_damaged_index_length_resyncs(tmp_path):
+    """A message index (not a chunk) with a damaged length: nothing but the index is lost."""
+    whole, data, chunks = _linear_file(tmp_path)
+    c = chunks[3]
+    off = min(c.message_index_offsets.values())
+    data[off + 1 : off + 9] = struct.pack("<Q", 2**50)
+    data[-8:] = bytes(8)
+    p = tmp_path / "damaged.mcap"
+    p.write_bytes(bytes(data))
+    got = _check_outcome(p, whole)
+    assert _same(got, whole)
+    assert any(f"the record at byte {off} (opcode 0x07)" in q and "no chunk lost" in q for q in got.problems)
+
+
+def test_no_chunk_after_a_damaged_length_is_a_cut(tmp_path):
+    """With no plausible chunk after the damaged record the file reads as cut there."""
+    whole, data, chunks = _linear_file(tmp_path)
+    c = chunks[-1]
+    data[c.chunk_start_offset + 1 : c.chunk_start_offset + 9] = struct.pack("<Q", 2**62)
+    data[-8:] = bytes(8)
+    p = tmp_path / "damaged.mcap"
+    p.write_bytes(bytes(data))
+    got = _check_outcome(p, whole)
+    assert any("file is truncated" in q for q in got.problems)
+    assert _n(got) == _n(whole)   # the last chunk's decodable prefix: all of it
+
+
+# ------------------------------------------- the file is never read whole
+def test_reading_holds_a_chunk_not_the_file(tmp_path):
+    """Neither read_log nor stream_mcap holds the file in memory: a 48 MiB attachment (which gins
+    does not read) beside a few messages costs a few MiB to read, with or without a summary."""
+    import tracemalloc
+
+    from gins.io.mcap_log import stream_mcap
+
+    p = tmp_path / "big.mcap"
+    with open(p, "wb") as f:
+        w = Ros2Writer(f, chunk_size=4096)
+        imu = w.register_msgdef("sensor_msgs/msg/Imu", schema_text("sensor_msgs/msg/Imu"))
+        for i in range(50):
+            t = T0 + i * 10_000_000
+            w.write_message("/imu", imu, {"header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}}},
+                            log_time=t, publish_time=t, sequence=i)
+        w.add_attachment(T0, T0, "blob.bin", "application/octet-stream", bytes(48 << 20))
+        w.finish()
+    data = p.read_bytes()
+    q = tmp_path / "nosummary.mcap"
+    q.write_bytes(data[:-8] + bytes(8))
+    del data
+    for path in (p, q):
+        for streamed in (False, True):
+            tracemalloc.start()
+            try:
+                lg = stream_mcap(path, lambda s, df: None) if streamed else read_log(path, warn=False)
+                _, peak = tracemalloc.get_traced_memory()
+            finally:
+                tracemalloc.stop()
+            assert peak < 8 << 20, (path.name, peak)
+            assert lg.counts["imu"] == 50 if not lg.streams else len(lg["imu"]) == 50

@@ -273,3 +273,106 @@ def test_memory_table_is_a_copy():
     a = t.read(0, 5)["x"]
     a[:] = -1
     assert t.read(0, 5)["x"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
+
+
+def _same_input(a, b, stream_meta: bool = True) -> None:
+    """Two FilterInputs hold the same data, to the bit (and, with ``stream_meta``, the same
+    streams' metadata and columns)."""
+    for name in ("imu", "mag"):
+        ta, tb = getattr(a, name), getattr(b, name)
+        assert (ta is None) == (tb is None)
+        if ta is None:
+            continue
+        assert ta.n == tb.n
+        for c in ta.spec:
+            np.testing.assert_array_equal(ta.read(0, ta.n)[c], tb.read(0, tb.n)[c])
+    assert a.view.counts == b.view.counts and a.view.t0() == b.view.t0() and a.view.meta == b.view.meta
+    assert not stream_meta or a.view.stream_meta == b.view.stream_meta
+    assert a.imu_dropped == b.imu_dropped and a.windowed == b.windowed
+    assert set(a.view.streams) == set(b.view.streams)
+    for name in a.view.streams:
+        x, y = a.view[name], b.view[name]
+        if not stream_meta:   # align's "epoch" tag of event streams has no field in an MCAP message
+            assert set(y.columns) <= set(x.columns) and set(x.columns) - set(y.columns) <= {"epoch"}
+            x = x[list(y.columns)]
+        pd.testing.assert_frame_equal(x, y)
+
+
+def _chunk_channels(path) -> list[set[int]]:
+    """The channels of each chunk of an MCAP file, by the official reader."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return [set(ci.message_index_offsets) for ci in summary.chunk_indexes]
+
+
+@pytest.mark.parametrize("chunk_bytes", [1 << 20, 2048])
+def test_mcap_input_streamed_equals_log(glider, tmp_path, chunk_bytes, monkeypatch):
+    """An aligned MCAP file streamed a chunk at a time gives the filter the input of the log read
+    whole, and the same solution to the bit; with chunks of 2 KiB every chunk holds IMU,
+    magnetometer and 1 Hz messages interleaved, and the stream is handed on in hundreds of pieces."""
+    from gins.io import mcap_log
+
+    p = tmp_path / "al.mcap"
+    with open(p, "wb") as f:
+        mcap_log.write_mcap(glider, f, chunk_bytes=chunk_bytes)
+    chans = _chunk_channels(p)
+    if chunk_bytes == 2048:
+        assert len(chans) > 500 and sum(len(c) >= 3 for c in chans) > len(chans) // 2
+    pieces = []
+    real = mcap_log.stream_mcap
+    monkeypatch.setattr(mcap_log, "stream_mcap",
+                        lambda path, on_rows, topics=None: real(path, lambda s, df: (pieces.append(s), on_rows(s, df)),
+                                                                topics))
+    a = inputs.from_log(read_log(p))
+    with Scratch(tmp_path / "sc") as sc:
+        b = inputs.from_mcap(p, sc)
+        assert "align" in b.view.meta and pieces.count("imu") >= len(chans) // 2
+        _same_input(a, b)
+        prof = profile.load(ROOT / "calibration" / "estimated.toml")
+        fa, fb = MemorySink(), MemorySink()
+        with Scratch() as s1, Scratch() as s2:
+            run(a, prof, "ekf", Options(), fa, s1)
+            run(b, prof, "ekf", Options(), fb, s2)
+        _same(fa.frames["nav"], fb.frames["nav"], 0.0)
+        b.close()
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "sample_logs").glob("*.mcap")))
+def test_sample_logs_from_mcap_equal_from_parquet(name, tmp_path):
+    """Every bundled sample log, aligned and written both ways (``gins align -o x.mcap`` and
+    ``-o folder``): the MCAP file streamed gives the filter the input the Parquet folder does
+    (the streams' metadata aside: an MCAP file names each topic's message type)."""
+    lg = align(read_log(ROOT / "sample_logs" / f"{name}.mcap"), estimate=True).log
+    write_log(lg, tmp_path / "al.mcap")
+    write_log(lg, tmp_path / "al")
+    with Scratch(tmp_path / "s1") as s1, Scratch(tmp_path / "s2") as s2:
+        a = inputs.from_parquet(tmp_path / "al", s1)
+        b = inputs.from_mcap(tmp_path / "al.mcap", s2)
+        _same_input(a, b, stream_meta=False)
+        a.close()
+        b.close()
+
+
+def test_cli_process_mcap_equals_parquet(glider, tmp_path, run, monkeypatch):
+    """gins process on an aligned MCAP file (chunks of 4 KiB) streams it (never reading the log
+    whole) and writes the very bytes of nav.parquet and forward.parquet that the same log as an
+    aligned Parquet folder gives."""
+    from gins.io import mcap_log
+
+    with open(tmp_path / "al.mcap", "wb") as f:
+        mcap_log.write_mcap(glider, f, chunk_bytes=4096)
+    write_log(glider, tmp_path / "al")
+    prof = ROOT / "calibration" / "estimated.toml"
+    code, _, err = run("process", tmp_path / "al", "-p", prof, "-o", tmp_path / "nav_p", "--smooth")
+    assert code == 0, err
+
+    def whole(*a, **k):
+        raise AssertionError("an aligned MCAP file was read whole")
+
+    monkeypatch.setattr(inputs, "from_log", whole)
+    code, _, err = run("process", tmp_path / "al.mcap", "-p", prof, "-o", tmp_path / "nav_m", "--smooth")
+    assert code == 0, err
+    for f in ("nav.parquet", "forward.parquet", "dives.parquet"):
+        assert (tmp_path / "nav_m" / f).read_bytes() == (tmp_path / "nav_p" / f).read_bytes(), f
