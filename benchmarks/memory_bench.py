@@ -5,7 +5,8 @@ resident set size read from ``wait4``. The peer is the same command on a one-min
 the interpreter, the libraries and the compiled kernels take before any data), and each peak is
 also given as a ratio to the 1 h one of the same input: bounded memory means a ratio near 1.
 
-    python benchmarks/memory_bench.py [--hours 1 6 24] [--input parquet mcap] [--cache /tmp/gins-membench]
+    python benchmarks/memory_bench.py [--hours 1 6 24] [--input parquet mcap]
+        [--modes no-smooth smooth] [--cache /tmp/gins-membench]
 
 The logs are simulated once (``gins simulate glider-sawtooth``, then ``gins align``), converted
 to MCAP (``gins convert``: the aligned log, zstd chunks of 1 MiB) and kept in the cache folder
@@ -77,6 +78,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, nargs="+", default=[1.0, 6.0])
     ap.add_argument("--input", nargs="+", choices=["parquet", "mcap"], default=["parquet", "mcap"])
+    ap.add_argument("--modes", nargs="+", choices=["no-smooth", "smooth"], default=["no-smooth", "smooth"])
     ap.add_argument("--cache", default="/tmp/gins-membench")
     args = ap.parse_args()
     cache = Path(args.cache)
@@ -84,10 +86,10 @@ def main() -> None:
     logs = {h: make_log(cache, h) for h in [1 / 60, *hours]}
     inputs = {kind: {h: (folder if kind == "parquet" else make_mcap(folder)) for h, folder in logs.items()}
               for kind in args.input}
-    out = cache / "out"
+    out = Path(tempfile.mkdtemp(dir=cache, prefix="out-"))   # one per run: runs may share the cache
     rows = []
     for kind, paths in inputs.items():
-        for smooth in ("--no-smooth", "--smooth"):
+        for smooth in (f"--{m}" for m in args.modes):
             for h, path in paths.items():
                 shutil.rmtree(out, ignore_errors=True)
                 peak, wall, _ = measure(_gins("-q", "process", str(path), "-p", str(PROFILE), "-o", str(out),

@@ -60,9 +60,10 @@ def open_aligned(path: str, topics, scratch):
             return inputs.from_parquet(path, scratch)
     elif fmt == "mcap":
         inp = inputs.from_mcap(path, scratch, topics)
-        if "align" in inp.view.meta:
+        if inp is not None and "align" in inp.view.meta:
             return inp
-        inp.close()
+        if inp is not None:
+            inp.close()
     return inputs.from_log(load_aligned(path, topics))
 
 

@@ -19,11 +19,16 @@ offsets; every CRC is written.
 
 Reading never trusts the file:
 
+- the file is read by position (``os.pread``), a record or a chunk (with its
+  message indexes) at a time: memory is one chunk, whatever the file's size, and
+  nothing outlives a read but copies of its bytes;
 - a file with a valid summary (its CRC checked) is read chunk by chunk from its
   chunk index, so a damaged region between chunks costs only what it holds;
   otherwise the data section is walked record by record, which also reads a file
   cut short (a glider losing power) up to its last intact record and the
-  decodable prefix of a cut chunk;
+  decodable prefix of a cut chunk; a record whose length points past the end of
+  the file is resynchronized on: the walk goes on at the next plausible chunk
+  (header consistent, decompresses, CRC), the skipped bytes and messages said;
 - a chunk whose CRC fails is dropped and its messages counted as lost (unless
   ``ignore_crc``); the data-section and summary CRCs are checked when present;
 - a chunk is decompressed only up to the size its header gives, at most
@@ -67,6 +72,8 @@ MIN_MESSAGE_BODY = 22  # channel id, sequence, log time, publish time
 #: Largest decompressed chunk gins accepts [bytes]. Writers use about 1 MiB (gins, the
 #: ``mcap`` libraries) to 4 MiB (rosbag2); a larger claim is taken as damage.
 MAX_CHUNK_BYTES = 256 * 1024 * 1024
+#: Most bytes of messages of undeclared channels held until the summary is read [bytes]
+MAX_HELD_BYTES = 64 * 1024 * 1024
 MAX_COMPRESSION_RATIO = 1000   # uncompressed / compressed of a chunk; real logs reach tens
 
 _FOOTER_SIZE = 9 + 20
@@ -339,6 +346,7 @@ class ReadReport:
     messages_lost: int = 0
     file_size: int = 0
     indexed: bool = False
+    late: int = 0
     problems: list[str] = field(default_factory=list)
 
 
@@ -420,6 +428,9 @@ class McapReader:
         self._count = 0
         self._chunks_lost = 0
         self._undeclared: dict[int, int] = {}
+        # messages of channels not (yet) declared, kept until the summary's definitions are read
+        self._held: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._held_bytes = 0
         self._last_time: int | None = None
 
     # ------------------------------------------------------------ top level
@@ -433,9 +444,23 @@ class McapReader:
                 self._read_file()
             finally:
                 self._f = None
+        self._release_held()
         for cid, n in sorted(self._undeclared.items()):
             self._lose(n, f"{n} messages on channel {cid}, which no Channel record declares, skipped")
         return self.report
+
+    def _release_held(self) -> None:
+        """Hand on the held messages whose channel is now declared (by the summary read after a
+        damaged definition); ``report.late`` counts them: they come after later messages."""
+        held, self._held = self._held, []
+        for cid, rec, lt, order in held:
+            if cid in self.channels:
+                self.report.late += len(rec)
+                self._emit(cid, rec, lt, order)
+            else:
+                self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
+        if self.report.late:
+            self._chunk_done()
 
     def _read_file(self) -> None:
         size = self._f.size
@@ -724,6 +749,8 @@ class McapReader:
             elif op in (OP_DATA_END, OP_FOOTER):
                 if op == OP_DATA_END and ln >= 4:
                     self._check_data_crc(pos, struct.unpack("<I", f.read(b0, 4))[0])
+                if op == OP_DATA_END and self._held:
+                    self._summary_definitions(b1)
                 if f.read(size - len(MAGIC), len(MAGIC)) != MAGIC:
                     lost = ("no messages lost" if not (self.report.messages_lost or self._chunks_lost) else
                             "the losses above aside, nothing more lost")
@@ -761,6 +788,32 @@ class McapReader:
         else:
             c = _parse(mr.Channel, body)
             self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+
+    def _summary_definitions(self, pos: int) -> None:
+        """Schemas and channels of the summary section from byte ``pos`` (after the data end) to the
+        footer: a file whose footer is lost, or whose summary fails its CRC, still declares there the
+        channels a damaged chunk declared (writers such as mcap's put the definitions in chunks)."""
+        size = self._f.size
+        while pos + 9 <= size:
+            try:
+                op, body = self._record(pos)
+            except _Damaged:
+                return
+            if op == OP_FOOTER:
+                return
+            try:
+                if op == OP_SCHEMA:
+                    sc = _parse(mr.Schema, body)
+                    self.schemas.setdefault(sc.id, Schema(sc.id, sc.name, sc.encoding, bytes(sc.data)))
+                elif op == OP_CHANNEL:
+                    c = _parse(mr.Channel, body)
+                    self.channels.setdefault(c.id, Channel(c.id, c.schema_id, c.topic, c.message_encoding,
+                                                           dict(c.metadata)))
+            except MemoryError:
+                raise
+            except Exception:
+                pass   # a damaged definition: its channel's messages are counted as undeclared
+            pos += 9 + len(body)
 
     # ------------------------------------------------- resynchronization
     def _resync(self, start: int) -> int | None:
@@ -813,13 +866,14 @@ class McapReader:
 
     def _skip(self, pos: int, op: int, ln: int, q: int) -> None:
         """Say what was lost between a record whose length is damaged (at ``pos``) and the next
-        plausible chunk (at ``q``): the bytes, and the messages of a damaged chunk (those of its
-        decodable prefix are read; its message indexes, if found, count the rest)."""
-        before = self._count
+        plausible chunk (at ``q``): the bytes, and the messages of a damaged chunk: one whose
+        header still fits before ``q`` is read as a chunk (CRC checked), else its decodable
+        prefix; its message indexes, if found, count what was lost."""
+        before, lost_before = self._count, self.report.messages_lost
         if op == OP_CHUNK:
-            self._salvage_chunk(pos + 9, q)
+            self._damaged_chunk(pos, q)
             self._chunk_done()
-        got = self._count - before
+        got, dropped = self._count - before, self.report.messages_lost - lost_before
         indexed = self._indexed_before(pos + 9, q) if op == OP_CHUNK else None
         self.report.bytes_lost += q - pos
         what = (f"the record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, more than the file holds: "
@@ -827,11 +881,27 @@ class McapReader:
         if op != OP_CHUNK:
             self._problem(f"{what}; no chunk lost")
         elif indexed is not None:
-            lost = max(indexed - got, 0)
-            self._lose(lost, f"{what}; of the damaged chunk's {indexed} messages {got} read, {lost} lost")
+            lost = max(indexed - got - dropped, 0)
+            self._lose(lost, f"{what}; of the damaged chunk's {indexed} messages {got} read, "
+                             f"{indexed - got} lost")
         else:
             self._chunks_lost += 1
             self._problem(f"{what}; of the damaged chunk {got} messages read, an unknown number lost")
+
+    def _damaged_chunk(self, pos: int, q: int) -> None:
+        """The messages of the chunk at ``pos`` whose record length is damaged, the next chunk at ``q``."""
+        body = self._f.read(pos + 9, min(q - pos - 9, _max_chunk_record()))
+        try:
+            *_, csize, d0 = self._chunk_header(body, 0, len(body))
+        except _Damaged:
+            return
+        if d0 + csize > len(body):   # its sizes are damaged too: what decompresses
+            self._salvage_chunk(pos + 9, q)
+            return
+        try:
+            self._chunk(body, pos, 0, d0 + csize, None)
+        except _Damaged as exc:
+            self._problem(f"{exc}; its messages lost")
 
     def _indexed_before(self, lo: int, q: int) -> int | None:
         """Messages counted by a run of message index records ending at byte ``q`` and starting
@@ -1119,7 +1189,12 @@ class McapReader:
     def _emit(self, cid: int, rec: np.ndarray, lt: np.ndarray, order: np.ndarray) -> None:
         ch = self.channels.get(cid)
         if ch is None:
-            self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
+            if not self.report.indexed and self._held_bytes + rec.nbytes <= MAX_HELD_BYTES:   # the summary may
+                # declare it (a file walked record by record)
+                self._held.append((cid, rec.copy(), lt.copy(), order.copy()))
+                self._held_bytes += rec.nbytes
+            else:
+                self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
             return
         if len(lt):
             last = int(lt.max())

@@ -445,8 +445,9 @@ def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None 
     file is read a chunk at a time (``McapReader``), so memory does not grow with it.
 
     Returns a Log without rows: the metadata, each stream's metadata, ``skipped`` and
-    ``problems`` (and ``counts``, the rows of each stream, in ``meta``-less ``Log.stream_meta``
-    order) of the read."""
+    ``problems`` of the read, ``counts`` (the rows of each stream) and ``late`` (the messages of a
+    damaged file handed on after later ones, as their channel was declared only by the summary:
+    0 unless the file is damaged)."""
     path = os.fspath(path)
     reader = McapReader(path, ignore_crc=ignore_crc)
     held: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
@@ -482,6 +483,7 @@ def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None 
                             "already read; skipped")
     log.problems.extend(dec.problems(report, sum(counts.values())))
     log.counts = counts
+    log.late = report.late   # messages handed on after later ones (their channel declared late)
     return log
 
 

@@ -218,10 +218,13 @@ def from_parquet(folder, scratch: Scratch) -> FilterInput:
     return FilterInput(view, imu, dropped, mag, windowed)
 
 
-def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> FilterInput:
+def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> FilterInput | None:
     """The filter's input from an MCAP file, read a chunk at a time (``gins.io.mcap_log.stream_mcap``):
     the IMU and the magnetometer go into ``scratch``'s tables, the small streams are kept whole
-    (their columns the filter reads), any other stream only for its first stamp."""
+    (their columns the filter reads), any other stream only for its first stamp.
+
+    None for a damaged file whose messages did not come in file order (a chunk that declared
+    their channel was lost, the summary declared it): read it whole instead (``from_log``)."""
     source = str(path)
     imu = scratch.table("imu", IMU_SPEC, index=("t",))
     mag = scratch.table("mag", {"t": np.int64, **{c: np.float64 for c in MAG_COLUMNS}}, index=("t",))
@@ -251,6 +254,10 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
     from gins.io.mcap_log import stream_mcap
 
     lg = stream_mcap(path, on_rows, topics)
+    if lg.late:
+        imu.close()
+        mag.close()
+        return None
     for p in lg.problems:
         log.warning(p)
     for topic, sk in lg.skipped.items():

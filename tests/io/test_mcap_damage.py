@@ -540,6 +540,72 @@ def test_damaged_chunk_length_resyncs_at_next_chunk(tmp_path, value, payload):
         assert after > 0 and back == after   # every message of every chunk after the damaged one
 
 
+@pytest.fixture(scope="module")
+def linear_bases(tmp_path_factory):
+    """A gins file (zstd chunks of 4 KiB) and one written by mcap-ros2-support (chunks of 2 KiB,
+    IMU and magnetometer interleaved), each with its chunk indexes and the log read intact."""
+    d = tmp_path_factory.mktemp("linear")
+    out = {}
+    with open(d / "gins.mcap", "wb") as f:
+        write_mcap(make_log(400), f, compression="zstd", chunk_bytes=4096)
+    _foreign(d / "foreign.mcap", n=300)
+    for name in ("gins", "foreign"):
+        data = (d / f"{name}.mcap").read_bytes()
+        out[name] = (read_log(d / f"{name}.mcap", warn=False), data, _chunks(data))
+    return out
+
+
+@settings(max_examples=60, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(["gins", "foreign"]), k=st.integers(0, 10**6), value=st.integers(0, 2**64 - 1),
+       flip=st.integers(0, 10**6))
+def test_fuzzed_chunk_length_keeps_later_chunks(tmp_path, linear_bases, name, k, value, flip):
+    """Any record length past the end of the file, on any chunk of a file without a summary, with
+    or without a flipped byte in that chunk: every message after the chunk is still read."""
+    whole, data, chunks = linear_bases[name]
+    c = chunks[k % len(chunks)]
+    b = bytearray(data)
+    if value <= len(b):
+        value += len(b)
+    b[c.chunk_start_offset + 1 : c.chunk_start_offset + 9] = struct.pack("<Q", value)
+    at = c.chunk_start_offset + 9 + flip % (c.chunk_length - 9)
+    b[at] ^= 0xFF
+    b[-8:] = bytes(8)
+    p = tmp_path / "damaged.mcap"
+    p.write_bytes(bytes(b))
+    got = _check_outcome(p, whole)
+    for s, df in whole.streams.items():
+        later = df["t"].to_numpy() > c.message_end_time
+        assert s in got.streams or not later.any()
+        if later.any():
+            t = got[s]["t"].to_numpy()
+            assert np.array_equal(t[t > c.message_end_time], df["t"].to_numpy()[later])
+
+
+def test_channels_declared_in_a_lost_chunk_come_from_the_summary(tmp_path, linear_bases):
+    """A file written by mcap's writer declares its channels in the first chunk: with that chunk
+    lost (damaged length and payload) and the footer gone, the summary after the data end still
+    declares them, and every later message is read (in file order); a stream hands them on late,
+    and says so."""
+    from gins.io.mcap_log import stream_mcap
+
+    whole, data, chunks = linear_bases["foreign"]
+    c = chunks[0]
+    b = bytearray(data)
+    b[c.chunk_start_offset + 1 : c.chunk_start_offset + 9] = struct.pack("<Q", 2**60)
+    b[c.chunk_start_offset + 60] ^= 0xFF
+    b[-8:] = bytes(8)
+    p = tmp_path / "damaged.mcap"
+    p.write_bytes(bytes(b))
+    got = _check_outcome(p, whole)
+    lost = _messages_in_chunk(data, c)
+    assert _n(got) == _n(whole) - lost and lost > 0
+    assert not any("no Channel record declares" in q for q in got.problems)
+    for s in whole.streams:
+        assert (np.diff(got[s]["t"].to_numpy()) > 0).all()
+    assert stream_mcap(p, lambda s, df: None).late == _n(got)
+
+
 def test_damaged_index_length_resyncs(tmp_path):
     """A message index (not a chunk) with a damaged length: nothing but the index is lost."""
     whole, data, chunks = _linear_file(tmp_path)
