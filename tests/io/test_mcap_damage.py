@@ -604,6 +604,11 @@ def test_channels_declared_in_a_lost_chunk_come_from_the_summary(tmp_path, linea
     for s in whole.streams:
         assert (np.diff(got[s]["t"].to_numpy()) > 0).all()
     assert stream_mcap(p, lambda s, df: None).late == _n(got)
+    from gins.io.spill import Scratch
+    from gins.nav.inputs import from_mcap
+
+    with Scratch(tmp_path / "sc") as sc:
+        assert from_mcap(p, sc) is None   # gins process reads such a file whole instead
 
 
 def test_damaged_index_length_resyncs(tmp_path):
