@@ -47,8 +47,9 @@ def run_dead_reckoning(lg, prof, opts, surface_drift: str = "model"):
 
 def open_aligned(path: str, topics, scratch):
     """The filter's input (``gins.nav.inputs.FilterInput``): an aligned Parquet folder read a batch
-    of rows at a time (the IMU and magnetometer into ``scratch``'s tables: bounded memory);
-    anything else (an MCAP file, a log not aligned yet) read, and aligned, in memory."""
+    of rows at a time, an aligned MCAP file a chunk at a time (the IMU and magnetometer into
+    ``scratch``'s tables: bounded memory); anything else (a log not aligned yet, a damaged MCAP
+    file whose messages come out of order) read, and aligned, in memory."""
     from gins.io import detect_format
     from gins.io.parquet import stream_readers
     from gins.nav import inputs
@@ -59,7 +60,10 @@ def open_aligned(path: str, topics, scratch):
         if "align" in meta:
             return inputs.from_parquet(path, scratch)
     elif fmt == "mcap":
-        inp = inputs.from_mcap(path, scratch, topics)
+        from gins.io.mcap_log import mcap_metadata
+
+        meta = mcap_metadata(path)   # None: a damaged file, which only a full read can tell
+        inp = inputs.from_mcap(path, scratch, topics) if meta is None or "align" in meta.get("gins", {}) else None
         if inp is not None and "align" in inp.view.meta:
             return inp
         if inp is not None:

@@ -20,6 +20,7 @@ from gins import __version__, frames
 from gins.errors import InputError
 from gins.io import cdr
 from gins.io.mcap_file import (
+    MAX_CHUNK_BYTES,
     MESSAGE_HEADER,
     MESSAGE_HEADER_SIZE,
     McapFormatError,
@@ -436,6 +437,24 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ign
         log.add(stream, pd.DataFrame(cols), **dec.stream_meta(reader, cid))
     log.problems.extend(dec.problems(report, sum(len(df) for df in log.streams.values())))
     return log
+
+
+def mcap_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]] | None:
+    """The metadata records of an MCAP file ({name: {key: value}}) found by its summary's index,
+    by the official ``mcap`` reader (speed does not matter here); None when the file has no
+    summary or it cannot be read (a damaged file: only a full read, ``read_mcap``, can tell)."""
+    from mcap.reader import SeekingReader
+
+    try:
+        with open(path, "rb") as f:
+            reader = SeekingReader(f, record_size_limit=MAX_CHUNK_BYTES)
+            if reader.get_summary() is None:
+                return None
+            return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    except MemoryError:
+        raise
+    except Exception:
+        return None
 
 
 def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None = None,

@@ -376,3 +376,17 @@ def test_cli_process_mcap_equals_parquet(glider, tmp_path, run, monkeypatch):
     assert code == 0, err
     for f in ("nav.parquet", "forward.parquet", "dives.parquet"):
         assert (tmp_path / "nav_m" / f).read_bytes() == (tmp_path / "nav_p" / f).read_bytes(), f
+
+
+def test_mcap_metadata_by_the_index(glider, tmp_path):
+    """An MCAP file's metadata from its summary's index (gins process streams only an aligned
+    file; a log not aligned yet is read once, in memory); None for a file without a summary."""
+    from gins.io.mcap_log import mcap_metadata
+
+    write_log(glider, tmp_path / "al.mcap")
+    meta = mcap_metadata(tmp_path / "al.mcap")
+    assert meta["gins"]["align"] == read_log(tmp_path / "al.mcap").meta["align"]
+    assert "align" not in mcap_metadata(ROOT / "sample_logs" / "trolley-rect.mcap").get("gins", {})
+    data = (tmp_path / "al.mcap").read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    assert mcap_metadata(tmp_path / "cut.mcap") is None
