@@ -356,13 +356,15 @@ def _plain(o):
     return o
 
 
-def axis_values(section: dict, key: str, default=None) -> list[float]:
-    """A per-axis constant as a 3-list (a scalar applies to all axes)."""
+def axis_values(section: dict, key: str, default=None, where: str = "") -> list[float]:
+    """A per-axis constant as a 3-list (a scalar applies to all axes); ``where`` names the section
+    in an error (e.g. "imu.gyro")."""
+    name = f"{where}.{key}" if where else key
     v = section.get(key, default)
     if v is None:
-        raise InputError(f"profile lacks {key!r}")
+        raise InputError(f"profile lacks {name} (the [{where or 'section'}] table needs it)")
     if isinstance(v, int | float):
         return [float(v)] * 3
     if len(v) != 3:
-        raise InputError(f"profile {key!r} must have 3 values (x, y, z), got {len(v)}")
+        raise InputError(f"profile {name} must have 3 values (x, y, z), got {len(v)}")
     return [float(x) for x in v]

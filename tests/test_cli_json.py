@@ -43,3 +43,28 @@ def test_tables_are_plain_text_off_a_terminal(run, tmp_path):
     assert err == ""                                   # -q: no progress, no warnings
     assert out.isascii() and "\x1b[" not in out        # no box characters or colours in a pipe
     assert "| Heading (deg) |" in out
+
+
+def _commands(group, ctx, prefix=()):
+    import click
+
+    for name in group.list_commands(ctx):
+        cmd = group.get_command(ctx, name)
+        if isinstance(cmd, click.Group):
+            yield from _commands(cmd, ctx, (*prefix, name))
+        else:
+            yield (*prefix, name), cmd
+
+
+def test_every_command_has_json_and_examples():
+    """Walk the command tree: every command takes --json and its help ends with examples."""
+    import click
+
+    from gins.cli.main import cli
+
+    cmds = list(_commands(cli, click.Context(cli)))
+    assert len(cmds) >= 15
+    for path, cmd in cmds:
+        opts = {o for p in cmd.params for o in getattr(p, "opts", [])}
+        assert "--json" in opts, " ".join(path)
+        assert "Examples:" in (cmd.help or ""), " ".join(path)

@@ -153,7 +153,7 @@ def _noise(prof: dict, warnings: list[str] | None = None):
 
     vals = {}
     for name, sec, key in (("g", g, "gyro"), ("a", a, "accel")):
-        T, K1, K2, K3 = (np.array(axis_values(sec, k)) for k in ("T", "K1", "K2", "K3"))
+        T, K1, K2, K3 = (np.array(axis_values(sec, k, where=f"imu.{key}")) for k in ("T", "K1", "K2", "K3"))
         fast = T < MIN_GM_T_S
         if fast.any():
             K3 = np.where(fast, np.sqrt(K3**2 + K1**2), K3)

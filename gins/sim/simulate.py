@@ -129,7 +129,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
             p = prof["imu"][sensor]
         except KeyError:
             raise InputError(f"profile lacks [imu.{sensor}]") from None
-        Ts, K1, K2, K3 = (axis_values(p, k) for k in ("T", "K1", "K2", "K3"))
+        Ts, K1, K2, K3 = (axis_values(p, k, where=f"imu.{sensor}") for k in ("T", "K1", "K2", "K3"))
         b0 = axis_values(p, "bias_init", [0.0] * 3)
         lsb = float(p.get("lsb", 0.0))
         for i, ax in enumerate("xyz"):
