@@ -201,6 +201,13 @@ def test_instance_and_raw_imu():
         read_ulog(path, raw_imu=True, instance=5)
 
 
+def test_an_instance_no_topic_has_is_said(realdata):
+    """--instance N on a log whose topics have one instance each: the warning says N was not used."""
+    lg = read_ulog(realdata / "px4-ulog" / "sample.ulg", instance=5)
+    assert any("--instance 5 not used" in p for p in lg.problems)
+    assert not any("--instance" in p for p in read_ulog(realdata / "px4-ulog" / "sample.ulg").problems)
+
+
 def test_cli_import_ulog(tmp_path, run):
     src = _real("sample.ulg")
     out = tmp_path / "s.mcap"

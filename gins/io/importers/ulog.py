@@ -102,6 +102,7 @@ class _Topics:
 
     def __init__(self, path: str, ulog, instance: int | None):
         self.path, self.instance, self.ulog = path, instance, ulog
+        self.instance_used = False   # a multi-instance topic was read at ``instance``
         self.by_name: dict[str, dict[int, dict]] = {}
         for d in ulog.data_list:
             self.by_name.setdefault(d.name, {})[int(d.multi_id)] = d.data
@@ -119,6 +120,7 @@ class _Topics:
             if self.instance not in inst:
                 raise InputError(f"{self.path}: topic {name} has instance(s) {', '.join(map(str, sorted(inst)))}, "
                                  f"not {self.instance}")
+            self.instance_used = True
             return inst[self.instance], self.instance
         k = min(inst)
         return inst[k], k
@@ -451,6 +453,9 @@ def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: boo
             lg.meta[f"px4.{p}"] = repr(v)
     if getattr(ulog, "file_corruption", False):
         b.problems.append(f"{path}: pyulog found corrupt data in the file; what could be parsed was read")
+    if instance is not None and not top.instance_used:
+        b.problems.append(f"{path}: --instance {instance} not used: no topic read has more than one instance "
+                          "(instance 0 of each was read)")
     for p in b.problems:
         log.warning(p)
     lg.problems.extend(b.problems)
