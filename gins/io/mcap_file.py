@@ -353,6 +353,32 @@ class ReadReport:
 MessageSink = Callable[[Channel, Schema | None, np.ndarray, np.ndarray, np.ndarray], None]
 
 
+_FRAME_MAGIC = {3: (b"lz4", b"\x04\x22\x4d\x18"), 4: (b"zstd", b"\x28\xb5\x2f\xfd")}
+
+
+def _chunk_header_fits(arr: np.ndarray, cand: np.ndarray, room: np.ndarray) -> np.ndarray:
+    """Which chunk-opcode positions ``cand`` in ``arr`` start a self-consistent chunk header: times in
+    order, at most ``MAX_CHUNK_BYTES`` uncompressed, a record of 40 bytes + name + compressed size
+    within ``room``, and per compression: none with equal sizes, lz4/zstd named so, with their frame
+    magic and a ratio within ``MAX_COMPRESSION_RATIO``."""
+    ln, t0, t1, usize = (_u64s(arr, cand + k) for k in (1, 9, 17, 25))
+    name = (_u64s(arr, cand + 37) & 0xFFFFFFFF).astype(np.int64)
+    ok = (t0 <= t1) & (usize <= MAX_CHUNK_BYTES) & (ln <= room)
+    csize0 = _u64s(arr, cand + 41)
+    fits = ok & (name == 0) & (ln == csize0 + np.uint64(40)) & (usize == csize0)
+    for n, (label, magic) in _FRAME_MAGIC.items():
+        csize = _u64s(arr, cand + 41 + n)
+        named = np.ones(len(cand), bool)
+        for k, b in enumerate(label):
+            named &= arr[cand + 41 + k] == b
+        for k, b in enumerate(magic):
+            named &= arr[cand + 49 + n + k] == b
+        ratio = (usize <= np.uint64(MAX_COMPRESSION_RATIO) * np.maximum(csize, np.uint64(1))) | \
+            (usize <= np.uint64(1 << 20))
+        fits |= ok & (name == n) & (ln == csize + np.uint64(40 + n)) & named & ratio
+    return fits
+
+
 def _u64s(arr: np.ndarray, pos: np.ndarray) -> np.ndarray:
     """Little-endian uint64 at each byte position of a uint8 array (positions checked by the caller)."""
     return np.ascontiguousarray(arr[pos[:, None] + np.arange(8)]).view("<u8")[:, 0]
@@ -820,27 +846,31 @@ class McapReader:
         """Byte position of the first plausible chunk record at or after ``start``, or None: opcode
         0x06, a header whose lengths agree (record = 40 bytes + name + compressed size, a known
         compression, times in order, at most ``MAX_CHUNK_BYTES`` uncompressed) and a payload that
-        decompresses to its size and passes its CRC. The file is scanned 4 MiB at a time, once."""
+        decompresses to its size and passes its CRC. The file is scanned 4 MiB at a time, once,
+        and the candidates that pass the header's checks (for an uncompressed one, its sizes agree;
+        for zstd or lz4, the payload starts with that format's frame magic and the ratio is within
+        ``MAX_COMPRESSION_RATIO``) are read within a budget of twice the file's size, so that a
+        file crafted with a fake chunk header every few bytes cannot make the scan quadratic."""
         f, size = self._f, self._f.size
-        step, head = 1 << 22, 9 + 40 + 4   # record header, chunk header with a name of up to 4 bytes
+        step, head = 1 << 22, 9 + 40 + 4 + 4   # record and chunk headers (a name of up to 4 bytes), a magic
+        budget = getattr(self, "_resync_budget", 2 * size + (64 << 20))
         pos = start
         while pos + head <= size:
             arr = np.frombuffer(f.read(pos, step + head), np.uint8)
             lim = min(step, len(arr) - head + 1)
             cand = np.flatnonzero(arr[:lim] == OP_CHUNK)
             if len(cand):
-                ln, t0, t1, usize = (_u64s(arr, cand + k) for k in (1, 9, 17, 25))
-                name = (_u64s(arr, cand + 37) & 0xFFFFFFFF).astype(np.int64)
-                room = np.uint64(size - 9) - (pos + cand).astype(np.uint64)   # bytes after each header
-                ok = (t0 <= t1) & (usize <= MAX_CHUNK_BYTES) & (ln <= room)
-                fits = np.zeros(len(cand), bool)
-                for n in (0, 3, 4):
-                    csize = _u64s(arr, cand + 41 + n)
-                    fits |= ok & (name == n) & (ln == csize + np.uint64(40 + n))
+                fits = _chunk_header_fits(arr, cand, np.uint64(size - 9) - (pos + cand).astype(np.uint64))
                 for c in cand[fits].tolist():
+                    budget -= int(_u64s(arr, np.array([c + 1]))[0])
+                    if budget < 0:
+                        self._resync_budget = 0
+                        return None
                     if self._plausible_chunk(pos + c):
+                        self._resync_budget = budget
                         return pos + c
             pos += lim
+        self._resync_budget = budget
         return None
 
     def _plausible_chunk(self, pos: int) -> bool:

@@ -670,3 +670,31 @@ def test_reading_holds_a_chunk_not_the_file(tmp_path):
                 tracemalloc.stop()
             assert peak < 8 << 20, (path.name, peak)
             assert lg.counts["imu"] == 50 if not lg.streams else len(lg["imu"]) == 50
+
+
+def test_resync_is_not_quadratic_on_fake_chunk_headers(tmp_path, monkeypatch):
+    """A file without a summary whose record length is damaged, followed by a fake chunk header
+    every 49 bytes, each claiming the rest of the file (a review's crafted file: 25 s for 4 MB,
+    growing with the square of the size): the cheap header checks reject them all, so the
+    candidates read stay few whatever the count."""
+    import struct
+
+    from gins.io import mcap_file
+
+    src = (Path(__file__).resolve().parents[2] / "sample_logs" / "trolley-rect.mcap").read_bytes()
+    _, ln = struct.unpack_from("<BQ", src, 8)
+    out = bytearray(src[:8 + 9 + ln]) + struct.pack("<BQ", 0x01, 2**60)
+    n = 5000
+    start = len(out)
+    for i in range(n):
+        csize = max(start + n * 49 + 8 - (start + i * 49) - 9 - 50, 0)
+        out += struct.pack("<BQQQQIIQ", 0x06, csize + 40, 0, 1, 1000, 0, 0, csize)
+    out += src[:8]
+    (tmp_path / "fake.mcap").write_bytes(bytes(out))
+    calls = []
+    orig = mcap_file.McapReader._plausible_chunk
+    monkeypatch.setattr(mcap_file.McapReader, "_plausible_chunk",
+                        lambda self, pos: calls.append(pos) or orig(self, pos))
+    lg = read_log(tmp_path / "fake.mcap")
+    assert len(calls) < 10, len(calls)            # was one read per fake header (5,000)
+    assert sum(len(df) for df in lg.streams.values()) == 0 and lg.problems
