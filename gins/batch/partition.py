@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gins.io.atomic import fsync_dir
+
 NAV_DIR = "nav"
 DIVES_DIR = "dives"
 
@@ -54,22 +56,13 @@ def fleet_dives(local: np.ndarray, first: int, whole_input: bool) -> np.ndarray:
     return int(first) + np.maximum(local, 1) - 1
 
 
-def _fsync_dir(d: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(d, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
 def publish(staged: str | os.PathLike, target: str | os.PathLike) -> None:
     """Move a complete staged file into its place in the dataset (a rename: readers see the old
     file or the new one, never a part)."""
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     os.replace(staged, target)
-    _fsync_dir(target.parent)
+    fsync_dir(target.parent)
 
 
 def remove(out: Path, rels) -> None:

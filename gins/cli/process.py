@@ -277,8 +277,8 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
         inp = open_aligned(aligned, parse_topics(topics), scratch)
         filt = filt or default_filter(inp.view)
         if filt == "dr":
-            inp.close()
-            inp = load_aligned(aligned, parse_topics(topics))
+            inp.close()   # the dr filter runs on the log in memory (a log without an IMU is small)
+            inp = inp.log if inp.log is not None else load_aligned(aligned, parse_topics(topics))
         opts = replace(opts, smooth=filt == "dr" if smooth is None else smooth)
         summary = run_filters(inp, prof, filters_of(filt), opts, output, mcap, [aligned, profile_path],
                               scratch=str(tmp), surface_drift=surface_drift, progress=Progress())

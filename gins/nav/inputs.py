@@ -105,6 +105,7 @@ class FilterInput:
     imu_dropped: int
     mag: MemoryTable | SpillTable | None
     windowed: bool
+    log: Log | None = None   # the log itself when it was read whole (``from_log``)
 
     def close(self) -> None:
         self.imu.close()
@@ -205,7 +206,7 @@ def from_log(lg: Log) -> FilterInput:
             windowed &= _sorted(df["t"].to_numpy())
     t0 = min((int(df["t"].min()) for df in lg.streams.values() if len(df)), default=None)
     view = LogView(small, counts, lg.meta, lg.stream_meta, lg.source, t0)
-    return FilterInput(view, imu, dropped, mag, windowed)
+    return FilterInput(view, imu, dropped, mag, windowed, log=lg)
 
 
 def from_parquet(folder, scratch: Scratch) -> FilterInput:
