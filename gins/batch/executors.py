@@ -134,7 +134,10 @@ class Dask:
     ``LocalCluster`` of N single-threaded worker processes on this machine), or a ``Client`` given.
 
     The profile is scattered to the workers once; each task is a dict of paths, each result a
-    summary: no log or solution goes through the scheduler."""
+    summary: no log or solution goes through the scheduler. The client is never made the default:
+    a default client sets ``dask.config`` ``scheduler`` for the whole process, and a client whose
+    connection failed leaves it set, so a later xarray/dask computation in the same process asked
+    for a distributed scheduler that was not there."""
 
     name = "dask"
 
@@ -156,10 +159,10 @@ class Dask:
                 raise InputError(f"--dask {address}: expected local:N with N >= 1 workers")
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                          dashboard_address=None, silence_logs=logging.ERROR)
-            self.client = Client(self._cluster)
+            self.client = Client(self._cluster, set_as_default=False)
         else:
             try:
-                self.client = Client(address, timeout=30)
+                self.client = Client(address, timeout=30, set_as_default=False)
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
             except (ValueError, TypeError) as exc:   # distributed's address parsing

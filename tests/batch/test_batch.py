@@ -397,6 +397,25 @@ def test_bad_usage_exits_2(tmp_path, args, message, one_line):
     assert (tmp_path / "foreign" / "thesis.tex").read_text() == "mine"
 
 
+@pytest.mark.parametrize("address", ["bogus", "http://x:1", "local:1"])
+def test_dask_leaves_the_process_scheduler_alone(address):
+    """A default Dask client sets ``dask.config`` ``scheduler`` for the whole process, and one
+    whose connection failed never unsets it: a later xarray computation (``gins export og1``
+    in the same process) then failed with 'Requested dask.distributed scheduler but no Client
+    active'."""
+    import dask
+
+    from gins.batch.executors import Dask
+    from gins.errors import InputError
+
+    before = dask.config.get("scheduler", None)
+    try:
+        Dask(address).close()
+    except InputError:
+        pass
+    assert dask.config.get("scheduler", None) == before
+
+
 def _numbered(src_log: Path, dst: Path, dive: int) -> None:
     from gins.io import read_log, write_log
 
