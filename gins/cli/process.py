@@ -162,6 +162,17 @@ def _summary(res, sub: Path, seconds: float) -> dict:
             "dives": [] if res.dives is None else res.dives.to_dict("records")}
 
 
+def check_profile(prof: dict, profile_path: str, filters) -> None:
+    """Refuse, naming the file, a profile that cannot run ``filters``, before any work is done."""
+    from gins.errors import InputError
+    from gins.nav.filters import check_profile as check
+
+    try:
+        check(prof, filters)
+    except InputError as exc:
+        raise InputError(f"{profile_path}: {exc}") from None
+
+
 def filters_of(filt: str) -> list[str]:
     return ["ekf-rk4", "ekf", "kf-rk4"] if filt == "all" else [filt]
 
@@ -174,6 +185,20 @@ def default_filter(lg) -> str:
     return "dr"
 
 
+def _holdout_windows(ctx, param, holdout) -> tuple[tuple[float, float], ...]:
+    """``--holdout-gps T0:T1 ...`` as (t0, t1) windows [s from the log start], parsed when the
+    command line is (a malformed window is refused before any work, not after an alignment)."""
+    from gins.nav.fixes import parse_window
+
+    out = []
+    for h in holdout:
+        try:
+            out.append(parse_window(h))
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--holdout-gps") from None
+    return tuple(out)
+
+
 def filter_options(fn):
     """The options ``process`` and ``pipeline`` share: GPS use, hold-outs, declination."""
     for opt in reversed([
@@ -181,7 +206,7 @@ def filter_options(fn):
                      show_default=True,
                      help="GPS fixes aid the filter (aid), only score it (reference), or aid when they come in "
                           "surface bursts separated by gaps > 60 s (auto)."),
-        click.option("--holdout-gps", "holdout", multiple=True, metavar="T0:T1",
+        click.option("--holdout-gps", "holdout", multiple=True, metavar="T0:T1", callback=_holdout_windows,
                      help="Withhold the fixes between T0 and T1 [s from the log start] from the filter and score "
                           "the solution against them (repeatable)."),
         click.option("--surface-drift", "surface_drift", type=click.Choice(["model", "none"]), default="model",
@@ -195,18 +220,6 @@ def filter_options(fn):
     ]):
         fn = opt(fn)
     return fn
-
-
-def parse_holdout(holdout) -> tuple[tuple[float, float], ...]:
-    from gins.nav.fixes import parse_window
-
-    out = []
-    for h in holdout:
-        try:
-            out.append(parse_window(h))
-        except ValueError as exc:
-            raise click.BadParameter(str(exc), param_hint="--holdout-gps") from None
-    return tuple(out)
 
 
 @click.command()
@@ -272,13 +285,14 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
     opts = Options(substeps=substeps, states=int(states), init_lat=init_lat, init_lon=init_lon,
                    init_heading=init_heading, heading_std_deg=heading_std, speed_std=speed_std,
                    tilt_band_g=tilt_band, gate_probability=gate, smooth=smooth, gps=gps,
-                   holdout=parse_holdout(holdout), declination_deg=declination)
+                   holdout=holdout, declination_deg=declination)
     with scratch_dir(output) as tmp, Scratch(Path(tmp) / "input") as scratch:
         inp = open_aligned(aligned, parse_topics(topics), scratch)
         filt = filt or default_filter(inp.view)
         if filt == "dr":
             inp.close()   # the dr filter runs on the log in memory (a log without an IMU is small)
             inp = inp.log if inp.log is not None else load_aligned(aligned, parse_topics(topics))
+        check_profile(prof, profile_path, filters_of(filt))
         opts = replace(opts, smooth=filt == "dr" if smooth is None else smooth)
         summary = run_filters(inp, prof, filters_of(filt), opts, output, mcap, [aligned, profile_path],
                               scratch=str(tmp), surface_drift=surface_drift, progress=Progress())

@@ -125,7 +125,7 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
     """
     from gins import profile
     from gins.align import align
-    from gins.cli.process import default_filter, parse_holdout, run_filters
+    from gins.cli.process import check_profile, run_filters
     from gins.cli.terminal import Progress
     from gins.io import read_log, write_log
     from gins.io.atomic import check_not_input
@@ -145,18 +145,12 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
     log_path = log_paths[0]
     pr.step(f"[1/3] aligning {log_path}")
     lg = read_log(log_path, parse_topics(topics))
+    names = _filter_names(filters, lg)
+    check_profile(prof, profile_path, names)   # refused before OUT/aligned is written
     res = align(lg, estimate=estimate_offsets)
     write_log(res.log, out / "aligned", inputs=[log_path])
     pr.done()
-    if filters is None:
-        names = ["ekf-rk4", "ekf", "kf-rk4"] if "imu" in res.log else [default_filter(res.log)]
-    else:
-        names = [f.strip() for f in filters.split(",") if f.strip()]
-    bad = [f for f in names if f not in ("ekf-rk4", "ekf", "kf-rk4", "dr")]
-    if bad or not names:
-        raise click.BadParameter(f"unknown filter(s) {', '.join(bad) or '(none)'}", param_hint="--filters")
-    pr.done()
-    opts = Options(smooth=smooth, gps=gps, holdout=parse_holdout(holdout), declination_deg=declination,
+    opts = Options(smooth=smooth, gps=gps, holdout=holdout, declination_deg=declination,
                    init_lat=init_lat, init_lon=init_lon, init_heading=init_heading)
     run_filters(res.log, prof, names, opts, str(out / "nav"), None, [log_path, profile_path], always_sub=True,
                 surface_drift=surface_drift, progress=pr)
@@ -170,6 +164,20 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
         return
     _show(m)
     click.echo(f"report: {out / 'report' / 'report.html'}")
+
+
+def _filter_names(filters: str | None, lg) -> list[str]:
+    """``--filters`` as a list of names; by default the three INS filters for a log with an IMU,
+    else the dead reckoning."""
+    from gins.cli.process import default_filter
+
+    if filters is None:
+        return ["ekf-rk4", "ekf", "kf-rk4"] if "imu" in lg else [default_filter(lg)]
+    names = [f.strip() for f in filters.split(",") if f.strip()]
+    bad = [f for f in names if f not in ("ekf-rk4", "ekf", "kf-rk4", "dr")]
+    if bad or not names:
+        raise click.BadParameter(f"unknown filter(s) {', '.join(bad) or '(none)'}", param_hint="--filters")
+    return names
 
 
 VENDOR_SUFFIXES = (".nc", ".dbd", ".sbd", ".ebd", ".tbd")
@@ -188,13 +196,12 @@ def _is_mission(paths) -> bool:
 def _mission(paths, prof, out: Path, smooth, holdout, surface_drift, declination, speed_source, jobs, force,
              as_json: bool) -> None:
     """Dead-reckon a mission's dives in parallel, merge them, and write the mission report."""
-    from gins.cli.process import parse_holdout
     from gins.cli.terminal import Progress
     from gins.nav.dead_reckoning import DrOptions
     from gins.nav.mission import run_mission
     from gins.report.mission import mission_report
 
-    opts = DrOptions(surface_drift=surface_drift, holdout=parse_holdout(holdout), declination_deg=declination,
+    opts = DrOptions(surface_drift=surface_drift, holdout=holdout, declination_deg=declination,
                      smooth=smooth)
     pr = Progress()
     failed = []

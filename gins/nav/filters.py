@@ -136,6 +136,13 @@ def body_axes(values: np.ndarray, mount: np.ndarray, std: bool) -> np.ndarray:
     return np.sqrt(w @ v**2) if std else w @ v
 
 
+def check_profile(prof: dict, filters) -> None:
+    """Raise ``InputError`` if ``prof`` cannot run ``filters`` (names such as ``ekf-rk4``, ``dr``):
+    the INS filters need the IMU noise constants. Cheap: callers check before any work is done."""
+    if any(f != "dr" for f in filters):
+        _noise(prof)
+
+
 def _noise(prof: dict, warnings: list[str] | None = None):
     """The IMU noise constants (T, K1, K2, K3, turn-on bias std) per sensor, each (3,), on the body
     axes (the profile gives them on the sensor's: ``body_axes`` through the ``[imu] mount``).
