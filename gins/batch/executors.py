@@ -161,13 +161,11 @@ class Dask:
                                          dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self._cluster, set_as_default=False)
         else:
+            _check_reachable(address)
             try:
                 self.client = Client(address, timeout=30, set_as_default=False)
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
-            except (ValueError, TypeError) as exc:   # distributed's address parsing
-                raise InputError(f"--dask {address}: not a scheduler address such as tcp://host:8786 or "
-                                 f"local:N ({exc})") from None
         self.workers = max(1, sum(w.get("nthreads", 1) for w in
                                   self.client.scheduler_info().get("workers", {}).values()))
 
@@ -179,7 +177,7 @@ class Dask:
         prof = self.client.scatter(profile, broadcast=True)
         futures = {self.client.submit(fn, t, prof, pure=False, key=f"gins-batch-{t['key']}"): t
                    for t in tasks}
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=self.client.loop):
             t = futures[fut]
             try:
                 yield fut.result()
@@ -192,6 +190,25 @@ class Dask:
             self.client.close()
             if self._cluster is not None:
                 self._cluster.close()
+
+
+def _check_reachable(address: str, timeout: float = 10.0) -> None:
+    """Refuse a scheduler address that is malformed or where nothing listens, before a ``Client``
+    is made: a client that fails to connect is left half-built, and its clean-up at exit waits
+    60 s (and, after a local cluster in the same process, its start can fail on an assertion)."""
+    import socket
+
+    from distributed.comm import get_address_host_port
+
+    try:
+        host, port = get_address_host_port(address)
+    except (ValueError, TypeError) as exc:   # distributed's own address parsing
+        raise InputError(f"--dask {address}: not a scheduler address such as tcp://host:8786 or "
+                         f"local:N ({exc})") from None
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        raise InputError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
 
 
 def make(jobs: int | None, dask: str | None, cpu_count: Callable[[], int | None]) -> Inline | Pool | Dask:

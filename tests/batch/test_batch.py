@@ -277,9 +277,10 @@ def test_cli_dask_local_cluster(ref, tmp_path, sim_logs):
     (src / "sim").mkdir(parents=True)
     shutil.copy(sim_logs["dr"], src / "sim" / "dive0002.mcap")
     out = tmp_path / "out"
-    code, stdout, _ = _batch(src, "-p", PROFILE, "-o", out, "--dask", "local:1", "--json")
+    code, stdout, stderr = _batch(src, "-p", PROFILE, "-o", out, "--dask", "local:1", "--json")
+    assert code == 0, stderr
     s = json.loads(stdout)
-    assert code == 0 and s["executor"] == "dask" and s["done"] == 1
+    assert s["executor"] == "dask" and s["done"] == 1
     ref_out = tmp_path / "inline"
     run_batch(src, PROFILE, ref_out, jobs=1)
     assert tree_digest(out) == tree_digest(ref_out)
@@ -379,6 +380,7 @@ def test_progress_on_stderr_and_quiet(tmp_path, sim_logs):
     (["{src}", "-o", "{tmp}/o", "--dask", "local:0"], "local:N", True),
     (["{src}", "-o", "{tmp}/o", "--dask", "bogus"], "not a scheduler address", True),
     (["{src}", "-o", "{tmp}/o", "--dask", "http://x:1"], "not a scheduler address", True),
+    (["{src}", "-o", "{tmp}/o", "--dask", "tcp://127.0.0.1:1"], "cannot reach the scheduler", True),
     (["{src}", "-o", "{tmp}/o"], "no logs found", True),      # an empty SRC never empties the dataset
     (["{src}", "-o", "{tmp}/o", "--filters", "ekf,bogus"], "unknown filter", False),   # click's usage error
     (["{src}", "-o", "{tmp}/o", "-j", "2", "--dask", "local:1"], "not both", False),
@@ -390,7 +392,7 @@ def test_bad_usage_exits_2(tmp_path, args, message, one_line):
     (tmp_path / "foreign" / "thesis.tex").write_text("mine")
     argv = [a.format(tmp=tmp_path, src=src) for a in args]
     code, stdout, stderr = _batch(argv[0], "-p", PROFILE, *argv[1:])
-    assert code == 2
+    assert code == 2, stderr
     assert message in stderr and "Traceback" not in stderr
     if one_line:
         assert stderr.strip().splitlines() == [stderr.strip()] and stderr.startswith("gins: error: ")
