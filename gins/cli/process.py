@@ -157,6 +157,7 @@ def _summary(res, sub: Path, seconds: float) -> dict:
             "warnings": res.warnings, "seconds": seconds,
             "final_std": {k: float(last[k]) for k in ("lat_std", "lon_std", "heading_std")},
             "heading_source": res.meta.get("heading_source"), "speed_source": res.meta.get("speed_source"),
+            "heading_aiding": res.meta.get("heading_aiding"), "declination_deg": res.meta.get("declination_deg"),
             "initial": res.meta["initial"], "diverged_at_s": res.meta["diverged_at_s"],
             "smoothed": res.meta["smoothed"], "gps": res.meta["gps"],
             "dives": [] if res.dives is None else res.dives.to_dict("records")}
@@ -189,6 +190,11 @@ def filter_options(fn):
                      help="dr filter: model the drift at the surface (pinned by the surface fixes), or none: one "
                           "current from the last fix before a dive to the first after it (the Seaglider "
                           "basestation's convention, to compare like for like)."),
+        click.option("--heading-aiding", "heading_aiding", type=click.Choice(["auto", "mag", "ahrs", "none"]),
+                     default="auto", show_default=True,
+                     help="INS filters: the heading measurement: the magnetometer (mag), the ahrs stream's "
+                          "orientation heading (ahrs: a ROS Imu orientation, an autopilot's attitude), none, or "
+                          "auto: mag when the log has a magnetometer, else ahrs when it has an ahrs heading."),
         click.option("--declination", type=float,
                      help="Magnetic declination [deg, east positive] (default: IGRF at the log's place and date; "
                           "a profile's declination_deg is its calibration site's and is not applied)."),
@@ -224,10 +230,12 @@ def parse_holdout(holdout) -> tuple[tuple[float, float], ...]:
 @click.option("--init-lat", type=float,
               help="Initial latitude [deg] (default: the first GPS fix, else the log's home position).")
 @click.option("--init-lon", type=float, help="Initial longitude [deg].")
-@click.option("--init-heading", type=float, help="Initial heading [deg] (default: from the magnetometer).")
+@click.option("--init-heading", type=float,
+              help="Initial true heading [deg] (default: from the magnetometer, else the ahrs stream's heading).")
 @click.option("--heading-std", type=float,
               help="Heading noise [deg] (default: the profile's [aiding] heading_std_deg, else from the "
-                   "magnetometer's noise and the local field; dr: 1).")
+                   "magnetometer's noise and the local field; --heading-aiding ahrs: [aiding] "
+                   "ahrs_heading_std_deg, else 2; dr: 1).")
 @click.option("--speed-std", type=float, help="Speed noise [m/s] (default: profile or 0.02).")
 @click.option("--tilt-band", type=float, default=0.05, show_default=True,
               help="Use accelerometer tilt only while |f| is within this fraction of g.")
@@ -241,8 +249,8 @@ def parse_holdout(holdout) -> tuple[tuple[float, float], ...]:
 @topic_option
 @run_command
 def process(aligned, profile_path, output, filt, substeps, states, init_lat, init_lon, init_heading, heading_std,
-            speed_std, tilt_band, gate, smooth, gps, holdout, surface_drift, declination, mcap, as_json,
-            topics) -> None:
+            speed_std, tilt_band, gate, smooth, gps, holdout, surface_drift, heading_aiding, declination, mcap,
+            as_json, topics) -> None:
     """Run the INS/DR filter on ALIGNED (the output of gins align, or any log).
 
     Strapdown mechanization in ENU with RK4 (or Euler) prediction, the 15- or
@@ -264,6 +272,7 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
     from gins.io.atomic import check_not_input, scratch_dir
     from gins.io.spill import Scratch
     from gins.nav.filters import Options
+    from gins.nav.heading_aiding import describe
 
     check_not_input(output, [aligned, profile_path])
     if mcap:
@@ -272,7 +281,7 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
     opts = Options(substeps=substeps, states=int(states), init_lat=init_lat, init_lon=init_lon,
                    init_heading=init_heading, heading_std_deg=heading_std, speed_std=speed_std,
                    tilt_band_g=tilt_band, gate_probability=gate, smooth=smooth, gps=gps,
-                   holdout=parse_holdout(holdout), declination_deg=declination)
+                   holdout=parse_holdout(holdout), declination_deg=declination, heading_aiding=heading_aiding)
     with scratch_dir(output) as tmp, Scratch(Path(tmp) / "input") as scratch:
         inp = open_aligned(aligned, parse_topics(topics), scratch)
         filt = filt or default_filter(inp.view)
@@ -292,6 +301,8 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
         div = f"; DIVERGED at t = {s['diverged_at_s']:.0f} s" if s["diverged_at_s"] is not None else ""
         click.echo(f"{f}: {s['epochs']} epochs in {s['seconds']:.1f} s -> {s['output']}; GPS fixes {s['gps']} "
                    f"(--gps); measurements: {used}{div}")
+        if s.get("heading_aiding"):
+            click.echo(f"  {describe(s['heading_aiding'], s['declination_deg'])}")
         for d in s["dives"]:
             dac = ("no current estimated (no fixes aiding, or no speed)" if d["dac_e"] != d["dac_e"] else
                    f"DAC east {d['dac_e']:+.4f} +- {d['dac_e_std']:.4f}, north {d['dac_n']:+.4f} +- "

@@ -99,7 +99,8 @@ def _default(path: str, what: str) -> str:
 @click.option("--init-lat", type=float,
               help="Initial latitude [deg] (default: the first GPS fix, else the log's home position).")
 @click.option("--init-lon", type=float, help="Initial longitude [deg].")
-@click.option("--init-heading", type=float, help="Initial heading [deg] (default: from the magnetometer).")
+@click.option("--init-heading", type=float,
+              help="Initial true heading [deg] (default: from the magnetometer, else the ahrs stream's heading).")
 @click.option("-j", "--jobs", type=click.IntRange(1, 256), default=None,
               help="Missions: dives processed in parallel (default: the core count).")
 @click.option("--force", is_flag=True, help="Missions: re-process dives already done.")
@@ -108,7 +109,8 @@ def _default(path: str, what: str) -> str:
 @click.pass_context
 @run_command
 def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, smooth, gps, holdout, surface_drift,
-             declination, speed_source, init_lat, init_lon, init_heading, jobs, force, as_json, topics) -> None:
+             heading_aiding, declination, speed_source, init_lat, init_lon, init_heading, jobs, force, as_json,
+             topics) -> None:
     """Align, process with all three filters, report: the main job, in one command.
 
     Without arguments: the bundled sample_logs/trolley-rect.mcap with
@@ -157,8 +159,8 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
         raise click.BadParameter(f"unknown filter(s) {', '.join(bad) or '(none)'}", param_hint="--filters")
     pr.done()
     opts = Options(smooth=smooth, gps=gps, holdout=parse_holdout(holdout), declination_deg=declination,
-                   init_lat=init_lat, init_lon=init_lon, init_heading=init_heading)
-    run_filters(res.log, prof, names, opts, str(out / "nav"), None, [log_path, profile_path], always_sub=True,
+                   init_lat=init_lat, init_lon=init_lon, init_heading=init_heading, heading_aiding=heading_aiding)
+    summary = run_filters(res.log, prof, names, opts, str(out / "nav"), None, [log_path, profile_path], always_sub=True,
                 surface_drift=surface_drift, progress=pr)
     pr.step("[3/3] reporting")
     sols = dict(load_solution(str(out / "nav" / f)) for f in names)
@@ -168,6 +170,11 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
     if as_json:
         click.echo(dumps(m))
         return
+    from gins.nav.heading_aiding import describe
+
+    for f, s in summary.items():
+        if s.get("heading_aiding"):
+            click.echo(f"{f}: {describe(s['heading_aiding'], s['declination_deg'])}")
     _show(m)
     click.echo(f"report: {out / 'report' / 'report.html'}")
 

@@ -27,7 +27,7 @@ from gins import frames, geomag
 from gins.errors import InputError
 from gins.io.spill import Scratch
 from gins.io.streams import Log
-from gins.nav import dives, engine, inputs, smoothing, windows
+from gins.nav import dives, engine, heading_aiding, inputs, smoothing, windows
 from gins.nav.aiding import AidingData, log_date
 from gins.nav.attitude import euler_jacobian, euler_jacobians
 from gins.nav.consider import Consider, DiveFlight
@@ -58,6 +58,7 @@ class Options:
     align_s: float = 10.0               # s of data for the initial levelling and heading
     tilt_band_g: float = 0.05           # specific force within this fraction of g: tilt measured
     heading_std_deg: float | None = None
+    heading_aiding: str = "auto"        # mag | ahrs | none | auto (gins.nav.heading_aiding)
     tilt_dynamic_std: float | None = None   # m/s^2 allowance for vehicle accelerations
     speed_std: float | None = None
     depth_std: float | None = None
@@ -451,26 +452,34 @@ def _setup(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options) -> _Se
                   h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof, warnings), warnings)
 
 
-def _initial_attitude(inp: inputs.FilterInput, opts: Options, su: _Setup, win: windows.Windows):
+def _initial_attitude(inp: inputs.FilterInput, opts: Options, su: _Setup, win: windows.Windows,
+                      from_ahrs: bool = False):
     """Pitch and roll from the mean specific force of the first ``align_s`` seconds; heading from
-    the magnetometer over the first max(align_s, 3 of its intervals), else its first heading."""
+    the magnetometer over the first max(align_s, 3 of its intervals), else its first heading; from
+    the ``ahrs`` stream (``heading_aiding.initial_heading``) when ``from_ahrs`` or without a
+    magnetometer. Returns (heading, pitch, roll [rad], where the heading came from)."""
     c = su.consts
     n_align = inp.imu.search("t", c.t_first + opts.align_s * NS, "right")
     pitch0, roll0 = coarse_level(inp.imu.read(0, n_align, ["accel"])["accel"])
     if opts.init_heading is not None:
-        return opts.init_heading * DEG, pitch0, roll0
+        return opts.init_heading * DEG, pitch0, roll0, "--init-heading"
+    if from_ahrs or inp.mag is None or inp.mag.n == 0:
+        psi = heading_aiding.initial_heading(inp.view, su.decl, c.t_first, opts.align_s)
+        if psi is not None:
+            return psi, pitch0, roll0, "ahrs"
     if inp.mag is None or inp.mag.n == 0:
-        raise InputError(f"{inp.view.source}: no magnetometer for the initial heading; give --init-heading")
+        raise InputError(f"{inp.view.source}: no magnetometer nor ahrs heading for the initial heading; "
+                         "give --init-heading")
     t_lim = c.t_first + max(opts.align_s, 3 * c.mag_ok_interval_ns / NS) * NS
     first = (0, inp.mag.search("t", t_lim, "right")) if inp.windowed else (0, inp.mag.n)
     mh = win.aiding(None, None, first).mag_heading()
     sel = mh.t <= t_lim
     if sel.any() or not inp.windowed:
-        return circular_mean(mh.psi[sel] if sel.any() else mh.psi[:1]), pitch0, roll0
+        return circular_mean(mh.psi[sel] if sel.any() else mh.psi[:1]), pitch0, roll0, "mag"
     psi = np.zeros(0)
     if c.mag_first_ok >= 0:   # no heading in the first seconds: the first one
         psi = win.aiding(None, None, (c.mag_first_ok, c.mag_first_ok + 1)).mag_heading().psi[:1]
-    return circular_mean(psi), pitch0, roll0
+    return circular_mean(psi), pitch0, roll0, "mag"
 
 
 def _heading_std(inp: inputs.FilterInput, prof: dict, opts: Options, su: _Setup) -> float:
@@ -514,12 +523,13 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     rows = rows or smoothing.ROWS
     block = block or smoothing.BLOCK
     inp = inputs.with_imu_mount(inp, imu_mount(prof))   # the IMU in the body frame from here on
+    opts, aiding_record = heading_aiding.with_heading_aiding(opts, inp.view, prof)
     su = _setup(inp, prof, filt, opts)
     lay, c, view = su.lay, su.consts, inp.view
     heading_std = _heading_std(inp, prof, opts, su)
     win = windows.Windows(inp, c, windows.Setting(prof, opts, su.decl, su.lat0, su.lon0, su.nz["a"][3],
                                                   su.fixes_aid, heading_std))
-    psi0, pitch0, roll0 = _initial_attitude(inp, opts, su, win)
+    psi0, pitch0, roll0, psi0_from = _initial_attitude(inp, opts, su, win, aiding_record["used"] == "ahrs")
     mp = _measurement_params(su.decl, opts, prof)
     x0 = _initial_state(lay, psi0, pitch0, roll0, su.lat0, su.lon0, su.h0, mp[MP_AOA])
     P0, q_psd = _prior_and_noise(lay, su.nz, opts, prof.get("aiding", {}), su.pos_std, su.h_std,
@@ -578,7 +588,8 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
         warnings.append("not smoothed: the forward solution diverged")
     meta = {"filter": filt, "states": opts.states, "substeps": opts.substeps, "declination_deg": su.decl / DEG,
             "initial": {"lat_deg": su.lat0 / DEG, "lon_deg": su.lon0 / DEG, "h_m": su.h0, "heading_deg": psi0 / DEG,
-                        "pitch_deg": pitch0 / DEG, "roll_deg": roll0 / DEG}, "counts": cnt,
+                        "pitch_deg": pitch0 / DEG, "roll_deg": roll0 / DEG, "heading_from": psi0_from},
+            "heading_aiding": aiding_record, "heading_source": aiding_record["used"], "counts": cnt,
             "imu_rate_hz": c.imu_rate_hz, "blocks": list(lay.blocks),
             "gps": "aid" if su.fixes_aid is not None else "reference", "holdout_s": [list(w) for w in opts.holdout],
             "smoothed": bool(smooth), "diverged": diverged_at is not None, "diverged_at_s": diverged_at,

@@ -22,6 +22,7 @@ from gins.io.parquet import stream_readers
 from gins.io.spill import MemoryTable, Scratch, SpillTable
 from gins.io.streams import Log
 from gins.nav.aiding import field_body
+from gins.nav.measurements.ahrs_heading import thin_rows
 from gins.nav.median import StreamMedian
 from gins.units import NS
 
@@ -30,6 +31,8 @@ IMU_SPEC = {"t": np.int64, "gyro": (np.float64, (3,)), "accel": (np.float64, (3,
 MAG_COLUMNS = ["mag_x", "mag_y", "mag_z"]
 #: the small streams held whole, with the columns the filter reads (None: all)
 SMALL_STREAMS: dict[str, list[str] | None] = {"gps": None, "speed": ["speed"], "depth": ["depth"]}
+#: the AHRS heading, held at one row a second (what its measurement reads: ``ahrs_heading.thin_rows``)
+AHRS = "ahrs"
 BLOCK = 1 << 18   # rows per block of a scan
 
 log = logging.getLogger(__name__)
@@ -204,6 +207,8 @@ def from_log(lg: Log) -> FilterInput:
             df = lg[name]
             small[name] = df if cols is None else df[["t"] + [c for c in cols if c in df.columns]]
             windowed &= _sorted(df["t"].to_numpy())
+    if AHRS in lg.streams:
+        small[AHRS] = thin_rows(lg[AHRS].sort_values("t", kind="stable"))[0]
     t0 = min((int(df["t"].min()) for df in lg.streams.values() if len(df)), default=None)
     view = LogView(small, counts, lg.meta, lg.stream_meta, lg.source, t0)
     return FilterInput(view, imu, dropped, mag, windowed, log=lg)
@@ -250,6 +255,14 @@ def from_parquet(folder, scratch: Scratch) -> FilterInput:
             windowed &= _sorted(df["t"].to_numpy())
             if len(df):
                 firsts.append(int(df["t"].min()))
+        elif name == AHRS:
+            parts, last = [], None
+            for df in r.batches([c for c in ("heading",) if c in r.columns]):
+                firsts.append(int(df["t"].min()))
+                windowed &= _sorted(df["t"].to_numpy())
+                kept, last = thin_rows(df, last)
+                parts.append(kept)
+            small[name] = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame({"t": np.zeros(0, np.int64)})
         else:
             for df in r.batches([]):
                 firsts.append(int(df["t"].min()))
@@ -271,7 +284,7 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
     cl = ImuCleaner()
     small: dict[str, list[pd.DataFrame]] = {}
     firsts: list[int] = []
-    state = {"windowed": True, "mag_last": None}
+    state = {"windowed": True, "mag_last": None, "ahrs_last": None}
 
     def on_rows(stream: str, df: pd.DataFrame) -> None:
         t = df["t"].to_numpy()
@@ -290,6 +303,10 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
             cols = SMALL_STREAMS[stream]
             keep_cols = list(df.columns) if cols is None else ["t"] + [c for c in cols if c in df.columns]
             small.setdefault(stream, []).append(df[keep_cols])
+        elif stream == AHRS:
+            state["windowed"] &= _sorted(t)
+            kept, state["ahrs_last"] = thin_rows(df, state["ahrs_last"])
+            small.setdefault(stream, []).append(kept)
 
     from gins.io.mcap_log import stream_mcap
 

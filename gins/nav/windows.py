@@ -202,7 +202,7 @@ class Windows:
             stamps.append(tilt)
             width = max(width, self.c.tilt_window_ns)
         if mag_rows is None:
-            for name, before in (("speed", True), ("depth", False)):
+            for name, before in (("speed", True), ("depth", False), ("ahrs", False)):
                 df = self._rows(name, lo, hi, before)
                 if df is not None:
                     lg.add(name, df)

@@ -4,20 +4,27 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from gins import frames
-from gins.io import Log
+from gins import frames, profile
+from gins.errors import InputError
+from gins.io import Log, read_log
+from gins.io.spill import Scratch
+from gins.nav import heading_aiding, inputs
+from gins.nav.filters import Options, run, run_filter
 from gins.nav.measurements import BY_NAME, innovation, innovation_of_estimate
-from gins.nav.measurements.ahrs_heading import AHRS_HEADING_STD_DEG, thin
+from gins.nav.measurements.ahrs_heading import AHRS_HEADING_STD_DEG, thin, thin_rows
 from gins.nav.measurements.base import MP_SIZE
+from gins.nav.output import MemorySink
 from gins.nav.state import ins_layout
 from gins.units import DEG, NS
 
+ROOT = Path(__file__).resolve().parents[2]
 LAY = ins_layout(15, ())
 MODEL = BY_NAME["ahrs_heading"]
 T0 = 1_700_000_000 * NS
@@ -83,9 +90,78 @@ def test_prepare_true_heading_thinned_to_one_hertz():
     assert ms.R[0, 0, 0] == pytest.approx((3.0 * DEG) ** 2)
 
 
-def test_not_beside_a_magnetometer():
-    assert MODEL.prepare(_aiding(_log("magnetic", with_mag=True))) is None
+def test_none_without_an_ahrs_heading():
     assert MODEL.prepare(_aiding(Log())) is None
+    lg = _log("true")
+    lg.streams["ahrs"]["heading"] = np.nan
+    assert MODEL.prepare(_aiding(lg)) is None
+
+
+@pytest.mark.parametrize("with_mag, with_ahrs, choice, used", [
+    (True, True, "auto", "mag"), (False, True, "auto", "ahrs"), (False, False, "auto", "none"),
+    (True, True, "ahrs", "ahrs"), (True, True, "none", "none"), (True, False, "mag", "mag")])
+def test_heading_aiding_choice(with_mag, with_ahrs, choice, used):
+    lg = _log("magnetic", with_mag=with_mag) if with_ahrs else Log()
+    if with_mag and not with_ahrs:
+        lg.add("mag", pd.DataFrame({"t": [T0], "mag_x": [2e-5], "mag_y": [0.0], "mag_z": [-4e-5]}))
+    assert heading_aiding.choose(lg, choice)[0] == used
+    opts, rec = heading_aiding.with_heading_aiding(Options(heading_aiding=choice), lg, {})
+    model = heading_aiding.MODEL[used]
+    assert [u for u in opts.use if u in ("heading", "ahrs_heading")] == ([model] if model else [])
+    assert rec["used"] == used and rec["requested"] == choice
+
+
+def test_heading_aiding_refuses_a_missing_sensor():
+    with pytest.raises(InputError, match="no magnetometer.*--heading-aiding ahrs"):
+        heading_aiding.choose(_log("true"), "mag")
+    with pytest.raises(InputError, match="no ahrs stream with a heading"):
+        heading_aiding.choose(Log(), "ahrs")
+
+
+def test_thin_rows_in_batches_is_thin_of_the_whole():
+    rng = np.random.default_rng(3)
+    t = T0 + np.cumsum(rng.integers(1, NS // 7, 400))
+    df = pd.DataFrame({"t": t, "heading": rng.uniform(0, 360, 400)})
+    df.loc[rng.choice(400, 40, replace=False), "heading"] = np.nan
+    whole, _ = thin_rows(df)
+    ok = df[np.isfinite(df["heading"])]
+    assert list(whole["t"]) == list(ok["t"].to_numpy()[thin(ok["t"].to_numpy())])
+    for cuts in ([37], [5, 6, 200], list(range(0, 400, 9))):
+        parts, last = [], None
+        for a, b in zip([0, *cuts], [*cuts, 400], strict=True):
+            kept, last = thin_rows(df.iloc[a:b], last)
+            parts.append(kept)
+        assert list(pd.concat(parts)["t"]) == list(whole["t"])
+
+
+def _trolley(tmp_path) -> Log:
+    lg = read_log(str(ROOT / "sample_logs" / "trolley-rect.mcap"))
+    out = Log(meta=lg.meta, stream_meta=lg.stream_meta, source="trolley without mag")
+    for name in ("imu", "ahrs", "gps", "speed"):
+        if name in lg.streams:
+            out.add(name, lg[name], **lg.stream_meta.get(name, {}))
+    return out
+
+
+def test_a_log_without_magnetometer_is_aided_by_its_ahrs(tmp_path):
+    """The bundled trolley without its magnetometer: auto takes the ahrs heading, 1 Hz, every window
+    (before the filter's input held the ahrs stream, none of its updates reached the filter), the
+    initial heading from it; a run in small windows gives the same solution to the bit."""
+    lg = _trolley(tmp_path)
+    prof = profile.load(ROOT / "calibration" / "estimated.toml")
+    res = run_filter(lg, prof, "ekf-rk4", Options())
+    c = res.counts["ahrs_heading"]
+    assert c["total"] == 331 and c["used"] >= 0.9 * c["total"]
+    assert res.counts["heading"]["total"] == 0
+    assert res.meta["heading_aiding"]["used"] == "ahrs" and res.meta["initial"]["heading_from"] == "ahrs"
+    a0 = lg["ahrs"]["heading"].iloc[0]
+    assert frames.wrap_180(res.meta["initial"]["heading_deg"] - a0) == pytest.approx(0.0, abs=1.0)
+    sink = MemorySink()
+    with Scratch() as scratch:
+        run(inputs.from_log(lg), prof, "ekf-rk4", Options(), sink, scratch, window=16, max_epochs=8)
+    pd.testing.assert_frame_equal(sink.frames["nav"], res.nav)
+    none = run_filter(lg, prof, "ekf-rk4", Options(heading_aiding="none"))
+    assert none.counts["ahrs_heading"]["total"] == 0 and none.meta["heading_aiding"]["used"] == "none"
 
 
 def test_thin():
