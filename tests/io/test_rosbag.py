@@ -5,6 +5,7 @@ dead reckoning against its GPS), and hostile bags."""
 from __future__ import annotations
 
 import datetime as dt
+import json
 import random
 from pathlib import Path
 
@@ -20,7 +21,8 @@ from gins.io.importers.rosbag import body_attitude, gravity_angle_deg, navsat_st
 from gins.units import NS
 
 pytest.importorskip("rosbags")
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "realdata" / "ros1-husky" / "test1.bag"
+ROOT = Path(__file__).resolve().parents[2]
+REAL = ROOT.parent / "shared" / "realdata" / "ros1-husky" / "test1.bag"
 T0 = 1_700_000_000 * NS
 G = 9.80665
 # the Husky's IMU as the data shows it (test_husky_mount_from_the_data): sensor x to the right, y up, z back
@@ -252,6 +254,45 @@ def test_husky_naive_dead_reckoning_against_gps(husky):
     enu = read_bag(_real(), imu_mount="90,0,-90")
     e2, n2 = _naive_dead_reckoning(enu, decl)
     assert np.hypot(e2, n2) > 2 * np.hypot(e, n)
+
+
+@pytest.fixture(scope="module")
+def husky_cli(tmp_path_factory):
+    """The README's commands on the bag (import, align), through the CLI in-process."""
+    from click.testing import CliRunner
+
+    from gins.cli.main import cli
+
+    bag, work = _real(), tmp_path_factory.mktemp("husky")
+
+    def run(*args):
+        res = CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+        assert res.exit_code == 0, res.stderr
+        return res.stdout
+
+    run("import", "rosbag", bag, "-o", work / "husky.mcap", "--imu-mount", "90,0,-90", "--orientation-frame", "nwu")
+    run("align", work / "husky.mcap", "-o", work / "aligned", "--estimate-offsets")
+    return run, work
+
+
+@pytest.mark.parametrize("extra, east, north, gated", [
+    ((), 52.2, 7.1, 60 / 396),                        # measured: the AHRS heading at its default 2 deg
+    (("--heading-std", "10"), 44.1, 8.2, 9 / 396)])   # at the noise measured against the gyro (husky_bench)
+def test_husky_through_the_cli_with_the_ahrs_heading(husky_cli, extra, east, north, gated):
+    """gins process on the bag with no hand-entered heading: auto takes the IMU orientation's heading as
+    the aiding (no magnetometer) and as the initial heading; the track against the SBAS fixes (reference
+    only) and the gated share within twice what benchmarks/husky_bench.py measured."""
+    run, work = husky_cli
+    out = work / ("nav" + "-".join(extra))
+    s = json.loads(run("process", work / "aligned", "-p", ROOT / "calibration" / "default-mems.toml", "-o", out,
+                       "--filter", "ekf-rk4", "--gps", "reference", *extra, "--json"))["ekf-rk4"]
+    assert s["heading_aiding"]["used"] == "ahrs" and s["heading_aiding"]["heading_reference"] == "magnetic"
+    assert s["initial"]["heading_from"] == "ahrs"
+    c = s["counts"]["ahrs_heading"]
+    assert c["total"] == 396 and s["counts"]["heading"]["total"] == 0   # one a second over 395.3 s
+    assert c["rejected"] / c["total"] < 2 * gated
+    m = json.loads(run("report", out, "--reference", work / "aligned", "--json"))["filters"]["ekf-rk4"]
+    assert m["vs_gps"]["east"]["rmse"] < 2 * east and m["vs_gps"]["north"]["rmse"] < 2 * north
 
 
 # --- hostile input
