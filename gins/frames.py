@@ -203,6 +203,14 @@ MOUNT_PRESETS: dict[str, np.ndarray] = {
 }
 
 
+#: navigation and body frames of other conventions, as rotations of vectors into ours (each its own
+#: inverse except NWU's): a NED vector -> ENU (x and y swapped, z negated), NWU -> ENU (a quarter turn
+#: about up: north -> y, west -> -x), FRD body -> FLU (y and z negated; = C_s^b of an FRD sensor)
+C_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+C_ENU_NWU = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+C_FLU_FRD = MOUNT_PRESETS["frd"].copy()
+
+
 def mount_matrix(spec) -> np.ndarray:
     """Sensor-to-body rotation from a preset name or a 3x3 matrix; checked orthonormal."""
     if isinstance(spec, str):

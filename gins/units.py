@@ -13,6 +13,7 @@ G0 = 9.80665                   # standard gravity [m/s^2], for "g" and "ug" unit
 P_ATM = 101325.0               # standard atmosphere [Pa]
 RHO_SEAWATER = 1025.0          # nominal sea-water density [kg/m^3]
 NS = 1_000_000_000             # nanoseconds per second
+TESLA_PER_GAUSS = 1e-4         # a magnetometer in gauss (PX4) -> tesla
 
 
 def pressure_to_depth(p, p_atm: float = P_ATM, rho: float = RHO_SEAWATER, g: float = G0):

@@ -87,3 +87,20 @@ def test_igrf_rounding_is_below_the_models_own_accuracy():
         got = geomag.field_enu(lat, lon, 0.0, when)
         np.testing.assert_allclose(got, [be, bn, bu], rtol=0, atol=1e-9)
         assert abs(geomag.declination_deg(got) - np.degrees(np.arctan2(be, bn))) < 1e-3
+
+
+def test_other_conventions_into_ours_known_answers():
+    """NED, NWU and FRD vectors into ENU/FLU (one home, frames.C_*: both importers use them)."""
+    from gins.io.importers import rosbag, ulog
+
+    assert np.array_equal(frames.C_ENU_NED @ [1, 0, 0], [0, 1, 0])     # north
+    assert np.array_equal(frames.C_ENU_NED @ [0, 1, 0], [1, 0, 0])     # east
+    assert np.array_equal(frames.C_ENU_NED @ [0, 0, 1], [0, 0, -1])    # down
+    assert np.array_equal(frames.C_ENU_NWU @ [1, 0, 0], [0, 1, 0])     # north
+    assert np.array_equal(frames.C_ENU_NWU @ [0, 1, 0], [-1, 0, 0])    # west
+    assert np.array_equal(frames.C_FLU_FRD @ [0, 1, 0], [0, -1, 0])    # right
+    assert np.array_equal(frames.C_FLU_FRD @ [0, 0, 1], [0, 0, -1])    # down
+    for C in (frames.C_ENU_NED, frames.C_ENU_NWU, frames.C_FLU_FRD):
+        assert np.allclose(C @ C.T, np.eye(3)) and np.isclose(np.linalg.det(C), 1.0)
+    assert ulog.C_ENU_NED is frames.C_ENU_NED and rosbag.C_ENU_WORLD["ned"] is frames.C_ENU_NED
+    assert rosbag.C_ENU_WORLD["nwu"] is frames.C_ENU_NWU and ulog.C_FRD_FLU is frames.C_FLU_FRD

@@ -41,6 +41,9 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
                "speed through water (or DR speed) along body x"),
     StreamSpec("depth", {"depth": "m", "pressure": "Pa"}, "/pressure",
                "sensor_msgs/msg/FluidPressure", "depth (positive down) and absolute pressure"),
+    StreamSpec("baro", {"alt": "m", "pressure": "Pa"}, "/baro", "gins_msgs/msg/Baro",
+               "barometric altitude (standard atmosphere, positive up; not an ellipsoidal height) and static "
+               "pressure; not read by the filters"),
     StreamSpec("gps", {"lat": "deg", "lon": "deg", "alt": "m", "fix": "NavSatStatus",
                        "h_std": "m", "v_std": "m"}, "/gps", "sensor_msgs/msg/NavSatFix",
                "GNSS fixes; fix < 0 means no fix"),

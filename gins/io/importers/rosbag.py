@@ -56,8 +56,8 @@ BODY_FRAMES = ("base_link", "base_footprint", "body")
 GRAVITY_TOLERANCE_DEG = 30.0  # the start need not be level: a mount error is 90 or 180 deg
 C_ENU_WORLD = {  # world-frame vector -> ENU
     "enu": np.eye(3),
-    "ned": np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
-    "nwu": np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
+    "ned": frames.C_ENU_NED,
+    "nwu": frames.C_ENU_NWU,
 }
 
 

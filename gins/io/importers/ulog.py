@@ -45,14 +45,14 @@ import pandas as pd
 from gins import frames
 from gins.errors import InputError
 from gins.io.streams import Log
+from gins.units import TESLA_PER_GAUSS
 
 log = logging.getLogger(__name__)
 
-GAUSS = 1e-4                      # tesla per gauss
 RELATIVE_INVALID = 2**31 - 1      # PX4's RELATIVE_TIMESTAMP_INVALID in *_timestamp_relative fields
 MAX_TIME_US = 4e15                # stamps beyond 2096 (as UTC) are damage, and would overflow int64 ns
-C_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # NED vector -> ENU; its own inverse
-C_FRD_FLU = frames.MOUNT_PRESETS["frd"]  # FRD vector -> FLU (= C_s^b of an FRD sensor); its own inverse
+C_ENU_NED = frames.C_ENU_NED   # NED vector -> ENU; its own inverse
+C_FRD_FLU = frames.C_FLU_FRD   # FRD vector -> FLU (= C_s^b of an FRD sensor); its own inverse
 
 TOPICS = ["sensor_combined", "sensor_gyro", "sensor_accel", "vehicle_magnetometer", "sensor_mag",
           "vehicle_attitude", "vehicle_gps_position", "sensor_gps", "vehicle_air_data", "airspeed",
@@ -250,7 +250,7 @@ def _mag(b: _Builder, top: _Topics) -> None:
     path = b.path
     if "vehicle_magnetometer" in top:
         d, k = top.get("vehicle_magnetometer")
-        m = frd_to_flu(_vec(d, "magnetometer_ga[{}]", path, "vehicle_magnetometer")) * GAUSS
+        m = frd_to_flu(_vec(d, "magnetometer_ga[{}]", path, "vehicle_magnetometer")) * TESLA_PER_GAUSS
         b.add("mag", _stamp_us(d), {"mag_x": m[:, 0], "mag_y": m[:, 1], "mag_z": m[:, 2]},
               f"vehicle_magnetometer {k}", dedupe=True, frame_id="base_link",
               source="PX4 vehicle_magnetometer (calibrated onboard), gauss -> T, FRD -> FLU")
@@ -262,7 +262,7 @@ def _mag(b: _Builder, top: _Topics) -> None:
         t = _col(d, "timestamp", path, "sensor_combined") + np.where(rel == RELATIVE_INVALID, np.nan, rel)
         ga = _vec(d, "magnetometer_ga[{}]", path, "sensor_combined")
         new = first_of_repeats(ga)
-        m = frd_to_flu(ga[new]) * GAUSS
+        m = frd_to_flu(ga[new]) * TESLA_PER_GAUSS
         b.add("mag", t[new], {"mag_x": m[:, 0], "mag_y": m[:, 1], "mag_z": m[:, 2]}, "sensor_combined (magnetometer)",
               dedupe=True, frame_id="base_link",
               source="PX4 sensor_combined magnetometer_ga (calibrated onboard; each sample once, at the "
@@ -270,7 +270,7 @@ def _mag(b: _Builder, top: _Topics) -> None:
         return
     if "sensor_mag" in top:
         d, k = top.get("sensor_mag")
-        m = frd_to_flu(np.stack([_col(d, c, path, "sensor_mag") for c in "xyz"], -1)) * GAUSS
+        m = frd_to_flu(np.stack([_col(d, c, path, "sensor_mag") for c in "xyz"], -1)) * TESLA_PER_GAUSS
         b.add("mag", _stamp_us(d), {"mag_x": m[:, 0], "mag_y": m[:, 1], "mag_z": m[:, 2]}, f"sensor_mag {k}",
               dedupe=True, frame_id="px4_mag",
               source=f"PX4 sensor_mag {k} (raw: uncalibrated, the sensor's frame), gauss -> T, FRD -> FLU")
