@@ -49,6 +49,12 @@ RUNS = [
 ]
 
 
+#: the one-command path: align, ekf-rk4 with the RTS smoother (heading aiding auto), report
+PIPELINE = ["gins", "pipeline", "husky.mcap", "-p", PROFILE, "-o", "pipe", "--filters", "ekf-rk4", "--gps",
+            "reference"]
+PIPELINE_LABEL = "`gins pipeline` (heading aiding auto: the IMU orientation's, 2°; RTS-smoothed)"
+
+
 def commands(bag: str, std: int) -> list[list[str]]:
     """The README's commands, as run (``gins`` is this checkout's)."""
     cmds = [["gins", "import", "rosbag", bag, "-o", "husky.mcap", "--imu-mount", "90,0,-90", "--orientation-frame",
@@ -58,6 +64,7 @@ def commands(bag: str, std: int) -> list[list[str]]:
         cmds.append(["gins", "process", "aligned", "-p", PROFILE, "-o", out, "--filter", "ekf-rk4", "--gps",
                      "reference", *[e.format(std=std) for e in extra]])
     cmds.append(["gins", "report", *[out for _, out, _ in RUNS], "--reference", "aligned", "-o", "report"])
+    cmds.append(PIPELINE)
     return cmds
 
 
@@ -124,9 +131,9 @@ def measure(bag: Path, work: Path) -> dict:
     std = int(round(noise["rms_deg"]))
     cmds = commands(str(bag), std)
     summaries = {}
-    for (_, out, _), c in zip(RUNS, cmds[2:-1], strict=True):
+    for (_, out, _), c in zip(RUNS, cmds[2:-2], strict=True):
         summaries[out] = json.loads(run(c, work, json_out=True))["ekf-rk4"]
-    report = json.loads(run(cmds[-1], work, json_out=True))["filters"]   # named by filter, then folder
+    report = json.loads(run(cmds[-2], work, json_out=True))["filters"]   # named by filter, then folder
     rows = []
     for (label, out, _), m in zip(RUNS, report.values(), strict=True):
         s = summaries[out]
@@ -134,8 +141,19 @@ def measure(bag: Path, work: Path) -> dict:
                      "north": m["vs_gps"]["north"]["rmse"], "counts": s["counts"],
                      "nis_ahrs_heading": m["consistency"]["nis"].get("ahrs_heading", {}).get("mean"),
                      "initial_heading_deg": s["initial"]["heading_deg"], "heading_aiding": s["heading_aiding"]})
+    rows.append(_pipeline_row(work))
     return {"commands": [shlex.join(c).replace(str(bag), "test1.bag") for c in cmds], "noise": noise, "std": std,
             "naive": naive_dead_reckoning(aligned), "rows": rows}
+
+
+def _pipeline_row(work: Path) -> dict:
+    from gins.report.build import load_solution
+
+    m = json.loads(run(PIPELINE, work, json_out=True))["filters"]["ekf-rk4"]
+    meta = load_solution(str(work / "pipe" / "nav" / "ekf-rk4"))[1].attrs["gins"]["meta"]
+    return {"label": PIPELINE_LABEL, "east": m["vs_gps"]["east"]["rmse"], "north": m["vs_gps"]["north"]["rmse"],
+            "counts": meta["counts"], "nis_ahrs_heading": m["consistency"]["nis"].get("ahrs_heading", {}).get("mean"),
+            "initial_heading_deg": meta["initial"]["heading_deg"], "heading_aiding": meta["heading_aiding"]}
 
 
 def _gated(counts: dict) -> str:
