@@ -168,3 +168,16 @@ def test_thin():
     t = np.array([0, 10, 999, 1000, 1500, 2001, 2002]) * 1_000_000
     assert list(thin(t)) == [0, 3, 5]
     assert list(thin(np.array([], dtype=np.int64))) == []
+
+
+def test_cli_heading_aiding_of_a_missing_sensor_is_one_line(tmp_path, run):
+    from gins.io import write_log
+
+    log_path = tmp_path / "nomag.mcap"
+    write_log(_trolley(tmp_path), log_path)
+    code, _, err = run("process", log_path, "-p", ROOT / "calibration" / "estimated.toml", "-o", tmp_path / "nav",
+                       "--heading-aiding", "mag")
+    assert code == 2
+    assert err.strip().splitlines()[-1].startswith("gins: error: ") and "Traceback" not in err
+    assert "--heading-aiding mag: the log has no magnetometer" in err and "--heading-aiding ahrs" in err
+    assert not (tmp_path / "nav").exists()
