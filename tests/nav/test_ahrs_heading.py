@@ -181,3 +181,21 @@ def test_cli_heading_aiding_of_a_missing_sensor_is_one_line(tmp_path, run):
     assert err.strip().splitlines()[-1].startswith("gins: error: ") and "Traceback" not in err
     assert "--heading-aiding mag: the log has no magnetometer" in err and "--heading-aiding ahrs" in err
     assert not (tmp_path / "nav").exists()
+
+
+def test_every_input_holds_the_same_thinned_ahrs(tmp_path):
+    """The filter's input read whole, from a Parquet folder and from an MCAP file (a batch or a chunk at
+    a time) holds the same ahrs rows: the first finite heading of each second."""
+    from gins.io import write_log
+
+    lg = _trolley(tmp_path)
+    write_log(lg, tmp_path / "pq")
+    write_log(lg, tmp_path / "log.mcap")
+    want = lg["ahrs"]["t"].to_numpy()[thin(lg["ahrs"]["t"].to_numpy())]
+    with Scratch() as s1, Scratch() as s2:
+        views = [inputs.from_log(lg).view, inputs.from_parquet(tmp_path / "pq", s1).view,
+                 inputs.from_mcap(tmp_path / "log.mcap", s2).view]
+        for v in views:
+            assert list(v["ahrs"].columns) == ["t", "heading"]
+            np.testing.assert_array_equal(v["ahrs"]["t"].to_numpy(), want)
+            np.testing.assert_allclose(v["ahrs"]["heading"].to_numpy(), views[0]["ahrs"]["heading"].to_numpy())
