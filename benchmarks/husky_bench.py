@@ -38,21 +38,19 @@ BAG = ROOT.parent / "shared" / "realdata" / "ros1-husky" / "test1.bag"
 PROFILE = "calibration/default-mems.toml"
 NS = 1_000_000_000
 
-#: (row label, output folder, extra options of gins process)
+#: (column, what it is, output folder, extra options of gins process)
 RUNS = [
-    ("`ekf-rk4`: INS + odometry, no heading aiding (`--heading-aiding none`)", "nav-none",
+    ("ekf-rk4, no heading aiding", "INS + odometry, `--heading-aiding none`", "nav-none",
      ["--heading-aiding", "none"]),
-    ("`ekf-rk4` + the IMU orientation's heading (`--heading-aiding ahrs`, default 2° std)", "nav-ahrs",
-     ["--heading-aiding", "ahrs"]),
-    ("`ekf-rk4` + the IMU orientation's heading at its measured noise (`--heading-std {std}`)", "nav-ahrs-measured",
-     ["--heading-aiding", "ahrs", "--heading-std", "{std}"]),
+    ("ekf-rk4 + AHRS heading, 2°", "the IMU orientation's heading as aiding, `--heading-aiding ahrs` at the "
+     "default 2° std", "nav-ahrs", ["--heading-aiding", "ahrs"]),
+    ("ekf-rk4 + AHRS heading, {std}°", "the same at the AHRS heading's measured noise, `--heading-std {std}`",
+     "nav-ahrs-measured", ["--heading-aiding", "ahrs", "--heading-std", "{std}"]),
 ]
-
-
 #: the one-command path: align, ekf-rk4 with the RTS smoother (heading aiding auto), report
 PIPELINE = ["gins", "pipeline", "husky.mcap", "-p", PROFILE, "-o", "pipe", "--filters", "ekf-rk4", "--gps",
             "reference"]
-PIPELINE_LABEL = "`gins pipeline` (heading aiding auto: the IMU orientation's, 2°; RTS-smoothed)"
+PIPELINE_LABEL = ("`gins pipeline`", "one command: heading aiding auto (the IMU orientation's, 2°), RTS-smoothed")
 
 
 def commands(bag: str, std: int) -> list[list[str]]:
@@ -60,10 +58,10 @@ def commands(bag: str, std: int) -> list[list[str]]:
     cmds = [["gins", "import", "rosbag", bag, "-o", "husky.mcap", "--imu-mount", "90,0,-90", "--orientation-frame",
              "nwu"],
             ["gins", "align", "husky.mcap", "-o", "aligned", "--estimate-offsets"]]
-    for _, out, extra in RUNS:
+    for _, _, out, extra in RUNS:
         cmds.append(["gins", "process", "aligned", "-p", PROFILE, "-o", out, "--filter", "ekf-rk4", "--gps",
                      "reference", *[e.format(std=std) for e in extra]])
-    cmds.append(["gins", "report", *[out for _, out, _ in RUNS], "--reference", "aligned", "-o", "report"])
+    cmds.append(["gins", "report", *[out for _, _, out, _ in RUNS], "--reference", "aligned", "-o", "report"])
     cmds.append(PIPELINE)
     return cmds
 
@@ -131,15 +129,13 @@ def measure(bag: Path, work: Path) -> dict:
     std = int(round(noise["rms_deg"]))
     cmds = commands(str(bag), std)
     summaries = {}
-    for (_, out, _), c in zip(RUNS, cmds[2:-2], strict=True):
+    for (_, _, out, _), c in zip(RUNS, cmds[2:-2], strict=True):
         summaries[out] = json.loads(run(c, work, json_out=True))["ekf-rk4"]
     report = json.loads(run(cmds[-2], work, json_out=True))["filters"]   # named by filter, then folder
     rows = []
-    for (label, out, _), m in zip(RUNS, report.values(), strict=True):
+    for (col, what, out, _), m in zip(RUNS, report.values(), strict=True):
         s = summaries[out]
-        rows.append({"label": label.format(std=std), "east": m["vs_gps"]["east"]["rmse"],
-                     "north": m["vs_gps"]["north"]["rmse"], "counts": s["counts"],
-                     "nis_ahrs_heading": m["consistency"]["nis"].get("ahrs_heading", {}).get("mean"),
+        rows.append({**_scores(m), "label": (col.format(std=std), what.format(std=std)), "counts": s["counts"],
                      "initial_heading_deg": s["initial"]["heading_deg"], "heading_aiding": s["heading_aiding"]})
     rows.append(_pipeline_row(work))
     return {"commands": [shlex.join(c).replace(str(bag), "test1.bag") for c in cmds], "noise": noise, "std": std,
@@ -151,9 +147,16 @@ def _pipeline_row(work: Path) -> dict:
 
     m = json.loads(run(PIPELINE, work, json_out=True))["filters"]["ekf-rk4"]
     meta = load_solution(str(work / "pipe" / "nav" / "ekf-rk4"))[1].attrs["gins"]["meta"]
-    return {"label": PIPELINE_LABEL, "east": m["vs_gps"]["east"]["rmse"], "north": m["vs_gps"]["north"]["rmse"],
-            "counts": meta["counts"], "nis_ahrs_heading": m["consistency"]["nis"].get("ahrs_heading", {}).get("mean"),
+    return {**_scores(m), "label": PIPELINE_LABEL, "counts": meta["counts"],
             "initial_heading_deg": meta["initial"]["heading_deg"], "heading_aiding": meta["heading_aiding"]}
+
+
+def _scores(m: dict) -> dict:
+    """RMSEs of a solution in ``gins report``'s metrics: attitude against the ahrs stream, east and
+    north against the fixes; the AHRS heading's NIS mean."""
+    return {**{q: m["vs_ahrs"][q]["rmse"] for q in ("heading", "pitch", "roll")},
+            **{q: m["vs_gps"][q]["rmse"] for q in ("east", "north")},
+            "nis_ahrs_heading": m["consistency"]["nis"].get("ahrs_heading", {}).get("mean")}
 
 
 def _gated(counts: dict) -> str:
@@ -163,16 +166,26 @@ def _gated(counts: dict) -> str:
 
 
 def table(res: dict) -> str:
-    nv = res["naive"]
-    lines = [f"| track against the {nv['fixes']} SBAS fixes | RMSE east [m] | RMSE north [m] | updates gated "
-             "(chi-square) | AHRS heading NIS (dof 1) |",
-             "| --- | --- | --- | --- | --- |",
-             "| naive dead reckoning: odometry speed along the IMU's heading (+ declination "
-             f"{nv['declination_deg']:.2f}°) | {nv['east']:.1f} | {nv['north']:.1f} | – | – |"]
-    for r in res["rows"]:
-        nis = f"{r['nis_ahrs_heading']:.2f}" if r["nis_ahrs_heading"] is not None else "–"
-        lines.append(f"| {r['label']} | {r['east']:.1f} | {r['north']:.1f} | {_gated(r['counts'])} | {nis} |")
-    return "\n".join(lines)
+    """The paper's Table 3-4 layout: a row per quantity (RMSE), a column per track; then the gating."""
+    nv, rows = res["naive"], res["rows"]
+    cols = ["naive dead reckoning", *[r["label"][0] for r in rows]]
+    out = ["| RMSE | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
+    for q, name in (("heading", "Heading (deg)"), ("pitch", "Pitch (deg)"), ("roll", "Roll (deg)")):
+        naive = "0 (it is that heading)" if q == "heading" else "–"
+        what = "the IMU's own orientation" + (" (made true: not the truth)" if q == "heading" else "")
+        out.append(f"| {name}, against {what} | {naive} | "
+                   + " | ".join(f"{r[q]:.2f}" for r in rows) + " |")
+    for q, name in (("east", "East (m)"), ("north", "North (m)")):
+        out.append(f"| {name}, against the {nv['fixes']} SBAS fixes | {nv[q]:.1f} | "
+                   + " | ".join(f"{r[q]:.1f}" for r in rows) + " |")
+    out.append("| AHRS heading NIS mean (dof 1) | – | "
+               + " | ".join("–" if r["nis_ahrs_heading"] is None else f"{r['nis_ahrs_heading']:.2f}" for r in rows)
+               + " |")
+    out.append("| updates gated (chi-square) | – | " + " | ".join(_gated(r["counts"]) for r in rows) + " |")
+    out += ["", "- naive dead reckoning: the odometry speed along the IMU orientation's heading plus the IGRF "
+            f"declination ({nv['declination_deg']:.2f}°), from the first fix (computed by the script)"]
+    out += [f"- {r['label'][0]}: {r['label'][1]}" for r in rows]
+    return "\n".join(out)
 
 
 def readme_block(res: dict) -> str:

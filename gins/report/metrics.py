@@ -41,6 +41,18 @@ def attitude_errors(nav: pd.DataFrame, ref: pd.DataFrame, max_gap_s: float = 2.0
     return out
 
 
+def true_reference(ahrs: pd.DataFrame, stream_meta: dict, meta: dict) -> tuple[pd.DataFrame, float | None]:
+    """The reference attitude with a true heading, as the solution's: a ``magnetic`` one (its
+    ``heading_reference``) plus the declination the solution used (its ``declination_deg``), which is
+    returned (None: nothing added)."""
+    decl = meta.get("declination_deg")
+    if stream_meta.get("heading_reference", "true") != "magnetic" or decl is None or not float(decl):
+        return ahrs, None
+    out = ahrs[["t", "heading", "pitch", "roll"]].copy()
+    out["heading"] = frames.wrap_360(out["heading"].to_numpy(dtype=float) + float(decl))
+    return out, float(decl)
+
+
 def local_origin(gps: pd.DataFrame | None, nav: pd.DataFrame) -> tuple[float, float, float]:
     """The ENU origin [rad, rad, m]: the first valid GPS fix, else the solution's first epoch."""
     if gps is not None and len(gps):
@@ -234,7 +246,8 @@ def metrics(solutions: dict[str, pd.DataFrame], reference) -> tuple[dict, dict]:
         if m["diverged"]:
             continue
         if ahrs is not None and len(ahrs) > 1:
-            ea = attitude_errors(nav, ahrs)
+            ref, m["ahrs_declination_added_deg"] = true_reference(ahrs, reference.stream_meta.get("ahrs", {}), meta)
+            ea = attitude_errors(nav, ref)
             m["vs_ahrs"] = {q: stats(ea[q]) for q in QUANTITIES_ATT}
             s["ahrs"] = ea
         if gps is not None and len(gps):

@@ -199,3 +199,23 @@ def test_every_input_holds_the_same_thinned_ahrs(tmp_path):
             assert list(v["ahrs"].columns) == ["t", "heading"]
             np.testing.assert_array_equal(v["ahrs"]["t"].to_numpy(), want)
             np.testing.assert_allclose(v["ahrs"]["heading"].to_numpy(), views[0]["ahrs"]["heading"].to_numpy())
+
+
+def test_report_compares_a_magnetic_ahrs_like_for_like():
+    """gins report: a solution (true heading, declination -14 deg) against a magnetic ahrs reference
+    gets the declination added to the reference, not 14 deg of error."""
+    from gins.report.metrics import metrics
+
+    t = T0 + np.arange(50) * NS
+    true = np.linspace(350, 380, 50) % 360
+    ref = Log()
+    ref.add("ahrs", pd.DataFrame({"t": t, "heading": (true + 14.0) % 360, "pitch": 0.0, "roll": 0.0}),
+            heading_reference="magnetic")
+    nav = pd.DataFrame({"t": t, "lat": 0.5, "lon": 0.1, "alt": 0.0, "heading": true, "pitch": 0.0, "roll": 0.0})
+    nav.attrs["gins"] = {"meta": {"declination_deg": -14.0}}
+    m = metrics({"ekf-rk4": nav}, ref)[0]["filters"]["ekf-rk4"]
+    assert m["vs_ahrs"]["heading"]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    assert m["ahrs_declination_added_deg"] == -14.0
+    ref.stream_meta["ahrs"]["heading_reference"] = "true"
+    m = metrics({"ekf-rk4": nav}, ref)[0]["filters"]["ekf-rk4"]
+    assert m["vs_ahrs"]["heading"]["rmse"] == pytest.approx(14.0, abs=1e-6)
