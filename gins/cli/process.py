@@ -254,7 +254,7 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
     """Run the INS/DR filter on ALIGNED (the output of gins align, or any log).
 
     Strapdown mechanization in ENU with RK4 (or Euler) prediction, the 15- or
-    21-state error model, magnetometer heading, accelerometer tilt, DR velocity
+    21-state error model, magnetometer (or AHRS) heading, accelerometer tilt, DR velocity
     (speed along the filter's attitude, plus the ocean current when fixes make it
     observable), depth and GPS-fix updates with chi-square gating (and recovery
     from a lock-out), Joseph-form covariance update, closed-loop feedback (ekf,
@@ -266,6 +266,7 @@ def process(aligned, profile_path, output, filt, substeps, states, init_lat, ini
     Examples:
       gins process aligned/ -p calibration/estimated.toml -o nav/
       gins process dive.mcap -p glider.toml -o nav/ --smooth --holdout-gps 3000:3400
+      gins process husky/ -p calibration/default-mems.toml -o nav/ --gps reference --heading-aiding ahrs
     """
     from gins import profile
     from gins.cli.terminal import Progress
