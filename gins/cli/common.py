@@ -116,7 +116,9 @@ def parse_seconds(pairs: tuple[str, ...], option: str) -> dict[str, float]:
 def _set_ignore_crc(ctx, param, value):
     import gins.io
 
-    gins.io.IGNORE_CRC = bool(value)  # set at every invocation: the flag of this command only
+    before = gins.io.IGNORE_CRC
+    gins.io.IGNORE_CRC = bool(value)  # the flag of this command only: restored when it ends, so that
+    ctx.call_on_close(lambda: setattr(gins.io, "IGNORE_CRC", before))  # no later read in the process inherits it
     return value
 
 

@@ -101,7 +101,7 @@ def bases(tmp_path_factory) -> dict[str, tuple[bytes, Log]]:
 def _check_outcome(path: Path, original: Log | None) -> Log | None:
     """The reading contract; returns the log read (None after an InputError)."""
     try:
-        lg = read_log(path, warn=False)
+        lg = read_log(path, warn=False, ignore_crc=False)   # whatever an earlier command's flag was
     except InputError as exc:
         assert str(exc).startswith(str(path))
         assert "\n" not in str(exc)
@@ -478,6 +478,12 @@ def test_ignore_crc_on_every_command_reading_logs(tmp_path, run):
     code, _, err = run("convert", bad, tmp_path / "all.mcap", "--ignore-crc")
     assert code == 0, err
     assert _n(read_log(tmp_path / "all.mcap", warn=False)) == _n(lg)
+    # nor does it linger for library reads later in the process (it once did: a later test's
+    # read_log then returned a message of a chunk failing its CRC, in whichever xdist worker ran both)
+    assert _n(read_log(bad, warn=False)) == _n(lg) - _messages_in_chunk(data, ci)
+    code, _, err = run("convert", tmp_path / "missing.mcap", tmp_path / "x.mcap", "--ignore-crc")   # an error
+    assert code == 2, err
+    assert _n(read_log(bad, warn=False)) == _n(lg) - _messages_in_chunk(data, ci)
 
     def opts(cmd):
         return [o for prm in cmd.params for o in getattr(prm, "opts", [])]
@@ -574,6 +580,8 @@ def test_fuzzed_chunk_length_keeps_later_chunks(tmp_path, linear_bases, name, k,
     p = tmp_path / "damaged.mcap"
     p.write_bytes(bytes(b))
     got = _check_outcome(p, whole)
+    for s, df in got.streams.items():   # nothing but intact messages: a chunk failing its CRC gives none
+        assert np.isin(df["t"].to_numpy(), whole[s]["t"].to_numpy()).all(), s
     for s, df in whole.streams.items():
         later = df["t"].to_numpy() > c.message_end_time
         assert s in got.streams or not later.any()
