@@ -458,6 +458,9 @@ class McapReader:
         self._held: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self._held_bytes = 0
         self._last_time: int | None = None
+        self._records = 0    # top-level records framed (their length within the file)
+        self._handed = 0     # messages handed to the sink
+        self._first_loss = ""   # the first problem that lost messages or bytes
 
     # ------------------------------------------------------------ top level
     def read(self, sink: MessageSink, on_chunk: Callable[[], None] | None = None) -> ReadReport:
@@ -473,7 +476,24 @@ class McapReader:
         self._release_held()
         for cid, n in sorted(self._undeclared.items()):
             self._lose(n, f"{n} messages on channel {cid}, which no Channel record declares, skipped")
+        self._check_something_read()
         return self.report
+
+    def _check_something_read(self) -> None:
+        """The reading contract (docs/data-model.md, "Reading a damaged file"): a file of which no
+        record can be read, or a damaged file of which no message can be read, is an error
+        (``McapFormatError``); a file that is whole, or whose damage cost no message, is read,
+        messages or none (an MCAP file of a header, a data end and a summary is an empty log)."""
+        r = self.report
+        if not self._records:
+            if r.file_size == len(MAGIC):
+                raise McapFormatError("no readable record: the file holds only the MCAP magic bytes")
+            why = f" ({r.problems[0]})" if r.problems else ""
+            raise McapFormatError(f"no readable record in the {r.file_size - len(MAGIC)} bytes after the "
+                                  f"MCAP magic{why}")
+        if not self._handed and (r.messages_lost or r.truncated or r.bytes_lost or self._chunks_lost):
+            more = f" (and {len(r.problems) - 1} more problems)" if len(r.problems) > 1 else ""
+            raise McapFormatError(f"no message could be read: {self._first_loss or r.problems[0]}{more}")
 
     def _release_held(self) -> None:
         """Hand on the held messages whose channel is now declared (by the summary read after a
@@ -496,6 +516,7 @@ class McapReader:
         summary = self._summary()
         if summary is not None and summary["chunks"]:
             self.report.indexed = True
+            self._records += 1   # the footer, the summary
             self._read_indexed(summary)
         else:
             self._read_linear()
@@ -512,13 +533,16 @@ class McapReader:
 
     def _lose(self, messages: int, what: str) -> None:
         self.report.messages_lost += messages
+        self._first_loss = self._first_loss or what
         self._problem(what)
 
     def _cut(self, pos: int, size: int, what: str) -> None:
         self.report.truncated = True
         self.report.bytes_lost += size - pos
         after = f"; messages after {when(self._last_time)} lost" if self._last_time is not None else ""
-        self._problem(f"{what}: the last {size - pos} bytes are unreadable{after}")
+        rest = f": the last {size - pos} bytes are unreadable" if size > pos else " (cut at a record's end)"
+        self._first_loss = self._first_loss or f"{what}{rest}{after}"
+        self._problem(f"{what}{rest}{after}")
 
     @staticmethod
     def _frame_in(buf: bytes, pos: int, end: int) -> tuple[int, int, int]:
@@ -738,6 +762,7 @@ class McapReader:
                 break
             op, ln = struct.unpack("<BQ", f.read(pos, 9))
             b0, b1 = pos + 9, pos + 9 + ln
+            self._records += ln <= size - b0
             if ln > size - b0:
                 flush()
                 q = self._resync(pos + 1)
@@ -1229,4 +1254,5 @@ class McapReader:
         if len(lt):
             last = int(lt.max())
             self._last_time = last if self._last_time is None else max(self._last_time, last)
+        self._handed += len(rec)
         self._sink(ch, self.schemas.get(ch.schema_id), rec, lt, order)

@@ -163,16 +163,94 @@ def test_truncated_cli_warns(tmp_path, run, small_log):
     assert "truncated" in err and "cut.mcap" in err and "bytes lost" in err
 
 
-@pytest.mark.parametrize("content", [b"", b"\x89MCAP0\r\n", b"hello world, not a log", b"\x89MCAP0\r\n\x01\x00"])
+MAGIC = b"\x89MCAP0\r\n"
+_NOTHING = {   # MCAP files of which no record can be read, and the one-line reason gins gives
+    "magic-only": (MAGIC, "no readable record: the file holds only the MCAP magic bytes"),
+    "cut-record-header": (MAGIC + b"\x01\x00", "no readable record in the 2 bytes after the MCAP magic"),
+    "random-bytes": (MAGIC + np.random.default_rng(15).bytes(5000),
+                     "no readable record in the 5000 bytes after the MCAP magic"),
+}
+
+
+@pytest.mark.parametrize("content", [b"", b"hello world, not a log", b"\x89MCA"])
 def test_bad_files_clear_errors(tmp_path, run, content):
     p = tmp_path / "bad.mcap"
     p.write_bytes(content)
     code, out, err = run("info", p)
-    if content.startswith(b"\x89MCAP0\r\n"):
-        assert code == 0 and "truncated" in err  # nothing intact, said so
-    else:
-        assert code == 2 and "bad.mcap" in err and "Traceback" not in err
-        assert len(err.strip().splitlines()) == 1
+    assert code == 2 and "Traceback" not in err
+    assert err.strip().splitlines() == [f"gins: error: {p}: not an MCAP file or a Parquet folder"]
+
+
+def _official_empty(path) -> None:
+    """An MCAP file without messages as the official writer makes it (header, data end, summary, footer)."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        w.finish()
+
+
+def test_structurally_valid_empty_mcap_is_an_empty_log(tmp_path, run):
+    p = tmp_path / "empty.mcap"
+    _official_empty(p)
+    lg = read_log(p, warn=False)
+    assert lg.streams == {} and lg.problems == []
+    code, out, err = run("info", p, "--json")
+    assert code == 0 and err == "" and json.loads(out)["streams"] == {}
+    code, _, err = run("convert", p, tmp_path / "again.mcap")
+    assert code == 0, err
+    with open(tmp_path / "again.mcap", "rb") as f:   # an empty log, written as a valid empty MCAP
+        assert make_reader(f).get_summary().statistics.message_count == 0
+
+
+def test_damage_that_leaves_no_message_is_an_error(tmp_path, run):
+    """A damaged file of which records but no message could be read (here: cut right after its
+    header, as a glider losing power at once leaves it) is an error naming the damage; the same
+    empty log intact (a footer, no messages lost) is read."""
+    p = tmp_path / "empty.mcap"
+    _official_empty(p)
+    data = p.read_bytes()
+    header_end = 8 + 9 + int.from_bytes(data[9:17], "little")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:header_end])
+    with pytest.raises(InputError, match="no message could be read: the file ends at byte"):
+        read_log(cut)
+    code, _, err = run("info", cut)
+    assert code == 2
+    assert err.strip().splitlines() == [f"gins: error: {cut}: no message could be read: the file ends at byte "
+                                        f"{header_end}, before its data end and summary (cut at a record's end)"]
+
+
+@pytest.mark.parametrize("name", sorted(_NOTHING))
+def test_nothing_readable_is_an_error(tmp_path, name):
+    content, reason = _NOTHING[name]
+    p = tmp_path / f"{name}.mcap"
+    p.write_bytes(content)
+    with pytest.raises(InputError) as exc:
+        read_log(p)
+    assert str(exc.value).startswith(f"{p}: {reason}")
+    assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("args", [["info"], ["convert", "{out}.mcap"], ["convert", "{out}"],
+                                  ["align", "-o", "{out}"], ["process", "-p", "{prof}", "-o", "{out}"],
+                                  ["pipeline", "-o", "{out}"], ["calibrate", "allan", "-o", "{out}.toml"],
+                                  ["calibrate", "mag", "-o", "{out}.toml"]], ids=lambda a: "-".join(a[:2]))
+def test_nothing_readable_is_exit_2_for_every_command(tmp_path, run, args):
+    """Every command that reads a log: one line naming the file and why, exit 2, no output."""
+    content, reason = _NOTHING["random-bytes"]
+    p = tmp_path / "bad.mcap"
+    p.write_bytes(content)
+    prof = os.path.join(os.path.dirname(__file__), "..", "..", "calibration", "estimated.toml")
+    out = tmp_path / "out"
+    cmd = [args[0], *([p] if args[0] != "calibrate" else [args[1], p])]
+    cmd += [a.format(out=out, prof=prof) for a in (args[1:] if args[0] != "calibrate" else args[2:])]
+    code, stdout, err = run(*cmd)
+    assert code == 2, (code, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"gins: error: {p}: {reason}"), err
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["bad.mcap"]   # nothing written
 
 
 def test_missing_and_empty(tmp_path, run):

@@ -261,10 +261,14 @@ def test_summary_crc_checked(tmp_path):
 def test_decompressed_size_cap(tmp_path, monkeypatch):
     p, lg, data = _uncompressed_file(tmp_path)
     monkeypatch.setattr(mcap_file, "MAX_CHUNK_BYTES", 1000)
+    with pytest.raises(InputError, match=r"no message could be read: the chunk at byte \d+ .* claims \d+ bytes "
+                                         r"uncompressed, more than gins accepts \(1000\)"):
+        read_log(p, warn=False)
+    monkeypatch.setattr(mcap_file, "MAX_CHUNK_BYTES", 3000)   # the smallest chunks fit
     got = read_log(p, warn=False)
-    assert _n(got) == 0
-    assert any("more than gins accepts (1000)" in q for q in got.problems)
-    assert any(f"{_n(lg)} messages lost in all" in q for q in got.problems)
+    assert 0 < _n(got) < _n(lg)
+    assert any("more than gins accepts (3000)" in q for q in got.problems)
+    assert any(f"{_n(lg) - _n(got)} messages lost in all" in q for q in got.problems)
 
 
 def _one_chunk_file(comp: str, chunk_data: bytes, usize: int) -> bytes:
@@ -287,26 +291,26 @@ def test_decompression_bomb_refused(tmp_path):
     assert len(bomb) < 10_000
     p = tmp_path / "bomb.mcap"
     p.write_bytes(_one_chunk_file("zstd", bomb, 1000))  # header: 1000 bytes
-    got = read_log(p, warn=False)
-    assert _n(got) == 0 and got.problems
+    with pytest.raises(InputError, match="no message could be read: .* decompresses to more bytes than its header"):
+        read_log(p, warn=False)
     p.write_bytes(_one_chunk_file("zstd", bomb, 2**40))  # header: 1 TiB
-    got = read_log(p, warn=False)
-    assert any("more than gins accepts" in q for q in got.problems)
+    with pytest.raises(InputError, match="more than gins accepts"):
+        read_log(p, warn=False)
     # a frame without its content size, decompressing past the header's size
     cctx = zstandard.ZstdCompressor(write_content_size=False)
     p.write_bytes(_one_chunk_file("zstd", cctx.compress(bytes(1 << 20)), 1000))
-    got = read_log(p, warn=False)
-    assert _n(got) == 0 and any("does not decompress" in q or "decompresses to" in q for q in got.problems)
+    with pytest.raises(InputError, match="no message could be read: .*(does not decompress|decompresses to)"):
+        read_log(p, warn=False)
 
 
 def test_unknown_compression_and_lying_sizes(tmp_path):
     p = tmp_path / "x.mcap"
     p.write_bytes(_one_chunk_file("brotli", b"abc", 3))
-    got = read_log(p, warn=False)
-    assert any("compression 'brotli'" in q for q in got.problems)
+    with pytest.raises(InputError, match="no message could be read: .* compression 'brotli'"):
+        read_log(p, warn=False)
     p.write_bytes(_one_chunk_file("", b"abc", 10))  # header says 10, holds 3
-    got = read_log(p, warn=False)
-    assert any("decompresses to 3 bytes, not the 10" in q for q in got.problems)
+    with pytest.raises(InputError, match="decompresses to 3 bytes, not the 10"):
+        read_log(p, warn=False)
 
 
 @pytest.mark.parametrize("value", [2**64 - 1, 2**40, 10**6])
@@ -430,7 +434,12 @@ def test_written_crcs_match_official_computation(tmp_path):
 ])
 def test_amplification_refused(name, says):
     """A small file that decompresses to the cap, or a summary listing one chunk 200 times, once cost
-    tens of seconds and gigabytes: refused or read once, with a warning saying why."""
+    tens of seconds and gigabytes: refused or read once, with a warning saying why (the bombs hold
+    no other message: an error naming the bomb)."""
+    if name.startswith("bomb"):
+        with pytest.raises(InputError, match=f"no message could be read: .*{says}"):
+            read_log(CORPUS / name, warn=False)
+        return
     lg = read_log(CORPUS / name, warn=False)
     assert any(says in p for p in lg.problems), lg.problems
     for df in lg.streams.values():   # nothing read twice
@@ -703,6 +712,46 @@ def test_resync_is_not_quadratic_on_fake_chunk_headers(tmp_path, monkeypatch):
     orig = mcap_file.McapReader._plausible_chunk
     monkeypatch.setattr(mcap_file.McapReader, "_plausible_chunk",
                         lambda self, pos: calls.append(pos) or orig(self, pos))
-    lg = read_log(tmp_path / "fake.mcap")
+    with pytest.raises(InputError, match="no message could be read: the record at byte 39"):
+        read_log(tmp_path / "fake.mcap")
     assert len(calls) < 10, len(calls)            # was one read per fake header (5,000)
-    assert sum(len(df) for df in lg.streams.values()) == 0 and lg.problems
+
+
+# ------------------------------------------------ read once, warn once
+@pytest.mark.parametrize("aligned", [False, True], ids=["unaligned", "aligned"])
+def test_process_reads_a_damaged_file_once_and_warns_once(tmp_path, run, monkeypatch, aligned):
+    """gins process on a damaged MCAP (a chunk failing its CRC; the unaligned one also cut after its
+    data end, so without a summary) reads it once and says each problem once (it read an unaligned
+    or summary-less file twice, and printed its warnings twice); --ignore-crc reaches that read."""
+    from gins.align import align
+
+    lg = make_log(600)
+    imu = lg["imu"]
+    imu[["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y"]] *= 1e-3   # at rest: gravity along z
+    imu["accel_z"] = 9.81 + 1e-3 * imu["accel_z"]
+    if aligned:
+        lg = align(lg).log
+    p = tmp_path / "log.mcap"
+    with open(p, "wb") as f:
+        write_mcap(lg, f, compression="", chunk_bytes=4096)
+    data = bytearray(p.read_bytes())
+    ci = _chunks(bytes(data))[2]
+    data[ci.chunk_start_offset + ci.chunk_length - 5] ^= 0x40
+    if not aligned:   # cut after its data end: no summary, so whether it is aligned is not known before a read
+        data = data[: struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]]
+    p.write_bytes(bytes(data))
+    reads = []
+    orig = mcap_file.McapReader.read
+    monkeypatch.setattr(mcap_file.McapReader, "read",
+                        lambda self, *a, **k: reads.append(self.ignore_crc) or orig(self, *a, **k))
+    prof = Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml"
+    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav", "--filter", "ekf")
+    assert code == 0, err
+    assert reads == [False]
+    warned = [ln for ln in err.splitlines() if ln.startswith("gins: warning: ") and str(p) in ln]
+    assert any("fails its CRC" in ln for ln in warned), err
+    assert len(warned) == len(set(warned)), err
+    reads.clear()
+    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav2", "--filter", "ekf", "--ignore-crc")
+    assert code == 0, err
+    assert reads == [True]
