@@ -48,8 +48,9 @@ def run_dead_reckoning(lg, prof, opts, surface_drift: str = "model"):
 def open_aligned(path: str, topics, scratch):
     """The filter's input (``gins.nav.inputs.FilterInput``): an aligned Parquet folder read a batch
     of rows at a time, an aligned MCAP file a chunk at a time (the IMU and magnetometer into
-    ``scratch``'s tables: bounded memory); anything else (a log not aligned yet, a damaged MCAP
-    file whose messages come out of order) read, and aligned, in memory."""
+    ``scratch``'s tables: bounded memory); anything else (a log not aligned yet, an MCAP file whose
+    summary cannot be read, a damaged one whose messages come out of order) read once, and
+    aligned, in memory: its warnings said once."""
     from gins.io import detect_format
     from gins.io.parquet import stream_readers
     from gins.nav import inputs
@@ -62,12 +63,11 @@ def open_aligned(path: str, topics, scratch):
     elif fmt == "mcap":
         from gins.io.mcap_log import mcap_metadata
 
-        meta = mcap_metadata(path)   # None: a damaged file, which only a full read can tell
-        inp = inputs.from_mcap(path, scratch, topics) if meta is None or "align" in meta.get("gins", {}) else None
-        if inp is not None and "align" in inp.view.meta:
-            return inp
-        if inp is not None:
-            inp.close()
+        meta = mcap_metadata(path)   # None: no summary (a damaged file): read whole, once, below
+        if meta is not None and "align" in meta.get("gins", {}):
+            inp = inputs.from_mcap(path, scratch, topics)
+            if inp is not None:   # None: messages came late (warned of by the read whole below)
+                return inp
     return inputs.from_log(load_aligned(path, topics))
 
 

@@ -291,9 +291,10 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
             keep_cols = list(df.columns) if cols is None else ["t"] + [c for c in cols if c in df.columns]
             small.setdefault(stream, []).append(df[keep_cols])
 
+    import gins.io
     from gins.io.mcap_log import stream_mcap
 
-    lg = stream_mcap(path, on_rows, topics)
+    lg = stream_mcap(path, on_rows, topics, ignore_crc=gins.io.IGNORE_CRC)   # as read_log: --ignore-crc
     if lg.late:
         imu.close()
         mag.close()
