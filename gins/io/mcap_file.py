@@ -493,7 +493,8 @@ class McapReader:
                                   f"MCAP magic{why}")
         if not self._handed and (r.messages_lost or r.truncated or r.bytes_lost or self._chunks_lost):
             more = f" (and {len(r.problems) - 1} more problems)" if len(r.problems) > 1 else ""
-            raise McapFormatError(f"no message could be read: {self._first_loss or r.problems[0]}{more}")
+            cut = "the file is truncated: " if r.truncated else ""
+            raise McapFormatError(f"no message could be read: {cut}{self._first_loss or r.problems[0]}{more}")
 
     def _release_held(self) -> None:
         """Hand on the held messages whose channel is now declared (by the summary read after a

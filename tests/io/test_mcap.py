@@ -214,11 +214,12 @@ def test_damage_that_leaves_no_message_is_an_error(tmp_path, run):
     header_end = 8 + 9 + int.from_bytes(data[9:17], "little")
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[:header_end])
-    with pytest.raises(InputError, match="no message could be read: the file ends at byte"):
+    with pytest.raises(InputError, match="no message could be read: the file is truncated: the file ends at byte"):
         read_log(cut)
     code, _, err = run("info", cut)
     assert code == 2
-    assert err.strip().splitlines() == [f"gins: error: {cut}: no message could be read: the file ends at byte "
+    assert err.strip().splitlines() == [f"gins: error: {cut}: no message could be read: the file is truncated: "
+                                        "the file ends at byte "
                                         f"{header_end}, before its data end and summary (cut at a record's end)"]
 
 

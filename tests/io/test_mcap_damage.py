@@ -712,7 +712,7 @@ def test_resync_is_not_quadratic_on_fake_chunk_headers(tmp_path, monkeypatch):
     orig = mcap_file.McapReader._plausible_chunk
     monkeypatch.setattr(mcap_file.McapReader, "_plausible_chunk",
                         lambda self, pos: calls.append(pos) or orig(self, pos))
-    with pytest.raises(InputError, match="no message could be read: the record at byte 39"):
+    with pytest.raises(InputError, match="no message could be read: the file is truncated: the record at byte 39"):
         read_log(tmp_path / "fake.mcap")
     assert len(calls) < 10, len(calls)            # was one read per fake header (5,000)
 
