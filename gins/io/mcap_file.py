@@ -86,9 +86,17 @@ class McapFormatError(ValueError):
 
 def _bad_chunk_indexes(chunks, statistics, data_end: int) -> str:
     """Why a summary's chunk indexes cannot be trusted ('' if they can): each chunk once, none
-    overlapping another or past the data, as many as the statistics count. A summary that lists a
+    overlapping another or past the data with the message indexes that follow it (each of its
+    message index offsets within them), as many as the statistics count. A summary that lists a
     chunk 2000 times would otherwise read it 2000 times."""
-    spans = sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in chunks)
+    for c in chunks:
+        end = c.chunk_start_offset + c.chunk_length
+        outside = [o for o in c.message_index_offsets.values() if not end <= o < end + c.message_index_length]
+        if outside:
+            return (f"give message indexes outside the {c.message_index_length} bytes after the chunk at byte "
+                    f"{c.chunk_start_offset} (byte {outside[0]})")
+    spans = sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length + c.message_index_length)
+                   for c in chunks)
     for (a0, a1), (b0, _) in zip(spans, spans[1:], strict=False):
         if b0 < a1:
             return f"repeat or overlap (bytes {a0}-{a1} and {b0})"
@@ -682,18 +690,32 @@ class McapReader:
                                   + min(ci.message_index_length, MAX_CHUNK_BYTES))
             mi = self._message_indexes(region, base, ci.message_index_offsets)
             try:
-                op, b0, b1 = self._frame_in(region, 0, len(region)) if len(region) >= 9 else (None, 0, 0)
-                if op is None or b1 > len(region):
-                    op, body = self._record(base, _max_chunk_record())
-                    region, b0, b1 = body, 0, len(body)
-                if op != OP_CHUNK:
-                    raise _Damaged(f"the chunk index points at byte {base}, where no chunk is")
-                self._chunk(region, base, b0, b1, mi)
+                b1 = self._indexed_chunk_end(region, base, ci.chunk_length)
+                self._chunk(region, base, 9, b1, mi)
             except _Damaged as exc:
                 n = sum(len(v) for v in mi.values()) if mi else 0
                 self._lose(n, f"{exc}: {n or 'its'} messages ({span}) lost")
             del region
             self._chunk_done()
+
+    def _indexed_chunk_end(self, region: bytes, base: int, length: int) -> int:
+        """End (in ``region``, the file's bytes from ``base``) of the chunk record the chunk index
+        puts at ``base`` with ``length`` bytes; a record length that disagrees with the index
+        (damaged: the summary's CRC checked) is said, and the index's used (the chunk's own
+        sizes and CRC are still checked)."""
+        if len(region) < 9 or region[0] != OP_CHUNK:
+            raise _Damaged(f"the chunk index points at byte {base}, where no chunk is")
+        if length > _max_chunk_record():
+            raise _Damaged(f"the chunk at byte {base} claims {length} bytes, more than gins reads "
+                           f"({_max_chunk_record()})")
+        if length > len(region) or length < 9:
+            raise _Damaged(f"the chunk at byte {base} is cut short: its chunk index gives {length} bytes, "
+                           f"the file holds {len(region)}")
+        ln = struct.unpack_from("<Q", region, 1)[0]
+        if ln != length - 9:
+            self._problem(f"the chunk at byte {base} has a damaged record length ({ln} bytes); read with "
+                          f"the {length - 9} bytes its chunk index gives")
+        return length
 
     def _message_indexes(self, region: bytes, base: int, offsets: dict[int, int]) -> dict[int, np.ndarray] | None:
         """{channel: (n, 2) uint64 (log time, offset)} of one chunk, or None if any is unreadable;

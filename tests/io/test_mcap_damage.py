@@ -755,3 +755,86 @@ def test_process_reads_a_damaged_file_once_and_warns_once(tmp_path, run, monkeyp
     code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav2", "--filter", "ekf", "--ignore-crc")
     assert code == 0, err
     assert reads == [True]
+
+
+# ------------------------------------- a damaged chunk length, summary intact
+@pytest.mark.parametrize("value", [2**62, 10**9, 100, 0])
+@pytest.mark.parametrize("payload", ["intact", "damaged"])
+def test_indexed_chunk_with_damaged_length_read_by_its_index(tmp_path, value, payload):
+    """A chunk whose record length is damaged in a file whose summary is intact is read with the
+    length its chunk index gives (its CRC still checked): nothing lost when only the length is
+    damaged, the chunk dropped when its payload is damaged too; either said at the chunk's own
+    byte offset (it was said at byte 0, and the chunk lost)."""
+    p, lg, data = _uncompressed_file(tmp_path)
+    ci = _chunks(data)[3]
+    b = bytearray(data)
+    b[ci.chunk_start_offset + 1 : ci.chunk_start_offset + 9] = struct.pack("<Q", value)
+    if payload == "damaged":
+        b[ci.chunk_start_offset + ci.chunk_length - 5] ^= 0x40   # a payload byte of its last message
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    got = _check_outcome(bad, lg)
+    assert not any("at byte 0 " in q for q in got.problems), got.problems
+    said = [q for q in got.problems if f"the chunk at byte {ci.chunk_start_offset} has a damaged record length "
+            f"({value} bytes); read with the {ci.chunk_length - 9} bytes its chunk index gives" in q]
+    assert len(said) == 1, got.problems
+    if payload == "intact":
+        assert _same(got, lg)
+    else:
+        lost = _messages_in_chunk(data, ci)
+        assert _n(got) == _n(lg) - lost
+        assert any(f"the chunk at byte {ci.chunk_start_offset} (" in q and f"{lost} messages dropped" in q
+                   for q in got.problems), got.problems
+
+
+class _CountingFile(mcap_file._File):
+    """``_File`` that counts the bytes it is asked for (the reader's work, not a clock)."""
+
+    asked = 0
+
+    def read(self, pos, n):
+        got = super().read(pos, n)
+        _CountingFile.asked += len(got)
+        return got
+
+
+def _summary_with(tmp_path, name: str, n: int, change) -> Path:
+    """A gins file of ``n`` messages a stream in 4 KiB chunks whose chunk indexes ``change(ci)``
+    edits before the summary is written (its CRC then covers the edit: only the checks of the
+    indexes themselves can refuse it)."""
+    class W(mcap_file.McapWriter):
+        def _write_chunks(self):
+            super()._write_chunks()
+            for ci in self.chunk_index:
+                change(ci)
+
+    p = tmp_path / name
+    orig = mcap_file.McapWriter
+    try:
+        mcap_file.McapWriter = W
+        import gins.io.mcap_log as ml
+
+        ml.McapWriter = W
+        with open(p, "wb") as f:
+            write_mcap(make_log(n), f, compression="", chunk_bytes=4096)
+    finally:
+        mcap_file.McapWriter = orig
+        ml.McapWriter = orig
+    return p
+
+
+@pytest.mark.parametrize("mil", [2**40, 0, 5])
+def test_message_index_length_is_checked(tmp_path, monkeypatch, mil):
+    """A summary (CRC valid) whose chunk indexes give a message index length that does not hold the
+    message indexes is refused (the records are walked instead, every message read); a huge one made
+    every chunk read up to the end of the file: bytes read grew with the square of the file."""
+    whole = read_log(_summary_with(tmp_path, "ok.mcap", 400, lambda ci: None), warn=False)
+    p = _summary_with(tmp_path, "bad.mcap", 400, lambda ci: setattr(ci, "message_index_length", mil))
+    monkeypatch.setattr(mcap_file, "_File", _CountingFile)
+    _CountingFile.asked = 0
+    got = _check_outcome(p, whole)
+    assert _same(got, whole)
+    assert any(q.endswith("summary ignored, records read one by one") and "the summary's chunk indexes "
+               f"{'repeat or overlap' if mil > 10**6 else 'give message indexes outside the'}" in q
+               for q in got.problems), got.problems
+    assert _CountingFile.asked < 3 * p.stat().st_size, (_CountingFile.asked, p.stat().st_size)
