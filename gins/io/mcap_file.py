@@ -461,7 +461,7 @@ class McapReader:
         self.report = ReadReport()
         self._count = 0
         self._chunks_lost = 0
-        self._undeclared: dict[int, int] = {}
+        self._undeclared: dict[int, tuple[int, int, int]] = {}   # channel: (messages, first, last log time)
         # messages of channels not (yet) declared, kept until the summary's definitions are read
         self._held: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self._held_bytes = 0
@@ -482,8 +482,9 @@ class McapReader:
             finally:
                 self._f = None
         self._release_held()
-        for cid, n in sorted(self._undeclared.items()):
-            self._lose(n, f"{n} messages on channel {cid}, which no Channel record declares, skipped")
+        for cid, (n, t0, t1) in sorted(self._undeclared.items()):
+            self._lose(n, f"{n} messages on channel {cid} ({when(t0)} to {when(t1)}), which no Channel record "
+                          "declares, skipped")
         self._check_something_read()
         return self.report
 
@@ -513,9 +514,16 @@ class McapReader:
                 self.report.late += len(rec)
                 self._emit(cid, rec, lt, order)
             else:
-                self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
+                self._undeclare(cid, lt)
         if self.report.late:
             self._chunk_done()
+
+    def _undeclare(self, cid: int, lt: np.ndarray) -> None:
+        """Count messages (log times ``lt``) of a channel no Channel record declares."""
+        if not len(lt):
+            return
+        n, t0, t1 = self._undeclared.get(cid, (0, int(lt.min()), int(lt.max())))
+        self._undeclared[cid] = (n + len(lt), min(t0, int(lt.min())), max(t1, int(lt.max())))
 
     def _read_file(self) -> None:
         size = self._f.size
@@ -690,7 +698,7 @@ class McapReader:
                                   + min(ci.message_index_length, MAX_CHUNK_BYTES))
             mi = self._message_indexes(region, base, ci.message_index_offsets)
             try:
-                b1 = self._indexed_chunk_end(region, base, ci.chunk_length)
+                b1 = self._indexed_chunk_end(region, base, ci.chunk_length, span)
                 self._chunk(region, base, 9, b1, mi)
             except _Damaged as exc:
                 n = sum(len(v) for v in mi.values()) if mi else 0
@@ -698,7 +706,7 @@ class McapReader:
             del region
             self._chunk_done()
 
-    def _indexed_chunk_end(self, region: bytes, base: int, length: int) -> int:
+    def _indexed_chunk_end(self, region: bytes, base: int, length: int, span: str) -> int:
         """End (in ``region``, the file's bytes from ``base``) of the chunk record the chunk index
         puts at ``base`` with ``length`` bytes; a record length that disagrees with the index
         (damaged: the summary's CRC checked) is said, and the index's used (the chunk's own
@@ -713,8 +721,8 @@ class McapReader:
                            f"the file holds {len(region)}")
         ln = struct.unpack_from("<Q", region, 1)[0]
         if ln != length - 9:
-            self._problem(f"the chunk at byte {base} has a damaged record length ({ln} bytes); read with "
-                          f"the {length - 9} bytes its chunk index gives")
+            self._problem(f"the chunk at byte {base} ({span}) has a damaged record length ({ln} bytes); read "
+                          f"with the {length - 9} bytes its chunk index gives")
         return length
 
     def _message_indexes(self, region: bytes, base: int, offsets: dict[int, int]) -> dict[int, np.ndarray] | None:
@@ -762,8 +770,9 @@ class McapReader:
                 cpos, body, ln = pending
                 try:
                     if body is None:
-                        raise _Damaged(f"the chunk at byte {cpos} claims {ln} bytes, more than gins reads "
-                                       f"({_max_chunk_record()})")
+                        t0, t1 = struct.unpack("<QQ", f.read(cpos + 9, 16))
+                        raise _Damaged(f"the chunk at byte {cpos} ({when(t0)} to {when(t1)}) claims {ln} bytes, "
+                                       f"more than gins reads ({_max_chunk_record()})")
                     self._chunk(body, cpos, 0, len(body), mi)
                 except _Damaged as exc:
                     n = sum(len(v) for v in mi.values()) if mi else 0   # the index that follows the chunk
@@ -947,7 +956,7 @@ class McapReader:
         plausible chunk (at ``q``): the bytes, and the messages of a damaged chunk: one whose
         header still fits before ``q`` is read as a chunk (CRC checked), else its decodable
         prefix; its message indexes, if found, count what was lost."""
-        before, lost_before = self._count, self.report.messages_lost
+        before, lost_before, t_before = self._count, self.report.messages_lost, self._last_time
         if op == OP_CHUNK:
             self._damaged_chunk(pos, q)
             self._chunk_done()
@@ -955,7 +964,8 @@ class McapReader:
         indexed = self._indexed_before(pos + 9, q) if op == OP_CHUNK else None
         self.report.bytes_lost += q - pos
         what = (f"the record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, more than the file holds: "
-                f"its length is damaged; bytes {pos} to {q} ({q - pos} bytes) skipped to the next chunk")
+                f"its length is damaged; bytes {pos} to {q} ({q - pos} bytes) skipped to the next chunk"
+                f"{self._between(t_before, q)}")
         if op != OP_CHUNK:
             self._problem(f"{what}; no chunk lost")
         elif indexed is not None:
@@ -965,6 +975,14 @@ class McapReader:
         else:
             self._chunks_lost += 1
             self._problem(f"{what}; of the damaged chunk {got} messages read, an unknown number lost")
+
+    def _between(self, t_before: int | None, q: int) -> str:
+        """The time span of a damaged region, from its neighbours: the last message read before it
+        (``t_before``) and the start time in the header of the chunk at byte ``q`` after it."""
+        t_next = struct.unpack("<Q", self._f.read(q + 9, 8))[0]
+        if t_before is None:
+            return f" (messages before {when(t_next)})"
+        return f" (messages between {when(t_before)} and {when(t_next)})"
 
     def _damaged_chunk(self, pos: int, q: int) -> None:
         """The messages of the chunk at ``pos`` whose record length is damaged, the next chunk at ``q``."""
@@ -1040,7 +1058,7 @@ class McapReader:
                 self._lose(n, f"{what}) fails its CRC: {n} messages dropped (--ignore-crc reads them)")
                 return
             self._problem(f"{what}) fails its CRC; its {n} messages read anyway (--ignore-crc)")
-        self._walk_chunk(data, mi, complete=True)
+        self._walk_chunk(data, mi, complete=True, where=f"{what})")
 
     def _decompress(self, comp: str, buf: bytes, d0: int, d1: int, usize: int, what: str) -> bytes:
         try:
@@ -1108,7 +1126,7 @@ class McapReader:
         except Exception:
             data = b""
         if data:
-            self._walk_chunk(data, None, complete=False)
+            self._walk_chunk(data, None, complete=False, where=f"the cut chunk at byte {b0 - 9}")
 
     @staticmethod
     def _count_records(data: bytes) -> int:
@@ -1119,7 +1137,9 @@ class McapReader:
             pos += 9 + ln
         return n
 
-    def _walk_chunk(self, data: bytes, mi: dict[int, np.ndarray] | None, complete: bool) -> None:
+    def _walk_chunk(self, data: bytes, mi: dict[int, np.ndarray] | None, complete: bool,
+                    where: str = "a chunk") -> None:
+        """Messages of a decompressed chunk (``where``: the chunk and its time span, for problems)."""
         arr = np.frombuffer(data, dtype=np.uint8)
         n_bytes = len(data)
         if mi and self._from_index(arr, mi):
@@ -1144,18 +1164,18 @@ class McapReader:
             op, ln = struct.unpack_from("<BQ", data, pos)
             if ln > n_bytes - pos - 9:
                 if complete:
-                    self._problem(f"a record inside a chunk claims {ln} bytes, more than the chunk holds; "
-                                  "the rest of the chunk is skipped")
+                    self._problem(f"a record inside {where} claims {ln} bytes, more than the chunk holds; "
+                                  f"the rest of the chunk is skipped{self._after(msgs, arr)}")
                 break
             if op == OP_MESSAGE:
                 if ln >= MIN_MESSAGE_BODY:
                     msgs.append((struct.unpack_from("<H", data, pos + 9)[0], pos, 9 + ln))
                 else:
-                    self._lose(1, "a message record inside a chunk is shorter than a message header; skipped")
+                    self._lose(1, f"a message record inside {where} is shorter than a message header; skipped")
             elif op not in (OP_SCHEMA, OP_CHANNEL):
                 # only schemas, channels and messages belong in a chunk: anything else is damage
-                self._problem(f"a record of opcode {op:#04x} inside a chunk, where only schemas, channels and "
-                              "messages belong; the rest of the chunk is skipped")
+                self._problem(f"a record of opcode {op:#04x} inside {where}, where only schemas, channels and "
+                              f"messages belong; the rest of the chunk is skipped{self._after(msgs, arr)}")
                 break
             else:
                 if msgs:
@@ -1170,6 +1190,12 @@ class McapReader:
             pos += 9 + ln
         if msgs:
             self._dispatch(arr, msgs)
+
+    def _after(self, msgs: list[tuple[int, int, int]], arr: np.ndarray) -> str:
+        """Where in time the rest of a chunk is lost: after its last message read (``msgs``: the
+        messages walked so far, not yet handed on; else the last one handed on)."""
+        t = int(_u64s(arr, np.array([msgs[-1][1] + 15]))[0]) if msgs else self._last_time
+        return f" (messages after {when(t)})" if t is not None else ""
 
     def _from_index(self, arr: np.ndarray, mi: dict[int, np.ndarray]) -> bool:
         """Messages located by the chunk's message indexes; False (nothing emitted) if the
@@ -1272,7 +1298,7 @@ class McapReader:
                 self._held.append((cid, rec.copy(), lt.copy(), order.copy()))
                 self._held_bytes += rec.nbytes
             else:
-                self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
+                self._undeclare(cid, lt)
             return
         if len(lt):
             last = int(lt.max())

@@ -539,8 +539,11 @@ def test_damaged_chunk_length_resyncs_at_next_chunk(tmp_path, value, payload):
     p.write_bytes(bytes(data))
     got = _check_outcome(p, whole)
     skipped = nxt.chunk_start_offset - c.chunk_start_offset
+    # the time span, from the neighbours (the file's messages are in log-time order)
+    span = (f"(messages between {mcap_file.when(chunks[k - 1].message_end_time)} and "
+            f"{mcap_file.when(nxt.message_start_time)})")
     said = [q for q in got.problems if f"bytes {c.chunk_start_offset} to {nxt.chunk_start_offset} ({skipped} bytes) "
-            "skipped to the next chunk" in q]
+            f"skipped to the next chunk {span}" in q]
     assert len(said) == 1, got.problems
     if payload == "intact":
         assert _same(got, whole)
@@ -775,8 +778,9 @@ def test_indexed_chunk_with_damaged_length_read_by_its_index(tmp_path, value, pa
     bad.write_bytes(bytes(b))
     got = _check_outcome(bad, lg)
     assert not any("at byte 0 " in q for q in got.problems), got.problems
-    said = [q for q in got.problems if f"the chunk at byte {ci.chunk_start_offset} has a damaged record length "
-            f"({value} bytes); read with the {ci.chunk_length - 9} bytes its chunk index gives" in q]
+    span = f"{mcap_file.when(ci.message_start_time)} to {mcap_file.when(ci.message_end_time)}"
+    said = [q for q in got.problems if f"the chunk at byte {ci.chunk_start_offset} ({span}) has a damaged record "
+            f"length ({value} bytes); read with the {ci.chunk_length - 9} bytes its chunk index gives" in q]
     assert len(said) == 1, got.problems
     if payload == "intact":
         assert _same(got, lg)
@@ -838,3 +842,23 @@ def test_message_index_length_is_checked(tmp_path, monkeypatch, mil):
                f"{'repeat or overlap' if mil > 10**6 else 'give message indexes outside the'}" in q
                for q in got.problems), got.problems
     assert _CountingFile.asked < 3 * p.stat().st_size, (_CountingFile.asked, p.stat().st_size)
+
+
+def test_undeclared_channel_loss_names_its_time_span(tmp_path):
+    """Messages of a channel no Channel record declares are counted as lost with their time span
+    (here all of the file's: no message could be read, an error saying which and when)."""
+    from mcap import records as mr
+    from mcap.data_stream import RecordBuilder
+
+    b = RecordBuilder()
+    mr.Header(profile="ros2", library="test").write(b)
+    stamps = [T0 + 1_000_000_000, T0 + 1_500_000_000, T0 + 2_000_000_000]
+    for i, t in enumerate(stamps):   # channel 7, declared nowhere
+        mr.Message(channel_id=7, sequence=i, log_time=t, publish_time=t, data=bytes(12)).write(b)
+    mr.DataEnd(data_section_crc=0).write(b)
+    p = tmp_path / "undeclared.mcap"
+    p.write_bytes(mcap_file.MAGIC + b.end())
+    span = f"{mcap_file.when(stamps[0])} to {mcap_file.when(stamps[-1])}"
+    with pytest.raises(InputError, match=f"no message could be read: 3 messages on channel 7 \\({span}\\), which no "
+                                         "Channel record declares"):
+        read_log(p, warn=False)
