@@ -679,7 +679,13 @@ class McapReader:
             raise
         except Exception:
             self._problem("the header record is unreadable")
-        for m in summary["metadata"]:
+        read_to = 0
+        for m in sorted(summary["metadata"], key=lambda m: m.offset):
+            if m.offset < read_to:   # a summary listing one record many times would read it as often
+                self._problem(f"the summary's metadata index {m.name!r} repeats or overlaps another (byte "
+                              f"{m.offset}); skipped")
+                continue
+            read_to = m.offset + max(m.length, 9)
             try:
                 op, body = self._record(m.offset)
                 if op != OP_METADATA:
@@ -1005,21 +1011,22 @@ class McapReader:
         if q - lo > 2 * _max_chunk_record():
             return None
         buf = self._f.read(lo, q - lo)
-        arr = np.frombuffer(buf, np.uint8)
         end = len(buf)
-        for p in np.flatnonzero(arr == OP_MESSAGE_INDEX).tolist():
-            n, r = 0, p
-            while r + 15 <= end:
-                rop, rln = struct.unpack_from("<BQ", buf, r)
-                fits = rop == OP_MESSAGE_INDEX and rln <= end - r - 9
-                got = self._parse_mi(buf, r + 9, r + 9 + rln) if fits else None
-                if got is None or 15 + len(got[1]) * 16 != 9 + rln:
-                    break
-                n += len(got[1])
-                r += 9 + rln
-            if r == end:
-                return n
-        return None
+        # from the last candidate back, each parsed once: the messages of the run from it to ``end``
+        # (None: it does not reach ``end``), so that a run of many index records that falls short
+        # of the end is not walked again from each of its records (quadratic)
+        run: dict[int, int | None] = {end: 0}
+        first = None
+        for p in np.flatnonzero(np.frombuffer(buf, np.uint8) == OP_MESSAGE_INDEX)[::-1].tolist():
+            run[p] = None
+            if p + 15 > end:
+                continue
+            rln = struct.unpack_from("<Q", buf, p + 1)[0]
+            got = self._parse_mi(buf, p + 9, p + 9 + rln) if rln <= end - p - 9 else None
+            if got is not None and 15 + len(got[1]) * 16 == 9 + rln and run.get(p + 9 + rln) is not None:
+                run[p] = len(got[1]) + run[p + 9 + rln]
+                first = p
+        return None if first is None else run[first]
 
     # ---------------------------------------------------------------- chunks
     @staticmethod

@@ -802,29 +802,29 @@ class _CountingFile(mcap_file._File):
         return got
 
 
-def _summary_with(tmp_path, name: str, n: int, change) -> Path:
-    """A gins file of ``n`` messages a stream in 4 KiB chunks whose chunk indexes ``change(ci)``
-    edits before the summary is written (its CRC then covers the edit: only the checks of the
-    indexes themselves can refuse it)."""
+def _written(path: Path, lg: Log, edit) -> Path:
+    """``lg`` written by gins (uncompressed, 4 KiB chunks) with ``edit(writer)`` applied before the
+    summary is written (its CRC then covers the edit: only the checks of the records can refuse it)."""
+    import gins.io.mcap_log as ml
+
     class W(mcap_file.McapWriter):
         def _write_chunks(self):
             super()._write_chunks()
-            for ci in self.chunk_index:
-                change(ci)
+            edit(self)
 
-    p = tmp_path / name
-    orig = mcap_file.McapWriter
+    orig = ml.McapWriter
     try:
-        mcap_file.McapWriter = W
-        import gins.io.mcap_log as ml
-
         ml.McapWriter = W
-        with open(p, "wb") as f:
-            write_mcap(make_log(n), f, compression="", chunk_bytes=4096)
+        with open(path, "wb") as f:
+            write_mcap(lg, f, compression="", chunk_bytes=4096)
     finally:
-        mcap_file.McapWriter = orig
         ml.McapWriter = orig
-    return p
+    return path
+
+
+def _summary_with(tmp_path, name: str, n: int, change) -> Path:
+    """A gins file of ``n`` messages a stream whose chunk indexes ``change(ci)`` edits."""
+    return _written(tmp_path / name, make_log(n), lambda w: [change(ci) for ci in w.chunk_index])
 
 
 @pytest.mark.parametrize("mil", [2**40, 0, 5])
@@ -862,3 +862,80 @@ def test_undeclared_channel_loss_names_its_time_span(tmp_path):
     with pytest.raises(InputError, match=f"no message could be read: 3 messages on channel 7 \\({span}\\), which no "
                                          "Channel record declares"):
         read_log(p, warn=False)
+
+
+# ------------------------------------------- work grows with the file, not its square
+def _hostile_fake_chunks(n: int) -> bytes:
+    """A header, a record whose length is damaged, then ``n`` fake chunk headers 49 bytes apart,
+    each claiming the rest of the file (no summary)."""
+    src = (Path(__file__).resolve().parents[2] / "sample_logs" / "trolley-rect.mcap").read_bytes()
+    _, ln = struct.unpack_from("<BQ", src, 8)
+    out = bytearray(src[:8 + 9 + ln]) + struct.pack("<BQ", 0x01, 2**60)
+    start = len(out)
+    for i in range(n):
+        csize = max(start + n * 49 + 8 - (start + i * 49) - 9 - 50, 0)
+        out += struct.pack("<BQQQQIIQ", 0x06, csize + 40, 0, 1, 1000, 0, 0, csize)
+    return bytes(out + src[:8])
+
+
+def _intact_chunk(tmp_path) -> bytes:
+    """The first chunk record of a small uncompressed gins file, with its message indexes."""
+    p, _, data = _uncompressed_file(tmp_path)
+    ci = _chunks(data)[0]
+    return data[ci.chunk_start_offset : ci.chunk_start_offset + ci.chunk_length + ci.message_index_length]
+
+
+def _hostile_index_runs(n: int, chunk: bytes, head: bytes) -> bytes:
+    """A chunk whose length is damaged, followed by ``n`` message index records that end one
+    byte short of the next (intact) chunk: a run that almost reaches it, from each of its records."""
+    mi = struct.pack("<BQHI", mcap_file.OP_MESSAGE_INDEX, 6, 1, 0)
+    return (head + struct.pack("<BQ", mcap_file.OP_CHUNK, 2**60) + bytes(40) + mi * n + b"\xff" + chunk)
+
+
+def _hostile_metadata_repeats(n: int, tmp_path: Path) -> bytes:
+    """A valid file whose summary (CRC valid) lists one metadata record of ~100 n bytes n times."""
+    lg = make_log(20)
+    lg.meta["note"] = "a" * (100 * n)
+
+    def repeat(w):
+        w.metadata_index *= n
+
+    return _written(tmp_path / "repeats.mcap", lg, repeat).read_bytes()
+
+
+@pytest.mark.parametrize("kind", ["fake-chunks", "index-runs", "metadata-repeats"])
+def test_work_grows_linearly_on_hostile_files(tmp_path, monkeypatch, kind):
+    """Crafted files of growing size: the reader's work (bytes read from the file, plus 64 bytes
+    for each message index record parsed and each chunk candidate tried, counted, no clock) for
+    each byte added stays flat as the file grows 8-fold. Quadratic paths found: the run of message
+    indexes before a resync target walked again from each of its records; a metadata record
+    listed n times by the summary read n times."""
+    chunk = _intact_chunk(tmp_path)
+    head = (Path(__file__).resolve().parents[2] / "sample_logs" / "trolley-rect.mcap").read_bytes()
+    head = head[: 8 + 9 + struct.unpack_from("<Q", head, 9)[0]]
+    make = {"fake-chunks": _hostile_fake_chunks,
+            "index-runs": lambda n: _hostile_index_runs(n, chunk, head),
+            "metadata-repeats": lambda n: _hostile_metadata_repeats(n, tmp_path)}[kind]
+    parsed = []
+    parse_mi = mcap_file.McapReader._parse_mi
+    monkeypatch.setattr(mcap_file.McapReader, "_parse_mi", staticmethod(lambda *a: parsed.append(1) or parse_mi(*a)))
+    plausible = mcap_file.McapReader._plausible_chunk
+    monkeypatch.setattr(mcap_file.McapReader, "_plausible_chunk",
+                        lambda self, pos: parsed.append(1) or plausible(self, pos))
+    monkeypatch.setattr(mcap_file, "_File", _CountingFile)
+    sizes, work = [], []
+    for n in (250, 500, 1000, 2000):
+        p = tmp_path / f"{kind}-{n}.mcap"
+        p.write_bytes(make(n))
+        _CountingFile.asked, parsed[:] = 0, []
+        try:
+            read_log(p, warn=False)
+        except InputError:
+            pass
+        sizes.append(p.stat().st_size)
+        work.append(_CountingFile.asked + 64 * len(parsed))
+    # the work each added byte costs, from one size to the next: flat if linear (it doubles at each
+    # step if quadratic); measured exactly flat (1.0, 7.3 and 1.8 units a byte; the counts are exact)
+    marginal = np.diff(work) / np.diff(sizes)
+    assert marginal.max() < 1.1 * marginal.min(), marginal
+    assert marginal.max() < 15, marginal
