@@ -1101,7 +1101,7 @@ class McapReader:
         buf = self._f.read(b0, min(end - b0, _max_chunk_record()))
         size = len(buf)
         try:
-            _, _, usize, _, comp, _, d0 = self._chunk_header(buf, 0, size)
+            start, end_t, usize, ucrc, comp, _, d0 = self._chunk_header(buf, 0, size)
         except _Damaged:
             return
         limit = min(usize, MAX_CHUNK_BYTES)
@@ -1132,8 +1132,15 @@ class McapReader:
             raise
         except Exception:
             data = b""
-        if data:
-            self._walk_chunk(data, None, complete=False, where=f"the cut chunk at byte {b0 - 9}")
+        where = f"the chunk at byte {b0 - 9} ({when(start)} to {when(end_t)})"
+        if len(data) == usize and ucrc and zlib.crc32(data) != ucrc:   # whole after all: its CRC decides
+            n = self._count_records(data)
+            if not self.ignore_crc:
+                self._lose(n, f"{where} fails its CRC: {n} messages dropped (--ignore-crc reads them)")
+                return
+            self._problem(f"{where} fails its CRC; its {n} messages read anyway (--ignore-crc)")
+        if data:   # a prefix (cut) cannot be checked: a CRC covers the whole chunk
+            self._walk_chunk(data, None, complete=len(data) == usize, where=where)
 
     @staticmethod
     def _count_records(data: bytes) -> int:

@@ -939,3 +939,25 @@ def test_work_grows_linearly_on_hostile_files(tmp_path, monkeypatch, kind):
     marginal = np.diff(work) / np.diff(sizes)
     assert marginal.max() < 1.1 * marginal.min(), marginal
     assert marginal.max() < 15, marginal
+
+
+def test_whole_chunk_with_damaged_sizes_still_checked_by_its_crc(tmp_path):
+    """A chunk whose record length and compressed size are both damaged (no summary) is salvaged
+    from its decodable bytes; when they come out whole (its full uncompressed size), its CRC is
+    checked: a flipped payload byte drops it (it was returned, the flipped byte in it)."""
+    p, whole, data = _uncompressed_file(tmp_path)
+    c = _chunks(data)[3]
+    b = bytearray(data)
+    b[c.chunk_start_offset + 1 : c.chunk_start_offset + 9] = struct.pack("<Q", 2**60)   # record length
+    csize_at = c.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4   # times, sizes, CRC, an empty name
+    b[csize_at : csize_at + 8] = struct.pack("<Q", 2**40)                               # compressed size
+    b[c.chunk_start_offset + c.chunk_length - 5] ^= 0x40                                 # a payload byte
+    b[-8:] = bytes(8)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    lost = _messages_in_chunk(data, c)
+    got = _check_outcome(bad, whole)
+    assert _n(got) == _n(whole) - lost
+    assert any(f"the chunk at byte {c.chunk_start_offset} (" in q and f"fails its CRC: {lost} messages dropped" in q
+               for q in got.problems), got.problems
+    assert _n(read_log(bad, warn=False, ignore_crc=True)) == _n(whole)
