@@ -666,15 +666,12 @@ class McapReader:
 
     # ------------------------------------------------------- indexed reading
     def _read_indexed(self, summary: dict) -> None:
-        for s in summary["schemas"].values():
-            self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
-        for c in summary["channels"].values():
-            self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+        for rec in (*summary["schemas"].values(), *summary["channels"].values()):
+            self._declare(rec)
         try:
             op, body = self._record(len(MAGIC))
             if op == OP_HEADER:
-                h = _parse(mr.Header, body)
-                self.report.profile, self.report.library = h.profile, h.library
+                self._header(body)
         except MemoryError:
             raise
         except Exception:
@@ -860,8 +857,7 @@ class McapReader:
             if op in (OP_SCHEMA, OP_CHANNEL):
                 self._definition(op, body)
             elif op == OP_HEADER:
-                h = _parse(mr.Header, body)
-                self.report.profile, self.report.library = h.profile, h.library
+                self._header(body)
             else:
                 md = _parse(mr.Metadata, body)
                 self.report.metadata[md.name] = dict(md.metadata)
@@ -870,13 +866,20 @@ class McapReader:
         except Exception as exc:
             self._problem(f"the record at byte {pos} (opcode 0x{op:02x}) is unreadable ({exc}); skipped")
 
-    def _definition(self, op: int, body) -> None:
-        if op == OP_SCHEMA:
-            s = _parse(mr.Schema, body)
-            self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
-        else:
-            c = _parse(mr.Channel, body)
-            self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+    def _header(self, body) -> None:
+        h = _parse(mr.Header, body)
+        self.report.profile, self.report.library = h.profile, h.library
+
+    def _definition(self, op: int, body, replace: bool = True) -> None:
+        """Declare the schema or channel of a record body (``replace``: over an earlier one of its id)."""
+        self._declare(_parse(mr.Schema if op == OP_SCHEMA else mr.Channel, body), replace)
+
+    def _declare(self, r: mr.Schema | mr.Channel, replace: bool = True) -> None:
+        if isinstance(r, mr.Schema):
+            if replace or r.id not in self.schemas:
+                self.schemas[r.id] = Schema(r.id, r.name, r.encoding, bytes(r.data))
+        elif replace or r.id not in self.channels:
+            self.channels[r.id] = Channel(r.id, r.schema_id, r.topic, r.message_encoding, dict(r.metadata))
 
     def _summary_definitions(self, pos: int) -> None:
         """Schemas and channels of the summary section from byte ``pos`` (after the data end) to the
@@ -891,13 +894,8 @@ class McapReader:
             if op == OP_FOOTER:
                 return
             try:
-                if op == OP_SCHEMA:
-                    sc = _parse(mr.Schema, body)
-                    self.schemas.setdefault(sc.id, Schema(sc.id, sc.name, sc.encoding, bytes(sc.data)))
-                elif op == OP_CHANNEL:
-                    c = _parse(mr.Channel, body)
-                    self.channels.setdefault(c.id, Channel(c.id, c.schema_id, c.topic, c.message_encoding,
-                                                           dict(c.metadata)))
+                if op in (OP_SCHEMA, OP_CHANNEL):
+                    self._definition(op, body, replace=False)
             except MemoryError:
                 raise
             except Exception:
@@ -1059,13 +1057,21 @@ class McapReader:
             raise _Damaged(f"{what}) claims {usize} bytes from {csize} compressed, a ratio no log reaches "
                            f"(more than {MAX_COMPRESSION_RATIO}: a decompression bomb)")
         data = self._decompress(comp, buf, d0, d0 + csize, usize, what)
-        if ucrc and zlib.crc32(data) != ucrc:
-            n = n_idx or self._count_records(data)
-            if not self.ignore_crc:
-                self._lose(n, f"{what}) fails its CRC: {n} messages dropped (--ignore-crc reads them)")
-                return
-            self._problem(f"{what}) fails its CRC; its {n} messages read anyway (--ignore-crc)")
-        self._walk_chunk(data, mi, complete=True, where=f"{what})")
+        if not self._dropped_by_crc(data, ucrc, n_idx, f"{what})"):
+            self._walk_chunk(data, mi, complete=True, where=f"{what})")
+
+    def _dropped_by_crc(self, data: bytes, ucrc: int, n_idx: int, where: str) -> bool:
+        """True if a whole chunk's data fail its CRC (``ucrc``; 0: none written) and are dropped,
+        their messages (``n_idx`` from its indexes, else counted) lost; read anyway with
+        ``ignore_crc``. Said either way."""
+        if not ucrc or zlib.crc32(data) == ucrc:
+            return False
+        n = n_idx or self._count_records(data)
+        if not self.ignore_crc:
+            self._lose(n, f"{where} fails its CRC: {n} messages dropped (--ignore-crc reads them)")
+            return True
+        self._problem(f"{where} fails its CRC; its {n} messages read anyway (--ignore-crc)")
+        return False
 
     def _decompress(self, comp: str, buf: bytes, d0: int, d1: int, usize: int, what: str) -> bytes:
         try:
@@ -1133,12 +1139,8 @@ class McapReader:
         except Exception:
             data = b""
         where = f"the chunk at byte {b0 - 9} ({when(start)} to {when(end_t)})"
-        if len(data) == usize and ucrc and zlib.crc32(data) != ucrc:   # whole after all: its CRC decides
-            n = self._count_records(data)
-            if not self.ignore_crc:
-                self._lose(n, f"{where} fails its CRC: {n} messages dropped (--ignore-crc reads them)")
-                return
-            self._problem(f"{where} fails its CRC; its {n} messages read anyway (--ignore-crc)")
+        if len(data) == usize and self._dropped_by_crc(data, ucrc, 0, where):   # whole after all
+            return
         if data:   # a prefix (cut) cannot be checked: a CRC covers the whole chunk
             self._walk_chunk(data, None, complete=len(data) == usize, where=where)
 

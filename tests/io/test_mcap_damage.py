@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import zstandard
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_ros2.writer import Writer as Ros2Writer
@@ -577,6 +577,7 @@ def linear_bases(tmp_path_factory):
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(name=st.sampled_from(["gins", "foreign"]), k=st.integers(0, 10**6), value=st.integers(0, 2**64 - 1),
        flip=st.integers(0, 10**6))
+@example(name="foreign", k=516586, value=0, flip=1024)   # failed when an earlier command's --ignore-crc lingered
 def test_fuzzed_chunk_length_keeps_later_chunks(tmp_path, linear_bases, name, k, value, flip):
     """Any record length past the end of the file, on any chunk of a file without a summary, with
     or without a flipped byte in that chunk: every message after the chunk is still read."""
