@@ -702,7 +702,7 @@ class McapReader:
             mi = self._message_indexes(region, base, ci.message_index_offsets)
             try:
                 b1 = self._indexed_chunk_end(region, base, ci.chunk_length, span)
-                self._chunk(region, base, 9, b1, mi)
+                self._chunk(region, base, 9, b1, mi, ci)
             except _Damaged as exc:
                 n = sum(len(v) for v in mi.values()) if mi else 0
                 self._lose(n, f"{exc}: {n or 'its'} messages ({span}) lost")
@@ -1043,11 +1043,20 @@ class McapReader:
         csize = struct.unpack_from("<Q", buf, p)[0]
         return start, end, usize, ucrc, comp, csize, p + 8
 
-    def _chunk(self, buf: bytes, pos: int, b0: int, b1: int, mi: dict[int, np.ndarray] | None) -> None:
+    def _chunk(self, buf: bytes, pos: int, b0: int, b1: int, mi: dict[int, np.ndarray] | None,
+               index: mr.ChunkIndex | None = None) -> None:
+        """The messages of the chunk record whose body is ``buf[b0:b1]`` (at byte ``pos`` of the file),
+        located by its message indexes ``mi`` if they fit; ``index``: its chunk index, whose sizes and
+        compression its header must repeat (else the header is damaged, its CRC field with it)."""
         start, end, usize, ucrc, comp, csize, d0 = self._chunk_header(buf, b0, b1)
         span = f"{when(start)} to {when(end)}"
         n_idx = sum(len(v) for v in mi.values()) if mi else 0
         what = f"the chunk at byte {pos} ({span}"
+        if index is not None and (usize, csize, comp) != (index.uncompressed_size, index.compressed_size,
+                                                          index.compression):
+            raise _Damaged(f"the chunk at byte {pos} has a damaged header (sizes {usize}, {csize}, compression "
+                           f"{comp!r}; its chunk index gives {index.uncompressed_size}, {index.compressed_size}, "
+                           f"{index.compression!r})")
         if csize > b1 - d0:
             raise _Damaged(f"{what}) holds fewer bytes than its header says")
         if usize > MAX_CHUNK_BYTES:
@@ -1057,8 +1066,14 @@ class McapReader:
             raise _Damaged(f"{what}) claims {usize} bytes from {csize} compressed, a ratio no log reaches "
                            f"(more than {MAX_COMPRESSION_RATIO}: a decompression bomb)")
         data = self._decompress(comp, buf, d0, d0 + csize, usize, what)
-        if not self._dropped_by_crc(data, ucrc, n_idx, f"{what})"):
-            self._walk_chunk(data, mi, complete=True, where=f"{what})")
+        if self._dropped_by_crc(data, ucrc, n_idx, f"{what})"):
+            return
+        before = self._count
+        self._walk_chunk(data, mi, complete=True, where=f"{what})")
+        if self._count - before < n_idx:   # its message indexes list more than it holds
+            n = n_idx - (self._count - before)
+            self._lose(n, f"{what}) holds {self._count - before} of the {n_idx} messages its message indexes "
+                          f"list: {n} lost")
 
     def _dropped_by_crc(self, data: bytes, ucrc: int, n_idx: int, where: str) -> bool:
         """True if a whole chunk's data fail its CRC (``ucrc``; 0: none written) and are dropped,

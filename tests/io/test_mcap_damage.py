@@ -156,6 +156,7 @@ def _mutate(data: bytes, ops) -> bytes:
 @settings(max_examples=250, deadline=None, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(name=st.sampled_from(["gins-zstd", "gins-none", "foreign"]), ops=st.lists(_MUTATION, min_size=1, max_size=4))
+@example(name="foreign", ops=[("zero", 73, 44)])   # a chunk header zeroed (its CRC field too): 3 messages lost unsaid
 def test_fuzzed_mutations_read_or_refused(tmp_path, bases, name, ops):
     data, original = bases[name]
     p = tmp_path / "m.mcap"
