@@ -325,8 +325,8 @@ def test_mcap_input_streamed_equals_log(glider, tmp_path, chunk_bytes, monkeypat
     pieces = []
     real = mcap_log.stream_mcap
     monkeypatch.setattr(mcap_log, "stream_mcap",
-                        lambda path, on_rows, topics=None: real(path, lambda s, df: (pieces.append(s), on_rows(s, df)),
-                                                                topics))
+                        lambda path, on_rows, topics=None, **kw:
+                        real(path, lambda s, df: (pieces.append(s), on_rows(s, df)), topics, **kw))
     a = inputs.from_log(read_log(p))
     with Scratch(tmp_path / "sc") as sc:
         b = inputs.from_mcap(p, sc)
