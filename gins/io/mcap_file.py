@@ -86,9 +86,17 @@ class McapFormatError(ValueError):
 
 def _bad_chunk_indexes(chunks, statistics, data_end: int) -> str:
     """Why a summary's chunk indexes cannot be trusted ('' if they can): each chunk once, none
-    overlapping another or past the data, as many as the statistics count. A summary that lists a
+    overlapping another or past the data with the message indexes that follow it (each of its
+    message index offsets within them), as many as the statistics count. A summary that lists a
     chunk 2000 times would otherwise read it 2000 times."""
-    spans = sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in chunks)
+    for c in chunks:
+        end = c.chunk_start_offset + c.chunk_length
+        outside = [o for o in c.message_index_offsets.values() if not end <= o < end + c.message_index_length]
+        if outside:
+            return (f"give message indexes outside the {c.message_index_length} bytes after the chunk at byte "
+                    f"{c.chunk_start_offset} (byte {outside[0]})")
+    spans = sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length + c.message_index_length)
+                   for c in chunks)
     for (a0, a1), (b0, _) in zip(spans, spans[1:], strict=False):
         if b0 < a1:
             return f"repeat or overlap (bytes {a0}-{a1} and {b0})"
@@ -453,11 +461,14 @@ class McapReader:
         self.report = ReadReport()
         self._count = 0
         self._chunks_lost = 0
-        self._undeclared: dict[int, int] = {}
+        self._undeclared: dict[int, tuple[int, int, int]] = {}   # channel: (messages, first, last log time)
         # messages of channels not (yet) declared, kept until the summary's definitions are read
         self._held: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self._held_bytes = 0
         self._last_time: int | None = None
+        self._records = 0    # top-level records framed (their length within the file)
+        self._handed = 0     # messages handed to the sink
+        self._first_loss = ""   # the first problem that lost messages or bytes
 
     # ------------------------------------------------------------ top level
     def read(self, sink: MessageSink, on_chunk: Callable[[], None] | None = None) -> ReadReport:
@@ -471,9 +482,28 @@ class McapReader:
             finally:
                 self._f = None
         self._release_held()
-        for cid, n in sorted(self._undeclared.items()):
-            self._lose(n, f"{n} messages on channel {cid}, which no Channel record declares, skipped")
+        for cid, (n, t0, t1) in sorted(self._undeclared.items()):
+            self._lose(n, f"{n} messages on channel {cid} ({when(t0)} to {when(t1)}), which no Channel record "
+                          "declares, skipped")
+        self._check_something_read()
         return self.report
+
+    def _check_something_read(self) -> None:
+        """The reading contract (docs/data-model.md, "Reading a damaged file"): a file of which no
+        record can be read, or a damaged file of which no message can be read, is an error
+        (``McapFormatError``); a file that is whole, or whose damage cost no message, is read,
+        messages or none (an MCAP file of a header, a data end and a summary is an empty log)."""
+        r = self.report
+        if not self._records:
+            if r.file_size == len(MAGIC):
+                raise McapFormatError("no readable record: the file holds only the MCAP magic bytes")
+            why = f" ({r.problems[0]})" if r.problems else ""
+            raise McapFormatError(f"no readable record in the {r.file_size - len(MAGIC)} bytes after the "
+                                  f"MCAP magic{why}")
+        if not self._handed and (r.messages_lost or r.truncated or r.bytes_lost or self._chunks_lost):
+            more = f" (and {len(r.problems) - 1} more problems)" if len(r.problems) > 1 else ""
+            cut = "the file is truncated: " if r.truncated else ""
+            raise McapFormatError(f"no message could be read: {cut}{self._first_loss or r.problems[0]}{more}")
 
     def _release_held(self) -> None:
         """Hand on the held messages whose channel is now declared (by the summary read after a
@@ -484,9 +514,16 @@ class McapReader:
                 self.report.late += len(rec)
                 self._emit(cid, rec, lt, order)
             else:
-                self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
+                self._undeclare(cid, lt)
         if self.report.late:
             self._chunk_done()
+
+    def _undeclare(self, cid: int, lt: np.ndarray) -> None:
+        """Count messages (log times ``lt``) of a channel no Channel record declares."""
+        if not len(lt):
+            return
+        n, t0, t1 = self._undeclared.get(cid, (0, int(lt.min()), int(lt.max())))
+        self._undeclared[cid] = (n + len(lt), min(t0, int(lt.min())), max(t1, int(lt.max())))
 
     def _read_file(self) -> None:
         size = self._f.size
@@ -496,6 +533,7 @@ class McapReader:
         summary = self._summary()
         if summary is not None and summary["chunks"]:
             self.report.indexed = True
+            self._records += 1   # the footer, the summary
             self._read_indexed(summary)
         else:
             self._read_linear()
@@ -512,13 +550,16 @@ class McapReader:
 
     def _lose(self, messages: int, what: str) -> None:
         self.report.messages_lost += messages
+        self._first_loss = self._first_loss or what
         self._problem(what)
 
     def _cut(self, pos: int, size: int, what: str) -> None:
         self.report.truncated = True
         self.report.bytes_lost += size - pos
         after = f"; messages after {when(self._last_time)} lost" if self._last_time is not None else ""
-        self._problem(f"{what}: the last {size - pos} bytes are unreadable{after}")
+        rest = f": the last {size - pos} bytes are unreadable" if size > pos else " (cut at a record's end)"
+        self._first_loss = self._first_loss or f"{what}{rest}{after}"
+        self._problem(f"{what}{rest}{after}")
 
     @staticmethod
     def _frame_in(buf: bytes, pos: int, end: int) -> tuple[int, int, int]:
@@ -625,20 +666,23 @@ class McapReader:
 
     # ------------------------------------------------------- indexed reading
     def _read_indexed(self, summary: dict) -> None:
-        for s in summary["schemas"].values():
-            self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
-        for c in summary["channels"].values():
-            self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+        for rec in (*summary["schemas"].values(), *summary["channels"].values()):
+            self._declare(rec)
         try:
             op, body = self._record(len(MAGIC))
             if op == OP_HEADER:
-                h = _parse(mr.Header, body)
-                self.report.profile, self.report.library = h.profile, h.library
+                self._header(body)
         except MemoryError:
             raise
         except Exception:
             self._problem("the header record is unreadable")
-        for m in summary["metadata"]:
+        read_to = 0
+        for m in sorted(summary["metadata"], key=lambda m: m.offset):
+            if m.offset < read_to:   # a summary listing one record many times would read it as often
+                self._problem(f"the summary's metadata index {m.name!r} repeats or overlaps another (byte "
+                              f"{m.offset}); skipped")
+                continue
+            read_to = m.offset + max(m.length, 9)
             try:
                 op, body = self._record(m.offset)
                 if op != OP_METADATA:
@@ -657,18 +701,32 @@ class McapReader:
                                   + min(ci.message_index_length, MAX_CHUNK_BYTES))
             mi = self._message_indexes(region, base, ci.message_index_offsets)
             try:
-                op, b0, b1 = self._frame_in(region, 0, len(region)) if len(region) >= 9 else (None, 0, 0)
-                if op is None or b1 > len(region):
-                    op, body = self._record(base, _max_chunk_record())
-                    region, b0, b1 = body, 0, len(body)
-                if op != OP_CHUNK:
-                    raise _Damaged(f"the chunk index points at byte {base}, where no chunk is")
-                self._chunk(region, base, b0, b1, mi)
+                b1 = self._indexed_chunk_end(region, base, ci.chunk_length, span)
+                self._chunk(region, base, 9, b1, mi, ci)
             except _Damaged as exc:
                 n = sum(len(v) for v in mi.values()) if mi else 0
                 self._lose(n, f"{exc}: {n or 'its'} messages ({span}) lost")
             del region
             self._chunk_done()
+
+    def _indexed_chunk_end(self, region: bytes, base: int, length: int, span: str) -> int:
+        """End (in ``region``, the file's bytes from ``base``) of the chunk record the chunk index
+        puts at ``base`` with ``length`` bytes; a record length that disagrees with the index
+        (damaged: the summary's CRC checked) is said, and the index's used (the chunk's own
+        sizes and CRC are still checked)."""
+        if len(region) < 9 or region[0] != OP_CHUNK:
+            raise _Damaged(f"the chunk index points at byte {base}, where no chunk is")
+        if length > _max_chunk_record():
+            raise _Damaged(f"the chunk at byte {base} claims {length} bytes, more than gins reads "
+                           f"({_max_chunk_record()})")
+        if length > len(region) or length < 9:
+            raise _Damaged(f"the chunk at byte {base} is cut short: its chunk index gives {length} bytes, "
+                           f"the file holds {len(region)}")
+        ln = struct.unpack_from("<Q", region, 1)[0]
+        if ln != length - 9:
+            self._problem(f"the chunk at byte {base} ({span}) has a damaged record length ({ln} bytes); read "
+                          f"with the {length - 9} bytes its chunk index gives")
+        return length
 
     def _message_indexes(self, region: bytes, base: int, offsets: dict[int, int]) -> dict[int, np.ndarray] | None:
         """{channel: (n, 2) uint64 (log time, offset)} of one chunk, or None if any is unreadable;
@@ -715,8 +773,9 @@ class McapReader:
                 cpos, body, ln = pending
                 try:
                     if body is None:
-                        raise _Damaged(f"the chunk at byte {cpos} claims {ln} bytes, more than gins reads "
-                                       f"({_max_chunk_record()})")
+                        t0, t1 = struct.unpack("<QQ", f.read(cpos + 9, 16))
+                        raise _Damaged(f"the chunk at byte {cpos} ({when(t0)} to {when(t1)}) claims {ln} bytes, "
+                                       f"more than gins reads ({_max_chunk_record()})")
                     self._chunk(body, cpos, 0, len(body), mi)
                 except _Damaged as exc:
                     n = sum(len(v) for v in mi.values()) if mi else 0   # the index that follows the chunk
@@ -738,6 +797,7 @@ class McapReader:
                 break
             op, ln = struct.unpack("<BQ", f.read(pos, 9))
             b0, b1 = pos + 9, pos + 9 + ln
+            self._records += ln <= size - b0
             if ln > size - b0:
                 flush()
                 q = self._resync(pos + 1)
@@ -797,8 +857,7 @@ class McapReader:
             if op in (OP_SCHEMA, OP_CHANNEL):
                 self._definition(op, body)
             elif op == OP_HEADER:
-                h = _parse(mr.Header, body)
-                self.report.profile, self.report.library = h.profile, h.library
+                self._header(body)
             else:
                 md = _parse(mr.Metadata, body)
                 self.report.metadata[md.name] = dict(md.metadata)
@@ -807,13 +866,20 @@ class McapReader:
         except Exception as exc:
             self._problem(f"the record at byte {pos} (opcode 0x{op:02x}) is unreadable ({exc}); skipped")
 
-    def _definition(self, op: int, body) -> None:
-        if op == OP_SCHEMA:
-            s = _parse(mr.Schema, body)
-            self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
-        else:
-            c = _parse(mr.Channel, body)
-            self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding, dict(c.metadata))
+    def _header(self, body) -> None:
+        h = _parse(mr.Header, body)
+        self.report.profile, self.report.library = h.profile, h.library
+
+    def _definition(self, op: int, body, replace: bool = True) -> None:
+        """Declare the schema or channel of a record body (``replace``: over an earlier one of its id)."""
+        self._declare(_parse(mr.Schema if op == OP_SCHEMA else mr.Channel, body), replace)
+
+    def _declare(self, r: mr.Schema | mr.Channel, replace: bool = True) -> None:
+        if isinstance(r, mr.Schema):
+            if replace or r.id not in self.schemas:
+                self.schemas[r.id] = Schema(r.id, r.name, r.encoding, bytes(r.data))
+        elif replace or r.id not in self.channels:
+            self.channels[r.id] = Channel(r.id, r.schema_id, r.topic, r.message_encoding, dict(r.metadata))
 
     def _summary_definitions(self, pos: int) -> None:
         """Schemas and channels of the summary section from byte ``pos`` (after the data end) to the
@@ -828,13 +894,8 @@ class McapReader:
             if op == OP_FOOTER:
                 return
             try:
-                if op == OP_SCHEMA:
-                    sc = _parse(mr.Schema, body)
-                    self.schemas.setdefault(sc.id, Schema(sc.id, sc.name, sc.encoding, bytes(sc.data)))
-                elif op == OP_CHANNEL:
-                    c = _parse(mr.Channel, body)
-                    self.channels.setdefault(c.id, Channel(c.id, c.schema_id, c.topic, c.message_encoding,
-                                                           dict(c.metadata)))
+                if op in (OP_SCHEMA, OP_CHANNEL):
+                    self._definition(op, body, replace=False)
             except MemoryError:
                 raise
             except Exception:
@@ -899,7 +960,7 @@ class McapReader:
         plausible chunk (at ``q``): the bytes, and the messages of a damaged chunk: one whose
         header still fits before ``q`` is read as a chunk (CRC checked), else its decodable
         prefix; its message indexes, if found, count what was lost."""
-        before, lost_before = self._count, self.report.messages_lost
+        before, lost_before, t_before = self._count, self.report.messages_lost, self._last_time
         if op == OP_CHUNK:
             self._damaged_chunk(pos, q)
             self._chunk_done()
@@ -907,7 +968,8 @@ class McapReader:
         indexed = self._indexed_before(pos + 9, q) if op == OP_CHUNK else None
         self.report.bytes_lost += q - pos
         what = (f"the record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, more than the file holds: "
-                f"its length is damaged; bytes {pos} to {q} ({q - pos} bytes) skipped to the next chunk")
+                f"its length is damaged; bytes {pos} to {q} ({q - pos} bytes) skipped to the next chunk"
+                f"{self._between(t_before, q)}")
         if op != OP_CHUNK:
             self._problem(f"{what}; no chunk lost")
         elif indexed is not None:
@@ -917,6 +979,14 @@ class McapReader:
         else:
             self._chunks_lost += 1
             self._problem(f"{what}; of the damaged chunk {got} messages read, an unknown number lost")
+
+    def _between(self, t_before: int | None, q: int) -> str:
+        """The time span of a damaged region, from its neighbours: the last message read before it
+        (``t_before``) and the start time in the header of the chunk at byte ``q`` after it."""
+        t_next = struct.unpack("<Q", self._f.read(q + 9, 8))[0]
+        if t_before is None:
+            return f" (messages before {when(t_next)})"
+        return f" (messages between {when(t_before)} and {when(t_next)})"
 
     def _damaged_chunk(self, pos: int, q: int) -> None:
         """The messages of the chunk at ``pos`` whose record length is damaged, the next chunk at ``q``."""
@@ -939,21 +1009,22 @@ class McapReader:
         if q - lo > 2 * _max_chunk_record():
             return None
         buf = self._f.read(lo, q - lo)
-        arr = np.frombuffer(buf, np.uint8)
         end = len(buf)
-        for p in np.flatnonzero(arr == OP_MESSAGE_INDEX).tolist():
-            n, r = 0, p
-            while r + 15 <= end:
-                rop, rln = struct.unpack_from("<BQ", buf, r)
-                fits = rop == OP_MESSAGE_INDEX and rln <= end - r - 9
-                got = self._parse_mi(buf, r + 9, r + 9 + rln) if fits else None
-                if got is None or 15 + len(got[1]) * 16 != 9 + rln:
-                    break
-                n += len(got[1])
-                r += 9 + rln
-            if r == end:
-                return n
-        return None
+        # from the last candidate back, each parsed once: the messages of the run from it to ``end``
+        # (None: it does not reach ``end``), so that a run of many index records that falls short
+        # of the end is not walked again from each of its records (quadratic)
+        run: dict[int, int | None] = {end: 0}
+        first = None
+        for p in np.flatnonzero(np.frombuffer(buf, np.uint8) == OP_MESSAGE_INDEX)[::-1].tolist():
+            run[p] = None
+            if p + 15 > end:
+                continue
+            rln = struct.unpack_from("<Q", buf, p + 1)[0]
+            got = self._parse_mi(buf, p + 9, p + 9 + rln) if rln <= end - p - 9 else None
+            if got is not None and 15 + len(got[1]) * 16 == 9 + rln and run.get(p + 9 + rln) is not None:
+                run[p] = len(got[1]) + run[p + 9 + rln]
+                first = p
+        return None if first is None else run[first]
 
     # ---------------------------------------------------------------- chunks
     @staticmethod
@@ -972,11 +1043,20 @@ class McapReader:
         csize = struct.unpack_from("<Q", buf, p)[0]
         return start, end, usize, ucrc, comp, csize, p + 8
 
-    def _chunk(self, buf: bytes, pos: int, b0: int, b1: int, mi: dict[int, np.ndarray] | None) -> None:
+    def _chunk(self, buf: bytes, pos: int, b0: int, b1: int, mi: dict[int, np.ndarray] | None,
+               index: mr.ChunkIndex | None = None) -> None:
+        """The messages of the chunk record whose body is ``buf[b0:b1]`` (at byte ``pos`` of the file),
+        located by its message indexes ``mi`` if they fit; ``index``: its chunk index, whose sizes and
+        compression its header must repeat (else the header is damaged, its CRC field with it)."""
         start, end, usize, ucrc, comp, csize, d0 = self._chunk_header(buf, b0, b1)
         span = f"{when(start)} to {when(end)}"
         n_idx = sum(len(v) for v in mi.values()) if mi else 0
         what = f"the chunk at byte {pos} ({span}"
+        if index is not None and (usize, csize, comp) != (index.uncompressed_size, index.compressed_size,
+                                                          index.compression):
+            raise _Damaged(f"the chunk at byte {pos} has a damaged header (sizes {usize}, {csize}, compression "
+                           f"{comp!r}; its chunk index gives {index.uncompressed_size}, {index.compressed_size}, "
+                           f"{index.compression!r})")
         if csize > b1 - d0:
             raise _Damaged(f"{what}) holds fewer bytes than its header says")
         if usize > MAX_CHUNK_BYTES:
@@ -986,13 +1066,27 @@ class McapReader:
             raise _Damaged(f"{what}) claims {usize} bytes from {csize} compressed, a ratio no log reaches "
                            f"(more than {MAX_COMPRESSION_RATIO}: a decompression bomb)")
         data = self._decompress(comp, buf, d0, d0 + csize, usize, what)
-        if ucrc and zlib.crc32(data) != ucrc:
-            n = n_idx or self._count_records(data)
-            if not self.ignore_crc:
-                self._lose(n, f"{what}) fails its CRC: {n} messages dropped (--ignore-crc reads them)")
-                return
-            self._problem(f"{what}) fails its CRC; its {n} messages read anyway (--ignore-crc)")
-        self._walk_chunk(data, mi, complete=True)
+        if self._dropped_by_crc(data, ucrc, n_idx, f"{what})"):
+            return
+        before = self._count
+        self._walk_chunk(data, mi, complete=True, where=f"{what})")
+        if self._count - before < n_idx:   # its message indexes list more than it holds
+            n = n_idx - (self._count - before)
+            self._lose(n, f"{what}) holds {self._count - before} of the {n_idx} messages its message indexes "
+                          f"list: {n} lost")
+
+    def _dropped_by_crc(self, data: bytes, ucrc: int, n_idx: int, where: str) -> bool:
+        """True if a whole chunk's data fail its CRC (``ucrc``; 0: none written) and are dropped,
+        their messages (``n_idx`` from its indexes, else counted) lost; read anyway with
+        ``ignore_crc``. Said either way."""
+        if not ucrc or zlib.crc32(data) == ucrc:
+            return False
+        n = n_idx or self._count_records(data)
+        if not self.ignore_crc:
+            self._lose(n, f"{where} fails its CRC: {n} messages dropped (--ignore-crc reads them)")
+            return True
+        self._problem(f"{where} fails its CRC; its {n} messages read anyway (--ignore-crc)")
+        return False
 
     def _decompress(self, comp: str, buf: bytes, d0: int, d1: int, usize: int, what: str) -> bytes:
         try:
@@ -1028,7 +1122,7 @@ class McapReader:
         buf = self._f.read(b0, min(end - b0, _max_chunk_record()))
         size = len(buf)
         try:
-            _, _, usize, _, comp, _, d0 = self._chunk_header(buf, 0, size)
+            start, end_t, usize, ucrc, comp, _, d0 = self._chunk_header(buf, 0, size)
         except _Damaged:
             return
         limit = min(usize, MAX_CHUNK_BYTES)
@@ -1059,8 +1153,11 @@ class McapReader:
             raise
         except Exception:
             data = b""
-        if data:
-            self._walk_chunk(data, None, complete=False)
+        where = f"the chunk at byte {b0 - 9} ({when(start)} to {when(end_t)})"
+        if len(data) == usize and self._dropped_by_crc(data, ucrc, 0, where):   # whole after all
+            return
+        if data:   # a prefix (cut) cannot be checked: a CRC covers the whole chunk
+            self._walk_chunk(data, None, complete=len(data) == usize, where=where)
 
     @staticmethod
     def _count_records(data: bytes) -> int:
@@ -1071,7 +1168,9 @@ class McapReader:
             pos += 9 + ln
         return n
 
-    def _walk_chunk(self, data: bytes, mi: dict[int, np.ndarray] | None, complete: bool) -> None:
+    def _walk_chunk(self, data: bytes, mi: dict[int, np.ndarray] | None, complete: bool,
+                    where: str = "a chunk") -> None:
+        """Messages of a decompressed chunk (``where``: the chunk and its time span, for problems)."""
         arr = np.frombuffer(data, dtype=np.uint8)
         n_bytes = len(data)
         if mi and self._from_index(arr, mi):
@@ -1096,18 +1195,18 @@ class McapReader:
             op, ln = struct.unpack_from("<BQ", data, pos)
             if ln > n_bytes - pos - 9:
                 if complete:
-                    self._problem(f"a record inside a chunk claims {ln} bytes, more than the chunk holds; "
-                                  "the rest of the chunk is skipped")
+                    self._problem(f"a record inside {where} claims {ln} bytes, more than the chunk holds; "
+                                  f"the rest of the chunk is skipped{self._after(msgs, arr)}")
                 break
             if op == OP_MESSAGE:
                 if ln >= MIN_MESSAGE_BODY:
                     msgs.append((struct.unpack_from("<H", data, pos + 9)[0], pos, 9 + ln))
                 else:
-                    self._lose(1, "a message record inside a chunk is shorter than a message header; skipped")
+                    self._lose(1, f"a message record inside {where} is shorter than a message header; skipped")
             elif op not in (OP_SCHEMA, OP_CHANNEL):
                 # only schemas, channels and messages belong in a chunk: anything else is damage
-                self._problem(f"a record of opcode {op:#04x} inside a chunk, where only schemas, channels and "
-                              "messages belong; the rest of the chunk is skipped")
+                self._problem(f"a record of opcode {op:#04x} inside {where}, where only schemas, channels and "
+                              f"messages belong; the rest of the chunk is skipped{self._after(msgs, arr)}")
                 break
             else:
                 if msgs:
@@ -1122,6 +1221,12 @@ class McapReader:
             pos += 9 + ln
         if msgs:
             self._dispatch(arr, msgs)
+
+    def _after(self, msgs: list[tuple[int, int, int]], arr: np.ndarray) -> str:
+        """Where in time the rest of a chunk is lost: after its last message read (``msgs``: the
+        messages walked so far, not yet handed on; else the last one handed on)."""
+        t = int(_u64s(arr, np.array([msgs[-1][1] + 15]))[0]) if msgs else self._last_time
+        return f" (messages after {when(t)})" if t is not None else ""
 
     def _from_index(self, arr: np.ndarray, mi: dict[int, np.ndarray]) -> bool:
         """Messages located by the chunk's message indexes; False (nothing emitted) if the
@@ -1224,9 +1329,10 @@ class McapReader:
                 self._held.append((cid, rec.copy(), lt.copy(), order.copy()))
                 self._held_bytes += rec.nbytes
             else:
-                self._undeclared[cid] = self._undeclared.get(cid, 0) + len(rec)
+                self._undeclare(cid, lt)
             return
         if len(lt):
             last = int(lt.max())
             self._last_time = last if self._last_time is None else max(self._last_time, last)
+        self._handed += len(rec)
         self._sink(ch, self.schemas.get(ch.schema_id), rec, lt, order)

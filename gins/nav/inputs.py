@@ -308,9 +308,10 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
             kept, state["ahrs_last"] = thin_rows(df, state["ahrs_last"])
             small.setdefault(stream, []).append(kept)
 
+    import gins.io
     from gins.io.mcap_log import stream_mcap
 
-    lg = stream_mcap(path, on_rows, topics)
+    lg = stream_mcap(path, on_rows, topics, ignore_crc=gins.io.IGNORE_CRC)   # as read_log: --ignore-crc
     if lg.late:
         imu.close()
         mag.close()

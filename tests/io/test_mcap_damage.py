@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import zstandard
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_ros2.writer import Writer as Ros2Writer
@@ -101,7 +101,7 @@ def bases(tmp_path_factory) -> dict[str, tuple[bytes, Log]]:
 def _check_outcome(path: Path, original: Log | None) -> Log | None:
     """The reading contract; returns the log read (None after an InputError)."""
     try:
-        lg = read_log(path, warn=False)
+        lg = read_log(path, warn=False, ignore_crc=False)   # whatever an earlier command's flag was
     except InputError as exc:
         assert str(exc).startswith(str(path))
         assert "\n" not in str(exc)
@@ -156,6 +156,7 @@ def _mutate(data: bytes, ops) -> bytes:
 @settings(max_examples=250, deadline=None, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(name=st.sampled_from(["gins-zstd", "gins-none", "foreign"]), ops=st.lists(_MUTATION, min_size=1, max_size=4))
+@example(name="foreign", ops=[("zero", 73, 44)])   # a chunk header zeroed (its CRC field too): 3 messages lost unsaid
 def test_fuzzed_mutations_read_or_refused(tmp_path, bases, name, ops):
     data, original = bases[name]
     p = tmp_path / "m.mcap"
@@ -261,10 +262,14 @@ def test_summary_crc_checked(tmp_path):
 def test_decompressed_size_cap(tmp_path, monkeypatch):
     p, lg, data = _uncompressed_file(tmp_path)
     monkeypatch.setattr(mcap_file, "MAX_CHUNK_BYTES", 1000)
+    with pytest.raises(InputError, match=r"no message could be read: the chunk at byte \d+ .* claims \d+ bytes "
+                                         r"uncompressed, more than gins accepts \(1000\)"):
+        read_log(p, warn=False)
+    monkeypatch.setattr(mcap_file, "MAX_CHUNK_BYTES", 3000)   # the smallest chunks fit
     got = read_log(p, warn=False)
-    assert _n(got) == 0
-    assert any("more than gins accepts (1000)" in q for q in got.problems)
-    assert any(f"{_n(lg)} messages lost in all" in q for q in got.problems)
+    assert 0 < _n(got) < _n(lg)
+    assert any("more than gins accepts (3000)" in q for q in got.problems)
+    assert any(f"{_n(lg) - _n(got)} messages lost in all" in q for q in got.problems)
 
 
 def _one_chunk_file(comp: str, chunk_data: bytes, usize: int) -> bytes:
@@ -287,26 +292,26 @@ def test_decompression_bomb_refused(tmp_path):
     assert len(bomb) < 10_000
     p = tmp_path / "bomb.mcap"
     p.write_bytes(_one_chunk_file("zstd", bomb, 1000))  # header: 1000 bytes
-    got = read_log(p, warn=False)
-    assert _n(got) == 0 and got.problems
+    with pytest.raises(InputError, match="no message could be read: .* decompresses to more bytes than its header"):
+        read_log(p, warn=False)
     p.write_bytes(_one_chunk_file("zstd", bomb, 2**40))  # header: 1 TiB
-    got = read_log(p, warn=False)
-    assert any("more than gins accepts" in q for q in got.problems)
+    with pytest.raises(InputError, match="more than gins accepts"):
+        read_log(p, warn=False)
     # a frame without its content size, decompressing past the header's size
     cctx = zstandard.ZstdCompressor(write_content_size=False)
     p.write_bytes(_one_chunk_file("zstd", cctx.compress(bytes(1 << 20)), 1000))
-    got = read_log(p, warn=False)
-    assert _n(got) == 0 and any("does not decompress" in q or "decompresses to" in q for q in got.problems)
+    with pytest.raises(InputError, match="no message could be read: .*(does not decompress|decompresses to)"):
+        read_log(p, warn=False)
 
 
 def test_unknown_compression_and_lying_sizes(tmp_path):
     p = tmp_path / "x.mcap"
     p.write_bytes(_one_chunk_file("brotli", b"abc", 3))
-    got = read_log(p, warn=False)
-    assert any("compression 'brotli'" in q for q in got.problems)
+    with pytest.raises(InputError, match="no message could be read: .* compression 'brotli'"):
+        read_log(p, warn=False)
     p.write_bytes(_one_chunk_file("", b"abc", 10))  # header says 10, holds 3
-    got = read_log(p, warn=False)
-    assert any("decompresses to 3 bytes, not the 10" in q for q in got.problems)
+    with pytest.raises(InputError, match="decompresses to 3 bytes, not the 10"):
+        read_log(p, warn=False)
 
 
 @pytest.mark.parametrize("value", [2**64 - 1, 2**40, 10**6])
@@ -430,7 +435,12 @@ def test_written_crcs_match_official_computation(tmp_path):
 ])
 def test_amplification_refused(name, says):
     """A small file that decompresses to the cap, or a summary listing one chunk 200 times, once cost
-    tens of seconds and gigabytes: refused or read once, with a warning saying why."""
+    tens of seconds and gigabytes: refused or read once, with a warning saying why (the bombs hold
+    no other message: an error naming the bomb)."""
+    if name.startswith("bomb"):
+        with pytest.raises(InputError, match=f"no message could be read: .*{says}"):
+            read_log(CORPUS / name, warn=False)
+        return
     lg = read_log(CORPUS / name, warn=False)
     assert any(says in p for p in lg.problems), lg.problems
     for df in lg.streams.values():   # nothing read twice
@@ -478,6 +488,12 @@ def test_ignore_crc_on_every_command_reading_logs(tmp_path, run):
     code, _, err = run("convert", bad, tmp_path / "all.mcap", "--ignore-crc")
     assert code == 0, err
     assert _n(read_log(tmp_path / "all.mcap", warn=False)) == _n(lg)
+    # nor does it linger for library reads later in the process (it once did: a later test's
+    # read_log then returned a message of a chunk failing its CRC, in whichever xdist worker ran both)
+    assert _n(read_log(bad, warn=False)) == _n(lg) - _messages_in_chunk(data, ci)
+    code, _, err = run("convert", tmp_path / "missing.mcap", tmp_path / "x.mcap", "--ignore-crc")   # an error
+    assert code == 2, err
+    assert _n(read_log(bad, warn=False)) == _n(lg) - _messages_in_chunk(data, ci)
 
     def opts(cmd):
         return [o for prm in cmd.params for o in getattr(prm, "opts", [])]
@@ -524,8 +540,11 @@ def test_damaged_chunk_length_resyncs_at_next_chunk(tmp_path, value, payload):
     p.write_bytes(bytes(data))
     got = _check_outcome(p, whole)
     skipped = nxt.chunk_start_offset - c.chunk_start_offset
+    # the time span, from the neighbours (the file's messages are in log-time order)
+    span = (f"(messages between {mcap_file.when(chunks[k - 1].message_end_time)} and "
+            f"{mcap_file.when(nxt.message_start_time)})")
     said = [q for q in got.problems if f"bytes {c.chunk_start_offset} to {nxt.chunk_start_offset} ({skipped} bytes) "
-            "skipped to the next chunk" in q]
+            f"skipped to the next chunk {span}" in q]
     assert len(said) == 1, got.problems
     if payload == "intact":
         assert _same(got, whole)
@@ -559,6 +578,7 @@ def linear_bases(tmp_path_factory):
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(name=st.sampled_from(["gins", "foreign"]), k=st.integers(0, 10**6), value=st.integers(0, 2**64 - 1),
        flip=st.integers(0, 10**6))
+@example(name="foreign", k=516586, value=0, flip=1024)   # failed when an earlier command's --ignore-crc lingered
 def test_fuzzed_chunk_length_keeps_later_chunks(tmp_path, linear_bases, name, k, value, flip):
     """Any record length past the end of the file, on any chunk of a file without a summary, with
     or without a flipped byte in that chunk: every message after the chunk is still read."""
@@ -574,6 +594,8 @@ def test_fuzzed_chunk_length_keeps_later_chunks(tmp_path, linear_bases, name, k,
     p = tmp_path / "damaged.mcap"
     p.write_bytes(bytes(b))
     got = _check_outcome(p, whole)
+    for s, df in got.streams.items():   # nothing but intact messages: a chunk failing its CRC gives none
+        assert np.isin(df["t"].to_numpy(), whole[s]["t"].to_numpy()).all(), s
     for s, df in whole.streams.items():
         later = df["t"].to_numpy() > c.message_end_time
         assert s in got.streams or not later.any()
@@ -695,6 +717,249 @@ def test_resync_is_not_quadratic_on_fake_chunk_headers(tmp_path, monkeypatch):
     orig = mcap_file.McapReader._plausible_chunk
     monkeypatch.setattr(mcap_file.McapReader, "_plausible_chunk",
                         lambda self, pos: calls.append(pos) or orig(self, pos))
-    lg = read_log(tmp_path / "fake.mcap")
+    with pytest.raises(InputError, match="no message could be read: the file is truncated: the record at byte 39"):
+        read_log(tmp_path / "fake.mcap")
     assert len(calls) < 10, len(calls)            # was one read per fake header (5,000)
-    assert sum(len(df) for df in lg.streams.values()) == 0 and lg.problems
+
+
+# ------------------------------------------------ read once, warn once
+@pytest.mark.parametrize("aligned", [False, True], ids=["unaligned", "aligned"])
+def test_process_reads_a_damaged_file_once_and_warns_once(tmp_path, run, monkeypatch, aligned):
+    """gins process on a damaged MCAP (a chunk failing its CRC; the unaligned one also cut after its
+    data end, so without a summary) reads it once and says each problem once (it read an unaligned
+    or summary-less file twice, and printed its warnings twice); --ignore-crc reaches that read."""
+    from gins.align import align
+
+    lg = make_log(600)
+    imu = lg["imu"]
+    imu[["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y"]] *= 1e-3   # at rest: gravity along z
+    imu["accel_z"] = 9.81 + 1e-3 * imu["accel_z"]
+    if aligned:
+        lg = align(lg).log
+    p = tmp_path / "log.mcap"
+    with open(p, "wb") as f:
+        write_mcap(lg, f, compression="", chunk_bytes=4096)
+    data = bytearray(p.read_bytes())
+    ci = _chunks(bytes(data))[2]
+    data[ci.chunk_start_offset + ci.chunk_length - 5] ^= 0x40
+    if not aligned:   # cut after its data end: no summary, so whether it is aligned is not known before a read
+        data = data[: struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]]
+    p.write_bytes(bytes(data))
+    reads = []
+    orig = mcap_file.McapReader.read
+    monkeypatch.setattr(mcap_file.McapReader, "read",
+                        lambda self, *a, **k: reads.append(self.ignore_crc) or orig(self, *a, **k))
+    prof = Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml"
+    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav", "--filter", "ekf")
+    assert code == 0, err
+    assert reads == [False]
+    warned = [ln for ln in err.splitlines() if ln.startswith("gins: warning: ") and str(p) in ln]
+    assert any("fails its CRC" in ln for ln in warned), err
+    assert len(warned) == len(set(warned)), err
+    reads.clear()
+    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav2", "--filter", "ekf", "--ignore-crc")
+    assert code == 0, err
+    assert reads == [True]
+
+
+# ------------------------------------- a damaged chunk length, summary intact
+@pytest.mark.parametrize("value", [2**62, 10**9, 100, 0])
+@pytest.mark.parametrize("payload", ["intact", "damaged"])
+def test_indexed_chunk_with_damaged_length_read_by_its_index(tmp_path, value, payload):
+    """A chunk whose record length is damaged in a file whose summary is intact is read with the
+    length its chunk index gives (its CRC still checked): nothing lost when only the length is
+    damaged, the chunk dropped when its payload is damaged too; either said at the chunk's own
+    byte offset (it was said at byte 0, and the chunk lost)."""
+    p, lg, data = _uncompressed_file(tmp_path)
+    ci = _chunks(data)[3]
+    b = bytearray(data)
+    b[ci.chunk_start_offset + 1 : ci.chunk_start_offset + 9] = struct.pack("<Q", value)
+    if payload == "damaged":
+        b[ci.chunk_start_offset + ci.chunk_length - 5] ^= 0x40   # a payload byte of its last message
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    got = _check_outcome(bad, lg)
+    assert not any("at byte 0 " in q for q in got.problems), got.problems
+    span = f"{mcap_file.when(ci.message_start_time)} to {mcap_file.when(ci.message_end_time)}"
+    said = [q for q in got.problems if f"the chunk at byte {ci.chunk_start_offset} ({span}) has a damaged record "
+            f"length ({value} bytes); read with the {ci.chunk_length - 9} bytes its chunk index gives" in q]
+    assert len(said) == 1, got.problems
+    if payload == "intact":
+        assert _same(got, lg)
+    else:
+        lost = _messages_in_chunk(data, ci)
+        assert _n(got) == _n(lg) - lost
+        assert any(f"the chunk at byte {ci.chunk_start_offset} (" in q and f"{lost} messages dropped" in q
+                   for q in got.problems), got.problems
+
+
+class _CountingFile(mcap_file._File):
+    """``_File`` that counts the bytes it is asked for (the reader's work, not a clock)."""
+
+    asked = 0
+
+    def read(self, pos, n):
+        got = super().read(pos, n)
+        _CountingFile.asked += len(got)
+        return got
+
+
+def _written(path: Path, lg: Log, edit) -> Path:
+    """``lg`` written by gins (uncompressed, 4 KiB chunks) with ``edit(writer)`` applied before the
+    summary is written (its CRC then covers the edit: only the checks of the records can refuse it)."""
+    import gins.io.mcap_log as ml
+
+    class W(mcap_file.McapWriter):
+        def _write_chunks(self):
+            super()._write_chunks()
+            edit(self)
+
+    orig = ml.McapWriter
+    try:
+        ml.McapWriter = W
+        with open(path, "wb") as f:
+            write_mcap(lg, f, compression="", chunk_bytes=4096)
+    finally:
+        ml.McapWriter = orig
+    return path
+
+
+def _summary_with(tmp_path, name: str, n: int, change) -> Path:
+    """A gins file of ``n`` messages a stream whose chunk indexes ``change(ci)`` edits."""
+    return _written(tmp_path / name, make_log(n), lambda w: [change(ci) for ci in w.chunk_index])
+
+
+@pytest.mark.parametrize("mil", [2**40, 0, 5])
+def test_message_index_length_is_checked(tmp_path, monkeypatch, mil):
+    """A summary (CRC valid) whose chunk indexes give a message index length that does not hold the
+    message indexes is refused (the records are walked instead, every message read); a huge one made
+    every chunk read up to the end of the file: bytes read grew with the square of the file."""
+    whole = read_log(_summary_with(tmp_path, "ok.mcap", 400, lambda ci: None), warn=False)
+    p = _summary_with(tmp_path, "bad.mcap", 400, lambda ci: setattr(ci, "message_index_length", mil))
+    monkeypatch.setattr(mcap_file, "_File", _CountingFile)
+    _CountingFile.asked = 0
+    got = _check_outcome(p, whole)
+    assert _same(got, whole)
+    assert any(q.endswith("summary ignored, records read one by one") and "the summary's chunk indexes "
+               f"{'repeat or overlap' if mil > 10**6 else 'give message indexes outside the'}" in q
+               for q in got.problems), got.problems
+    assert _CountingFile.asked < 3 * p.stat().st_size, (_CountingFile.asked, p.stat().st_size)
+
+
+def test_undeclared_channel_loss_names_its_time_span(tmp_path):
+    """Messages of a channel no Channel record declares are counted as lost with their time span
+    (here all of the file's: no message could be read, an error saying which and when)."""
+    from mcap import records as mr
+    from mcap.data_stream import RecordBuilder
+
+    b = RecordBuilder()
+    mr.Header(profile="ros2", library="test").write(b)
+    stamps = [T0 + 1_000_000_000, T0 + 1_500_000_000, T0 + 2_000_000_000]
+    for i, t in enumerate(stamps):   # channel 7, declared nowhere
+        mr.Message(channel_id=7, sequence=i, log_time=t, publish_time=t, data=bytes(12)).write(b)
+    mr.DataEnd(data_section_crc=0).write(b)
+    p = tmp_path / "undeclared.mcap"
+    p.write_bytes(mcap_file.MAGIC + b.end())
+    span = f"{mcap_file.when(stamps[0])} to {mcap_file.when(stamps[-1])}"
+    with pytest.raises(InputError, match=f"no message could be read: 3 messages on channel 7 \\({span}\\), which no "
+                                         "Channel record declares"):
+        read_log(p, warn=False)
+
+
+# ------------------------------------------- work grows with the file, not its square
+def _hostile_fake_chunks(n: int) -> bytes:
+    """A header, a record whose length is damaged, then ``n`` fake chunk headers 49 bytes apart,
+    each claiming the rest of the file (no summary)."""
+    src = (Path(__file__).resolve().parents[2] / "sample_logs" / "trolley-rect.mcap").read_bytes()
+    _, ln = struct.unpack_from("<BQ", src, 8)
+    out = bytearray(src[:8 + 9 + ln]) + struct.pack("<BQ", 0x01, 2**60)
+    start = len(out)
+    for i in range(n):
+        csize = max(start + n * 49 + 8 - (start + i * 49) - 9 - 50, 0)
+        out += struct.pack("<BQQQQIIQ", 0x06, csize + 40, 0, 1, 1000, 0, 0, csize)
+    return bytes(out + src[:8])
+
+
+def _intact_chunk(tmp_path) -> bytes:
+    """The first chunk record of a small uncompressed gins file, with its message indexes."""
+    p, _, data = _uncompressed_file(tmp_path)
+    ci = _chunks(data)[0]
+    return data[ci.chunk_start_offset : ci.chunk_start_offset + ci.chunk_length + ci.message_index_length]
+
+
+def _hostile_index_runs(n: int, chunk: bytes, head: bytes) -> bytes:
+    """A chunk whose length is damaged, followed by ``n`` message index records that end one
+    byte short of the next (intact) chunk: a run that almost reaches it, from each of its records."""
+    mi = struct.pack("<BQHI", mcap_file.OP_MESSAGE_INDEX, 6, 1, 0)
+    return (head + struct.pack("<BQ", mcap_file.OP_CHUNK, 2**60) + bytes(40) + mi * n + b"\xff" + chunk)
+
+
+def _hostile_metadata_repeats(n: int, tmp_path: Path) -> bytes:
+    """A valid file whose summary (CRC valid) lists one metadata record of ~100 n bytes n times."""
+    lg = make_log(20)
+    lg.meta["note"] = "a" * (100 * n)
+
+    def repeat(w):
+        w.metadata_index *= n
+
+    return _written(tmp_path / "repeats.mcap", lg, repeat).read_bytes()
+
+
+@pytest.mark.parametrize("kind", ["fake-chunks", "index-runs", "metadata-repeats"])
+def test_work_grows_linearly_on_hostile_files(tmp_path, monkeypatch, kind):
+    """Crafted files of growing size: the reader's work (bytes read from the file, plus 64 bytes
+    for each message index record parsed and each chunk candidate tried, counted, no clock) for
+    each byte added stays flat as the file grows 8-fold. Quadratic paths found: the run of message
+    indexes before a resync target walked again from each of its records; a metadata record
+    listed n times by the summary read n times."""
+    chunk = _intact_chunk(tmp_path)
+    head = (Path(__file__).resolve().parents[2] / "sample_logs" / "trolley-rect.mcap").read_bytes()
+    head = head[: 8 + 9 + struct.unpack_from("<Q", head, 9)[0]]
+    make = {"fake-chunks": _hostile_fake_chunks,
+            "index-runs": lambda n: _hostile_index_runs(n, chunk, head),
+            "metadata-repeats": lambda n: _hostile_metadata_repeats(n, tmp_path)}[kind]
+    parsed = []
+    parse_mi = mcap_file.McapReader._parse_mi
+    monkeypatch.setattr(mcap_file.McapReader, "_parse_mi", staticmethod(lambda *a: parsed.append(1) or parse_mi(*a)))
+    plausible = mcap_file.McapReader._plausible_chunk
+    monkeypatch.setattr(mcap_file.McapReader, "_plausible_chunk",
+                        lambda self, pos: parsed.append(1) or plausible(self, pos))
+    monkeypatch.setattr(mcap_file, "_File", _CountingFile)
+    sizes, work = [], []
+    for n in (250, 500, 1000, 2000):
+        p = tmp_path / f"{kind}-{n}.mcap"
+        p.write_bytes(make(n))
+        _CountingFile.asked, parsed[:] = 0, []
+        try:
+            read_log(p, warn=False)
+        except InputError:
+            pass
+        sizes.append(p.stat().st_size)
+        work.append(_CountingFile.asked + 64 * len(parsed))
+    # the work each added byte costs, from one size to the next: flat if linear (it doubles at each
+    # step if quadratic); measured exactly flat (1.0, 7.3 and 1.8 units a byte; the counts are exact)
+    marginal = np.diff(work) / np.diff(sizes)
+    assert marginal.max() < 1.1 * marginal.min(), marginal
+    assert marginal.max() < 15, marginal
+
+
+def test_whole_chunk_with_damaged_sizes_still_checked_by_its_crc(tmp_path):
+    """A chunk whose record length and compressed size are both damaged (no summary) is salvaged
+    from its decodable bytes; when they come out whole (its full uncompressed size), its CRC is
+    checked: a flipped payload byte drops it (it was returned, the flipped byte in it)."""
+    p, whole, data = _uncompressed_file(tmp_path)
+    c = _chunks(data)[3]
+    b = bytearray(data)
+    b[c.chunk_start_offset + 1 : c.chunk_start_offset + 9] = struct.pack("<Q", 2**60)   # record length
+    csize_at = c.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4   # times, sizes, CRC, an empty name
+    b[csize_at : csize_at + 8] = struct.pack("<Q", 2**40)                               # compressed size
+    b[c.chunk_start_offset + c.chunk_length - 5] ^= 0x40                                 # a payload byte
+    b[-8:] = bytes(8)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(b))
+    lost = _messages_in_chunk(data, c)
+    got = _check_outcome(bad, whole)
+    assert _n(got) == _n(whole) - lost
+    assert any(f"the chunk at byte {c.chunk_start_offset} (" in q and f"fails its CRC: {lost} messages dropped" in q
+               for q in got.problems), got.problems
+    assert _n(read_log(bad, warn=False, ignore_crc=True)) == _n(whole)
