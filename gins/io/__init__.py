@@ -18,8 +18,9 @@ from gins.errors import InputError
 from gins.io.atomic import atomic_dir, atomic_file, check_not_input
 from gins.io.mcap_file import MAGIC
 from gins.io.mcap_log import read_mcap, write_mcap
-from gins.io.parquet import read_parquet_dir, write_parquet_dir
 from gins.io.streams import STREAMS, Log, StreamSpec
+
+# gins.io.parquet (pyarrow, pandas) is imported where a Parquet file is read or written
 
 __all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_log", "write_log"]
 
@@ -49,7 +50,7 @@ IGNORE_CRC = False  # the default of read_log's ignore_crc (the CLI's --ignore-c
 
 
 def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True,
-             ignore_crc: bool | None = None) -> Log:
+             ignore_crc: bool | None = None, streams=None) -> Log:
     """Read a log from an MCAP file or a Parquet folder.
 
     Parameters
@@ -58,17 +59,28 @@ def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn
     topics : {stream: topic} overrides for MCAP input
     warn : log the problems found (truncation, lost messages, skipped topics) as warnings
     ignore_crc : MCAP: read chunks whose CRC fails instead of dropping them (None: ``IGNORE_CRC``)
+    streams : names of the streams to read (None: all); the others are not decoded
     """
     if ignore_crc is None:
         ignore_crc = IGNORE_CRC
     fmt = detect_format(path)
-    lg = read_mcap(path, topics, ignore_crc=ignore_crc) if fmt == "mcap" else read_parquet_dir(path)
+    if fmt == "mcap":
+        lg = read_mcap(path, topics, ignore_crc=ignore_crc, streams=streams)
+    else:
+        from gins.io.parquet import read_parquet_dir
+
+        lg = read_parquet_dir(path, streams)
     if warn:
-        for p in lg.problems:
-            log.warning(p)
-        for topic, s in lg.skipped.items():
-            log.info("%s: topic %s skipped: %s", path, topic, s["reason"])
+        warn_problems(lg, path)
     return lg
+
+
+def warn_problems(lg: Log, path: str | os.PathLike) -> None:
+    """Log a read's problems as warnings and its skipped topics as information."""
+    for p in lg.problems:
+        log.warning(p)
+    for topic, s in lg.skipped.items():
+        log.info("%s: topic %s skipped: %s", path, topic, s["reason"])
 
 
 def _check_output(path: str | os.PathLike, inputs) -> Path:
@@ -120,6 +132,8 @@ def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
             with atomic_file(path) as fh:
                 write_mcap(lg, fh, topics, level=level)
         elif fmt == "parquet":
+            from gins.io.parquet import write_parquet_dir
+
             _check_folder(out)
             with atomic_dir(path) as tmp:
                 write_parquet_dir(lg, tmp)

@@ -12,9 +12,9 @@ import json
 import os
 import re
 from collections import defaultdict
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from gins import __version__, frames
 from gins.errors import InputError
@@ -30,6 +30,9 @@ from gins.io.mcap_file import (
 from gins.io.ros2_msgs import DEFINITIONS, parse_schema_text, schema_text, short_name
 from gins.io.streams import STREAMS, TIME, Log, default_topic, safe_stream_name, stream_units
 from gins.units import NS, depth_to_pressure, pressure_to_depth
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 GENERIC_PACKAGE = "gins_msgs"
 _DTYPE_TO_ROS = {"float64": "float64", "float32": "float32", "int64": "int64", "int32": "int32",
@@ -322,8 +325,10 @@ class _Decoder:
     rules: topics to streams, the codec of each message type, what is skipped and why); the
     decoded pieces go to ``keep(cid, stream, cols)``."""
 
-    def __init__(self, path: str, topics: dict[str, str], keep):
+    def __init__(self, path: str, topics: dict[str, str], keep, streams=None):
         self.path, self.topics, self.keep = path, topics, keep
+        self.wanted = None if streams is None else set(streams)
+        self.unwanted: set[int] = set()   # channels of streams not asked for
         self.codecs: dict[int, tuple[str, Codec | None]] = {}
         self.strings: dict[int, dict[str, str]] = {}
         self.skipped: dict[str, dict] = {}
@@ -335,6 +340,10 @@ class _Decoder:
             stream = _stream_name(ch.topic, ch.metadata, self.topics)
             codec = None
             reason = ""
+            if self.wanted is not None and stream not in self.wanted:
+                codecs[ch.id] = (stream, None)   # not asked for: neither decoded nor listed as skipped
+                self.unwanted.add(ch.id)
+                return
             if schema is None or ch.message_encoding != "cdr":
                 reason = f"encoding {ch.message_encoding!r} is not CDR" if schema else "no schema"
             else:
@@ -350,7 +359,8 @@ class _Decoder:
                 skipped[ch.topic] = {"type": schema.name if schema else "", "count": 0, "reason": reason}
         stream, codec = codecs[ch.id]
         if codec is None:
-            skipped[ch.topic]["count"] += len(rec)
+            if ch.id not in self.unwanted:
+                skipped[ch.topic]["count"] += len(rec)
             return
         ok, sizes = cdr.checked_layout(rec, MESSAGE_HEADER_SIZE, codec.fields)
         if not ok.all():
@@ -400,7 +410,94 @@ def _ordered(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return cols
 
 
-def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ignore_crc: bool = False) -> Log:
+class _Columns:
+    """One channel's decoded columns, each chunk's piece written at once into arrays sized from
+    the summary's message count (``capacity``, a hint: the arrays grow by doubling past it and are
+    cut to what was read), so a long log costs no joining pass and no second copy in memory."""
+
+    MAX_HINT = 1 << 24   # rows preallocated at most from a count read from the file
+
+    def __init__(self, capacity: int):
+        self.capacity = max(1, min(int(capacity), self.MAX_HINT))
+        self.n = 0
+        self.cols: dict[str, np.ndarray] = {}
+
+    def add(self, piece: dict[str, np.ndarray]) -> None:
+        k = len(piece[TIME])
+        if not self.cols:
+            self.cols = {c: np.empty((self.capacity, *v.shape[1:]), v.dtype) for c, v in piece.items()}
+        if self.n + k > self.capacity:
+            self.capacity = max(2 * self.capacity, self.n + k)
+            for c, v in self.cols.items():
+                grown = np.empty((self.capacity, *v.shape[1:]), v.dtype)
+                grown[: self.n] = v[: self.n]
+                self.cols[c] = grown
+        for c, v in piece.items():
+            self.cols[c][self.n : self.n + k] = v
+        self.n += k
+
+    def result(self) -> dict[str, np.ndarray]:
+        """The columns in file order (``_order`` dropped)."""
+        n = self.n
+        cols = {c: (v[:n].copy() if n < len(v) // 2 else v[:n]) for c, v in self.cols.items()}
+        order = cols.pop("_order")
+        if np.any(order[1:] < order[:-1]):
+            idx = np.argsort(order, kind="stable")
+            cols = {c: v[idx] for c, v in cols.items()}
+        return cols
+
+
+def read_mcap_columns(path: str | os.PathLike, topics: dict[str, str] | None = None, ignore_crc: bool = False,
+                      streams=None) -> tuple[Log, dict[str, dict[str, np.ndarray]]]:
+    """Read an MCAP log into numpy columns, without pandas: ``read_mcap``'s streams and rules.
+
+    Parameters
+    ----------
+    path, topics, ignore_crc : as ``read_mcap``
+    streams : names of the streams to decode (None: all); the others' messages are not decoded
+
+    Returns
+    -------
+    log : a Log without rows: metadata, ``stream_meta``, ``skipped`` and ``problems`` of the read
+    columns : {stream: {column: array}}, each stream's ``t`` [int64 ns], its decoded columns and
+        ``t_log`` where the log times differ from the stamps, in file order
+    """
+    path = os.fspath(path)
+    reader = McapReader(path, ignore_crc=ignore_crc)
+    buffers: dict[int, _Columns] = {}
+
+    def keep(cid, stream, piece):
+        if cid not in buffers:
+            buffers[cid] = _Columns(reader.message_counts.get(cid, 0) or len(piece[TIME]))
+        buffers[cid].add(piece)
+
+    dec = _Decoder(path, topics or {}, keep, streams)
+    try:
+        report = reader.read(dec)
+    except McapFormatError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    log = Log(source=path, skipped=dec.skipped)
+    log.meta.update(report.metadata.get("gins", {}))
+    columns: dict[str, dict[str, np.ndarray]] = {}
+    for cid, (stream, codec) in dec.codecs.items():
+        if codec is None or cid not in buffers:
+            continue
+        if stream in columns:  # same stream on two topics: keep the first, say so
+            log.problems.append(f"{path}: topic {reader.channels[cid].topic} maps to stream {stream!r} already read; "
+                                "skipped")
+            continue
+        cols = buffers.pop(cid).result()
+        lt = cols.pop("_log_time")
+        if not np.array_equal(lt, cols[TIME]):
+            cols["t_log"] = lt
+        columns[stream] = cols
+        log.stream_meta[stream] = dec.stream_meta(reader, cid)
+    log.problems.extend(dec.problems(report, sum(len(c[TIME]) for c in columns.values())))
+    return log, columns
+
+
+def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ignore_crc: bool = False,
+              streams=None) -> Log:
     """Read an MCAP log into streams.
 
     Parameters
@@ -408,34 +505,19 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ign
     path : the MCAP file
     topics : {stream: topic} overrides of the default topics (DESIGN section 2)
     ignore_crc : read chunks whose CRC fails instead of dropping them
+    streams : names of the streams to read (None: all)
 
     Topics of types gins does not know are skipped and listed in ``Log.skipped``.
     A damaged file is read as far as it can be (a file cut short up to its last
     intact message); ``Log.problems`` names the file and says what was lost.
+    Each stream's DataFrame holds the decoded arrays as they are (one block per
+    column, not copied into one block).
     """
-    path = os.fspath(path)
-    reader = McapReader(path, ignore_crc=ignore_crc)
-    pieces: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
-    dec = _Decoder(path, topics or {}, lambda cid, stream, cols: pieces[cid].append(cols))
-    try:
-        report = reader.read(dec)
-    except McapFormatError as exc:
-        raise InputError(f"{path}: {exc}") from None
-    log = Log(source=path, skipped=dec.skipped)
-    log.meta.update(report.metadata.get("gins", {}))
-    for cid, (stream, codec) in dec.codecs.items():
-        if codec is None or not pieces[cid]:
-            continue
-        cols = _ordered(pieces[cid])
-        lt = cols.pop("_log_time")
-        if not np.array_equal(lt, cols[TIME]):
-            cols["t_log"] = lt
-        if stream in log.streams:  # same stream on two topics: keep the first, say so
-            log.problems.append(f"{path}: topic {reader.channels[cid].topic} maps to stream {stream!r} already read; "
-                                "skipped")
-            continue
-        log.add(stream, pd.DataFrame(cols), **dec.stream_meta(reader, cid))
-    log.problems.extend(dec.problems(report, sum(len(df) for df in log.streams.values())))
+    import pandas as pd
+
+    log, columns = read_mcap_columns(path, topics, ignore_crc, streams)
+    for stream, cols in columns.items():
+        log.add(stream, pd.DataFrame(cols, copy=False))
     return log
 
 
@@ -467,6 +549,8 @@ def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None 
     ``problems`` of the read, ``counts`` (the rows of each stream) and ``late`` (the messages of a
     damaged file handed on after later ones, as their channel was declared only by the summary:
     0 unless the file is damaged)."""
+    import pandas as pd
+
     path = os.fspath(path)
     reader = McapReader(path, ignore_crc=ignore_crc)
     held: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)

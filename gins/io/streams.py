@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from gins.errors import InputError
+
+if TYPE_CHECKING:  # pandas is imported where a DataFrame is made (``gins info`` reads without it)
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,8 @@ class Log:
 
     def add(self, name: str, table: pd.DataFrame | dict, **meta: str) -> None:
         """Add (or replace) a stream; ``t`` must be int64 nanoseconds."""
+        import pandas as pd
+
         df = table if isinstance(table, pd.DataFrame) else pd.DataFrame(table)
         if not isinstance(name, str) or not _NAME.fullmatch(name):
             raise ValueError(f"stream name {name!r}: use letters, digits and _ (see safe_stream_name)")
