@@ -40,6 +40,17 @@ def test_info_help_loads_only_its_command():
                                                                           "gins.sim"))
 
 
+def test_info_on_an_mcap_log_reads_without_pandas_or_pyarrow():
+    """``gins info`` on an MCAP log (numpy columns from the reader): none of the heavy libraries."""
+    from pathlib import Path
+
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "trolley-rect.mcap"
+    mods = _modules_after("info", str(log))
+    assert "gins.io.mcap_log" in mods   # the log was read
+    loaded = sorted(m for m in mods if any(m == h or m.startswith(h + ".") for h in HEAVY))
+    assert loaded == [], loaded
+
+
 def test_registry_matches_the_commands():
     from gins.cli.main import COMMANDS, cli
 
