@@ -28,8 +28,11 @@ def stream_timing(t: np.ndarray, gap_factor: float = 3.0) -> dict:
         return out
     d = np.diff(t)
     out["non_monotonic"] = int(np.count_nonzero(d < 0))
-    ts = np.sort(t, kind="stable")
-    ds = np.diff(ts)
+    if out["non_monotonic"]:
+        ts = np.sort(t, kind="stable")
+        ds = np.diff(ts)
+    else:   # in order already (the usual log): no sort
+        ts, ds = t, d
     out["duplicates"] = int(np.count_nonzero(ds == 0))
     pos = ds[ds > 0]
     if pos.size == 0:

@@ -44,20 +44,19 @@ try:  # a compiled kernel when numba is there; numpy otherwise
                 s += d * d
             out[i, a] = s / (n - 2 * m)
 
-    @numba.njit(cache=True, parallel=True)
+    @numba.njit(cache=True)
     def _phase_kernel(y: np.ndarray, x: np.ndarray) -> None:  # pragma: no cover
-        # y: (n, axes) rates; x: (axes, n + 1) phase of the rates less their mean
-        n, naxes = y.shape
-        for a in numba.prange(naxes):
-            mean = 0.0
-            for k in range(n):
-                mean += y[k, a]
-            mean /= n
-            acc = 0.0
-            x[a, 0] = 0.0
-            for k in range(n):
-                acc += y[k, a] - mean
-                x[a, k + 1] = acc
+        # y: (n,) rates of one axis (contiguous); x: (n + 1,) phase of the rates less their mean
+        n = y.shape[0]
+        mean = 0.0
+        for k in range(n):
+            mean += y[k]
+        mean /= n
+        acc = 0.0
+        x[0] = 0.0
+        for k in range(n):
+            acc += y[k] - mean
+            x[k + 1] = acc
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
@@ -97,7 +96,8 @@ def oavar(y: np.ndarray, tau0: float, ms: np.ndarray) -> np.ndarray:
     # remove the mean first: the phase then stays small and the second difference exact
     if HAVE_NUMBA:
         xt = np.empty((y2.shape[1], y2.shape[0] + 1))
-        _phase_kernel(y2, xt)
+        for a in range(y2.shape[1]):   # one signature whatever y's layout (an axis at a time, contiguous)
+            _phase_kernel(np.ascontiguousarray(y2[:, a]), xt[a])
         _avar_kernel(xt, ms, out)
     else:
         y2 = y2 - y2.mean(axis=0)

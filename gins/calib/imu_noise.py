@@ -30,13 +30,28 @@ def calibrate(lg: Log, stream: str = "imu", skip_s: float = 0.0, taus_per_decade
     """
     lg.require([stream], "calibrate allan")
     df = lg[stream]
-    src = lg.source or "log"
+    return calibrate_columns({c: df[c].to_numpy() for c in df.columns}, lg.source or "log", stream, skip_s,
+                             taus_per_decade, segment, level)
+
+
+def _axes(columns: dict[str, np.ndarray], cols: list[str]) -> np.ndarray:
+    """(n, 6) float64 of the named columns, column-major: each axis contiguous, one copy of each."""
+    y = np.empty((len(cols), len(columns["t"]))).T
+    for j, c in enumerate(cols):
+        y[:, j] = columns[c]
+    return y
+
+
+def calibrate_columns(columns: dict[str, np.ndarray], src: str, stream: str = "imu", skip_s: float = 0.0,
+                      taus_per_decade: int = 10, segment: str = "all", level: float = 0.95) -> dict:
+    """``calibrate`` on one stream's numpy columns (``t`` [int64 ns], ``gyro_*`` [rad/s],
+    ``accel_*`` [m/s^2]), as ``gins.io.read_columns`` gives them; ``src`` names the log in errors."""
     cols = [f"{s}_{a}" for s in ("gyro", "accel") for a in AXES]
-    missing = [c for c in cols if c not in df.columns]
+    missing = [c for c in cols if c not in columns]
     if missing:
         raise InputError(f"{src}: stream {stream!r} lacks columns {', '.join(missing)}")
-    t = df["t"].to_numpy()
-    y = df[cols].to_numpy(dtype=np.float64)
+    t = columns["t"]
+    y = _axes(columns, cols)
     if skip_s > 0:
         keep = t >= t[0] + int(skip_s * NS)
         t, y = t[keep], y[keep]

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from gins.cli.common import dumps, parse_topics, run_command, topic_option
-from gins.io import read_log
+from gins.io import read_columns, read_log
 from gins.io.atomic import check_not_input
 
 log = logging.getLogger(__name__)
@@ -55,8 +55,12 @@ def allan(log_path, output, plot, as_json, taus_per_decade, skip, stream, segmen
     from gins.calib import imu_noise
 
     check_not_input(output, [log_path])
-    lg = read_log(log_path, parse_topics(topics))
-    res = imu_noise.calibrate(lg, stream=stream, skip_s=skip, taus_per_decade=taus_per_decade, segment=segment)
+    # only the IMU stream is decoded, into numpy columns (no DataFrame)
+    lg, columns = read_columns(log_path, parse_topics(topics), streams=[stream])
+    if stream not in columns or len(columns[stream]["t"]) == 0:   # the error names the streams the log has
+        read_log(log_path, parse_topics(topics), warn=False).require([stream], "calibrate allan")
+    res = imu_noise.calibrate_columns(columns[stream], lg.source or "log", stream=stream, skip_s=skip,
+                                      taus_per_decade=taus_per_decade, segment=segment)
     for w in res["warnings"]:
         log.warning("%s", w)
     _write_profile(output, imu_noise.profile_section(res, log_path), [log_path],

@@ -7,8 +7,7 @@ import datetime as dt
 import click
 
 from gins.cli.common import dumps, finite, parse_topics, run_command, topic_option
-from gins.io import detect_format, read_log
-from gins.io.mcap_log import read_mcap_columns
+from gins.io import read_columns
 from gins.io.streams import STREAMS, Log
 from gins.timing import stream_timing
 from gins.units import NS
@@ -17,7 +16,7 @@ from gins.units import NS
 def log_info(lg: Log, gap_factor: float = 3.0, columns: dict | None = None) -> dict:
     """The summary ``gins info --json`` prints, as a dict.
 
-    ``columns`` ({stream: {column: array}}, ``read_mcap_columns``) stands for the streams of a
+    ``columns`` ({stream: {column: array}}, ``gins.io.read_columns``) stands for the streams of a
     Log read without rows; None: the Log's own DataFrames.
     """
     if columns is None:
@@ -31,18 +30,6 @@ def log_info(lg: Log, gap_factor: float = 3.0, columns: dict | None = None) -> d
                          "type": meta.get("type", spec.msg_type if spec else ""),
                          "columns": [c for c in cols if c != "t"], **timing}
     return {"source": lg.source, "streams": streams, "skipped": lg.skipped, "problems": lg.problems}
-
-
-def _read(log_path: str, topics, warn: bool) -> tuple[Log, dict | None]:
-    """An MCAP log as numpy columns (no pandas: ``info`` starts fast); a Parquet folder as a Log."""
-    if detect_format(log_path) != "mcap":
-        return read_log(log_path, topics, warn=warn), None
-    from gins import io
-
-    lg, columns = read_mcap_columns(log_path, topics, ignore_crc=io.IGNORE_CRC)
-    if warn:
-        io.warn_problems(lg, log_path)
-    return lg, columns
 
 
 def _iso(ns: int | None) -> str:
@@ -99,6 +86,6 @@ def info(log_path: str, as_json: bool, gap_factor: float, topics) -> None:
       gins info sample_logs/trolley-rect.mcap
       gins info aligned/ --json
     """
-    lg, columns = _read(log_path, parse_topics(topics), warn=not as_json)
+    lg, columns = read_columns(log_path, parse_topics(topics), warn=not as_json)
     d = log_info(lg, gap_factor, columns)
     click.echo(dumps(d) if as_json else format_info(d))

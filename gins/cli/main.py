@@ -10,8 +10,15 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 
 import click
+
+# numpy advises huge pages for large arrays; where the kernel's THP defrag is "madvise" (a usual
+# default) their first touch may make it compact memory: 5.9 s of system time of calibrate allan on
+# 12 h here, 0.9 s without. gins streams through its arrays, where huge pages gain little; set
+# NUMPY_MADVISE_HUGEPAGE=1 to have them. Before numpy is imported (the commands import it).
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
 
 from gins import __version__
 

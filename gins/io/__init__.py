@@ -14,15 +14,17 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from gins.errors import InputError
 from gins.io.atomic import atomic_dir, atomic_file, check_not_input
 from gins.io.mcap_file import MAGIC
-from gins.io.mcap_log import read_mcap, write_mcap
+from gins.io.mcap_log import read_mcap, read_mcap_columns, write_mcap
 from gins.io.streams import STREAMS, Log, StreamSpec
 
 # gins.io.parquet (pyarrow, pandas) is imported where a Parquet file is read or written
 
-__all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_log", "write_log"]
+__all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_columns", "read_log", "write_log"]
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +75,22 @@ def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn
     if warn:
         warn_problems(lg, path)
     return lg
+
+
+def read_columns(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True,
+                 ignore_crc: bool | None = None, streams=None) -> tuple[Log, dict[str, dict[str, np.ndarray]]]:
+    """``read_log`` as numpy columns: (the Log, {stream: {column: array}}); an MCAP file is read
+    without pandas (``read_mcap_columns``: the Log then holds no rows, only the read's metadata,
+    stream metadata, skipped topics and problems), a Parquet folder as ``read_log`` reads it."""
+    if ignore_crc is None:
+        ignore_crc = IGNORE_CRC
+    if detect_format(path) != "mcap":
+        lg = read_log(path, topics, warn=warn, streams=streams)
+        return lg, {name: {c: df[c].to_numpy() for c in df.columns} for name, df in lg.streams.items()}
+    lg, columns = read_mcap_columns(path, topics, ignore_crc=ignore_crc, streams=streams)
+    if warn:
+        warn_problems(lg, path)
+    return lg, columns
 
 
 def warn_problems(lg: Log, path: str | os.PathLike) -> None:
