@@ -44,20 +44,6 @@ try:  # a compiled kernel when numba is there; numpy otherwise
                 s += d * d
             out[i, a] = s / (n - 2 * m)
 
-    @numba.njit(cache=True)
-    def _phase_kernel(y: np.ndarray, x: np.ndarray) -> None:  # pragma: no cover
-        # y: (n,) rates of one axis (contiguous); x: (n + 1,) phase of the rates less their mean
-        n = y.shape[0]
-        mean = 0.0
-        for k in range(n):
-            mean += y[k]
-        mean /= n
-        acc = 0.0
-        x[0] = 0.0
-        for k in range(n):
-            acc += y[k] - mean
-            x[k + 1] = acc
-
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
     HAVE_NUMBA = False
@@ -93,20 +79,18 @@ def oavar(y: np.ndarray, tau0: float, ms: np.ndarray) -> np.ndarray:
     if np.any(2 * ms >= y2.shape[0] + 1):
         raise ValueError("cluster size too large for the data")
     out = np.empty((len(ms), y2.shape[1]))
-    # remove the mean first: the phase then stays small and the second difference exact
+    # remove the mean first: the phase then stays small and the second difference exact;
+    # x holds each axis' phase as one contiguous row (one copy, whatever y's layout)
+    x = np.empty((y2.shape[1], y2.shape[0] + 1))
+    x[:, 0] = 0.0
+    for a in range(y2.shape[1]):
+        np.cumsum(y2[:, a] - y2[:, a].mean(), out=x[a, 1:])
     if HAVE_NUMBA:
-        xt = np.empty((y2.shape[1], y2.shape[0] + 1))
-        for a in range(y2.shape[1]):   # one signature whatever y's layout (an axis at a time, contiguous)
-            _phase_kernel(np.ascontiguousarray(y2[:, a]), xt[a])
-        _avar_kernel(xt, ms, out)
+        _avar_kernel(x, ms, out)
     else:
-        y2 = y2 - y2.mean(axis=0)
-        x = np.empty((y2.shape[0] + 1, y2.shape[1]))
-        x[0] = 0.0
-        np.cumsum(y2, axis=0, out=x[1:])
         for i, m in enumerate(ms):
-            d = x[2 * m:] - 2 * x[m:-m] + x[: -2 * m]
-            out[i] = np.einsum("ij,ij->j", d, d) / d.shape[0]
+            d = x[:, 2 * m:] - 2 * x[:, m:-m] + x[:, : -2 * m]
+            out[i] = np.einsum("ij,ij->i", d, d) / d.shape[1]
     out /= 2.0 * ms[:, None] ** 2
     return out[:, 0] if one else out
 
