@@ -295,3 +295,49 @@ def test_refusals(tmp_path, run):
     # the input is never the output
     code, _, err = run("calibrate", "allan", tmp_path / "gap.mcap", "-o", tmp_path / "gap.mcap")
     assert code == 2 and "overwrite" in err
+
+
+def _avar_by_cluster_means(y: np.ndarray, m: int) -> float:
+    """Overlapping AVAR from its definition in cluster means (NIST SP 1065 eq. 12), not the phase."""
+    means = np.convolve(y, np.ones(m) / m, mode="valid")   # mean of y[k : k + m] for each k
+    d = means[m:] - means[:-m]
+    return float(np.mean(d * d) / 2)
+
+
+@pytest.mark.parametrize("layout", ["C", "F", "1d"])
+def test_oavar_equals_the_cluster_mean_definition_for_any_layout(layout):
+    rng = np.random.default_rng(5)
+    y = rng.standard_normal((3000, 3)) * [1e-3, 2e-2, 5.0] + [0.1, -3.0, 9.8]
+    y = np.asfortranarray(y) if layout == "F" else y[:, :1].ravel() if layout == "1d" else y
+    ms = np.array([1, 3, 10, 100, 1000])
+    got = allan.oavar(y, 1.0, ms)
+    cols = y[:, None] if layout == "1d" else y
+    want = np.array([[_avar_by_cluster_means(cols[:, a], m) for a in range(cols.shape[1])] for m in ms])
+    assert np.allclose(got.reshape(want.shape), want, rtol=1e-9, atol=0)
+
+
+def test_cli_from_mcap_columns_equals_the_dataframe_path(tmp_path, run):
+    """calibrate allan reads the IMU stream as numpy columns; the library call on read_log's
+    DataFrames gives the same estimates."""
+    from gins.calib import imu_noise
+    from gins.io import read_log
+
+    log_path = tmp_path / "bench.mcap"
+    write_log(_static_log(), log_path)
+    code, stdout, err = run("calibrate", "allan", log_path, "-o", tmp_path / "p.toml", "--json")
+    assert code == 0, err
+    d = json.loads(stdout)
+    ref = imu_noise.calibrate(read_log(log_path))
+    for sensor in ("gyro", "accel"):
+        for a in "xyz":
+            for k in ("K1", "K2", "K3", "T"):
+                assert d[sensor][a][k] == pytest.approx(ref[sensor][a][k], rel=1e-12, abs=0), (sensor, a, k)
+
+
+def test_missing_stream_error_names_the_streams_present(tmp_path, run):
+    lg = Log()
+    lg.add("mag", pd.DataFrame({"t": np.arange(10, dtype=np.int64), "mag_x": 0.0, "mag_y": 0.0, "mag_z": 0.0}))
+    write_log(lg, tmp_path / "mag.mcap")
+    code, _, err = run("calibrate", "allan", tmp_path / "mag.mcap", "-o", tmp_path / "p.toml")
+    assert code == 2 and "needs stream(s) imu" in err and "streams present: mag" in err
+    assert len(err.strip().splitlines()) == 1
