@@ -6,13 +6,15 @@ Writes a static-bench log (the simulator, six axes) to a temporary MCAP, then ti
 ``gins calibrate allan LOG -o profile.toml`` in a subprocess (start-up, read, checks,
 ADEV, the fit of six axes, the profile written) and allantools' ``oadev`` on the same
 six in-memory axes at the same cluster times (its read not counted). Prints both times
-and the ratio allantools / gins (goal >= 3x), and the largest relative difference of
-the ADEVs (ours from ``gins.calib.allan.oavar``).
+and the ratio allantools / gins (goal >= 3x), the same for CPU time (user + system: the
+steadier figure on a shared machine), and the largest relative difference of the ADEVs
+(ours from ``gins.calib.allan.oavar``).
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import tempfile
@@ -20,6 +22,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def main() -> None:
@@ -48,22 +55,23 @@ def main() -> None:
         subprocess.run([sys.executable, "-c", "from gins.calib import allan; import numpy as np; "
                         "allan.oavar(np.random.default_rng(0).standard_normal((5000, 6)), 0.01, np.array([1, 10]))"],
                        check=True)
-        t0 = time.perf_counter()
+        c0, t0 = _children_cpu(), time.perf_counter()
         subprocess.run(["gins", "-q", "calibrate", "allan", str(log_path), "-o", str(Path(tmp) / "p.toml")],
                        check=True, stdout=subprocess.DEVNULL)
-        t_gins = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t_gins, c_gins = time.perf_counter() - t0, _children_cpu() - c0
+        c0, t0 = time.process_time(), time.perf_counter()
         theirs = np.empty((len(ms), 6))
         for a in range(6):
             _, ad, _, _ = allantools.oadev(y[:, a], rate=args.rate, data_type="freq", taus=ms * tau0)
             theirs[:, a] = ad
-        t_at = time.perf_counter() - t0
+        t_at, c_at = time.perf_counter() - t0, time.process_time() - c0
         ours = np.sqrt(allan.oavar(y, tau0, ms))
         rel = float(np.max(np.abs(ours / theirs - 1)))
     print(f"{len(y)} samples ({args.hours:g} h at {args.rate:g} Hz) x 6 axes, {len(ms)} cluster times")
-    print(f"gins calibrate allan, end to end: {t_gins:.2f} s")
-    print(f"allantools oadev, 6 axes:         {t_at:.2f} s")
-    print(f"ratio allantools/gins: {t_at / t_gins:.2f}x (goal >= 3x); ADEV max rel. difference {rel:.1e}")
+    print(f"gins calibrate allan, end to end: {t_gins:.2f} s (CPU {c_gins:.2f} s)")
+    print(f"allantools oadev, 6 axes:         {t_at:.2f} s (CPU {c_at:.2f} s)")
+    print(f"ratio allantools/gins: {t_at / t_gins:.2f}x (goal >= 3x; CPU time {c_at / c_gins:.2f}x); "
+          f"ADEV max rel. difference {rel:.1e}")
 
 
 if __name__ == "__main__":
