@@ -14,14 +14,17 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from gins.errors import InputError
 from gins.io.atomic import atomic_dir, atomic_file, check_not_input
 from gins.io.mcap_file import MAGIC
-from gins.io.mcap_log import read_mcap, write_mcap
-from gins.io.parquet import read_parquet_dir, write_parquet_dir
+from gins.io.mcap_log import read_mcap, read_mcap_columns, write_mcap
 from gins.io.streams import STREAMS, Log, StreamSpec
 
-__all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_log", "write_log"]
+# gins.io.parquet (pyarrow, pandas) is imported where a Parquet file is read or written
+
+__all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_columns", "read_log", "write_log"]
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +52,7 @@ IGNORE_CRC = False  # the default of read_log's ignore_crc (the CLI's --ignore-c
 
 
 def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True,
-             ignore_crc: bool | None = None) -> Log:
+             ignore_crc: bool | None = None, streams=None) -> Log:
     """Read a log from an MCAP file or a Parquet folder.
 
     Parameters
@@ -58,17 +61,44 @@ def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn
     topics : {stream: topic} overrides for MCAP input
     warn : log the problems found (truncation, lost messages, skipped topics) as warnings
     ignore_crc : MCAP: read chunks whose CRC fails instead of dropping them (None: ``IGNORE_CRC``)
+    streams : names of the streams to read (None: all); the others are not decoded
     """
     if ignore_crc is None:
         ignore_crc = IGNORE_CRC
     fmt = detect_format(path)
-    lg = read_mcap(path, topics, ignore_crc=ignore_crc) if fmt == "mcap" else read_parquet_dir(path)
+    if fmt == "mcap":
+        lg = read_mcap(path, topics, ignore_crc=ignore_crc, streams=streams)
+    else:
+        from gins.io.parquet import read_parquet_dir
+
+        lg = read_parquet_dir(path, streams)
     if warn:
-        for p in lg.problems:
-            log.warning(p)
-        for topic, s in lg.skipped.items():
-            log.info("%s: topic %s skipped: %s", path, topic, s["reason"])
+        warn_problems(lg, path)
     return lg
+
+
+def read_columns(path: str | os.PathLike, topics: dict[str, str] | None = None, warn: bool = True,
+                 ignore_crc: bool | None = None, streams=None) -> tuple[Log, dict[str, dict[str, np.ndarray]]]:
+    """``read_log`` as numpy columns: (the Log, {stream: {column: array}}); an MCAP file is read
+    without pandas (``read_mcap_columns``: the Log then holds no rows, only the read's metadata,
+    stream metadata, skipped topics and problems), a Parquet folder as ``read_log`` reads it."""
+    if ignore_crc is None:
+        ignore_crc = IGNORE_CRC
+    if detect_format(path) != "mcap":
+        lg = read_log(path, topics, warn=warn, streams=streams)
+        return lg, {name: {c: df[c].to_numpy() for c in df.columns} for name, df in lg.streams.items()}
+    lg, columns = read_mcap_columns(path, topics, ignore_crc=ignore_crc, streams=streams)
+    if warn:
+        warn_problems(lg, path)
+    return lg, columns
+
+
+def warn_problems(lg: Log, path: str | os.PathLike) -> None:
+    """Log a read's problems as warnings and its skipped topics as information."""
+    for p in lg.problems:
+        log.warning(p)
+    for topic, s in lg.skipped.items():
+        log.info("%s: topic %s skipped: %s", path, topic, s["reason"])
 
 
 def _check_output(path: str | os.PathLike, inputs) -> Path:
@@ -120,6 +150,8 @@ def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
             with atomic_file(path) as fh:
                 write_mcap(lg, fh, topics, level=level)
         elif fmt == "parquet":
+            from gins.io.parquet import write_parquet_dir
+
             _check_folder(out)
             with atomic_dir(path) as tmp:
                 write_parquet_dir(lg, tmp)

@@ -44,7 +44,6 @@ import datetime as dt
 import io
 import os
 import struct
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import BinaryIO
@@ -52,6 +51,11 @@ from typing import BinaryIO
 import numpy as np
 from mcap import records as mr
 from mcap.data_stream import ReadDataStream, RecordBuilder
+
+try:  # ISA-L's CRC-32 (SIMD): the checksum of zlib.crc32, 7x faster here (the reader checks every byte)
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover
+    from zlib import crc32
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -178,7 +182,7 @@ class McapWriter:
     def _write(self, b) -> None:
         self.f.write(b)
         self.pos += len(b)
-        self.crc = zlib.crc32(b, self.crc)
+        self.crc = crc32(b, self.crc)
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         sid = len(self.schemas) + 1
@@ -264,7 +268,7 @@ class McapWriter:
         comp = self._compress(data)
         start, end = int(lt.min()), int(lt.max())
         comp_name = self.compression.encode()
-        body = (struct.pack("<QQQI", start, end, len(data), zlib.crc32(data))
+        body = (struct.pack("<QQQI", start, end, len(data), crc32(data))
                 + struct.pack("<I", len(comp_name)) + comp_name + struct.pack("<Q", len(comp)))
         offset = self.pos
         self._write(struct.pack("<BQ", OP_CHUNK, len(body) + len(comp)) + body)
@@ -315,7 +319,7 @@ class McapWriter:
         summary += _serialize(*offsets)
         head = _serialize(mr.Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
                                     summary_crc=0))[:-4]
-        crc = zlib.crc32(head, zlib.crc32(summary))
+        crc = crc32(head, crc32(summary))
         self.f.write(summary + head + struct.pack("<I", crc) + MAGIC)
 
 
@@ -469,6 +473,8 @@ class McapReader:
         self._records = 0    # top-level records framed (their length within the file)
         self._handed = 0     # messages handed to the sink
         self._first_loss = ""   # the first problem that lost messages or bytes
+        # messages per channel as the summary's statistics claim them (a size hint, not trusted)
+        self.message_counts: dict[int, int] = {}
 
     # ------------------------------------------------------------ top level
     def read(self, sink: MessageSink, on_chunk: Callable[[], None] | None = None) -> ReadReport:
@@ -531,6 +537,8 @@ class McapReader:
         if size < len(MAGIC) or self._f.read(0, len(MAGIC)) != MAGIC:
             raise McapFormatError("not an MCAP file (bad magic bytes)")
         summary = self._summary()
+        if summary is not None and summary["statistics"] is not None:
+            self.message_counts = dict(summary["statistics"].channel_message_counts)
         if summary is not None and summary["chunks"]:
             self.report.indexed = True
             self._records += 1   # the footer, the summary
@@ -614,7 +622,7 @@ class McapReader:
             return None
         # the summary and the footer up to its CRC, which covers them
         buf = self._f.read(f.summary_start, foot + _FOOTER_SIZE - 4 - f.summary_start)
-        if f.summary_crc and zlib.crc32(buf) != f.summary_crc:
+        if f.summary_crc and crc32(buf) != f.summary_crc:
             self._problem("the summary section fails its CRC; summary ignored, records read one by one")
             return None
         out: dict = {"chunks": [], "metadata": [], "statistics": None, "schemas": {}, "channels": {}}
@@ -659,7 +667,7 @@ class McapReader:
             return
         crc, step = 0, 1 << 24
         for a in range(0, data_end, step):
-            crc = zlib.crc32(self._f.read(a, min(step, data_end - a)), crc)
+            crc = crc32(self._f.read(a, min(step, data_end - a)), crc)
         if crc != want:
             self._problem("the data section fails its CRC (the file was damaged; chunks are checked "
                           "by their own CRCs)")
@@ -946,7 +954,7 @@ class McapReader:
         except _Damaged:
             return False
         if ucrc:
-            return zlib.crc32(data) == ucrc
+            return crc32(data) == ucrc
         p = 0
         while p + 9 <= len(data):
             rop, rln = struct.unpack_from("<BQ", data, p)
@@ -1079,7 +1087,7 @@ class McapReader:
         """True if a whole chunk's data fail its CRC (``ucrc``; 0: none written) and are dropped,
         their messages (``n_idx`` from its indexes, else counted) lost; read anyway with
         ``ignore_crc``. Said either way."""
-        if not ucrc or zlib.crc32(data) == ucrc:
+        if not ucrc or crc32(data) == ucrc:
             return False
         n = n_idx or self._count_records(data)
         if not self.ignore_crc:
