@@ -101,45 +101,188 @@ class EngineState:
                 self.recoveries)
 
 
+# the covariance step's scratch (``PredictWork``): float matrices and the sparsity of F0, Fm, F1
+W_FM, W_QM, W_A, W_K1, W_K2, W_K3, W_K4, W_PT, W_PHI, N_WORK = range(10)
+S_F0, S_FM, S_F1 = range(3)
+
+
 @jit
-def _riccati(P, F, Qc):
-    return F @ P + P @ F.T + Qc
+def predict_work(n):
+    """(float scratch (N_WORK, n, n), column lists (3, n, n), counts (3, n)) for ``predict_into``."""
+    return np.zeros((N_WORK, n, n)), np.zeros((3, n, n), dtype=np.int64), np.zeros((3, n), dtype=np.int64)
+
+
+@jit
+def sparsity(F, cols, cnt):
+    """The non-zero columns of each row of F: cols[i, :cnt[i]] (F's blocks are few: ``error_model``)."""
+    n = F.shape[0]
+    for i in range(n):
+        c = 0
+        for j in range(n):
+            if F[i, j] != 0.0:
+                cols[i, c] = j
+                c += 1
+        cnt[i] = c
+
+
+@jit
+def sparse_mul(F, cols, cnt, M, out):
+    """out = F M for F with the sparsity (cols, cnt), M (n, m) dense."""
+    n, m = out.shape
+    for i in range(n):
+        for c in range(m):
+            out[i, c] = 0.0
+        for t in range(cnt[i]):
+            j = cols[i, t]
+            f = F[i, j]
+            for c in range(m):
+                out[i, c] += f * M[j, c]
+
+
+@jit
+def sparse_vec(F, cols, cnt, v, out):
+    """out = F v for F with the sparsity (cols, cnt)."""
+    for i in range(len(out)):
+        s = 0.0
+        for t in range(cnt[i]):
+            j = cols[i, t]
+            s += F[i, j] * v[j]
+        out[i] = s
+
+
+@jit
+def riccati_into(P, F, cols, cnt, Qc, A, out):
+    """out = F P + P F^T + Qc for a symmetric P, as A + A^T + Qc with A = F P (exactly symmetric
+    when Qc is)."""
+    sparse_mul(F, cols, cnt, P, A)
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = A[i, j] + A[j, i] + Qc[i, j]
 
 
 @jit
 def predict(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi):
-    """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt [s].
+    """``predict_into`` on copies: returns (P, dx, Phi)."""
+    n = P.shape[0]
+    P = P.copy()
+    dx = dx.copy()
+    Phi = np.eye(n)
+    fw, cols, cnt = predict_work(n)
+    predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt)
+    return P, dx, Phi
+
+
+@jit
+def predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
+    """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt [s], in
+    place in (P, dx, Phi); (fw, cols, cnt) the scratch of ``predict_work``.
 
     RK4 of dP/dt = F P + P F^T + G Q G^T, of d(dx)/dt = F dx and of dPhi/dt = F Phi with F and
     GQG^T re-linearized along the step: (F0, Q0) at its start (k1), their mean at the middle
     (k2, k3), (F1, Q1) at its end (k4) (the mean of the ends is the middle's F to second order
     in dt, RK4's own error order for a step whose F changes linearly). ``MODE_EKF``: the
-    paper's first-order step, Phi = I + F0 dt, P = Phi P Phi^T + Q0 dt.
-    Returns (P, dx, Phi); Phi is the identity when not wanted."""
+    paper's first-order step, Phi = I + F0 dt, P = Phi P Phi^T + Q0 dt. Phi is the identity
+    when not wanted. F is block-sparse (a third of its entries at 15 states): the products skip
+    its zeros, and P F^T is (F P)^T, P being symmetric."""
     n = P.shape[0]
+    sparsity(F0, cols[S_F0], cnt[S_F0])
+    A, Pt = fw[W_A], fw[W_PT]
     if mode == MODE_EKF:
-        Phi = np.eye(n) + F0 * dt
-        P = Phi @ P @ Phi.T + Q0 * dt
-        return 0.5 * (P + P.T), Phi @ dx, Phi
-    Fm = 0.5 * (F0 + F1)
-    Qm = 0.5 * (Q0 + Q1)
-    k1 = _riccati(P, F0, Q0)
-    k2 = _riccati(P + 0.5 * dt * k1, Fm, Qm)
-    k3 = _riccati(P + 0.5 * dt * k2, Fm, Qm)
-    k4 = _riccati(P + dt * k3, F1, Q1)
-    P = P + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        # B = Phi P = P + dt F P; P = B Phi^T + Q0 dt = B + dt (F B^T)^T + Q0 dt
+        sparse_mul(F0, cols[S_F0], cnt[S_F0], P, A)
+        for i in range(n):
+            for j in range(n):
+                Pt[i, j] = P[i, j] + dt * A[i, j]
+        c0, k0 = cols[S_F0], cnt[S_F0]
+        for i in range(n):
+            for j in range(n):
+                s = 0.0
+                for t in range(k0[j]):
+                    k = c0[j, t]
+                    s += F0[j, k] * Pt[i, k]
+                A[i, j] = Pt[i, j] + dt * s + Q0[i, j] * dt
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = 0.5 * (A[i, j] + A[j, i])
+        d = fw[W_K1][0]
+        sparse_vec(F0, c0, k0, dx, d)
+        for i in range(n):
+            dx[i] = dx[i] + dt * d[i]
+        for i in range(n):
+            for j in range(n):
+                Phi[i, j] = (1.0 if i == j else 0.0) + F0[i, j] * dt
+        return
+    Fm, Qm = fw[W_FM], fw[W_QM]
+    for i in range(n):
+        for j in range(n):
+            Fm[i, j] = 0.5 * (F0[i, j] + F1[i, j])
+            Qm[i, j] = 0.5 * (Q0[i, j] + Q1[i, j])
+    sparsity(Fm, cols[S_FM], cnt[S_FM])
+    sparsity(F1, cols[S_F1], cnt[S_F1])
+    k1, k2, k3, k4 = fw[W_K1], fw[W_K2], fw[W_K3], fw[W_K4]
+    riccati_into(P, F0, cols[S_F0], cnt[S_F0], Q0, A, k1)
+    for i in range(n):
+        for j in range(n):
+            Pt[i, j] = P[i, j] + 0.5 * dt * k1[i, j]
+    riccati_into(Pt, Fm, cols[S_FM], cnt[S_FM], Qm, A, k2)
+    for i in range(n):
+        for j in range(n):
+            Pt[i, j] = P[i, j] + 0.5 * dt * k2[i, j]
+    riccati_into(Pt, Fm, cols[S_FM], cnt[S_FM], Qm, A, k3)
+    for i in range(n):
+        for j in range(n):
+            Pt[i, j] = P[i, j] + dt * k3[i, j]
+    riccati_into(Pt, F1, cols[S_F1], cnt[S_F1], Q1, A, k4)
+    for i in range(n):
+        for j in range(n):
+            Pt[i, j] = P[i, j] + dt / 6.0 * (k1[i, j] + 2 * k2[i, j] + 2 * k3[i, j] + k4[i, j])
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = 0.5 * (Pt[i, j] + Pt[j, i])
     if want_phi:
-        eye = np.eye(n)
-        c2 = Fm @ (eye + 0.5 * dt * F0)
-        c3 = Fm @ (eye + 0.5 * dt * c2)
-        c4 = F1 @ (eye + dt * c3)
-        Phi = eye + dt / 6.0 * (F0 + 2 * c2 + 2 * c3 + c4)
-        return 0.5 * (P + P.T), Phi @ dx, Phi
-    d1 = F0 @ dx
-    d2 = Fm @ (dx + 0.5 * dt * d1)
-    d3 = Fm @ (dx + 0.5 * dt * d2)
-    d4 = F1 @ (dx + dt * d3)
-    return 0.5 * (P + P.T), dx + dt / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4), np.eye(n)
+        # c2 = Fm (I + dt/2 F0), c3 = Fm (I + dt/2 c2), c4 = F1 (I + dt c3); Phi = I + dt/6 (F0 + 2 c2 + 2 c3 + c4)
+        c2, c3, c4 = k2, k3, k4
+        for i in range(n):
+            for j in range(n):
+                Pt[i, j] = (1.0 if i == j else 0.0) + 0.5 * dt * F0[i, j]
+        sparse_mul(Fm, cols[S_FM], cnt[S_FM], Pt, c2)
+        for i in range(n):
+            for j in range(n):
+                Pt[i, j] = (1.0 if i == j else 0.0) + 0.5 * dt * c2[i, j]
+        sparse_mul(Fm, cols[S_FM], cnt[S_FM], Pt, c3)
+        for i in range(n):
+            for j in range(n):
+                Pt[i, j] = (1.0 if i == j else 0.0) + dt * c3[i, j]
+        sparse_mul(F1, cols[S_F1], cnt[S_F1], Pt, c4)
+        for i in range(n):
+            for j in range(n):
+                Phi[i, j] = (1.0 if i == j else 0.0) + dt / 6.0 * (F0[i, j] + 2 * c2[i, j] + 2 * c3[i, j] + c4[i, j])
+        # the error mean by Phi, as the loop before
+        d = A[0]
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += Phi[i, j] * dx[j]
+            d[i] = s
+        dx[:] = d
+        return
+    for i in range(n):
+        for j in range(n):
+            Phi[i, j] = 1.0 if i == j else 0.0
+    d1, d2, d3, d4, dt_ = k1[0], k2[0], k3[0], k4[0], A[0]
+    sparse_vec(F0, cols[S_F0], cnt[S_F0], dx, d1)
+    for i in range(n):
+        dt_[i] = dx[i] + 0.5 * dt * d1[i]
+    sparse_vec(Fm, cols[S_FM], cnt[S_FM], dt_, d2)
+    for i in range(n):
+        dt_[i] = dx[i] + 0.5 * dt * d2[i]
+    sparse_vec(Fm, cols[S_FM], cnt[S_FM], dt_, d3)
+    for i in range(n):
+        dt_[i] = dx[i] + dt * d3[i]
+    sparse_vec(F1, cols[S_F1], cnt[S_F1], dt_, d4)
+    for i in range(n):
+        dx[i] = dx[i] + dt / 6.0 * (d1[i] + 2 * d2[i] + 2 * d3[i] + d4[i])
 
 
 UNIFORM_RATIO = 1.5   # neighbouring IMU intervals further apart than this: no curvature estimate
@@ -162,10 +305,15 @@ def interpolation_noise(P, le, gyro, accel, t, k):
     if h1 <= 0.0 or h2 <= 0.0 or max(h1, h2) > UNIFORM_RATIO * min(h1, h2):
         return
     w = 2.0 / (h1 + h2) * h2**3 / 12.0   # the integral's miss per unit of the rate difference change
-    d2g = (gyro[k + 1] - gyro[k]) / h2 - (gyro[k] - gyro[k - 1]) / h1
-    d2a = (accel[k + 1] - accel[k]) / h2 - (accel[k] - accel[k - 1]) / h1
-    eg = (d2g[0] ** 2 + d2g[1] ** 2 + d2g[2] ** 2) * w**2 / 3.0
-    ea = (d2a[0] ** 2 + d2a[1] ** 2 + d2a[2] ** 2) * w**2 / 3.0
+    sg = 0.0
+    sa = 0.0
+    for i in range(3):
+        d2g = (gyro[k + 1, i] - gyro[k, i]) / h2 - (gyro[k, i] - gyro[k - 1, i]) / h1
+        d2a = (accel[k + 1, i] - accel[k, i]) / h2 - (accel[k, i] - accel[k - 1, i]) / h1
+        sg += d2g**2
+        sa += d2a**2
+    eg = sg * w**2 / 3.0
+    ea = sa * w**2 / 3.0
     a, v = le[ATT], le[VEL]
     for i in range(3):
         P[a + i, a + i] += eg
@@ -264,6 +412,11 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     lin_ok = False          # F0, Q0 hold the linearization at (x_cov, a_cov)
     F0 = np.zeros((ns, ns))
     Q0 = np.zeros((ns, ns))
+    Q1 = np.zeros((ns, ns))   # zero outside noise_into's blocks, as Q0
+    Phi = np.eye(ns)
+    work = ins.workspace()
+    fw, cols, cnt = predict_work(ns)
+    ga, aa, gb, ab = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     j = 0
     e = first_rec - 1
 
@@ -282,8 +435,8 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
         if curvature and g0 + k > 0:
             interpolation_noise(P, le, gyro, accel, t, k)
         ta = t[k]
-        ga = gyro[k].copy()
-        aa = accel[k].copy()
+        ga[:] = gyro[k]
+        aa[:] = accel[k]
         t_end = t[k + 1]
         span = t_end - t[k]
         while True:
@@ -291,10 +444,11 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
             tb = t_m[j] if (j < m and t_m[j] <= t_end) else t_end
             dt = tb - ta
             fb = (tb - t[k]) / span if span > 0 else 1.0
-            gb = gyro[k] + fb * (gyro[k + 1] - gyro[k])
-            ab = accel[k] + fb * (accel[k + 1] - accel[k])
+            for i in range(3):
+                gb[i] = gyro[k, i] + fb * (gyro[k + 1, i] - gyro[k, i])
+                ab[i] = accel[k, i] + fb * (accel[k + 1, i] - accel[k, i])
             if dt > 0:
-                x = ins.propagate(x, ln, ga, aa, gb, ab, dt, n_sub, use_rk4, T_a, T_g)
+                ins.propagate_into(x, ln, ga, aa, gb, ab, dt, n_sub, use_rk4, T_a, T_g, work)
                 acc_dt += dt
             is_meas = j < m and t_m[j] <= t_end
             # --- predict the covariance (every cov_dt, and at each measurement)
@@ -303,16 +457,18 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 # update moved the state since) and at its end (x, ab)
                 if not lin_ok:
                     F0 = ins.system(x_cov, ln, le, a_cov, T_a, T_g, ns)
-                    Q0 = ins.noise(x_cov, ln, le, q_psd, ns)
+                    ins.noise_into(x_cov, ln, le, q_psd, Q0)
                 F1 = ins.system(x, ln, le, ab, T_a, T_g, ns)
-                Q1 = ins.noise(x, ln, le, q_psd, ns)
-                P, dx, Phi = predict(P, dx, F0, F1, Q0, Q1, acc_dt, mode, record)
+                ins.noise_into(x, ln, le, q_psd, Q1)
+                predict_into(P, dx, F0, F1, Q0, Q1, acc_dt, mode, record, Phi, fw, cols, cnt)
                 if record:
                     Phi_acc = Phi @ Phi_acc
                 acc_dt = 0.0
-                x_cov = x.copy()
-                a_cov = ab.copy()
-                F0, Q0, lin_ok = F1, Q1, True
+                x_cov[:] = x
+                a_cov[:] = ab
+                F0 = F1
+                Q0, Q1 = Q1, Q0
+                lin_ok = True
             if not is_meas:
                 break
             first = j == 0 or t_m[j - 1] != t_m[j]
@@ -341,7 +497,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 if record:
                     h_jump[e] += dx
                 dx[:] = 0.0
-                x_cov = x.copy()
+                x_cov[:] = x
                 lin_ok = False
             last = j + 1 >= m or t_m[j + 1] != t_m[j]
             if record and last:
@@ -349,7 +505,9 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 h_x[e] = x
                 h_dxp[e] = dx
             j += 1
-            ta, ga, aa = tb, gb, ab
+            ta = tb
+            ga[:] = gb
+            aa[:] = ab
         r = k - k_start + off
         out[r] = x
         if not closed:

@@ -34,9 +34,38 @@ def update(P, dx, y, H, dim, R, gate):
     if nis > gate:
         return P, dx, nis, False
     K = P @ Hd.T @ Si
-    IKH = np.eye(P.shape[0]) - K @ Hd
-    P = IKH @ P @ IKH.T + K @ R @ K.T
-    return 0.5 * (P + P.T), dx + K @ v, nis, True
+    return joseph(P, K, Hd, R), dx + K @ v, nis, True
+
+
+@jit
+def joseph(P, K, Hd, R):
+    """The Joseph form (I - K H) P (I - K H)^T + K R K^T, symmetrized, for a symmetric P (n, n)
+    and a gain K (n, d) of few rows d: with M = (I - K H) P = P - K (P H^T)^T, the first term
+    is M - (M H^T) K^T, so that no n x n product is made (O(n^2 d) instead of O(n^3))."""
+    n, d = K.shape
+    PHt = P @ Hd.T
+    M = P.copy()
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for a in range(d):
+                s += K[i, a] * PHt[j, a]
+            M[i, j] -= s
+    MHt = M @ Hd.T
+    KR = K @ R
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for a in range(d):
+                s += KR[i, a] * K[j, a] - MHt[i, a] * K[j, a]
+            out[i, j] = M[i, j] + s
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (out[i, j] + out[j, i])
+            out[i, j] = v
+            out[j, i] = v
+    return out
 
 
 @jit

@@ -67,28 +67,54 @@ def rates(lat, h, v):
 
 
 @jit
+def derivative_into(x, gx, gy, gz, ax, ay, az, out):
+    """d(nominal)/dt into ``out`` (16,) for nominal x (16,) and raw IMU rate (gx, gy, gz) [rad/s]
+    and specific force (ax, ay, az) [m/s^2]: the ODE of the module docstring in scalars, with no
+    array made (the hot loop's step; ``derivative`` is the same as a function)."""
+    q0, q1, q2, q3 = x[C_Q], x[C_Q + 1], x[C_Q + 2], x[C_Q + 3]
+    ve, vn, vu = x[C_V], x[C_V + 1], x[C_V + 2]
+    lat, h = x[C_P], x[C_P + 2]
+    # C = quat_to_dcm(q)
+    c00 = 1 - 2 * (q2 * q2 + q3 * q3)
+    c01 = 2 * (q1 * q2 - q0 * q3)
+    c02 = 2 * (q1 * q3 + q0 * q2)
+    c10 = 2 * (q1 * q2 + q0 * q3)
+    c11 = 1 - 2 * (q1 * q1 + q3 * q3)
+    c12 = 2 * (q2 * q3 - q0 * q1)
+    c20 = 2 * (q1 * q3 - q0 * q2)
+    c21 = 2 * (q2 * q3 + q0 * q1)
+    c22 = 1 - 2 * (q1 * q1 + q2 * q2)
+    rn, re = radii(lat)
+    cl, sl = np.cos(lat), np.sin(lat)
+    wie1, wie2 = OMEGA * cl, OMEGA * sl
+    wen0, wen1, wen2 = -vn / (rn + h), ve / (re + h), ve * np.tan(lat) / (re + h)
+    win0, win1, win2 = 0.0 + wen0, wie1 + wen1, wie2 + wen2
+    # w_nb = (gyro - b_g) - C^T w_in
+    w0 = (gx - x[C_BG]) - (c00 * win0 + c10 * win1 + c20 * win2)
+    w1 = (gy - x[C_BG + 1]) - (c01 * win0 + c11 * win1 + c21 * win2)
+    w2 = (gz - x[C_BG + 2]) - (c02 * win0 + c12 * win1 + c22 * win2)
+    # dq = q * [0, w_nb] / 2
+    out[C_Q] = 0.5 * (-q1 * w0 - q2 * w1 - q3 * w2)
+    out[C_Q + 1] = 0.5 * (q0 * w0 + q2 * w2 - q3 * w1)
+    out[C_Q + 2] = 0.5 * (q0 * w1 - q1 * w2 + q3 * w0)
+    out[C_Q + 3] = 0.5 * (q0 * w2 + q1 * w1 - q2 * w0)
+    f0, f1, f2 = ax - x[C_BA], ay - x[C_BA + 1], az - x[C_BA + 2]
+    k0, k1, k2 = 2.0 * 0.0 + wen0, 2.0 * wie1 + wen1, 2.0 * wie2 + wen2   # 2 w_ie + w_en
+    out[C_V] = (c00 * f0 + c01 * f1 + c02 * f2) - (k1 * vu - k2 * vn)
+    out[C_V + 1] = (c10 * f0 + c11 * f1 + c12 * f2) - (k2 * ve - k0 * vu)
+    out[C_V + 2] = (c20 * f0 + c21 * f1 + c22 * f2) - gravity(lat, h) - (k0 * vn - k1 * ve)
+    out[C_P] = vn / (rn + h)
+    out[C_P + 1] = ve / ((re + h) * cl)
+    out[C_P + 2] = vu
+    for i in range(C_BA, CORE_SIZE):
+        out[i] = 0.0
+
+
+@jit
 def derivative(x, gyro, accel):
     """d(nominal)/dt for nominal x (16,) and raw IMU gyro (3,), accel (3,)."""
-    q = x[C_Q:C_Q + 4]
-    v = x[C_V:C_V + 3]
-    lat, h = x[C_P], x[C_P + 2]
-    C = quat_to_dcm(q)
-    wie, wen = rates(lat, h, v)
-    w_ib = gyro - x[C_BG:C_BG + 3]
-    f_b = accel - x[C_BA:C_BA + 3]
-    w_in = wie + wen
-    w_nb = w_ib - C.T @ w_in
-    dq = 0.5 * quat_mul(q, np.array([0.0, w_nb[0], w_nb[1], w_nb[2]]))
-    g = np.array([0.0, 0.0, -gravity(lat, h)])
-    cor = 2.0 * wie + wen
-    dv = C @ f_b + g - np.cross(cor, v)
-    rn, re = radii(lat)
-    out = np.zeros(CORE_SIZE)
-    out[C_Q:C_Q + 4] = dq
-    out[C_V:C_V + 3] = dv
-    out[C_P] = v[1] / (rn + h)
-    out[C_P + 1] = v[0] / ((re + h) * np.cos(lat))
-    out[C_P + 2] = v[2]
+    out = np.empty(CORE_SIZE)
+    derivative_into(x, gyro[0], gyro[1], gyro[2], accel[0], accel[1], accel[2], out)
     return out
 
 
@@ -99,37 +125,63 @@ def _normalize(x):
     return x
 
 
+WORK_ROWS = 5   # rows of the step's workspace: k1..k4 and the trial state
+
+
 @jit
-def _imu_at(g0, a0, g1, a1, s):
-    """The IMU linearly interpolated at fraction s of the interval."""
-    return g0 + s * (g1 - g0), a0 + s * (a1 - a0)
+def _deriv_at(x, g0, a0, g1, a1, s, out):
+    """``derivative_into`` with the IMU linearly interpolated at fraction s of the interval."""
+    derivative_into(x, g0[0] + s * (g1[0] - g0[0]), g0[1] + s * (g1[1] - g0[1]), g0[2] + s * (g1[2] - g0[2]),
+                    a0[0] + s * (a1[0] - a0[0]), a0[1] + s * (a1[1] - a0[1]), a0[2] + s * (a1[2] - a0[2]), out)
+
+
+@jit
+def rk4_into(x, g0, a0, g1, a1, dt, n_sub, work):
+    """RK4 over [0, dt] in n_sub sub-steps, IMU interpolated linearly from (g0, a0) to (g1, a1):
+    x (16,) is advanced in place; ``work`` (WORK_ROWS, 16) is scratch."""
+    h = dt / n_sub
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    for k in range(n_sub):
+        _deriv_at(x, g0, a0, g1, a1, k / n_sub, k1)
+        for i in range(CORE_SIZE):
+            xt[i] = x[i] + 0.5 * h * k1[i]
+        _deriv_at(xt, g0, a0, g1, a1, (k + 0.5) / n_sub, k2)
+        for i in range(CORE_SIZE):
+            xt[i] = x[i] + 0.5 * h * k2[i]
+        _deriv_at(xt, g0, a0, g1, a1, (k + 0.5) / n_sub, k3)
+        for i in range(CORE_SIZE):
+            xt[i] = x[i] + h * k3[i]
+        _deriv_at(xt, g0, a0, g1, a1, (k + 1.0) / n_sub, k4)
+        for i in range(CORE_SIZE):
+            x[i] = x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+        _normalize(x)
+
+
+@jit
+def euler_into(x, g0, a0, g1, a1, dt, n_sub, work):
+    """First-order (Euler) step with the IMU at the start of each sub-step, x advanced in place."""
+    h = dt / n_sub
+    k1 = work[0]
+    for k in range(n_sub):
+        _deriv_at(x, g0, a0, g1, a1, k / n_sub, k1)
+        for i in range(CORE_SIZE):
+            x[i] = x[i] + h * k1[i]
+        _normalize(x)
 
 
 @jit
 def rk4_step(x, g0, a0, g1, a1, dt, n_sub):
     """RK4 over [0, dt] in n_sub sub-steps, IMU interpolated linearly from (g0, a0) to (g1, a1)."""
-    h = dt / n_sub
-    for k in range(n_sub):
-        gs, as_ = _imu_at(g0, a0, g1, a1, k / n_sub)
-        gm, am = _imu_at(g0, a0, g1, a1, (k + 0.5) / n_sub)
-        ge, ae = _imu_at(g0, a0, g1, a1, (k + 1.0) / n_sub)
-        k1 = derivative(x, gs, as_)
-        k2 = derivative(x + 0.5 * h * k1, gm, am)
-        k3 = derivative(x + 0.5 * h * k2, gm, am)
-        k4 = derivative(x + h * k3, ge, ae)
-        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        x = _normalize(x)
+    x = x.copy()
+    rk4_into(x, g0, a0, g1, a1, dt, n_sub, np.empty((WORK_ROWS, CORE_SIZE)))
     return x
 
 
 @jit
 def euler_step(x, g0, a0, g1, a1, dt, n_sub):
     """First-order (Euler) step with the IMU at the start of each sub-step."""
-    h = dt / n_sub
-    for k in range(n_sub):
-        gs, as_ = _imu_at(g0, a0, g1, a1, k / n_sub)
-        x = x + h * derivative(x, gs, as_)
-        x = _normalize(x)
+    x = x.copy()
+    euler_into(x, g0, a0, g1, a1, dt, n_sub, np.empty((WORK_ROWS, CORE_SIZE)))
     return x
 
 

@@ -13,9 +13,19 @@ import numba
 import numpy as np
 
 from gins.nav.error_model import system_matrix
-from gins.nav.mechanization import C_BA, C_BG, C_P, C_Q, C_V, CORE_SIZE, quat_mul, quat_to_dcm
-from gins.nav.mechanization import euler_step as _euler_step
-from gins.nav.mechanization import rk4_step as _rk4_step
+from gins.nav.mechanization import (
+    C_BA,
+    C_BG,
+    C_P,
+    C_Q,
+    C_V,
+    CORE_SIZE,
+    WORK_ROWS,
+    euler_into,
+    quat_mul,
+    quat_to_dcm,
+    rk4_into,
+)
 from gins.nav.process.position import correct_position
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, ERR_DIM, POS, VEL
 
@@ -26,6 +36,13 @@ jit = numba.njit(cache=True, fastmath=False, nogil=True)
 def core(x, ln):
     """The INS core vector (16): q, v, lat/lon/h, total accelerometer and gyro biases."""
     xc = np.empty(CORE_SIZE)
+    core_into(x, ln, xc)
+    return xc
+
+
+@jit
+def core_into(x, ln, xc):
+    """``core`` written into xc (16,)."""
     xc[C_Q:C_Q + 4] = x[ln[ATT]:ln[ATT] + 4]
     xc[C_V:C_V + 3] = x[ln[VEL]:ln[VEL] + 3]
     xc[C_P:C_P + 3] = x[ln[POS]:ln[POS] + 3]
@@ -34,7 +51,41 @@ def core(x, ln):
     if ln[BA_RW] >= 0:
         xc[C_BA:C_BA + 3] += x[ln[BA_RW]:ln[BA_RW] + 3]
         xc[C_BG:C_BG + 3] += x[ln[BG_RW]:ln[BG_RW] + 3]
-    return xc
+
+
+@jit
+def workspace() -> np.ndarray:
+    """The scratch ``propagate_into`` needs (one per loop, reused at every step)."""
+    return np.empty((WORK_ROWS + 1, CORE_SIZE))
+
+
+@jit
+def _plain(ln) -> bool:
+    """The INS core sits first in the state, in its own order (state.ins_layout) and without
+    random-walk bias parts: the first 16 elements are the core as they are."""
+    return ln[BA_RW] < 0 and ln[ATT] == C_Q and ln[VEL] == C_V and ln[POS] == C_P and ln[BA] == C_BA \
+        and ln[BG] == C_BG
+
+
+@jit
+def propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
+    """The nominal state x advanced in place over dt [s], the IMU going linearly from (g0, a0) to
+    (g1, a1); ``work`` from ``workspace``. As ``propagate``, without making an array."""
+    plain = _plain(ln)
+    if plain:
+        xc = x[:CORE_SIZE]
+    else:
+        xc = work[WORK_ROWS]
+        core_into(x, ln, xc)
+    if use_rk4:
+        rk4_into(xc, g0, a0, g1, a1, dt, n_sub, work)
+    else:
+        euler_into(xc, g0, a0, g1, a1, dt, n_sub, work)
+    if not plain:
+        x[ln[ATT]:ln[ATT] + 4] = xc[C_Q:C_Q + 4]
+        x[ln[VEL]:ln[VEL] + 3] = xc[C_V:C_V + 3]
+        x[ln[POS]:ln[POS] + 3] = xc[C_P:C_P + 3]
+    decay_biases(x, ln, T_a, T_g, dt)
 
 
 @jit
@@ -43,19 +94,7 @@ def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g):
 
     The Gauss-Markov bias blocks BA, BG decay as their error model says (``decay_biases``);
     every other block is held constant."""
-    # the INS core sits first, in its own order (state.ins_layout): without random-walk bias parts it
-    # is the first 16 elements as they are
-    plain = ln[BA_RW] < 0 and ln[ATT] == C_Q and ln[VEL] == C_V and ln[POS] == C_P and ln[BA] == C_BA \
-        and ln[BG] == C_BG
-    xc = x[:CORE_SIZE] if plain else core(x, ln)
-    if use_rk4:
-        xc = _rk4_step(xc, g0, a0, g1, a1, dt, n_sub)
-    else:
-        xc = _euler_step(xc, g0, a0, g1, a1, dt, n_sub)
-    x[ln[ATT]:ln[ATT] + 4] = xc[C_Q:C_Q + 4]
-    x[ln[VEL]:ln[VEL] + 3] = xc[C_V:C_V + 3]
-    x[ln[POS]:ln[POS] + 3] = xc[C_P:C_P + 3]
-    decay_biases(x, ln, T_a, T_g, dt)
+    propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, workspace())
     return x
 
 
@@ -65,8 +104,10 @@ def decay_biases(x, ln, T_a, T_g, dt):
     a first-order Gauss-Markov process, so that the nominal and its error (F = -1/T,
     ``error_model``) decay alike. T = inf (the 15-state bias, a random walk) holds it."""
     for i in range(3):
-        x[ln[BA] + i] *= np.exp(-dt / T_a[i])
-        x[ln[BG] + i] *= np.exp(-dt / T_g[i])
+        if T_a[i] < np.inf:   # T = inf: exp(-0) = 1
+            x[ln[BA] + i] *= np.exp(-dt / T_a[i])
+        if T_g[i] < np.inf:
+            x[ln[BG] + i] *= np.exp(-dt / T_g[i])
 
 
 @jit
@@ -78,14 +119,27 @@ def system(x, ln, le, accel, T_a, T_g, n):
 @jit
 def noise(x, ln, le, q_psd, n):
     """G Q G^T: the velocity and attitude white noises rotated to nav, the other blocks' driving noise."""
-    C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     Qc = np.zeros((n, n))
+    noise_into(x, ln, le, q_psd, Qc)
+    return Qc
+
+
+@jit
+def noise_into(x, ln, le, q_psd, Qc):
+    """``noise`` written into Qc (n, n), zero outside its blocks; the rotated blocks C diag(q) C^T
+    are summed in one order for (i, j) and (j, i), so that Qc is exactly symmetric."""
+    C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
+    n = len(q_psd)
     for i in range(n):
         Qc[i, i] = q_psd[i]
     for b in (VEL, ATT):
         o = le[b]
-        Qc[o:o + 3, o:o + 3] = C @ np.diag(q_psd[o:o + 3]) @ C.T
-    return Qc
+        for i in range(3):
+            for j in range(i, 3):
+                v = C[i, 0] * q_psd[o] * C[j, 0] + C[i, 1] * q_psd[o + 1] * C[j, 1] \
+                    + C[i, 2] * q_psd[o + 2] * C[j, 2]
+                Qc[o + i, o + j] = v
+                Qc[o + j, o + i] = v
 
 
 @jit
