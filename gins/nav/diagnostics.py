@@ -32,15 +32,23 @@ def add_nis_columns(nav: pd.DataFrame, r0: int, row, kind, nis, acc) -> None:
     """Per-epoch NIS and accepted flags (1 used, 0 gated, 2 used after a recovery, -1 none) of the
     rows ``r0 ..`` of ``nav``: the last measurement of each kind whose row (the first output epoch
     at or after it) is there."""
-    n = len(nav)
+    for name, col in nis_columns(len(nav), r0, row, kind, nis, acc).items():
+        nav[name] = col
+
+
+def nis_columns(n: int, r0: int, row, kind, nis, acc) -> dict[str, np.ndarray]:
+    """``add_nis_columns``'s columns for n rows from ``r0``, as arrays (to build a table in one go:
+    inserting columns one by one into a DataFrame costs more than computing them)."""
+    out = {}
     for model in REGISTRY:
         sel = kind == model.code
         col = np.full(n, np.nan)
         flag = np.full(n, -1, dtype=np.int8)
         col[row[sel] - r0] = nis[sel]
         flag[row[sel] - r0] = acc[sel]
-        nav[f"nis_{model.name}"] = col
-        nav[f"accepted_{model.name}"] = flag
+        out[f"nis_{model.name}"] = col
+        out[f"accepted_{model.name}"] = flag
+    return out
 
 
 class Counts:

@@ -31,7 +31,7 @@ from gins.nav import dives, engine, inputs, smoothing, windows
 from gins.nav.aiding import AidingData, log_date
 from gins.nav.attitude import euler_jacobian, euler_jacobians
 from gins.nav.consider import Consider, DiveFlight
-from gins.nav.diagnostics import Counts, Divergence, NisWindows, add_nis_columns, chi2_ppf
+from gins.nav.diagnostics import Counts, Divergence, NisWindows, chi2_ppf, nis_columns
 from gins.nav.fixes import GPS_MODES, aids, held_out, valid_fixes
 from gins.nav.initial_alignment import circular_mean, coarse_level
 from gins.nav.measurements import REGISTRY
@@ -545,8 +545,8 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     covs, last, n_rows = [], None, 0
     for ch in windows.forward(inp, win, model, state, record, bool(opts.keep_cov), window, max_epochs):
         states = ch.out if closed else engine.apply_corrections(ch.out, lay.nom, lay.err, ch.dx_out)
-        df = solution_table(ch.t_ns, states, ch.cov, lay)
-        add_nis_columns(df, ch.r0, ch.m_row, ch.m_kind, ch.m_nis, ch.m_acc)
+        df = solution_table(ch.t_ns, states, ch.cov, lay,
+                            nis_columns(len(states), ch.r0, ch.m_row, ch.m_kind, ch.m_nis, ch.m_acc))
         sink.write(FORWARD, df)
         t_rows = (ch.t_ns - t0) / NS
         divg.feed_states(t_rows, states[:, lay.n("VEL")], np.isfinite(states).all(axis=1))
@@ -614,10 +614,10 @@ def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Sc
     sm = smoothing.backward(rec, scratch, group_of, cols, nom, len(dvs), block)
     last = None
     for r0, t_ns, states, cov in smoothing.smoothed_rows(rec, sm, inp.imu, t0, rows):
-        df = solution_table(t_ns, states, cov, lay)
-        i0, i1 = met.search("row", r0, "left"), met.search("row", r0 + len(df) - 1, "right")
+        i0, i1 = met.search("row", r0, "left"), met.search("row", r0 + len(states) - 1, "right")
         m = met.read(i0, i1)
-        add_nis_columns(df, r0, m["row"], m["kind"], m["nis"], m["acc"])
+        df = solution_table(t_ns, states, cov, lay, nis_columns(len(states), r0, m["row"], m["kind"], m["nis"],
+                                                                m["acc"]))
         if widen is not None:
             widen(df)
         sink.write(NAV, df)
@@ -718,8 +718,9 @@ def _dive_table(lg, lay, dvs, closure, flight, smooth, last, cons: Consider, div
     return dives.table(dvs, dac, dac_std, dist, closure)
 
 
-def solution_table(t_ns, states, cov, lay: StateLayout) -> pd.DataFrame:
-    """The solution's columns from the nominal states and the covariance summaries (engine.summarize)."""
+def solution_table(t_ns, states, cov, lay: StateLayout, extra: dict | None = None) -> pd.DataFrame:
+    """The solution's columns from the nominal states and the covariance summaries (engine.summarize),
+    then the columns ``extra`` (the NIS columns), made in one go."""
     n = lay.n_err
     q = states[:, lay.n("ATT")]
     pos = states[:, lay.n("POS")]
@@ -759,4 +760,5 @@ def solution_table(t_ns, states, cov, lay: StateLayout) -> pd.DataFrame:
     if lay.has("AOA"):
         d["aoa"] = np.degrees(states[:, lay.n("AOA")][:, 0])
         d["aoa_std"] = np.degrees(sd[:, lay.e("AOA")][:, 0])
+    d.update(extra or {})
     return pd.DataFrame(d)
