@@ -134,7 +134,8 @@ def main() -> None:
         print(f"peer (the kernel before the rebuild, {args.peer}, same run): core {p['wall']:.2f} s wall, "
               f"{p['cpu']:.2f} s CPU; end to end {peer['e2e_wall']:.2f} s wall, {peer['e2e_cpu']:.2f} s CPU; "
               f"ratio peer/ours core {p['wall'] / c['wall']:.1f}x wall, {p['cpu'] / c['cpu']:.1f}x CPU, "
-              f"end to end {peer['e2e_wall'] / ours['e2e_wall']:.1f}x wall, {peer['e2e_cpu'] / ours['e2e_cpu']:.1f}x CPU")
+              f"end to end {peer['e2e_wall'] / ours['e2e_wall']:.1f}x wall, "
+              f"{peer['e2e_cpu'] / ours['e2e_cpu']:.1f}x CPU")
 
 
 if __name__ == "__main__":

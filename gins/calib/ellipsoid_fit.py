@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import eig
-from scipy.optimize import least_squares
 
 
 def li_griffiths(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -128,6 +127,8 @@ def refine(m: np.ndarray, F: float, b0: np.ndarray, W0: np.ndarray, model: str,
         if not use_dip:
             return r / s_norm
         return np.concatenate([r / s_norm, r_dip / s_dip])
+
+    from scipy.optimize import least_squares  # here: 0.6 s of every gins process's start-up otherwise
 
     p0[:3] = p0[:3] / bscale
     sol = least_squares(res, p0, loss="huber" if f_scale else "linear", f_scale=1.0,
