@@ -17,33 +17,96 @@ MAX_INFLATION = 1e6  # one recovery scales a covariance by at most this
 
 
 @jit
+def det_small(A):
+    """det of a square matrix; a 1x1, 2x2 or 3x3 one in closed form (no LAPACK call)."""
+    d = A.shape[0]
+    if d == 1:
+        return A[0, 0]
+    if d == 2:
+        return A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    if d == 3:
+        return (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+                + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+    return np.linalg.det(A)
+
+
+@jit
+def inv_small(A):
+    """The inverse of a square matrix; a 1x1, 2x2 or 3x3 one by its adjugate (no LAPACK call)."""
+    d = A.shape[0]
+    if d > 3:
+        return np.linalg.inv(A)
+    out = np.empty((d, d))
+    if d == 1:
+        out[0, 0] = 1.0 / A[0, 0]
+        return out
+    det = det_small(A)
+    if d == 2:
+        out[0, 0], out[0, 1] = A[1, 1] / det, -A[0, 1] / det
+        out[1, 0], out[1, 1] = -A[1, 0] / det, A[0, 0] / det
+        return out
+    for i in range(3):
+        for j in range(3):
+            r0, r1 = (j + 1) % 3, (j + 2) % 3   # the cofactor of A[j, i], transposed
+            c0, c1 = (i + 1) % 3, (i + 2) % 3
+            out[i, j] = (A[r0, c0] * A[r1, c1] - A[r0, c1] * A[r1, c0]) / det
+    return out
+
+
+@jit
 def update(P, dx, y, H, dim, R, gate):
     """Gate the innovation by its NIS; if accepted, the Kalman update (Joseph form).
 
     Returns (P, dx, nis, accepted)."""
     Hd = H[:dim]
-    S = Hd @ P @ Hd.T + R
+    n = P.shape[0]
+    PHt = np.empty((n, dim))   # P H^T: H P is its transpose (P symmetric)
+    for i in range(n):
+        for a in range(dim):
+            s = 0.0
+            for j in range(n):
+                s += P[i, j] * Hd[a, j]
+            PHt[i, a] = s
+    S = np.empty((dim, dim))
+    for a in range(dim):
+        for b in range(dim):
+            s = 0.0
+            for j in range(n):
+                s += Hd[a, j] * PHt[j, b]
+            S[a, b] = s + R[a, b]
     v = y[:dim]
     if not (np.isfinite(S).all() and np.isfinite(v).all()):
         return P, dx, np.inf, False
     dS = np.diag(S)
-    if dS.min() <= 0 or abs(np.linalg.det(S / np.sqrt(np.outer(dS, dS)))) < 1e-12:
+    if dS.min() <= 0 or abs(det_small(S / np.sqrt(np.outer(dS, dS)))) < 1e-12:
         return P, dx, np.inf, False  # a singular innovation covariance: nothing to learn from it
-    Si = np.linalg.inv(S)
-    nis = v @ Si @ v
+    Si = inv_small(S)
+    nis = 0.0
+    for a in range(dim):
+        for b in range(dim):
+            nis += v[a] * Si[a, b] * v[b]
     if nis > gate:
         return P, dx, nis, False
-    K = P @ Hd.T @ Si
-    return joseph(P, K, Hd, R), dx + K @ v, nis, True
+    K = np.zeros((n, dim))
+    for i in range(n):
+        for b in range(dim):
+            s = 0.0
+            for a in range(dim):
+                s += PHt[i, a] * Si[a, b]
+            K[i, b] = s
+    dx2 = dx.copy()
+    for i in range(n):
+        for a in range(dim):
+            dx2[i] += K[i, a] * v[a]
+    return joseph(P, K, Hd, R, PHt), dx2, nis, True
 
 
 @jit
-def joseph(P, K, Hd, R):
-    """The Joseph form (I - K H) P (I - K H)^T + K R K^T, symmetrized, for a symmetric P (n, n)
-    and a gain K (n, d) of few rows d: with M = (I - K H) P = P - K (P H^T)^T, the first term
-    is M - (M H^T) K^T, so that no n x n product is made (O(n^2 d) instead of O(n^3))."""
+def joseph(P, K, Hd, R, PHt):
+    """The Joseph form (I - K H) P (I - K H)^T + K R K^T, symmetrized, for a symmetric P (n, n),
+    a gain K (n, d) of few columns d and PHt = P H^T: with M = (I - K H) P = P - K PHt^T, the
+    first term is M - (M H^T) K^T, so that no n x n product is made (O(n^2 d), not O(n^3))."""
     n, d = K.shape
-    PHt = P @ Hd.T
     M = P.copy()
     for i in range(n):
         for j in range(n):
@@ -51,8 +114,18 @@ def joseph(P, K, Hd, R):
             for a in range(d):
                 s += K[i, a] * PHt[j, a]
             M[i, j] -= s
-    MHt = M @ Hd.T
-    KR = K @ R
+    MHt = np.empty((n, d))
+    KR = np.empty((n, d))
+    for i in range(n):
+        for a in range(d):
+            s = 0.0
+            r = 0.0
+            for j in range(n):
+                s += M[i, j] * Hd[a, j]
+            for b in range(d):
+                r += K[i, b] * R[b, a]
+            MHt[i, a] = s
+            KR[i, a] = r
     out = np.empty((n, n))
     for i in range(n):
         for j in range(n):
