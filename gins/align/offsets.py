@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import fftconvolve
 
 from gins import frames
 from gins.units import NS
@@ -78,6 +77,8 @@ def _lag(a: np.ndarray, b: np.ndarray, step: float, max_lag_s: float) -> tuple[f
     a2, b2 = a.reshape(len(a), -1), b.reshape(len(b), -1)
     n = len(a2)
     # summed over the columns (axes): c[k] ~ sum_j sum_i b[i, j] a[i - lag, j]
+    from scipy.signal import fftconvolve  # here: scipy.signal is 1-3 s of every aligning process's start-up
+
     c = sum(fftconvolve(b2[:, j], a2[::-1, j], mode="full") for j in range(a2.shape[1]))
     lags = np.arange(-n + 1, n)
     norm = np.sqrt(np.sum(a2 * a2) * np.sum(b2 * b2)) or 1.0

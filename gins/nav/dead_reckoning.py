@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
 from gins import frames
 from gins.errors import InputError
 from gins.io.streams import Log
 from gins.nav import dives as dive_table
 from gins.nav import dr_engine
+from gins.nav.diagnostics import chi2_ppf
 from gins.nav.filters import NavResult, _declination, _touch_matrix
 from gins.nav.fixes import held_out, valid_fixes
 from gins.nav.measurements import REGISTRY
@@ -367,7 +367,7 @@ def run_dr(lg: Log, prof: dict, opts: DrOptions | None = None) -> NavResult:
     x0[lay.n("POS")] = float(first["lat"]) * DEG, float(first["lon"]) * DEG, -inp.depth[0]
     depth_std = _aid(prof, "depth_std", DEPTH_STD)
     P0, q = _prior_and_noise(lay, prof, INIT_POS_STD, depth_std)
-    gates = np.array([chi2.ppf(opts.gate_probability, m.dof) for m in REGISTRY])
+    gates = np.array([chi2_ppf(opts.gate_probability, m.dof) for m in REGISTRY])
     out, nis, acc, innov, recov, hist = dr_engine.run(
         t, inp.u, t_m, kind_m, ms.z, ms.R, x0, P0, q, lay.nom, lay.err, gates, _touch_matrix(lay),
         int(opts.recover_after), np.zeros(MP_SIZE))

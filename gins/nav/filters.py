@@ -29,7 +29,7 @@ from gins.io.spill import Scratch
 from gins.io.streams import Log
 from gins.nav import dives, engine, inputs, smoothing, windows
 from gins.nav.aiding import AidingData, log_date
-from gins.nav.attitude import euler_jacobian, euler_jacobians
+from gins.nav.attitude import euler_jacobians
 from gins.nav.consider import Consider, DiveFlight
 from gins.nav.diagnostics import Counts, Divergence, NisWindows, chi2_ppf, nis_columns
 from gins.nav.fixes import GPS_MODES, aids, held_out, valid_fixes
@@ -320,7 +320,8 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
     P0[e("POS"), e("POS")] = np.diag([pos_std**2, pos_std**2, h_std**2])
     P0[e("VEL"), e("VEL")] = np.eye(3) * opts.init_vel_std**2
     # attitude prior in Euler terms, mapped to phi through the inverse Jacobian
-    Jinv = np.linalg.inv(euler_jacobian(C0))
+    # euler_jacobians, the kernel the solution table loads anyway (one compiled kernel fewer to load)
+    Jinv = np.linalg.inv(euler_jacobians(np.ascontiguousarray(C0, dtype=np.float64)[None])[0])
     Pe = np.diag([(opts.init_heading_std_deg * DEG) ** 2, (opts.init_tilt_std_deg * DEG) ** 2,
                   (opts.init_tilt_std_deg * DEG) ** 2])
     P0[e("ATT"), e("ATT")] = Jinv @ Pe @ Jinv.T
