@@ -48,8 +48,10 @@ def _child(src: str, dst: str, filt: str) -> None:
     out = type(lg)()
     out.add("nav", res.nav)
     write_log(out, dst)
+    import gins
+
     print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "rows": len(res.nav),
-                      "warm": t_warm}))
+                      "warm": t_warm, "gins": str(Path(gins.__file__).resolve())}))
 
 
 def _peer_tree(ref: str) -> Path:
@@ -74,16 +76,20 @@ def _env(tree: Path, cache: Path) -> dict:
 def _measure(tree: Path, cache: Path, src: str, out: Path, filt: str) -> dict:
     """Core (in one process) and end-to-end (``gins process``) times of the ``gins`` in ``tree``."""
     env = _env(tree, cache)
-    r = subprocess.run([sys.executable, __file__, "--child", src, str(out / "core"), "--filter", filt], env=env,
-                       capture_output=True, text=True)
+    # run from a folder of no package: ``python -m`` puts the working folder first on sys.path
+    out.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", src, str(out / "core"), "--filter",
+                        filt], env=env, capture_output=True, text=True, cwd=out)
     if r.returncode:
         raise SystemExit(f"{tree}: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else 'failed'}")
     core = json.loads(r.stdout.strip().splitlines()[-1])
+    if not core["gins"].startswith(str(tree)):
+        raise SystemExit(f"measured the gins in {core['gins']}, not the one in {tree}")
     cmd = [sys.executable, "-m", "gins.cli.main", "-q", "process", src, "-p", str(PROFILE), "-o", str(out / "e2e"),
            "--filter", filt]
     t0 = time.perf_counter()
     ru0 = os.times()
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=out)
     wall = time.perf_counter() - t0
     ru1 = os.times()
     if r.returncode:
