@@ -20,8 +20,14 @@ GRAVITY_BAND = 0.02   # |f| within this fraction of g: the specific force is tak
 
 
 def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu", band: float = GRAVITY_BAND,
-            notes: list[str] | None = None):
+            notes: list[str] | None = None, imu_mount="flu"):
     """Magnetometer samples (sensor frame) and the gravity-up direction at their times.
+
+    ``mount`` is the magnetometer's sensor-to-body rotation and ``imu_mount`` the IMU's (the
+    profile's ``[mag] mount`` and ``[imu] mount``: presets or 3x3 C_s^b, ``frames.mount_matrix``):
+    the specific force is turned into the body frame through ``imu_mount`` before the pitch and
+    roll are taken from it, and the gravity direction into the magnetometer's frame through
+    ``mount``, so that both vectors of the dip constraint are in one frame.
 
     The gravity direction comes from the IMU's specific force, averaged over each
     magnetometer sample's interval centred on its stamp put on the IMU clock (the
@@ -29,7 +35,8 @@ def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu", ban
     already aligned), and only where |f| is within ``band`` of g (elsewhere the
     accelerometer also measures motion: NaN rows, no dip constraint there); else from
     the ``ahrs`` pitch and roll; None if neither is there or ``use_dip`` is off.
-    Returns (t [ns], m (n, 3), g (n, 3) or None, pitch, roll [rad] or None, tesla?).
+    Returns (t [ns], m (n, 3) in the magnetometer's frame, g (n, 3) in the magnetometer's frame or
+    None, the body's pitch, roll [rad] or None, tesla?).
     ``notes`` collects what was done (offset applied, samples gated).
     """
     lg.require([stream], "calibrate mag")
@@ -38,11 +45,12 @@ def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu", ban
     m = df[["mag_x", "mag_y", "mag_z"]].to_numpy(dtype=float)
     tesla = stream_units(stream, df.columns, lg.stream_meta.get(stream)).get("mag_x", "T") != "counts"
     R = frames.mount_matrix(mount)
+    R_imu = frames.mount_matrix(imu_mount)
     g_body = pitch = roll = None
     if "imu" in lg and len(lg["imu"]) > 1:
         imu = lg["imu"]
         ti = imu["t"].to_numpy()
-        acc = imu[["accel_x", "accel_y", "accel_z"]].to_numpy(dtype=float)
+        acc = imu[["accel_x", "accel_y", "accel_z"]].to_numpy(dtype=float) @ R_imu.T   # body frame
         shift = _mag_clock_offset(lg, stream) if use_dip else 0.0
         if shift and notes is not None:
             notes.append(f"magnetometer clock offset {shift * 1e3:+.1f} ms (estimated) applied to the gravity "
@@ -142,12 +150,13 @@ def field_and_declination(lg: Log, field_norm=None, lat=None, lon=None, date=Non
                      "(the log has no GPS fix)")
 
 
-def validate(cal: mag.MagCalibration, logs: list[Log], mount="flu", decl_default=None) -> dict:
-    """Heading error of the calibration on logs with a reference heading (``ahrs``)."""
+def validate(cal: mag.MagCalibration, logs: list[Log], mount="flu", decl_default=None, imu_mount="flu") -> dict:
+    """Heading error of the calibration on logs with a reference heading (``ahrs``); the mounts as
+    in ``samples``."""
     errs_est, errs_ref = [], []
     for lg in logs:
         lg.require(["mag", "ahrs"], "--validate")
-        t, m, _, pitch, roll, _ = samples(lg, use_dip=False, mount=mount)
+        t, m, _, pitch, roll, _ = samples(lg, use_dip=False, mount=mount, imu_mount=imu_mount)
         a = lg["ahrs"]
         ref = np.radians(_interp_angle(t, a["t"].to_numpy(), a["heading"].to_numpy()))
         decl = float(lg.meta["declination_deg"]) if "declination_deg" in lg.meta else decl_default

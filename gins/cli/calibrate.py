@@ -115,8 +115,9 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
     lgs = [_read_any(p, parse_topics(topics)) for p in logs]
     base = profile.load(output) if Path(output).is_file() else {}
     mount = base.get("mag", {}).get("mount", "flu")
+    imu_mount = base.get("imu", {}).get("mount", "flu")   # the accelerometer's, for the dip constraint
     sample_notes: list[str] = []
-    parts = [mag_log.samples(lg, stream, not no_dip, mount, notes=sample_notes) for lg in lgs]
+    parts = [mag_log.samples(lg, stream, not no_dip, mount, notes=sample_notes, imu_mount=imu_mount) for lg in lgs]
     tesla = all(p[5] for p in parts)
     m = np.concatenate([p[1] for p in parts])
     g = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
@@ -132,7 +133,7 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
     res["input_units"] = "T" if tesla else "counts"
     if validate_logs:
         vl = [_read_any(p, parse_topics(topics)) for p in validate_logs]
-        res["validation"] = mag_log.validate(cal, vl, mount, decl)
+        res["validation"] = mag_log.validate(cal, vl, mount, decl, imu_mount)
     update = {"mag": {"mount": mount, "hard_iron_T" if tesla else "hard_iron_counts": cal.hard_iron.tolist(),
                       "soft_iron": cal.soft_iron.tolist(), "field_norm_T": F, "model": cal.model,
                       "input_units": res["input_units"], "norm_residual_pct": cal.norm_residual_pct},

@@ -235,9 +235,10 @@ def norm_fit(m: np.ndarray, b, W, F: float) -> tuple[float, float]:
     return med - 1.0, 100 * 1.4826 * float(np.median(np.abs(r - med)))
 
 
-def _mag_heading(lg: Log, b, W, mount, decl: float, compass: _Compass):
-    """(t, true heading, compass check dict) of a calibration applied to the log's magnetometer."""
-    t, m, _, pitch, roll, _ = mag_log.samples(lg, use_dip=False, mount=mount)
+def _mag_heading(lg: Log, b, W, mount, decl: float, compass: _Compass, imu_mount="flu"):
+    """(t, true heading, compass check dict) of a calibration applied to the log's magnetometer
+    (the tilt from an IMU read through its ``imu_mount``)."""
+    t, m, _, pitch, roll, _ = mag_log.samples(lg, use_dip=False, mount=mount, imu_mount=imu_mount)
     psi_mag = mag.heading(m, pitch, roll, b, W, 0.0, mount)
     ok = np.isfinite(psi_mag)
     ref = compass.magnetic_at(t)
@@ -300,7 +301,9 @@ def _from_profile(lg, prof, F, f_src, decl, compass, notes) -> HeadingSource | N
     if why:
         notes.append(f"[mag] calibration of {name} not applied: {why}")
         return None
-    t, psi, check = _mag_heading(lg, b, W, mount, decl, compass)
+    imu = prof.get("imu")
+    t, psi, check = _mag_heading(lg, b, W, mount, decl, compass,
+                                 imu.get("mount", "flu") if isinstance(imu, dict) else "flu")
     cal = {"origin": "profile", "profile": name, "applied": True, "input_units": units, "mount": _jsonable(mount),
            "hard_iron": b.tolist(), "soft_iron": W.tolist(), "field_norm_T": F, "field_source": f_src,
            "norm_level": level, "norm_spread_pct": spread, "declination_deg": decl / DEG,

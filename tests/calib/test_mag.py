@@ -243,3 +243,36 @@ def test_gravity_on_the_magnetometer_clock(aligned, monkeypatch):
     assert any("clock offset" in n for n in notes) == aligned
     cal = mag.calibrate(m, F, g)
     assert (cal.dip_std_deg < 2.5) == aligned, cal.dip_std_deg
+
+
+@pytest.mark.parametrize("imu_mount", ["frd"])
+def test_imu_mount_gives_the_body_frame_calibration(imu_mount, monkeypatch):
+    """The tumble's IMU recorded in FRD (or RFU) axes with its ``[imu] mount`` saying so gives the
+    FLU log's gravity, pitch, roll and calibration; read without the mount (the accelerometer taken
+    as the body's, as before) the dip constraint points the wrong way and the fit is off. (The
+    clocks are one: the magnetometer's offset estimate is not what is tested here.)"""
+    from gins.calib import mag_log
+
+    monkeypatch.setattr(mag_log, "_mag_clock_offset", lambda lg, stream: 0.0)
+    lg, F = _tumble("mag-tumble", noise_frac=0.003, outlier_frac=0.0, duration=200)
+    _, m, g, pitch, roll, _ = mag_log.samples(lg, use_dip=True)
+    ref = mag.calibrate(m, F, g)
+    C = frames.mount_matrix(imu_mount)                 # C_s^b: the sensor's axes are C^T of the body's
+    imu = lg["imu"].copy()
+    for kind in ("gyro", "accel"):
+        cols = [f"{kind}_{a}" for a in "xyz"]
+        imu[cols] = imu[cols].to_numpy() @ C           # rows: (C^T v_b)^T = v_b^T C
+    lg.add("imu", imu)
+    _, m2, g2, pitch2, roll2, _ = mag_log.samples(lg, use_dip=True, imu_mount=imu_mount)
+    assert np.array_equal(np.isnan(g2), np.isnan(g))
+    ok = np.isfinite(g).all(axis=1)
+    assert np.abs(g2[ok] - g[ok]).max() < 1e-12 * np.abs(g[ok]).max()
+    assert np.abs(pitch2 - pitch).max() < 1e-12 and np.abs(frames.wrap_pi(roll2 - roll)).max() < 1e-12
+    cal = mag.calibrate(m2, F, g2)
+    assert np.abs(cal.hard_iron - ref.hard_iron).max() < 1e-12
+    assert np.abs(cal.soft_iron - ref.soft_iron).max() < 1e-9
+    _, _, g_raw, _, _, _ = mag_log.samples(lg, use_dip=True)       # the mount ignored
+    wrong = mag.calibrate(m, F, g_raw)
+    print(f"{imu_mount}: dip std {ref.dip_std_deg:.3f} deg; mount ignored: b off by "
+          f"{np.abs(wrong.hard_iron - ref.hard_iron).max() * 1e6:.3f} uT, dip std {wrong.dip_std_deg} deg")
+    assert wrong.dip_std_deg is None or wrong.dip_std_deg > 10 * ref.dip_std_deg
