@@ -66,7 +66,7 @@ def run(t, u, t_m, kind_m, z_m, R_m, x0, P0, q, ln, le, gates, touch, recover_af
             kind = kind_m[j]
             P, dx, y, dim, nis[j], flag, recovered = measure(
                 P, dx, x, ln, le, kind, z_m[j], np.ascontiguousarray(R_m[j]), mp, gates[kind], touch[kind],
-                rejected_run, recover_after)
+                rejected_run, recover_after, h_Pm[k])
             innov[j, :dim] = y[:dim]
             acc[j] = flag
             if recovered:

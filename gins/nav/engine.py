@@ -17,8 +17,10 @@ measured one; for the DR velocity the INS velocity minus the speed's velocity ov
 force minus the INS's (its H is -dh/dx to match).
 
 Gating recovery: after ``recover_after`` rejections in a row of one sensor, the covariance of the
-blocks that sensor observes is inflated until its innovation fits, and the measurement is used
-(counted in ``recoveries``): a filter that has become over-confident is never locked out.
+blocks that sensor observes is inflated until its innovation fits, and the measurement is used if
+it then passes the gate (counted in ``recoveries``; ``gins.nav.gating.measure_update``): a filter
+that has become over-confident is never locked out. The inflation is recorded in the epoch's P-
+(process noise of the epoch) so that the smoother's P- and P+ belong together.
 
 For the smoother the loop records, at the initial state and at each aiding epoch (the distinct
 measurement times), the covariance before and after the epoch's updates, the transition matrix
@@ -36,7 +38,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from gins.nav.gating import measure_update
+from gins.nav.gating import measure_update, record_recovery
 from gins.nav.measurements import innovation_of_estimate
 from gins.nav.process import ins
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
@@ -329,10 +331,13 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
             y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
             innov[j, :dim] = y[:dim]
             Rj = np.ascontiguousarray(Rfull[:dim, :dim])
+            P_prior = P
             P, dx, _, _, nis[j], acc[j], recovered = measure_update(P, dx, y, H, dim, Rj, gates[kind], touch[kind],
                                                                     rejected_run, kind, recover_after)
             ok = acc[j] > 0
             if recovered:
+                if record:  # the inflation is process noise of this epoch: in its P- for the smoother
+                    record_recovery(h_Pm[e], P_prior, touch[kind], np.ascontiguousarray(H[:dim]), Rj, y[:dim])
                 if recoveries[kind, 0] == 0:
                     recoveries[kind, 1] = t_m[j]
                 recoveries[kind, 0] += 1

@@ -1,6 +1,6 @@
 """One measurement through the gate: the Kalman update if its NIS passes, and the gating recovery
 (after ``recover_after`` rejections in a row of one sensor, the covariance of what it sees is
-inflated until the innovation fits and the measurement is used). The one home of the
+inflated until the innovation fits, and the measurement used if it then passes the gate). The one home of the
 Kalman update (Joseph form) and of the recovery, for the INS loop (``gins.nav.engine``) and the
 dead-reckoning loop (``gins.nav.dr_engine``)."""
 
@@ -54,33 +54,90 @@ def inflate(P, touch, Hd, factor):
 
 
 @jit
-def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after):
-    """Gate and update with an innovation already made (y, H, R): the Kalman update when its NIS
-    passes ``gate``; after ``recover_after`` rejections in a row of ``kind`` the covariance of the
-    states it sees (``touch``) is inflated until the innovation fits and it is used.
-
-    Returns (P, dx, y, dim, nis, flag, recovered): flag 1 used, 0 gated, 2 used after a recovery;
-    ``rejected_run`` (n_kinds,) is updated in place."""
-    P, dx, nis, ok = update(P, dx, y, H, dim, Rj, gate)
-    if ok:
-        rejected_run[kind] = 0
-        return P, dx, y, dim, nis, 1, False
-    rejected_run[kind] += 1
-    if rejected_run[kind] < recover_after:
-        return P, dx, y, dim, nis, 0, False
-    P = inflate(P, touch, H[:dim], min(max(2.0 * nis / dim, 2.0), MAX_INFLATION))
-    P, dx, nis, ok = update(P, dx, y, H, dim, Rj, np.inf)
-    rejected_run[kind] = 0
-    return P, dx, y, dim, nis, 2 if ok else 0, ok
+def _inflated_nis(P, touch, Hd, R, v, f):
+    S = Hd @ inflate(P, touch, Hd, f) @ Hd.T + R
+    return v @ np.linalg.solve(S, v)
 
 
 @jit
-def measure(P, dx, x, ln, le, kind, z, Rz, mp, gate, touch, rejected_run, recover_after):
-    """Innovation, gate and update of one measurement of ``kind``.
+def recovery_factor(P, touch, Hd, R, v):
+    """The inflation of a recovery: the smallest factor in [2, ``MAX_INFLATION``] whose inflated
+    covariance (``inflate``) makes the innovation's NIS its expected value, the degrees of freedom
+    (found by bisection in log space; the NIS falls as the factor grows). ``MAX_INFLATION`` when
+    even that leaves the NIS larger."""
+    dim = len(v)
+    lo, hi = np.log(2.0), np.log(MAX_INFLATION)
+    if _inflated_nis(P, touch, Hd, R, v, 2.0) <= dim:
+        return 2.0
+    if _inflated_nis(P, touch, Hd, R, v, MAX_INFLATION) > dim:
+        return MAX_INFLATION
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _inflated_nis(P, touch, Hd, R, v, np.exp(mid)) > dim:
+            lo = mid
+        else:
+            hi = mid
+    return np.exp(hi)
+
+
+@jit
+def recovery_prior(P, touch, Hd, R, v):
+    """The covariance a recovery gives the measurement ``v`` (innovation, H ``Hd``, noise ``R``)
+    from ``P`` (the covariance it was rejected against): the states it sees inflated by
+    ``recovery_factor``. The smoother takes the difference to ``P`` as process noise added at the
+    epoch, so that its P- and P+ belong together."""
+    return inflate(P, touch, Hd, recovery_factor(P, touch, Hd, R, v))
+
+
+@jit
+def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after):
+    """Gate and update with an innovation already made (y, H, R): the Kalman update when its NIS
+    passes ``gate``. After ``recover_after`` rejections in a row of ``kind`` the filter may be
+    over-confident: the covariance of the states the sensor sees (``touch``) is inflated until the
+    innovation fits (``recovery_prior``) and the measurement gated again against the inflated
+    covariance, with the same gate; it is used, with the inflation, only if it passes. One that fails even so (its own
+    noise R cannot explain it, or it needs more than ``MAX_INFLATION``) is an outlier: rejected,
+    and the covariance left as it was (each further rejection in the run tries again).
+
+    Returns (P, dx, y, dim, nis, flag, recovered): flag 1 used, 0 gated, 2 used after a recovery;
+    ``rejected_run`` (n_kinds,) is updated in place."""
+    P1, dx1, nis, ok = update(P, dx, y, H, dim, Rj, gate)
+    if ok:
+        rejected_run[kind] = 0
+        return P1, dx1, y, dim, nis, 1, False
+    rejected_run[kind] += 1
+    if rejected_run[kind] < recover_after or not np.isfinite(nis):
+        return P, dx, y, dim, nis, 0, False
+    Pi = recovery_prior(P, touch, H[:dim], Rj, y[:dim])
+    P2, dx2, nis2, ok = update(Pi, dx, y, H, dim, Rj, gate)
+    if not ok:
+        return P, dx, y, dim, nis, 0, False
+    rejected_run[kind] = 0
+    return P2, dx2, y, dim, nis2, 2, True
+
+
+@jit
+def record_recovery(Pm_rec, P_prior, touch, Hd, R, v):
+    """Add a recovery's inflation of ``P_prior`` (the covariance the measurement was rejected
+    against) to the smoother's record ``Pm_rec`` of the epoch's P-, in place: the inflation is
+    process noise added at the epoch, and the record's P- must hold it for the RTS gain and
+    covariance to match the P+ the inflated update gave (without it the smoothed covariance came
+    out larger than the forward one before a recovery)."""
+    Pm_rec += recovery_prior(P_prior, touch, Hd, R, v) - P_prior
+
+
+@jit
+def measure(P, dx, x, ln, le, kind, z, Rz, mp, gate, touch, rejected_run, recover_after, Pm_rec):
+    """Innovation, gate and update of one measurement of ``kind``; a recovery's inflation added to
+    ``Pm_rec`` (the epoch's recorded P-, ``record_recovery``).
 
     Returns (P, dx, y (3,), dim, nis, flag, recovered): flag 1 used, 0 gated, 2 used after a
     recovery; ``rejected_run`` (n_kinds,) is updated in place."""
     ns = len(P)
     y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z, Rz, mp)
     Rj = np.ascontiguousarray(Rfull[:dim, :dim])
-    return measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after)
+    P1, dx1, y, dim, nis, flag, recovered = measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind,
+                                                           recover_after)
+    if recovered:
+        record_recovery(Pm_rec, P, touch, np.ascontiguousarray(H[:dim]), Rj, y[:dim])
+    return P1, dx1, y, dim, nis, flag, recovered

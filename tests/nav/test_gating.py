@@ -1,0 +1,103 @@
+"""The gate and the gating recovery (``gins.nav.gating``): after a run of rejections the covariance
+the measurement sees is inflated, and the measurement is used only if it passes the gate against
+the inflated covariance; an outlier its own noise cannot explain is still refused. The smoother's
+record of P- takes the inflation as process noise of the epoch."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from gins.nav.gating import MAX_INFLATION, measure_update, record_recovery, recovery_prior
+
+GATE = float(chi2.ppf(0.999, 1))
+RECOVER_AFTER = 3
+TOUCH = np.array([True, True, False])       # the measurement's blocks: states 0 and 1
+
+
+def _run(P, y, R, n=RECOVER_AFTER):
+    """The same scalar measurement of state 0 ``n`` times in a row: the flags and the last result."""
+    H = np.zeros((3, 3))
+    H[0, 0] = 1.0
+    run = np.zeros(1, dtype=np.int64)
+    dx = np.zeros(3)
+    flags = []
+    for _ in range(n):
+        P1, dx1, _, _, nis, flag, rec = measure_update(P, dx, np.array([y, 0.0, 0.0]), H, 1, np.array([[R]]), GATE,
+                                                      TOUCH, run, 0, RECOVER_AFTER)
+        flags.append(int(flag))
+    return flags, P1, dx1, nis, rec
+
+
+def _P(var):
+    P = np.diag([var, var, 4.0])
+    P[0, 1] = P[1, 0] = 0.5 * var
+    return P
+
+
+def test_an_over_confident_filter_is_recovered():
+    """P says 1 cm, the state is 1 m off, the sensor's noise 1 cm: rejected twice, then the
+    covariance is inflated until the innovation's NIS is 1 (f P + R = y^2: f = 9999) and the
+    measurement is used. (Before: f = 2 NIS = 10,000 whatever R, then used ungated.)"""
+    P = _P(1e-4)
+    flags, P1, dx1, nis, rec = _run(P, 1.0, 1e-4)
+    assert flags == [0, 0, 2] and rec
+    assert nis == pytest.approx(1.0, rel=1e-9)            # the used NIS is the inflated one's
+    f = (1.0 - 1e-4) / 1e-4
+    assert dx1[0] == pytest.approx(f * 1e-4 / (f * 1e-4 + 1e-4), rel=1e-9)   # the inflated P's gain
+    assert P1[2, 2] == P[2, 2]                           # a state it does not see is not inflated
+
+
+def test_an_outlier_its_noise_cannot_explain_is_refused_after_the_run():
+    """The covariance says 1 mm, the sensor 1 m, the innovation is 1 km: even the largest inflation
+    (1e6: P 1 m^2) leaves a NIS of 5e5. Before the re-gate it was applied (flag 2) and moved the
+    state by 500 m; now it is rejected and P and the estimate are left as they were."""
+    P = _P(1e-6)
+    flags, P1, dx1, nis, rec = _run(P, 1000.0, 1.0, n=RECOVER_AFTER + 2)
+    assert flags == [0] * (RECOVER_AFTER + 2) and not rec
+    assert np.array_equal(P1, P) and np.array_equal(dx1, np.zeros(3))
+    assert nis > GATE
+
+
+def test_recovery_prior_inflates_only_what_the_measurement_sees():
+    P = _P(1e-4)
+    Hd = np.array([[1.0, 0.0, 0.0]])
+    v, R = np.array([0.5]), np.array([[1e-4]])
+    Pi = recovery_prior(P, TOUCH, Hd, R, v)
+    f = (0.25 - 1e-4) / 1e-4                             # f P + R = v^2: the NIS is 1
+    assert Pi[0, 0] == pytest.approx(f * P[0, 0], rel=1e-9)
+    assert Pi[1, 1] == P[1, 1] and Pi[0, 1] == pytest.approx(np.sqrt(f) * P[0, 1], rel=1e-9)  # H's zero column
+    assert Pi[2, 2] == P[2, 2]
+    rec = P.copy()
+    record_recovery(rec, P, TOUCH, Hd, R, v)
+    assert np.allclose(rec, Pi, rtol=0, atol=1e-15)
+    assert recovery_prior(P, TOUCH, Hd, R, np.array([1e-3]))[0, 0] == pytest.approx(2.0 * P[0, 0])  # at least 2
+    assert recovery_prior(P, TOUCH, Hd, R, np.array([1e5]))[0, 0] == pytest.approx(MAX_INFLATION * P[0, 0])
+
+
+def test_smoothed_covariance_never_exceeds_the_forward_one_across_a_recovery():
+    """The trolley's fixes 30 m north from t = 150 s: rejected, then a recovery inflates the
+    position covariance. The smoother's P- of that epoch must carry the inflation (as process
+    noise of the epoch): without it P+ is larger than the recorded P-, and the smoothed std came out
+    up to 10% larger than the forward one before the recovery (measured lon_std 1.10x), which a
+    smoother can never be."""
+    from pathlib import Path
+
+    from gins import profile
+    from gins.align import align
+    from gins.io import read_log
+    from gins.nav.filters import Options, run_filter
+    from gins.units import NS
+
+    root = Path(__file__).resolve().parents[2]
+    lg = align(read_log(root / "sample_logs" / "trolley-line.mcap")).log
+    g = lg["gps"].copy()
+    g.loc[g["t"] > g["t"].iloc[0] + 150 * NS, "lat"] += 30.0 / 111e3
+    lg.streams["gps"] = g
+    r = run_filter(lg, profile.load(root / "calibration" / "sim-truth.toml"), "ekf-rk4",
+                   Options(smooth=True, gps="aid"))
+    assert r.counts["gps"]["recoveries"] >= 1
+    for c in ("lat_std", "lon_std", "alt_std", "v_e_std", "v_n_std", "heading_std", "pitch_std", "roll_std"):
+        ratio = (r.nav[c] / r.forward[c]).to_numpy()
+        assert np.nanmax(ratio) <= 1.0 + 1e-9, (c, np.nanmax(ratio))
