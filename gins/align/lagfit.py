@@ -319,3 +319,144 @@ def fit_gps(dr: DeadReckoning, t, p, o0: float, drift: bool = False) -> LagFit:
             converged = True
             break
     return _finish(o, d, st, n, it, converged, drift)
+
+
+class VerticalTrack:
+    """The vertical motion a speed through the water and the IMU's pitch predict, integrated on the
+    reference clock: ``Z_s = int u sin(pitch) dt`` and ``Z_c = int u cos(pitch) dt`` (the climb
+    along the pitch, and the part an angle of attack takes from it: u sin(pitch - a) is
+    u sin(pitch) cos a - u cos(pitch) sin a).
+
+    Parameters
+    ----------
+    t : (n,) grid times [s], uniform and fine; u : (n,) speed [m/s]; pitch : (n,) [rad]
+    """
+
+    def __init__(self, t: np.ndarray, u: np.ndarray, pitch: np.ndarray):
+        self.t = t
+        self.w = np.stack([u * np.sin(pitch), u * np.cos(pitch)], -1)
+        h = np.diff(t)[:, None]
+        self.Z = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (self.w[1:] + self.w[:-1]) * h, axis=0)])
+
+    def at(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Z (m, 2) [m], w (m, 2) [m/s]) at times tq [s]."""
+        Z = np.stack([np.interp(tq, self.t, self.Z[:, i]) for i in range(2)], -1)
+        w = np.stack([np.interp(tq, self.t, self.w[:, i]) for i in range(2)], -1)
+        return Z, w
+
+
+def _difference_noise(e: np.ndarray, dt: np.ndarray) -> tuple[float, float]:
+    """(sigma_z^2 [m^2], q [m^2/s]) of residuals ``e`` (steps ``dt`` [s]) modelled as white noise
+    (variance sigma_z^2: the depth sensor's) plus a random walk of intensity q (the integrated
+    speed noise): the variance of k-step differences is 2 sigma_z^2 + q k dt, fitted as a line
+    over k = 1 .. 64 (one step alone cannot tell the two apart when the white noise dominates it)."""
+    h = float(np.median(dt))
+    ks = np.array([k for k in (1, 2, 4, 8, 16, 32, 64) if k < len(e) // 4])
+    v = np.array([np.var(e[k:] - e[:-k]) for k in ks])
+    A = np.stack([np.ones(len(ks)), ks * h], -1)
+    c, q = np.linalg.lstsq(A, v, rcond=None)[0]
+    sz2 = max(c / 2, 1e-4 * v[0], 1e-30)
+    return float(sz2), float(max(q, 1e-4 * v[0] / h))
+
+
+def _banded_gls(de: np.ndarray, DJ: np.ndarray, dt: np.ndarray, sz2: float, q: float):
+    """(step, covariance) of min (de - DJ x)^T S^-1 (de - DJ x) with S tridiagonal:
+    2 sz2 + q dt_k on the diagonal, -sz2 beside it (``_difference_noise``)."""
+    from scipy.linalg import solveh_banded
+
+    ab = np.zeros((2, len(de)))
+    ab[1] = 2 * sz2 + q * dt
+    ab[0, 1:] = -sz2
+    Si_J = solveh_banded(ab, DJ)
+    Si_e = solveh_banded(ab, de)
+    N = DJ.T @ Si_J
+    cov = np.linalg.pinv(N)
+    return cov @ (DJ.T @ Si_e), cov
+
+
+SCAN_S, SCAN_STEP_S = 3.0, 0.05   # the depth fit starts from the best lag within +-SCAN_S of the coarse one
+
+
+def _depth_scan(vt: VerticalTrack, t, z, o0: float) -> float:
+    """The lag within ``o0 +- SCAN_S`` (steps of ``SCAN_STEP_S``) whose generalized least-squares
+    fit of the speed scale and angle-of-attack term (linear once the lag is fixed) leaves the
+    smallest cost, the noise model taken at ``o0``: a start inside the fit's basin (a dive's
+    inflection is a few tens of seconds wide, the rate cross-correlation can miss by seconds)."""
+    from scipy.linalg import solveh_banded
+
+    dts = np.diff(t)
+
+    def design(o):
+        Z, _ = vt.at(t + o)
+        return np.diff(z), -np.diff(Z, axis=0)
+
+    dz, DZ = design(o0)
+    x = np.linalg.lstsq(DZ, dz, rcond=None)[0]
+    Z0, _ = vt.at(t + o0)
+    sz2, q = _difference_noise(z + Z0 @ x, dts)
+    ab = np.zeros((2, len(dz)))
+    ab[1] = 2 * sz2 + q * dts
+    ab[0, 1:] = -sz2
+    best, best_o = np.inf, o0
+    for o in o0 + np.arange(-SCAN_S, SCAN_S + 1e-9, SCAN_STEP_S):
+        if t[0] + o <= vt.t[0] or t[-1] + o >= vt.t[-1]:
+            continue
+        dz, DZ = design(o)
+        Si_DZ = solveh_banded(ab, DZ)
+        x = np.linalg.solve(DZ.T @ Si_DZ, Si_DZ.T @ dz)
+        r = dz - DZ @ x
+        cost = float(r @ solveh_banded(ab, r))
+        if cost < best:
+            best, best_o = cost, float(o)
+    return best_o
+
+
+def fit_depth(vt: VerticalTrack, t, depth, o0: float, drift: bool = False) -> LagFit:
+    """Offset of a depth sensor's clock from its depths against the vertical track on the
+    reference clock: ``depth(t) = d0 - a Z_s(t') - b Z_c(t')`` with a start ``d0``, a speed scale
+    ``a`` and an angle-of-attack term ``b``. The depth itself is fitted, not a smoothed rate; the
+    lag is seen where the vertical velocity changes (a dive's inflections). The residual is the
+    depth sensor's white noise plus the integrated speed noise (a random walk): the fit is made on
+    consecutive differences (``d0`` drops out) by generalized least squares with that MA(1)-plus-
+    white covariance, its two variances estimated from the differences themselves
+    (``_difference_noise``); the std is the model's, (J^T S^-1 J)^-1.
+
+    Parameters
+    ----------
+    vt : the track; t : (k,) depth stamps [s from the anchor]; depth : (k,) [m]
+    o0 : starting offset [s]
+    """
+    ok = np.isfinite(depth) & (t + o0 > vt.t[0]) & (t + o0 < vt.t[-1])
+    t, z = t[ok], depth[ok]
+    n = len(t)
+    o, d, a, b = _depth_scan(vt, t, z, o0), 0.0, 1.0, 0.0
+    dts = np.diff(t)
+    converged = False
+    sz2 = q = None
+    cov = np.eye(4)
+    for it in range(1, MAX_ITER + 1):
+        tq, dtd = _times(t, o, d)
+        Z, w = vt.at(tq)
+        e = z + a * Z[:, 0] + b * Z[:, 1]                  # the depth less the model, d0 aside
+        rate = -(a * w[:, 0] + b * w[:, 1])                 # d(model)/dt' [m/s]
+        cols = [rate] + ([rate * dtd] if drift else []) + [-Z[:, 0], -Z[:, 1]]
+        J = np.stack(cols, -1)
+        de, DJ = np.diff(e), np.diff(J, axis=0)
+        sz2, q = _difference_noise(e, dts)
+        x, cov = _banded_gls(de, DJ, dts, sz2, q)
+        o += x[0]
+        k = 1
+        if drift:
+            d += x[1]
+            k = 2
+        a += x[k]
+        b += x[k + 1]
+        small = abs(x[0]) < max(1e-7, 0.01 * np.sqrt(cov[0, 0]))
+        if it > REWEIGHT[-1] and small and (not drift or abs(x[1]) < max(1e-11, 0.01 * np.sqrt(cov[1, 1]))):
+            converged = True
+            break
+    tq, _ = _times(t, o, d)
+    Z, _ = vt.at(tq)
+    res = np.diff(z + a * Z[:, 0] + b * Z[:, 1])
+    return LagFit(float(o), float(np.sqrt(cov[0, 0])), float(d * 1e6) if drift else None,
+                  float(np.sqrt(cov[1, 1]) * 1e6) if drift else None, n, float(np.std(res)), it, converged)

@@ -259,11 +259,14 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
         sm = 10.0
         w_s = _smooth(w, max(1, int(round(sm / dt_ref))))
         c_s = _smooth(climb, max(1, int(round(sm / dt))))
-        est = _coarse("depth", lg, max_lag_s, lambda L: off.estimate_offset(
+        coarse = _coarse("depth", lg, max_lag_s, lambda L: off.estimate_offset(
             t_ref, w_s, mid, c_s, _step(dt), L, drift=drift, highpass_s=600.0, anchor_ns=anchor,
-            method=f"vertical motion: speed x {reference} pitch vs depth rate (cross-correlation)"))
-        if est is not None:
-            out["depth"] = est
+            method="depth"))
+        if coarse is not None:
+            vt = lagfit.VerticalTrack(tr, u, pitch)
+            out["depth"] = _refine("depth", lg, coarse, lambda o0, d: lagfit.fit_depth(
+                vt, _seconds(td, anchor), dp["depth"].to_numpy(dtype=float), o0, d), drift,
+                f"vertical motion: depth vs speed x {reference} pitch integrated (least squares)")
     return out
 
 

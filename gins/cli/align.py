@@ -55,7 +55,7 @@ def align(logs, output, reference, offsets, estimate_offsets, drift, max_lag, ma
     rate and jitter; applies given clock offsets or estimates them (a
     cross-correlation peak refined by least squares: the AHRS orientation and
     the magnetometer field direction against the gyro integration, the GPS
-    fixes against speed x heading, the depth rate against speed x pitch), each
+    fixes against speed x heading, the depth against speed x pitch integrated), each
     with an uncertainty; writes the aligned log with the offsets and gap tables
     in its metadata.
 

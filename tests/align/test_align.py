@@ -11,6 +11,7 @@ import pytest
 from gins.align import align
 from gins.align.clean import clean_stream
 from gins.align.offsets import two_clock_offset
+from gins.align.pipeline import estimate_offsets
 from gins.align.resample import resample, slerp, tag_epochs
 from gins.io import read_log, write_log
 from gins.sim import simulate
@@ -229,3 +230,22 @@ def test_depth_offset_from_vertical_motion():
     est, std = r.summary["offsets_s"]["depth"], r.summary["offset_std_s"]["depth"]
     assert abs(est + 0.8) < 3 * std and std < 1.0, (est, std)
     assert "vertical motion" in r.summary["offset_methods"]["depth"]
+
+
+def test_depth_offset_over_20_seeds():
+    """Depth stamped 0.25 s late on 20 short glider logs (20 min, dives to 30 m, IMU 5 Hz): the
+    depth fitted against the integrated speed x pitch (differences, white-plus-random-walk GLS).
+    Measured: RMS error 61 ms, mean std 42 ms, 17 of 20 within 2 std, 19 within 3 (the rate
+    cross-correlation it replaced: RMS 367 ms on the hour-long dive, biased by -0.36 s)."""
+    errs, stds = [], []
+    for seed in range(20):
+        lg = simulate("glider-sawtooth", duration=1200, imu_rate=5, aiding_rate=1, seed=seed, dive_depth=30,
+                      clock_delays={"depth": 0.25})
+        e = estimate_offsets(lg, given={"ahrs": 0.0, "mag": 0.0, "gps": 0.0})["depth"]
+        errs.append(e.offset_s + 0.25)
+        stds.append(e.std_s)
+    errs, stds = np.array(errs), np.array(stds)
+    assert np.sqrt(np.mean(errs**2)) < 0.12
+    assert np.mean(np.abs(errs) < 2 * stds) >= 0.75
+    assert np.mean(np.abs(errs) < 3 * stds) >= 0.9
+    assert stds.max() < 0.1
