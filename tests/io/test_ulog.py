@@ -362,3 +362,25 @@ def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
     loose = {**prof, "aiding": {**prof.get("aiding", {}), "tilt_max_rate_deg_s": 1e4}}
     bad = _attitude_rms(run_filter(al, loose, "ekf-rk4", opts).nav, al["ahrs"])
     assert bad["pitch"] > 10, bad
+
+
+def test_raw_imu_missing_says_what_is_missing(tmp_path, run):
+    """--raw-imu on a log with sensor_combined but no sensor_gyro/sensor_accel: the error names what the
+    log lacks, not 'no sensor_combined' (review of issue 16: the message said the log had none)."""
+    src = _real("sample.ulg")
+    line = _cli_error(run, ["import", "ulog", src, "-o", tmp_path / "o.mcap", "--raw-imu"], src.parent)
+    assert "no sensor_gyro and sensor_accel" in line and "without --raw-imu" in line, line
+    assert "has no sensor_combined" not in line, line
+    assert not (tmp_path / "o.mcap").exists()
+
+
+def test_damaged_definitions_print_nothing_on_stdout(tmp_path, run):
+    """A ULog cut inside its definitions: pyulog prints 'File corruption detected ...' on stdout; the
+    command's output is only its one error line on stderr (review of issue 16)."""
+    p = tmp_path / "cut.ulg"
+    p.write_bytes(_real("sample.ulg").read_bytes()[:2000])
+    code, out, err = run("import", "ulog", p, "-o", tmp_path / "o.mcap")
+    assert code == 2, err
+    assert out == "", out
+    assert len(err.strip().splitlines()) == 1 and err.startswith(f"gins: error: {p}: "), err
+    assert not (tmp_path / "o.mcap").exists()

@@ -35,6 +35,8 @@ time since boot counted from the Unix epoch, and the log's ``time_base`` says so
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import logging
 import os
@@ -222,9 +224,11 @@ def _imu(b: _Builder, top: _Topics, raw: bool) -> None:
         return
     g, a = top.get("sensor_gyro"), top.get("sensor_accel")
     if g is None or a is None:
-        raise InputError(f"{path}: no IMU data: the log has no sensor_combined"
-                         f"{'' if raw else ' (nor sensor_gyro and sensor_accel)'}"
-                         f"{' and lacks sensor_gyro or sensor_accel' if raw else ''}")
+        lacks = " and ".join(n for n, v in (("sensor_gyro", g), ("sensor_accel", a)) if v is None)
+        if raw:
+            also = " (without --raw-imu, its sensor_combined is read)" if "sensor_combined" in top else ""
+            raise InputError(f"{path}: no raw IMU data for --raw-imu: the log has no {lacks}{also}")
+        raise InputError(f"{path}: no IMU data: the log has no sensor_combined (nor sensor_gyro and sensor_accel)")
     (dg, ig), (da, ia) = g, a
     tg = _stamp_us(dg)
     gyro = frd_to_flu(np.stack([_col(dg, k, path, "sensor_gyro") for k in "xyz"], -1))
@@ -395,8 +399,9 @@ def _open(path: str):
         from pyulog import ULog
     except ImportError:
         raise InputError("reading PX4 ULog files needs pyulog: pip install 'gins[px4]'") from None
+    said = io.StringIO()  # pyulog prints its findings on stdout: kept off the command's output
     try:
-        with open(path, "rb") as fh:
+        with open(path, "rb") as fh, contextlib.redirect_stdout(said):
             return ULog(fh, message_name_filter_list=TOPICS, disable_str_exceptions=True)
     except MemoryError:
         raise InputError(f"{path}: not a readable ULog file (it asks for more memory than there is)") from None
@@ -404,6 +409,9 @@ def _open(path: str):
         raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     except Exception as exc:  # pyulog raises many types on damaged bytes
         raise InputError(f"{path}: not a readable PX4 ULog file ({type(exc).__name__}: {str(exc)[:100]})") from None
+    finally:
+        for line in said.getvalue().splitlines():
+            log.debug("%s: pyulog: %s", path, line)
 
 
 def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: bool = False) -> Log:
