@@ -35,3 +35,12 @@ def test_relative_links_resolve():
             elif frag and target.suffix == ".md" and frag not in anchors.get(target, set()):
                 bad.append(f"{f.relative_to(ROOT)}: {link}: no such heading")
     assert not bad, "\n".join(bad)
+
+
+def test_docs_do_not_cite_the_project_notes():
+    """The README and docs/ stand alone: no reference to the team's DESIGN.md, which a user does not
+    have (issue 16; review: docs/navigation.md cited 'DESIGN section 4')."""
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    bad = [f"{f.relative_to(ROOT)}:{i}" for f in files for i, line in enumerate(f.read_text().splitlines(), 1)
+           if re.search(r"\bDESIGN\b", line)]
+    assert not bad, bad
