@@ -384,3 +384,22 @@ def test_damaged_definitions_print_nothing_on_stdout(tmp_path, run):
     assert out == "", out
     assert len(err.strip().splitlines()) == 1 and err.startswith(f"gins: error: {p}: "), err
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_cut_short_log_is_said(tmp_path, run):
+    """A ULog cut inside a message (logging stopped abruptly) imports what precedes with a warning that
+    says so; pyulog stops there silently (review of issue 16: sample.ulg cut at 300,000 bytes imported
+    1,934 samples with no word). The whole file has no such warning."""
+    from gins.io.importers.ulog import cut_short
+
+    assert not cut_short(b"ULog" + bytes(12) + b"\x02\x00B\x01\x02")   # one 2-byte message, complete
+    assert cut_short(b"ULog" + bytes(12) + b"\x02\x00B\x01")           # its payload cut
+    assert cut_short(b"ULog" + bytes(12) + b"\x02")                       # its header cut
+    src = _real("sample.ulg")
+    p = tmp_path / "cut.ulg"
+    p.write_bytes(src.read_bytes()[:300_000])
+    code, _, err = run("import", "ulog", p, "-o", tmp_path / "o.mcap")
+    assert code == 0, err
+    assert f"gins: warning: {p}: the file ends inside a message" in err, err
+    assert len(read_log(tmp_path / "o.mcap")["imu"]) > 100
+    assert not any("ends inside a message" in w for w in read_ulog(src).problems)

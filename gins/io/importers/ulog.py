@@ -39,6 +39,7 @@ import contextlib
 import io
 import json
 import logging
+import mmap
 import os
 
 import numpy as np
@@ -95,6 +96,16 @@ def first_of_repeats(v: np.ndarray) -> np.ndarray:
         same = (v[1:] == v[:-1]) | (np.isnan(v[1:]) & np.isnan(v[:-1]))
         keep[1:] = ~same.all(axis=1)
     return keep
+
+
+def cut_short(data) -> bool:
+    """Whether ULog bytes end inside a message: the 16-byte file header, then messages of a 3-byte
+    header (uint16 payload size, uint8 type) and their payload, walked to the end. pyulog stops
+    silently at a cut message (a log whose writing stopped, e.g. at a power loss)."""
+    pos, n = 16, len(data)
+    while pos + 3 <= n:
+        pos += 3 + (data[pos] | data[pos + 1] << 8)
+    return pos != n
 
 
 # --- reading
@@ -414,6 +425,14 @@ def _open(path: str):
             log.debug("%s: pyulog: %s", path, line)
 
 
+def _cut_short_file(path: str) -> bool:
+    with open(path, "rb") as fh:
+        if os.fstat(fh.fileno()).st_size == 0:
+            return True
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            return cut_short(data)
+
+
 def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: bool = False) -> Log:
     """A PX4 ULog file as a Log (module docstring: what is read and how it is converted).
 
@@ -461,6 +480,9 @@ def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: boo
             lg.meta[f"px4.{p}"] = repr(v)
     if getattr(ulog, "file_corruption", False):
         b.problems.append(f"{path}: pyulog found corrupt data in the file; what could be parsed was read")
+    elif not ulog.has_data_appended and _cut_short_file(path):
+        b.problems.append(f"{path}: the file ends inside a message (cut short, as when the logging stopped "
+                          "abruptly); what precedes was read")
     if instance is not None and not top.instance_used:
         b.problems.append(f"{path}: --instance {instance} not used: no topic read has more than one instance "
                           "(instance 0 of each was read)")
