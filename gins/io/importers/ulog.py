@@ -35,8 +35,11 @@ time since boot counted from the Unix epoch, and the log's ``time_base`` says so
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import logging
+import mmap
 import os
 
 import numpy as np
@@ -93,6 +96,16 @@ def first_of_repeats(v: np.ndarray) -> np.ndarray:
         same = (v[1:] == v[:-1]) | (np.isnan(v[1:]) & np.isnan(v[:-1]))
         keep[1:] = ~same.all(axis=1)
     return keep
+
+
+def cut_short(data) -> bool:
+    """Whether ULog bytes end inside a message: the 16-byte file header, then messages of a 3-byte
+    header (uint16 payload size, uint8 type) and their payload, walked to the end. pyulog stops
+    silently at a cut message (a log whose writing stopped, e.g. at a power loss)."""
+    pos, n = 16, len(data)
+    while pos + 3 <= n:
+        pos += 3 + (data[pos] | data[pos + 1] << 8)
+    return pos != n
 
 
 # --- reading
@@ -222,9 +235,11 @@ def _imu(b: _Builder, top: _Topics, raw: bool) -> None:
         return
     g, a = top.get("sensor_gyro"), top.get("sensor_accel")
     if g is None or a is None:
-        raise InputError(f"{path}: no IMU data: the log has no sensor_combined"
-                         f"{'' if raw else ' (nor sensor_gyro and sensor_accel)'}"
-                         f"{' and lacks sensor_gyro or sensor_accel' if raw else ''}")
+        lacks = " and ".join(n for n, v in (("sensor_gyro", g), ("sensor_accel", a)) if v is None)
+        if raw:
+            also = " (without --raw-imu, its sensor_combined is read)" if "sensor_combined" in top else ""
+            raise InputError(f"{path}: no raw IMU data for --raw-imu: the log has no {lacks}{also}")
+        raise InputError(f"{path}: no IMU data: the log has no sensor_combined (nor sensor_gyro and sensor_accel)")
     (dg, ig), (da, ia) = g, a
     tg = _stamp_us(dg)
     gyro = frd_to_flu(np.stack([_col(dg, k, path, "sensor_gyro") for k in "xyz"], -1))
@@ -395,8 +410,9 @@ def _open(path: str):
         from pyulog import ULog
     except ImportError:
         raise InputError("reading PX4 ULog files needs pyulog: pip install 'gins[px4]'") from None
+    said = io.StringIO()  # pyulog prints its findings on stdout: kept off the command's output
     try:
-        with open(path, "rb") as fh:
+        with open(path, "rb") as fh, contextlib.redirect_stdout(said):
             return ULog(fh, message_name_filter_list=TOPICS, disable_str_exceptions=True)
     except MemoryError:
         raise InputError(f"{path}: not a readable ULog file (it asks for more memory than there is)") from None
@@ -404,6 +420,17 @@ def _open(path: str):
         raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     except Exception as exc:  # pyulog raises many types on damaged bytes
         raise InputError(f"{path}: not a readable PX4 ULog file ({type(exc).__name__}: {str(exc)[:100]})") from None
+    finally:
+        for line in said.getvalue().splitlines():
+            log.debug("%s: pyulog: %s", path, line)
+
+
+def _cut_short_file(path: str) -> bool:
+    with open(path, "rb") as fh:
+        if os.fstat(fh.fileno()).st_size == 0:
+            return True
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            return cut_short(data)
 
 
 def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: bool = False) -> Log:
@@ -453,6 +480,9 @@ def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: boo
             lg.meta[f"px4.{p}"] = repr(v)
     if getattr(ulog, "file_corruption", False):
         b.problems.append(f"{path}: pyulog found corrupt data in the file; what could be parsed was read")
+    elif not ulog.has_data_appended and _cut_short_file(path):
+        b.problems.append(f"{path}: the file ends inside a message (cut short, as when the logging stopped "
+                          "abruptly); what precedes was read")
     if instance is not None and not top.instance_used:
         b.problems.append(f"{path}: --instance {instance} not used: no topic read has more than one instance "
                           "(instance 0 of each was read)")
