@@ -158,7 +158,9 @@ def inflate(P, touch, Hd, factor):
 @jit
 def _inflated_nis(P, touch, Hd, R, v, f):
     S = Hd @ inflate(P, touch, Hd, f) @ Hd.T + R
-    return v @ np.linalg.solve(S, v)
+    if not np.isfinite(S).all() or not det_small(S) > 0.0:   # a diverged covariance: nothing fits
+        return np.inf
+    return v @ inv_small(S) @ v
 
 
 @jit
