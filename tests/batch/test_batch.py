@@ -250,8 +250,6 @@ def _manifest_sans_times(out: Path, src: Path) -> pd.DataFrame:
     return m
 
 
-@pytest.mark.xfail(strict=False, reason="known flaky (session 5): in the full suite under xdist the Dask run "
-                   "sometimes publishes nothing (every input failed); passes alone; cause not found yet")
 def test_pool_and_dask_give_the_same_bytes(ref, tmp_path, sim_logs):
     from distributed import Client, LocalCluster
 
@@ -269,7 +267,8 @@ def test_pool_and_dask_give_the_same_bytes(ref, tmp_path, sim_logs):
     assert r2.executor == "dask"
     want = tree_digest(ref.out)
     assert tree_digest(pool_out) == want
-    assert tree_digest(dask_out) == want
+    # (the message says what each input came to, should the Dask run differ)
+    assert tree_digest(dask_out) == want, {k: (r["status"], r.get("error")) for k, r in r2.rows.items()}
     want_m = _manifest_sans_times(ref.out, ref.src)
     pd.testing.assert_frame_equal(_manifest_sans_times(pool_out, src), want_m)
     pd.testing.assert_frame_equal(_manifest_sans_times(dask_out, src), want_m)
