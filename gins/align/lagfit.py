@@ -38,6 +38,7 @@ FRAME_RATE_PRIOR = 1e-4
 GYRO_BIAS_PRIOR = 1e-2
 BIN_S = 0.2        # s: residuals are compared as means over bins this long (or one sample)
 REWEIGHT = (3, 5)   # iterations at which the AR(1) coefficients and the robust weights are re-estimated
+MAG_WINDOW_S = 900.0   # s: longer magnetometer records are fitted by windows (``fit_mag``)
 
 
 def _small(x: np.ndarray, st: lsq.Step, drift: bool) -> bool:
@@ -155,6 +156,14 @@ def _field_start(C: np.ndarray, m: np.ndarray) -> np.ndarray:
     return Vt[0]
 
 
+def _tangent_basis(f: np.ndarray) -> np.ndarray:
+    """(3, 2): two orthonormal directions perpendicular to the unit vector ``f``."""
+    a = np.eye(3)[int(np.argmin(np.abs(f)))]
+    e1 = np.cross(f, a)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(f, e1)], axis=1)
+
+
 def _solve_mag_linear(m_w: np.ndarray, X_w: np.ndarray):
     """Per axis i the calibration row (A_i, h_i) by least squares on the whitened design X_w (n, 3, 4);
     returns the rows (3, 4) and the projected residual (n, 3)."""
@@ -166,8 +175,66 @@ def _solve_mag_linear(m_w: np.ndarray, X_w: np.ndarray):
     return np.array(rows), np.stack(r, -1)
 
 
-def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
+def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False, window_s: float = MAG_WINDOW_S) -> LagFit:
     """Offset of a magnetometer clock from the field direction the gyro integration predicts.
+
+    A record longer than two windows is fitted window by window (``_fit_mag_span``, each with its
+    own gyro integration, field direction, bias and calibration) and the windows' offsets combined
+    by weighted least squares (a constant offset, or with ``drift`` an offset and a drift through
+    the windows' centres): over hours a MEMS gyro's integration drifts away from the
+    constant-bias model, and the lag, which couples to every rotation, absorbs the misfit (a
+    7000 s glider mission gave +5.5 +- 0.23 s for a true +0.12 s fitted whole).
+
+    Parameters
+    ----------
+    t_imu, gyro : IMU times [s from the anchor] and rates [rad/s]
+    t : (k,) magnetometer stamps [s from the anchor]; m : (k, 3) field [any unit]
+    o0 : starting offset [s]
+    window_s : length of the windows [s]
+    """
+    span = float(t[-1] - t[0]) if len(t) else 0.0
+    if span <= 2 * window_s:
+        return _fit_mag_span(t_imu, gyro, t, m, o0, drift)
+    edges = np.linspace(t[0], t[-1], int(np.ceil(span / window_s)) + 1)
+    fits, centres = [], []
+    margin = abs(o0) + 10.0
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        sel = (t >= a) & (t <= b)
+        imu = (t_imu >= a - margin) & (t_imu <= b + margin)
+        if sel.sum() < 20 or imu.sum() < 20:
+            continue
+        f = _fit_mag_span(t_imu[imu], gyro[imu], t[sel], m[sel], o0, False)
+        if f.converged and np.isfinite(f.std_s) and f.std_s > 0:
+            fits.append(f)
+            centres.append(0.5 * (a + b))
+    if len(fits) < (3 if drift else 2):
+        return _fit_mag_span(t_imu, gyro, t, m, o0, drift)
+    return _combine_windows(fits, np.array(centres), drift)
+
+
+def _combine_windows(fits: list[LagFit], tc: np.ndarray, drift: bool) -> LagFit:
+    """Weighted least squares of the windows' offsets: a constant, or a line ``o + d t`` in the
+    windows' centres ``tc`` [s from the anchor] with ``drift``. The std is scaled up by the
+    windows' scatter when it exceeds their stds (Birge ratio), so it covers a misfit the
+    windows' own stds miss."""
+    o = np.array([f.offset_s for f in fits])
+    w = 1.0 / np.array([f.std_s for f in fits]) ** 2
+    X = np.c_[np.ones_like(tc), tc] if drift else np.ones((len(tc), 1))
+    N = X.T @ (w[:, None] * X)
+    cov = np.linalg.inv(N)
+    x = cov @ (X.T @ (w * o))
+    chi2 = float(np.sum(w * (o - X @ x) ** 2))
+    dof = len(o) - X.shape[1]
+    cov = cov * max(1.0, chi2 / dof) if dof > 0 else cov
+    n = sum(f.n for f in fits)
+    rms = float(np.sqrt(np.sum([f.residual_rms ** 2 * f.n for f in fits]) / n))
+    it = max(f.iterations for f in fits)
+    return LagFit(float(x[0]), float(np.sqrt(cov[0, 0])), float(x[1] * 1e6) if drift else None,
+                  float(np.sqrt(cov[1, 1]) * 1e6) if drift else None, n, rms, it, True)
+
+
+def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
+    """The magnetometer's offset fitted on one stretch of record (``fit_mag``).
 
     Variable projection: for given lag, drift, field ``f0``, field rotation ``w0`` and gyro bias
     ``b``, the calibration ``m = A u + h`` (u the predicted body-frame field direction) is linear
@@ -208,7 +275,10 @@ def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
         cols = [-np.cross(rate, u)[..., None]]                    # du/do
         if drift:
             cols.append((-np.cross(rate, u) * dtd[:, None])[..., None])
-        cols += [CT, -(CT @ fx) * (tq - tm)[:, None, None], -(CT @ fx @ intC)]
+        # f0 is a direction: its radial part is the calibration's scale, so it moves in its
+        # tangent plane only (two columns; a third would be a null direction of the fit)
+        E = _tangent_basis(f0)
+        cols += [CT @ E, -(CT @ fx) * (tq - tm)[:, None, None], -(CT @ fx @ intC)]
         du = np.concatenate(cols, axis=2)                          # (n, 3, q)
         ub, dub = bins.mean(u), bins.mean(du)
         # the design per output axis: [u, 1], the same for the three axes before whitening
@@ -229,17 +299,17 @@ def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
             rho = lsq.ar1(eb, bins.t, bins.width)
             w8 = _robust_weights(eb, bins.t, rho, bins.width)
         k = 2 if drift else 1
-        ps = np.r_[np.full(k + 3, np.inf), np.full(3, FRAME_RATE_PRIOR), np.full(3, GYRO_BIAS_PRIOR)]
-        cur = np.r_[np.zeros(k + 3), w0, b]
+        ps = np.r_[np.full(k + 2, np.inf), np.full(3, FRAME_RATE_PRIOR), np.full(3, GYRO_BIAS_PRIOR)]
+        cur = np.r_[np.zeros(k + 2), w0, b]
         st = lsq.gauss_newton_step(e, J, bins.t, np.zeros(3), bins.width, weights=w8, prior_std=ps, current=cur)
         x = st.delta
         o += x[0]
         if drift:
             d += x[1]
-        f0 = f0 + x[k:k + 3]
+        f0 = f0 + E @ x[k:k + 2]
         f0 = f0 / np.linalg.norm(f0)
-        w0 = w0 + x[k + 3:k + 6]
-        db = x[k + 6:k + 9]
+        w0 = w0 + x[k + 2:k + 5]
+        db = x[k + 5:k + 8]
         if np.any(db != 0):
             b = b + db
             g = GyroAttitude(t_imu, gyro, b)

@@ -225,6 +225,19 @@ def test_real_slocum_clocks(realdata, run, tmp_path):
     assert code == 2 and "x.dbd" in err
 
 
+def test_mag_offset_on_a_two_hour_glider_mission():
+    """Two dives (7000 s): fitted whole, the gyro integration's drift over two hours went into the
+    lag (+5.45 +- 0.23 s, not converged, for a true +0.12 s); by 900 s windows combined,
+    measured +0.126 +- 0.019 s."""
+    from gins.align.pipeline import estimate_offsets
+
+    lg = simulate("glider-sawtooth", duration=7000, seed=21, aiding_rate=1, truth_rate=1, clean=False,
+                  current=(0.10, 0.05), aoa_deg=2.5, speed_scale=1.03)   # the README's mission
+    truth = json.loads(lg.meta["sim.true_offsets_s"])["mag"]
+    e = estimate_offsets(lg, given={"ahrs": -0.35, "gps": -0.2, "depth": 0.0})["mag"]
+    assert abs(e.offset_s - truth) < 3 * e.std_s and e.std_s < 0.04, (e.offset_s, e.std_s, truth)
+
+
 def test_depth_offset_from_vertical_motion():
     """Depth stamped 0.8 s late on a glider: the depth rate against speed x IMU pitch finds it."""
     lg = simulate("glider-sawtooth", duration=7200, seed=4,
