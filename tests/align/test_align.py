@@ -238,6 +238,18 @@ def test_mag_offset_on_a_two_hour_glider_mission():
     assert abs(e.offset_s - truth) < 3 * e.std_s and e.std_s < 0.04, (e.offset_s, e.std_s, truth)
 
 
+def test_mag_drift_through_windows():
+    """A magnetometer clock 200 ppm fast over an hour (four 900 s windows): the line through the
+    windows' offsets; measured -198.7 +- 4.8 ppm and +0.1183 +- 0.0098 s at the anchor."""
+    from gins.align.pipeline import estimate_offsets
+
+    lg = simulate("mag-glider", duration=3600, seed=2, clock_drift_ppm={"mag": 200.0}, clean=False)
+    e = estimate_offsets(lg, drift=True, given={"ahrs": -0.35})["mag"]
+    assert abs(e.drift_ppm + 200.0) < 3 * e.drift_std_ppm and e.drift_std_ppm < 10.0, (e.drift_ppm, e.drift_std_ppm)
+    assert abs(e.anchored_offset_s - 0.12) < 3 * e.anchored_std_s and e.anchored_std_s < 0.02, (
+        e.anchored_offset_s, e.anchored_std_s)
+
+
 def test_depth_offset_from_vertical_motion():
     """Depth stamped 0.8 s late on a glider: the depth rate against speed x IMU pitch finds it."""
     lg = simulate("glider-sawtooth", duration=7200, seed=4,
