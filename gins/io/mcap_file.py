@@ -473,6 +473,7 @@ class McapReader:
         self._records = 0    # top-level records framed (their length within the file)
         self._handed = 0     # messages handed to the sink
         self._first_loss = ""   # the first problem that lost messages or bytes
+        self._summary_start = 0   # where the footer puts the summary (0: no footer), until its definitions are read
         # messages per channel as the summary's statistics claim them (a size hint, not trusted)
         self.message_counts: dict[int, int] = {}
 
@@ -616,6 +617,7 @@ class McapReader:
             self._problem(f"the footer's summary offset {f.summary_start} lies outside the file; "
                           "summary ignored, records read one by one")
             return None
+        self._summary_start = f.summary_start
         if foot - f.summary_start > MAX_CHUNK_BYTES:
             self._problem(f"the summary section claims {foot - f.summary_start} bytes, more than gins reads "
                           f"({MAX_CHUNK_BYTES}); summary ignored, records read one by one")
@@ -1331,6 +1333,13 @@ class McapReader:
 
     def _emit(self, cid: int, rec: np.ndarray, lt: np.ndarray, order: np.ndarray) -> None:
         ch = self.channels.get(cid)
+        if ch is None and self._summary_start and not self.report.indexed:
+            # a file walked record by record (its summary refused) whose footer still points at the
+            # summary: its definitions, read now rather than at the data end, declare the channel
+            # before later messages come (else its messages would be handed on after them)
+            start, self._summary_start = self._summary_start, 0
+            self._summary_definitions(start)
+            ch = self.channels.get(cid)
         if ch is None:
             if not self.report.indexed and self._held_bytes + rec.nbytes <= MAX_HELD_BYTES:   # the summary may
                 # declare it (a file walked record by record)

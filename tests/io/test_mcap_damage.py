@@ -762,6 +762,53 @@ def test_process_reads_a_damaged_file_once_and_warns_once(tmp_path, run, monkeyp
     assert reads == [True]
 
 
+def test_process_reads_once_a_damaged_aligned_file_whose_channel_the_summary_declares(tmp_path, run, monkeypatch):
+    """An aligned file whose summary fails its CRC (read record by record) and whose magnetometer's
+    Channel record is damaged: the footer still points at the summary, whose definitions declare the
+    channel before its messages come, so they come in file order and gins process reads the file once
+    (it was read a chunk at a time, its messages found late, then read again whole) and warns once."""
+    from gins.align import align
+    from gins.io.mcap_log import stream_mcap
+    from gins.io.spill import Scratch
+    from gins.nav.inputs import from_mcap
+
+    lg = make_log(600)
+    imu = lg["imu"]
+    imu[["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y"]] *= 1e-3   # at rest: gravity along z
+    imu["accel_z"] = 9.81 + 1e-3 * imu["accel_z"]
+    lg = align(lg).log
+    p = tmp_path / "log.mcap"
+    with open(p, "wb") as f:
+        write_mcap(lg, f, compression="", chunk_bytes=4096)
+    whole = read_log(p, warn=False)
+    data = bytearray(p.read_bytes())
+    mag_topic = next(c.topic for c in make_reader(io.BytesIO(bytes(data))).get_summary().channels.values()
+                     if "mag" in c.topic)
+    at = next(pos for pos, op, ln in _records(bytes(data))
+              if op == mcap_file.OP_CHANNEL and mag_topic.encode() in data[pos : pos + 9 + ln])
+    data[at + 9 + 4 : at + 9 + 8] = struct.pack("<I", 2**32 - 1)   # its topic's length: unreadable
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    data[summary_start + 20] ^= 0x01   # a schema's byte in the summary: its CRC fails
+    p.write_bytes(bytes(data))
+    got = read_log(p, warn=False)
+    assert _same(got, whole)
+    assert any("summary section fails its CRC" in q for q in got.problems)
+    assert stream_mcap(p, lambda s, df: None).late == 0   # was every magnetometer message
+    with Scratch(tmp_path / "sc") as sc:
+        assert from_mcap(p, sc) is not None
+    reads = []
+    orig = mcap_file.McapReader.read
+    monkeypatch.setattr(mcap_file.McapReader, "read",
+                        lambda self, *a, **k: reads.append(self.ignore_crc) or orig(self, *a, **k))
+    prof = Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml"
+    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav", "--filter", "ekf")
+    assert code == 0, err
+    assert reads == [False]
+    warned = [ln for ln in err.splitlines() if ln.startswith("gins: warning: ") and str(p) in ln]
+    assert any("fails its CRC" in ln for ln in warned), err
+    assert len(warned) == len(set(warned)), err
+
+
 # ------------------------------------- a damaged chunk length, summary intact
 @pytest.mark.parametrize("value", [2**62, 10**9, 100, 0])
 @pytest.mark.parametrize("payload", ["intact", "damaged"])
