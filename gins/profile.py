@@ -165,6 +165,8 @@ def load(path: str | os.PathLike) -> dict:
         raise InputError(f"{path}: not a valid TOML profile ({exc})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a valid TOML profile (not UTF-8 text)") from None
+    except ValueError as exc:   # tomllib's int() of an integer of more than 4,300 digits
+        raise InputError(f"{path}: not a valid TOML profile ({exc})") from None
     validate(prof, str(path))
     return prof
 
@@ -210,14 +212,18 @@ def _show(v) -> str:
         return s
     if isinstance(v, dict):
         return "{...}"
-    return str(v)
+    s = str(v)
+    return s if len(s) <= 30 else f"{s[:12]}... ({len(s.lstrip('-'))} digits)"
 
 
 def _number(v, key: Key, dotted: str, source: str, shown=None) -> float:
     bad = f"{source}: {dotted} = {_show(v if shown is None else shown)}"
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise InputError(f"{bad}: must be a number [{key.unit}]")
-    x = float(v)
+    try:
+        x = float(v)
+    except OverflowError:   # an integer beyond a float's range (TOML's are not bounded by tomllib)
+        x = math.inf
     if not math.isfinite(x):
         raise InputError(f"{bad}: must be a finite number")
     if key.check == "positive" and not x > 0:

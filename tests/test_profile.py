@@ -93,6 +93,11 @@ BAD = [
     ('[flight]\naoa_deg = "2.5"\n', 'flight.aoa_deg = "2.5": must be a number'),
     ("imu = 3\n", "imu = 3: must be a table"),
     ("[imu]\ngyro = 3\n", "imu.gyro = 3: must be a table"),
+    # once failed (internal error): integers beyond a float, and beyond Python's 4,300-digit int()
+    ("[imu.gyro]\nK3 = 1" + "0" * 400 + "\n", "imu.gyro.K3 = 100000000000... (401 digits): must be a finite number"),
+    ("[imu.gyro]\nK3 = [1e-4, -1" + "0" * 400 + ", 1e-4]\n", "(401 digits), 0.0001]: must be a finite number"),
+    ("[mag]\nsoft_iron = [[1" + "0" * 309 + ", 0, 0], [0, 1, 0], [0, 0, 1]]\n", "must be a finite number"),
+    ("[imu.gyro]\nK3 = 1" + "0" * 5000 + "\n", "not a valid TOML profile (Exceeds the limit (4300 digits)"),
 ]
 
 
@@ -145,6 +150,7 @@ def test_axis_values():
 _names = st.sampled_from(sorted({*profile.SCHEMA, *(k for s in profile.SCHEMA.values() for k in s),
                                  "gyro", "accel", "provenance", "zz", "K3"}))
 _scalars = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-(2**63), 2**63 - 1),
+                     st.integers(-(10**400), 10**400),   # TOML's integers are not bounded by tomllib
                      st.text(max_size=8), st.booleans())
 _values = st.recursive(_scalars, lambda inner: st.lists(inner, max_size=4), max_leaves=12)
 _tables = st.recursive(st.dictionaries(_names, _values, max_size=5),
