@@ -214,11 +214,12 @@ def validate(doc: dict, source: str) -> Og1Meta:
         raise InputError(f"{source}: deployment.time must be a date-time with a time zone "
                          "(e.g. 2019-08-12T10:03:00Z), not a date-time without one")
     t = t.astimezone(dt.UTC)
-    lat, lon = float(dep["latitude"]), float(dep["longitude"])
+    lat, lon = dep["latitude"], dep["longitude"]   # checked before float(): TOML's integers are unbounded
     if not -90 <= lat <= 90:
-        raise InputError(f"{source}: deployment.latitude = {lat}: must be within [-90, 90] deg")
+        raise InputError(f"{source}: deployment.latitude = {str(lat)[:20]}: must be within [-90, 90] deg")
     if not -180 <= lon <= 180:
-        raise InputError(f"{source}: deployment.longitude = {lon}: must be within [-180, 180] deg")
+        raise InputError(f"{source}: deployment.longitude = {str(lon)[:20]}: must be within [-180, 180] deg")
+    lat, lon = float(lat), float(lon)
     mode = dep["data_mode"]
     if mode not in DATA_MODES:
         raise InputError(f"{source}: deployment.data_mode = {mode!r}: must be one of "

@@ -141,6 +141,8 @@ def read_meta(path: str | os.PathLike) -> Og1Meta:
         raise InputError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not valid TOML (not UTF-8 text)") from None
+    except ValueError as exc:   # tomllib's int() of an integer of more than 4,300 digits
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
     return validate(doc, str(path))
 
 

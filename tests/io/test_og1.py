@@ -507,6 +507,7 @@ WRONG = [  # (old, new, what the message says)
     ("latitude = 47.7", 'latitude = "47.7"', "deployment.latitude must be a number, not a string"),
     ("latitude = 47.7", "latitude = true", "deployment.latitude must be a number, not a boolean"),
     ("latitude = 47.7", "latitude = 147.7", "deployment.latitude = 147.7: must be within [-90, 90]"),
+    ("latitude = 47.7", "latitude = 1" + "0" * 400, "deployment.latitude = 10000000000000000000: must be within"),
     ('data_mode = "D"', 'data_mode = "delayed"', "deployment.data_mode = 'delayed': must be one of R"),
     ('name = "Jane Doe"', 'name = "Doe, Jane"', "holds a comma"),
     ('serial_number = "sg167"', 'serial_number = "sg 167"', "no spaces or slashes"),
@@ -530,6 +531,8 @@ def test_meta_file_missing_or_not_toml(out, run):
     assert "not valid TOML" in _fails(run, out, out / "OUT", out / "bad.toml")
     (out / "bad.toml").write_bytes(b"\xff\xfe[platform]")
     assert "not valid TOML" in _fails(run, out, out / "OUT", out / "bad.toml")
+    (out / "bad.toml").write_text(_edit(META, "latitude = 47.7", "latitude = 1" + "0" * 5000))   # once exit 70
+    assert "not valid TOML (Exceeds the limit (4300 digits)" in _fails(run, out, out / "OUT", out / "bad.toml")
 
 
 # ---------------------------------------------------------------- outputs: whole or nothing, never an input
