@@ -1,21 +1,22 @@
-"""The MCAP container (format version 0): the fast batched paths by hand, the rest by ``mcap``.
+"""Reading an MCAP file (format version 0): its messages batched into numpy arrays.
 
 Only the container lives here; what the messages mean is ``gins.io.mcap_log``'s
 business. Messages travel as numpy arrays: one MCAP Message record a row, the
 31-byte record header (``MESSAGE_HEADER``) followed by the payload.
 
-What is hand-written, because it is where the time goes: the chunk and
-message-index bytes (written and read as whole arrays) and the framing of
-records (opcode, length), which is also where every length read from the file is
-checked against the bytes that are really there. Everything else (header,
-schemas, channels, metadata, statistics, chunk indexes, summary offsets, footer)
-is serialized and parsed by the official ``mcap`` package's record classes, each
-on the bounded bytes of one record.
+The container is split by job: ``gins.io.mcap_format`` (opcodes, caps, the record
+primitives shared with the writer), ``gins.io.mcap_write`` (``McapWriter``), this
+module (the reader: the summary, the indexed path of an intact file, the record walk
+of a file without a usable summary, chunk decoding) and ``gins.io.mcap_resync`` (what
+the walk recovers past a damaged length or a cut). The names of all four are also
+importable from here.
 
-Writing: all channels' messages are merged in log-time order, cut into chunks of
-about ``chunk_bytes``, each followed by one Message Index per channel; the summary
-holds the schemas, channels, statistics, chunk and metadata indexes and summary
-offsets; every CRC is written.
+What is hand-written, because it is where the time goes: the chunk and
+message-index bytes (read as whole arrays) and the framing of records (opcode,
+length), which is also where every length read from the file is checked against
+the bytes that are really there. Everything else (header, schemas, channels,
+metadata, statistics, chunk indexes, summary offsets, footer) is parsed by the
+official ``mcap`` package's record classes, each on the bounded bytes of one record.
 
 Reading never trusts the file:
 
@@ -40,8 +41,6 @@ What was lost (messages, bytes, time span) is in ``ReadReport.problems``.
 
 from __future__ import annotations
 
-import datetime as dt
-import io
 import os
 import struct
 from collections.abc import Callable
@@ -50,43 +49,50 @@ from typing import BinaryIO
 
 import numpy as np
 from mcap import records as mr
-from mcap.data_stream import ReadDataStream, RecordBuilder
 
-try:  # ISA-L's CRC-32 (SIMD): the checksum of zlib.crc32, 7x faster here (the reader checks every byte)
-    from isal.isal_zlib import crc32
-except ImportError:  # pragma: no cover
-    from zlib import crc32
+from gins.io.mcap_format import (
+    _DATA_END_SIZE,
+    _FOOTER_SIZE,
+    MAGIC,
+    MAX_CHUNK_BYTES,
+    MAX_COMPRESSION_RATIO,
+    MAX_HELD_BYTES,
+    MESSAGE_HEADER,
+    MESSAGE_HEADER_SIZE,
+    MIN_MESSAGE_BODY,
+    OP_ATTACHMENT,
+    OP_ATTACHMENT_INDEX,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_CHUNK_INDEX,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
+    OP_METADATA_INDEX,
+    OP_SCHEMA,
+    OP_STATISTICS,
+    OP_SUMMARY_OFFSET,
+    McapFormatError,
+    _Damaged,
+    _max_chunk_record,
+    _parse,
+    _u64s,
+    crc32,
+    when,
+)
+from gins.io.mcap_resync import Resync
+from gins.io.mcap_write import McapWriter
 
-MAGIC = b"\x89MCAP0\r\n"
-
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
-OP_CHUNK, OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT = 0x06, 0x07, 0x08, 0x09
-OP_ATTACHMENT_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x0A, 0x0B, 0x0C, 0x0D
-OP_SUMMARY_OFFSET, OP_DATA_END = 0x0E, 0x0F
-
-MESSAGE_HEADER = np.dtype({
-    "names": ["_op", "_len", "_channel", "_sequence", "_log_time", "_publish_time"],
-    "formats": ["u1", "<u8", "<u2", "<u4", "<u8", "<u8"],
-    "offsets": [0, 1, 9, 11, 15, 23],
-    "itemsize": 31,
-})
-MESSAGE_HEADER_SIZE = 31
-MIN_MESSAGE_BODY = 22  # channel id, sequence, log time, publish time
-
-#: Largest decompressed chunk gins accepts [bytes]. Writers use about 1 MiB (gins, the
-#: ``mcap`` libraries) to 4 MiB (rosbag2); a larger claim is taken as damage.
-MAX_CHUNK_BYTES = 256 * 1024 * 1024
-#: Most bytes of messages of undeclared channels held until the summary is read [bytes]
-MAX_HELD_BYTES = 64 * 1024 * 1024
-MAX_COMPRESSION_RATIO = 1000   # uncompressed / compressed of a chunk; real logs reach tens
-
-_FOOTER_SIZE = 9 + 20
-_DATA_END_SIZE = 9 + 4
-
-
-class McapFormatError(ValueError):
-    """The bytes are not a readable MCAP file."""
-
+__all__ = [  # the container's names, also from here (the reader's module, as before the split)
+    "MAGIC", "MAX_CHUNK_BYTES", "MAX_COMPRESSION_RATIO", "MAX_HELD_BYTES", "MESSAGE_HEADER", "MESSAGE_HEADER_SIZE",
+    "MIN_MESSAGE_BODY", "OP_ATTACHMENT", "OP_ATTACHMENT_INDEX", "OP_CHANNEL", "OP_CHUNK", "OP_CHUNK_INDEX",
+    "OP_DATA_END", "OP_FOOTER", "OP_HEADER", "OP_MESSAGE", "OP_MESSAGE_INDEX", "OP_METADATA", "OP_METADATA_INDEX",
+    "OP_SCHEMA", "OP_STATISTICS", "OP_SUMMARY_OFFSET", "Channel", "McapFormatError", "McapReader", "McapWriter",
+    "MessageSink", "ReadReport", "Schema", "when",
+]
 
 def _bad_chunk_indexes(chunks, statistics, data_end: int) -> str:
     """Why a summary's chunk indexes cannot be trusted ('' if they can): each chunk once, none
@@ -109,218 +115,6 @@ def _bad_chunk_indexes(chunks, statistics, data_end: int) -> str:
     if statistics is not None and statistics.chunk_count != len(chunks):
         return f"number {len(chunks)}, the statistics {statistics.chunk_count}"
     return ""
-
-
-class _Damaged(Exception):
-    """One record is unreadable (the walk goes on past it)."""
-
-
-def _serialize(*records: mr.McapRecord) -> bytes:
-    b = RecordBuilder()
-    for r in records:
-        r.write(b)
-    return b.end()
-
-
-def _parse(cls, body) -> mr.McapRecord:
-    """An official record class parsing the bounded bytes of one record body."""
-    return cls.read(ReadDataStream(io.BytesIO(bytes(body))))
-
-
-def when(ns: int) -> str:
-    """ISO time (UTC, ms) of a log time [ns], for messages."""
-    try:
-        return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
-    except (OverflowError, OSError, ValueError):
-        return f"{ns} ns"
-
-
-# -------------------------------------------------------------------- writer
-class McapWriter:
-    """Write an indexed, chunked MCAP file whose messages are in log-time order.
-
-    Parameters
-    ----------
-    stream : binary file opened for writing
-    profile : MCAP profile (``ros2``)
-    library : the writing library, recorded in the header
-    compression : ``zstd``, ``lz4`` or ``""``
-    chunk_bytes : target uncompressed chunk size [bytes]
-    level : zstd level (1 is fast; 19 makes the smallest files, ~100x slower)
-
-    Messages given by ``add_messages`` are held until ``finish``, which merges the
-    channels by log time (a channel's own order is kept), writes the chunks with
-    their message indexes, the data end and the summary.
-    """
-
-    def __init__(self, stream: BinaryIO, profile: str = "ros2", library: str = "gins",
-                 compression: str = "zstd", chunk_bytes: int = 1 << 20, level: int = 1):
-        if compression not in ("zstd", "lz4", ""):
-            raise ValueError(f"unknown compression {compression!r}")
-        self.f = stream
-        self.compression = compression
-        self.chunk_bytes = chunk_bytes
-        self.schemas: dict[int, mr.Schema] = {}
-        self.channels: dict[int, mr.Channel] = {}
-        self.messages: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # channel -> (uint8 (n, L), log_time)
-        self.chunk_index: list[mr.ChunkIndex] = []
-        self.metadata_index: list[mr.MetadataIndex] = []
-        self.pos = 0
-        self.crc = 0
-        if compression == "zstd":
-            import zstandard
-
-            self._compress = zstandard.ZstdCompressor(level=level).compress
-        elif compression == "lz4":
-            import lz4.frame
-
-            self._compress = lz4.frame.compress
-        else:
-            self._compress = bytes
-        self._write(MAGIC + _serialize(mr.Header(profile=profile, library=library)))
-
-    def _write(self, b) -> None:
-        self.f.write(b)
-        self.pos += len(b)
-        self.crc = crc32(b, self.crc)
-
-    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
-        sid = len(self.schemas) + 1
-        self.schemas[sid] = mr.Schema(id=sid, name=name, encoding=encoding, data=data)
-        self._write(_serialize(self.schemas[sid]))
-        return sid
-
-    def add_channel(self, topic: str, schema_id: int, message_encoding: str = "cdr",
-                    metadata: dict[str, str] | None = None) -> int:
-        cid = len(self.channels) + 1
-        self.channels[cid] = mr.Channel(id=cid, topic=topic, message_encoding=message_encoding,
-                                        metadata=dict(metadata or {}), schema_id=schema_id)
-        self._write(_serialize(self.channels[cid]))
-        return cid
-
-    def add_messages(self, channel_id: int, records: np.ndarray, log_time: np.ndarray) -> None:
-        """Queue the messages of one channel (once per channel).
-
-        Parameters
-        ----------
-        records : structured array whose first 31 bytes are ``MESSAGE_HEADER``
-            (filled here) and the rest the encoded payload
-        log_time : int64 ns, one per record
-        """
-        if channel_id in self.messages:
-            raise ValueError(f"messages of channel {channel_id} given twice")
-        n = len(records)
-        log_time = np.asarray(log_time, dtype=np.int64)
-        if n and log_time.min() < 0:
-            raise ValueError("log times before 1970 do not fit MCAP's unsigned timestamps")
-        records["_op"] = OP_MESSAGE
-        records["_len"] = records.dtype.itemsize - 9
-        records["_channel"] = channel_id
-        records["_sequence"] = np.arange(n, dtype=np.int64) % (1 << 32)
-        records["_log_time"] = log_time
-        records["_publish_time"] = log_time
-        raw = np.ascontiguousarray(records).view(np.uint8).reshape(n, records.dtype.itemsize)
-        self.messages[channel_id] = (raw, log_time)
-
-    def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        rec = _serialize(mr.Metadata(name=name, metadata=data))
-        self.metadata_index.append(mr.MetadataIndex(offset=self.pos, length=len(rec), name=name))
-        self._write(rec)
-
-    def _write_chunks(self) -> None:
-        cids = [c for c, (raw, _) in self.messages.items() if len(raw)]
-        if not cids:
-            return
-        raws = [self.messages[c][0] for c in cids]
-        lts = [self.messages[c][1] for c in cids]
-        # merge key: a channel's running maximum keeps its own order, even when its stamps are not
-        key = np.concatenate([np.maximum.accumulate(lt) for lt in lts])
-        k_of = np.concatenate([np.full(len(r), k, np.int64) for k, r in enumerate(raws)])
-        row_of = np.concatenate([np.arange(len(r), dtype=np.int64) for r in raws])
-        size_of = np.array([r.shape[1] for r in raws], np.int64)
-        order = np.argsort(key, kind="stable")
-        k_o, row_o = k_of[order], row_of[order]
-        lt_o = np.concatenate(lts)[order]
-        size_o = size_of[k_o]
-        end_o = np.cumsum(size_o)
-        start_o = end_o - size_o
-        chunk_o = start_o // self.chunk_bytes
-        brk = np.flatnonzero((k_o[1:] != k_o[:-1]) | (row_o[1:] != row_o[:-1] + 1)
-                             | (chunk_o[1:] != chunk_o[:-1])) + 1
-        run_start = np.concatenate([[0], brk])
-        run_end = np.concatenate([brk, [len(order)]])
-        chunk_first = np.flatnonzero(np.concatenate([[True], chunk_o[1:] != chunk_o[:-1]]))
-        chunk_last = np.concatenate([chunk_first[1:], [len(order)]])
-        views = [memoryview(r.reshape(-1)) for r in raws]
-        r = 0
-        for a, b in zip(chunk_first.tolist(), chunk_last.tolist(), strict=True):
-            pieces = []
-            while r < len(run_start) and run_start[r] < b:
-                i0, i1 = int(run_start[r]), int(run_end[r])
-                k, L = int(k_o[i0]), int(size_o[i0])
-                r0 = int(row_o[i0])
-                pieces.append(views[k][r0 * L : (r0 + i1 - i0) * L])
-                r += 1
-            self._write_chunk(b"".join(pieces), lt_o[a:b], start_o[a:b] - start_o[a], k_o[a:b], cids)
-
-    def _write_chunk(self, data: bytes, lt: np.ndarray, offsets: np.ndarray, k: np.ndarray,
-                     cids: list[int]) -> None:
-        comp = self._compress(data)
-        start, end = int(lt.min()), int(lt.max())
-        comp_name = self.compression.encode()
-        body = (struct.pack("<QQQI", start, end, len(data), crc32(data))
-                + struct.pack("<I", len(comp_name)) + comp_name + struct.pack("<Q", len(comp)))
-        offset = self.pos
-        self._write(struct.pack("<BQ", OP_CHUNK, len(body) + len(comp)) + body)
-        self._write(comp)
-        length = self.pos - offset
-        mi_offsets = {}
-        mi_start = self.pos
-        for kk in np.unique(k).tolist():
-            sel = k == kk
-            idx = np.empty((int(sel.sum()), 2), dtype="<u8")
-            idx[:, 0] = lt[sel]
-            idx[:, 1] = offsets[sel]
-            raw = idx.tobytes()
-            mi_offsets[cids[kk]] = self.pos
-            self._write(struct.pack("<BQHI", OP_MESSAGE_INDEX, 6 + len(raw), cids[kk], len(raw)) + raw)
-        self.chunk_index.append(mr.ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=offset, chunk_length=length,
-            message_index_offsets=mi_offsets, message_index_length=self.pos - mi_start,
-            compression=self.compression, compressed_size=len(comp), uncompressed_size=len(data)))
-
-    def finish(self) -> None:
-        """Write the chunks, the data end, the summary (schemas, channels, statistics, indexes), the footer."""
-        self._write_chunks()
-        self._write(_serialize(mr.DataEnd(data_section_crc=self.crc)))
-        summary_start = self.pos
-        counts = {c: len(raw) for c, (raw, _) in self.messages.items()}
-        lts = [lt for _, lt in self.messages.values() if len(lt)]
-        stats = mr.Statistics(
-            message_count=sum(counts.values()), schema_count=len(self.schemas),
-            channel_count=len(self.channels), attachment_count=0, metadata_count=len(self.metadata_index),
-            chunk_count=len(self.chunk_index),
-            message_start_time=min((int(lt.min()) for lt in lts), default=0),
-            message_end_time=max((int(lt.max()) for lt in lts), default=0),
-            channel_message_counts=counts)
-        groups = [(OP_SCHEMA, _serialize(*self.schemas.values())),
-                  (OP_CHANNEL, _serialize(*self.channels.values())),
-                  (OP_STATISTICS, _serialize(stats)),
-                  (OP_CHUNK_INDEX, _serialize(*self.chunk_index)),
-                  (OP_METADATA_INDEX, _serialize(*self.metadata_index))]
-        summary = b""
-        offsets = []
-        for op, blob in groups:
-            if blob:
-                offsets.append(mr.SummaryOffset(group_opcode=op, group_start=summary_start + len(summary),
-                                                group_length=len(blob)))
-                summary += blob
-        summary_offset_start = summary_start + len(summary)
-        summary += _serialize(*offsets)
-        head = _serialize(mr.Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                                    summary_crc=0))[:-4]
-        crc = crc32(head, crc32(summary))
-        self.f.write(summary + head + struct.pack("<I", crc) + MAGIC)
 
 
 # -------------------------------------------------------------------- reader
@@ -365,37 +159,6 @@ class ReadReport:
 MessageSink = Callable[[Channel, Schema | None, np.ndarray, np.ndarray, np.ndarray], None]
 
 
-_FRAME_MAGIC = {3: (b"lz4", b"\x04\x22\x4d\x18"), 4: (b"zstd", b"\x28\xb5\x2f\xfd")}
-
-
-def _chunk_header_fits(arr: np.ndarray, cand: np.ndarray, room: np.ndarray) -> np.ndarray:
-    """Which chunk-opcode positions ``cand`` in ``arr`` start a self-consistent chunk header: times in
-    order, at most ``MAX_CHUNK_BYTES`` uncompressed, a record of 40 bytes + name + compressed size
-    within ``room``, and per compression: none with equal sizes, lz4/zstd named so, with their frame
-    magic and a ratio within ``MAX_COMPRESSION_RATIO``."""
-    ln, t0, t1, usize = (_u64s(arr, cand + k) for k in (1, 9, 17, 25))
-    name = (_u64s(arr, cand + 37) & 0xFFFFFFFF).astype(np.int64)
-    ok = (t0 <= t1) & (usize <= MAX_CHUNK_BYTES) & (ln <= room)
-    csize0 = _u64s(arr, cand + 41)
-    fits = ok & (name == 0) & (ln == csize0 + np.uint64(40)) & (usize == csize0)
-    for n, (label, magic) in _FRAME_MAGIC.items():
-        csize = _u64s(arr, cand + 41 + n)
-        named = np.ones(len(cand), bool)
-        for k, b in enumerate(label):
-            named &= arr[cand + 41 + k] == b
-        for k, b in enumerate(magic):
-            named &= arr[cand + 49 + n + k] == b
-        ratio = (usize <= np.uint64(MAX_COMPRESSION_RATIO) * np.maximum(csize, np.uint64(1))) | \
-            (usize <= np.uint64(1 << 20))
-        fits |= ok & (name == n) & (ln == csize + np.uint64(40 + n)) & named & ratio
-    return fits
-
-
-def _u64s(arr: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """Little-endian uint64 at each byte position of a uint8 array (positions checked by the caller)."""
-    return np.ascontiguousarray(arr[pos[:, None] + np.arange(8)]).view("<u8")[:, 0]
-
-
 def _rows(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
     """Rows ``arr[s : s + length]`` for each start, as an (n, length) array; runs of
     back-to-back records become strided views, so the copy costs one pass."""
@@ -433,13 +196,7 @@ class _File:
         return parts[0] if len(parts) == 1 else b"".join(parts)
 
 
-def _max_chunk_record() -> int:
-    """Largest chunk record gins reads [bytes]: a header and at most ``MAX_CHUNK_BYTES`` compressed
-    (zstd and lz4 grow incompressible data by well under 1/64)."""
-    return MAX_CHUNK_BYTES + MAX_CHUNK_BYTES // 64 + 4096
-
-
-class McapReader:
+class McapReader(Resync):
     """Read an MCAP file's messages, batched, into a sink; never trusts a length.
 
     ``sink(channel, schema, records, log_time, order)`` receives, per chunk and
@@ -912,130 +669,6 @@ class McapReader:
                 pass   # a damaged definition: its channel's messages are counted as undeclared
             pos += 9 + len(body)
 
-    # ------------------------------------------------- resynchronization
-    def _resync(self, start: int) -> int | None:
-        """Byte position of the first plausible chunk record at or after ``start``, or None: opcode
-        0x06, a header whose lengths agree (record = 40 bytes + name + compressed size, a known
-        compression, times in order, at most ``MAX_CHUNK_BYTES`` uncompressed) and a payload that
-        decompresses to its size and passes its CRC. The file is scanned 4 MiB at a time, once,
-        and the candidates that pass the header's checks (for an uncompressed one, its sizes agree;
-        for zstd or lz4, the payload starts with that format's frame magic and the ratio is within
-        ``MAX_COMPRESSION_RATIO``) are read within a budget of twice the file's size, so that a
-        file crafted with a fake chunk header every few bytes cannot make the scan quadratic."""
-        f, size = self._f, self._f.size
-        step, head = 1 << 22, 9 + 40 + 4 + 4   # record and chunk headers (a name of up to 4 bytes), a magic
-        budget = getattr(self, "_resync_budget", 2 * size + (64 << 20))
-        pos = start
-        while pos + head <= size:
-            arr = np.frombuffer(f.read(pos, step + head), np.uint8)
-            lim = min(step, len(arr) - head + 1)
-            cand = np.flatnonzero(arr[:lim] == OP_CHUNK)
-            if len(cand):
-                fits = _chunk_header_fits(arr, cand, np.uint64(size - 9) - (pos + cand).astype(np.uint64))
-                for c in cand[fits].tolist():
-                    budget -= int(_u64s(arr, np.array([c + 1]))[0])
-                    if budget < 0:
-                        self._resync_budget = 0
-                        return None
-                    if self._plausible_chunk(pos + c):
-                        self._resync_budget = budget
-                        return pos + c
-            pos += lim
-        self._resync_budget = budget
-        return None
-
-    def _plausible_chunk(self, pos: int) -> bool:
-        """True if the record at ``pos`` is a chunk that decompresses and passes its CRC (a chunk
-        without a CRC: whose records fill it exactly)."""
-        try:
-            op, body = self._record(pos, _max_chunk_record())
-            start, end, usize, ucrc, comp, csize, d0 = self._chunk_header(body, 0, len(body))
-            if op != OP_CHUNK or comp not in ("", "zstd", "lz4") or d0 + csize != len(body):
-                return False
-            data = self._decompress(comp, body, d0, d0 + csize, usize, f"the chunk at byte {pos} (")
-        except _Damaged:
-            return False
-        if ucrc:
-            return crc32(data) == ucrc
-        p = 0
-        while p + 9 <= len(data):
-            rop, rln = struct.unpack_from("<BQ", data, p)
-            if rop not in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
-                return False
-            p += 9 + rln
-        return p == len(data)
-
-    def _skip(self, pos: int, op: int, ln: int, q: int) -> None:
-        """Say what was lost between a record whose length is damaged (at ``pos``) and the next
-        plausible chunk (at ``q``): the bytes, and the messages of a damaged chunk: one whose
-        header still fits before ``q`` is read as a chunk (CRC checked), else its decodable
-        prefix; its message indexes, if found, count what was lost."""
-        before, lost_before, t_before = self._count, self.report.messages_lost, self._last_time
-        if op == OP_CHUNK:
-            self._damaged_chunk(pos, q)
-            self._chunk_done()
-        got, dropped = self._count - before, self.report.messages_lost - lost_before
-        indexed = self._indexed_before(pos + 9, q) if op == OP_CHUNK else None
-        self.report.bytes_lost += q - pos
-        what = (f"the record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, more than the file holds: "
-                f"its length is damaged; bytes {pos} to {q} ({q - pos} bytes) skipped to the next chunk"
-                f"{self._between(t_before, q)}")
-        if op != OP_CHUNK:
-            self._problem(f"{what}; no chunk lost")
-        elif indexed is not None:
-            lost = max(indexed - got - dropped, 0)
-            self._lose(lost, f"{what}; of the damaged chunk's {indexed} messages {got} read, "
-                             f"{indexed - got} lost")
-        else:
-            self._chunks_lost += 1
-            self._problem(f"{what}; of the damaged chunk {got} messages read, an unknown number lost")
-
-    def _between(self, t_before: int | None, q: int) -> str:
-        """The time span of a damaged region, from its neighbours: the last message read before it
-        (``t_before``) and the start time in the header of the chunk at byte ``q`` after it."""
-        t_next = struct.unpack("<Q", self._f.read(q + 9, 8))[0]
-        if t_before is None:
-            return f" (messages before {when(t_next)})"
-        return f" (messages between {when(t_before)} and {when(t_next)})"
-
-    def _damaged_chunk(self, pos: int, q: int) -> None:
-        """The messages of the chunk at ``pos`` whose record length is damaged, the next chunk at ``q``."""
-        body = self._f.read(pos + 9, min(q - pos - 9, _max_chunk_record()))
-        try:
-            *_, csize, d0 = self._chunk_header(body, 0, len(body))
-        except _Damaged:
-            return
-        if d0 + csize > len(body):   # its sizes are damaged too: what decompresses
-            self._salvage_chunk(pos + 9, q)
-            return
-        try:
-            self._chunk(body, pos, 0, d0 + csize, None)
-        except _Damaged as exc:
-            self._problem(f"{exc}; its messages lost")
-
-    def _indexed_before(self, lo: int, q: int) -> int | None:
-        """Messages counted by a run of message index records ending at byte ``q`` and starting
-        after ``lo`` (those of a damaged chunk), or None if there is none."""
-        if q - lo > 2 * _max_chunk_record():
-            return None
-        buf = self._f.read(lo, q - lo)
-        end = len(buf)
-        # from the last candidate back, each parsed once: the messages of the run from it to ``end``
-        # (None: it does not reach ``end``), so that a run of many index records that falls short
-        # of the end is not walked again from each of its records (quadratic)
-        run: dict[int, int | None] = {end: 0}
-        first = None
-        for p in np.flatnonzero(np.frombuffer(buf, np.uint8) == OP_MESSAGE_INDEX)[::-1].tolist():
-            run[p] = None
-            if p + 15 > end:
-                continue
-            rln = struct.unpack_from("<Q", buf, p + 1)[0]
-            got = self._parse_mi(buf, p + 9, p + 9 + rln) if rln <= end - p - 9 else None
-            if got is not None and 15 + len(got[1]) * 16 == 9 + rln and run.get(p + 9 + rln) is not None:
-                run[p] = len(got[1]) + run[p + 9 + rln]
-                first = p
-        return None if first is None else run[first]
-
     # ---------------------------------------------------------------- chunks
     @staticmethod
     def _chunk_header(buf: bytes, b0: int, b1: int) -> tuple[int, int, int, int, str, int, int]:
@@ -1125,49 +758,6 @@ class McapReader:
         if len(data) != usize:
             raise _Damaged(f"{what}) decompresses to {len(data)} bytes, not the {usize} its header says")
         return data
-
-    def _salvage_chunk(self, b0: int, end: int) -> None:
-        """Messages from the decodable prefix of a chunk whose body starts at byte ``b0`` and is
-        cut at byte ``end`` (the end of the file, or the next chunk)."""
-        buf = self._f.read(b0, min(end - b0, _max_chunk_record()))
-        size = len(buf)
-        try:
-            start, end_t, usize, ucrc, comp, _, d0 = self._chunk_header(buf, 0, size)
-        except _Damaged:
-            return
-        limit = min(usize, MAX_CHUNK_BYTES)
-        data = b""
-        try:
-            if comp == "":
-                data = buf[d0 : d0 + limit]
-            elif comp == "zstd":
-                import zstandard
-
-                r = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(buf[d0:size]), read_across_frames=False)
-                parts, got = [], 0
-                try:
-                    while got < limit:
-                        piece = r.read(min(1 << 20, limit - got))
-                        if not piece:
-                            break
-                        parts.append(piece)
-                        got += len(piece)
-                except zstandard.ZstdError:
-                    pass
-                data = b"".join(parts)
-            elif comp == "lz4":
-                import lz4.frame
-
-                data = lz4.frame.LZ4FrameDecompressor().decompress(buf[d0:size], max_length=limit)
-        except MemoryError:
-            raise
-        except Exception:
-            data = b""
-        where = f"the chunk at byte {b0 - 9} ({when(start)} to {when(end_t)})"
-        if len(data) == usize and self._dropped_by_crc(data, ucrc, 0, where):   # whole after all
-            return
-        if data:   # a prefix (cut) cannot be checked: a CRC covers the whole chunk
-            self._walk_chunk(data, None, complete=len(data) == usize, where=where)
 
     @staticmethod
     def _count_records(data: bytes) -> int:
