@@ -98,3 +98,67 @@ def test_bad_values_refused(files, run, args):
     code, _, err = run(*[a.format(d=files) for a in args])
     assert code == 2, err
     assert err.startswith(("gins: error:", "Usage:")) and "internal error" not in err, err
+
+
+# ------------------------------------------- the commands that read logs and write results
+OTHER_COMMANDS = [("align",), ("process",), ("pipeline",), ("calibrate", "allan"), ("calibrate", "mag"),
+                  ("report",), ("export", "og1"), ("batch",), ("import", "rosbag"), ("import", "ulog")]
+
+
+@pytest.fixture(scope="module")
+def mission(tmp_path_factory):
+    """A short simulated log, it aligned, a process output (with the solution the report reads)."""
+    from click.testing import CliRunner
+
+    d = tmp_path_factory.mktemp("mission")
+    runner = CliRunner()
+    for args in (["simulate", "trolley-line", "-o", d / "sim.mcap", "--duration", "60", "--seed", "1"],
+                 ["align", d / "sim.mcap", "-o", d / "al.mcap"],
+                 ["process", d / "al.mcap", "-p", ROOT / "calibration" / "estimated.toml", "-o", d / "nav",
+                  "--filter", "ekf"]):
+        res = runner.invoke(cli, [str(a) for a in args], catch_exceptions=False)
+        assert res.exit_code == 0, res.stderr
+    (d / "junk.bag").write_bytes(b"#ROSBAG V2.0\njunk")
+    (d / "junk.ulg").write_bytes(b"ULog\x01\x12\x35junk")
+    (d / "logs").mkdir()
+    (d / "logs" / "a.mcap").write_bytes((d / "sim.mcap").read_bytes())
+    return d
+
+
+@settings(max_examples=120, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data())
+def test_fuzzed_command_lines_of_the_other_commands(mission, run, data):
+    """Every command (align, process, pipeline, calibrate, report, export, batch, the bag and ULog
+    importers) on fuzzed options and values: success, or a usage/input error (exit 2, one line)."""
+    d = mission
+    path = data.draw(st.sampled_from(OTHER_COMMANDS))
+    prof = str(ROOT / "calibration" / "estimated.toml")
+    values = [*_values(d), str(d / "sim.mcap"), str(d / "al.mcap"), str(d / "nav"), str(d / "nav" / "nav.parquet"),
+              prof, str(d / "logs"), str(d / "junk.bag"), str(d / "junk.ulg"), "ekf", "dr", "ekf-rk4", "kf-rk4",
+              "ekf,dr", "2", "0.5", "-90", "400", "1,2", "model", "flu", "frd", "north", "gps", "none"]
+    base = {
+        "align": [str(d / "sim.mcap"), "-o", str(d / "o_al.mcap")],
+        "process": [str(d / "al.mcap"), "-p", prof, "-o", str(d / "o_nav"), "--filter", "ekf"],
+        "pipeline": [str(d / "sim.mcap"), "-p", prof, "-o", str(d / "o_pipe"), "--filters", "dr"],
+        "allan": [str(d / "sim.mcap"), "-o", str(d / "o_allan.toml")],
+        "mag": [str(d / "sim.mcap"), "-o", str(d / "o_mag.toml")],
+        "report": [str(d / "nav"), "--reference", str(d / "sim.mcap"), "-o", str(d / "o_rep")],
+        "og1": [str(d / "nav"), "-o", str(d / "o.nc")],
+        "batch": [str(d / "logs"), "-p", prof, "-o", str(d / "o_batch"), "--filters", "ekf"],
+        "rosbag": [str(d / "junk.bag"), "-o", str(d / "o_bag.mcap")],
+        "ulog": [str(d / "junk.ulg"), "-o", str(d / "o_ulog.mcap")],
+    }[path[-1]] if data.draw(st.booleans()) else []
+    opts = _options(path)
+    tokens = st.one_of(st.sampled_from(values), st.sampled_from(opts))
+    pairs = st.tuples(st.sampled_from(opts), st.sampled_from(values)).map(list)
+    extra = data.draw(st.lists(st.one_of(pairs, tokens.map(lambda t: [t])), max_size=3))
+    args = [*path, *base, *(t for group in extra for t in group)]
+    with contextlib.chdir(d):  # a fuzzed relative output path lands here
+        code, out, err = run(*args)
+    event(f"{path[-1]} exit {code}")
+    assert code in ((0, 1, 2) if path == ("batch",) else (0, 2)), (args, err)   # batch: 1 when an input failed
+    assert "internal error" not in err and "Traceback" not in err, (args, err)
+    if code == 2 and err.startswith("gins: error:"):
+        assert len(err.strip().splitlines()) == 1, (args, err)
+    assert (d / "sim.mcap").read_bytes() == (d / "logs" / "a.mcap").read_bytes(), args   # never an input
