@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import click
 
-from gins.cli.common import dumps, parse_seconds, parse_topics, run_command, topic_option
-from gins.errors import InputError
+from gins.cli.common import dumps, finite, parse_seconds, parse_topics, run_command, topic_option
 from gins.io import Log, read_log, write_log
 
 
@@ -37,9 +36,9 @@ def merge_logs(logs: list[Log]) -> Log:
                    "wins).")
 @click.option("--drift", is_flag=True, help="Also estimate a linear clock drift (ppm); applied where significant, "
               "with the offset at the reference's first stamp.")
-@click.option("--max-lag", type=float, default=5.0, show_default=True,
+@click.option("--max-lag", type=float, default=5.0, show_default=True, callback=finite(0.0, low_open=True),
               help="Offsets searched [s]; widened up to 4x while the best lag is at the edge, then refused.")
-@click.option("--max-gap", type=float, default=2.0, show_default=True,
+@click.option("--max-gap", type=float, default=2.0, show_default=True, callback=finite(0.0, low_open=True),
               help="Never interpolate across a gap longer than this [s].")
 @click.option("--interpolate", multiple=True, metavar="STREAM",
               help="Resample STREAM onto the reference epochs ('all': every non-event stream). By default "
@@ -66,10 +65,6 @@ def align(logs, output, reference, offsets, estimate_offsets, drift, max_lag, ma
     """
     from gins.align import align as run_align
 
-    if max_gap <= 0:
-        raise InputError("--max-gap must be positive")
-    if not max_lag > 0:
-        raise InputError("--max-lag must be positive")
     tmap = parse_topics(topics)
     lg = merge_logs([read_log(p, tmap) for p in logs])
     given = parse_seconds(offsets, "--offset")

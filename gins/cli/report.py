@@ -78,8 +78,8 @@ def _default(path: str, what: str) -> str:
     alt = Path(gins.__file__).resolve().parents[1] / path
     if alt.exists():
         return str(alt)
-    raise InputError(f"no {what} given and the bundled {path} is not here: run from the gins checkout "
-                     f"or pass LOG and -p PROFILE")
+    raise InputError(f"{path}: no such file (no {what} given, and the bundled one is not here): run from the "
+                     f"gins checkout or pass LOG and -p PROFILE")
 
 
 @click.command()
@@ -234,7 +234,8 @@ def _mission(paths, prof, out: Path, smooth, holdout, surface_drift, declination
     for name, err in res.failed.items():
         log.error("%s failed: %s", name, err)
     if not len(res.nav):
-        raise InputError("no dive of the mission could be processed")
+        where = paths[0] if len(paths) == 1 else f"{paths[0]} (and {len(paths) - 1} more)"
+        raise InputError(f"{where}: no dive of the mission could be processed")
     m = mission_report(res, str(out / "report"))
     if as_json:
         m.pop("table", None)

@@ -104,7 +104,7 @@ def simulate(scenario, output, duration, seed, imu_rate, profile_path, start_lat
         raise InputError(f"{output}: {n:.3g} IMU samples asked (duration x IMU rate), more than gins simulates "
                          f"in one run ({MAX_IMU_SAMPLES:.0e}); shorten --duration or lower --imu-rate")
     if output.endswith((".parquet",)):
-        raise InputError("output is a .mcap file or a folder name, not a .parquet file")
+        raise InputError(f"{output}: the output is a .mcap file or a folder name, not a .parquet file")
     prof = load(profile_path) if profile_path else None
     t0 = time.perf_counter()
     lg = run_simulation(scenario, duration=duration, seed=seed, imu_rate=imu_rate, profile=prof,

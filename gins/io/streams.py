@@ -141,10 +141,9 @@ class Log:
         """Raise a clear error naming the streams that ``purpose`` needs and the log lacks."""
         missing = [n for n in names if n not in self.streams or len(self.streams[n]) == 0]
         if missing:
-            where = f" in {self.source}" if self.source else ""
             have = ", ".join(sorted(self.streams)) or "none"
-            raise InputError(f"{purpose} needs stream(s) {', '.join(missing)}, not found{where} "
-                             f"(streams present: {have})")
+            raise InputError(f"{self.source + ': ' if self.source else ''}{purpose} needs stream(s) "
+                             f"{', '.join(missing)}, not in the log (streams present: {have})")
 
     def t0(self) -> int:
         """Earliest sample time over all streams [ns]."""

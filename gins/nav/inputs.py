@@ -83,10 +83,9 @@ class LogView(Log):
     def require(self, names, purpose: str) -> None:
         missing = [n for n in names if self.counts.get(n, 0) == 0]
         if missing:
-            where = f" in {self.source}" if self.source else ""
             have = ", ".join(sorted(self.counts)) or "none"
-            raise InputError(f"{purpose} needs stream(s) {', '.join(missing)}, not found{where} "
-                             f"(streams present: {have})")
+            raise InputError(f"{self.source + ': ' if self.source else ''}{purpose} needs stream(s) "
+                             f"{', '.join(missing)}, not in the log (streams present: {have})")
 
     def t0(self) -> int:
         if self._t0 is None:
