@@ -21,7 +21,6 @@ beside the checkout; without it the script says so and exits 0.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import os
 import shlex
@@ -96,26 +95,10 @@ def ahrs_heading_noise(aligned) -> dict:
 
 def naive_dead_reckoning(aligned) -> dict:
     """Odometry speed along the AHRS heading (plus the IGRF declination: the heading is magnetic),
-    integrated from the first fix; RMSE east / north [m] against the fixes (flat local frame: 400 m)."""
-    from gins import geomag
+    integrated from the first fix; RMSE east / north [m] against the fixes (``gins.nav.baseline``)."""
+    from gins.nav.baseline import odometry_dead_reckoning
 
-    sp, a, g = aligned["speed"], aligned["ahrs"], aligned["gps"]
-    when = dt.datetime.fromtimestamp(g["t"].iloc[0] / NS, dt.UTC).replace(tzinfo=None)
-    decl = geomag.declination_deg(geomag.field_enu(g["lat"].iloc[0], g["lon"].iloc[0], 0.0, when))
-    ts, v = sp["t"].to_numpy(), sp["speed"].to_numpy()
-    head = np.degrees(np.unwrap(np.radians(a["heading"].to_numpy(dtype=float))))
-    psi = np.radians(np.interp(ts, a["t"].to_numpy(), head) + decl)
-    d = np.diff(ts) / NS
-    e = np.r_[0, np.cumsum(v[:-1] * np.sin(psi[:-1]) * d)]
-    n = np.r_[0, np.cumsum(v[:-1] * np.cos(psi[:-1]) * d)]
-    lat0, lon0 = np.radians(g["lat"].iloc[0]), np.radians(g["lon"].iloc[0])
-    ge = (np.radians(g["lon"].to_numpy()) - lon0) * 6378137.0 * np.cos(lat0)
-    gn = (np.radians(g["lat"].to_numpy()) - lat0) * 6378137.0
-    tg = g["t"].to_numpy()
-    de = np.interp(tg, ts, e) - np.interp(tg[0], ts, e) - ge
-    dn = np.interp(tg, ts, n) - np.interp(tg[0], ts, n) - gn
-    return {"east": float(np.sqrt(np.mean(de**2))), "north": float(np.sqrt(np.mean(dn**2))), "declination_deg": decl,
-            "fixes": len(tg)}
+    return odometry_dead_reckoning(aligned)
 
 
 def measure(bag: Path, work: Path) -> dict:

@@ -4,7 +4,6 @@ dead reckoning against its GPS), and hostile bags."""
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import random
 from pathlib import Path
@@ -14,10 +13,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gins import frames, geomag
+from gins import frames
 from gins.errors import InputError
 from gins.io import read_log
 from gins.io.importers.rosbag import body_attitude, gravity_angle_deg, navsat_std, parse_mount, read_bag, rpy_to_matrix
+from gins.nav.baseline import odometry_dead_reckoning
 from gins.units import NS
 
 pytest.importorskip("rosbags")
@@ -222,38 +222,48 @@ def test_husky_mount_from_the_data(husky):
     assert any("180 deg from up" in p for p in bad.problems)
 
 
-def _naive_dead_reckoning(lg, decl_deg: float) -> tuple[float, float]:
-    """RMSE east, north [m] of odometry speed along the IMU's heading (plus the declination) against the
-    GPS fixes, both from the first fix, in a local flat frame (400 m: the flat-Earth error is mm)."""
-    sp, a, g = lg["speed"], lg["ahrs"], lg["gps"]
-    ts, v = sp["t"].to_numpy(), sp["speed"].to_numpy()
-    psi = np.radians(np.interp(ts, a["t"].to_numpy(), np.degrees(np.unwrap(np.radians(a["heading"].to_numpy()))))
-                     + decl_deg)
-    d = np.diff(ts) / NS
-    e = np.r_[0, np.cumsum(v[:-1] * np.sin(psi[:-1]) * d)]
-    n = np.r_[0, np.cumsum(v[:-1] * np.cos(psi[:-1]) * d)]
-    lat0, lon0 = np.radians(g["lat"].iloc[0]), np.radians(g["lon"].iloc[0])
-    ge = (np.radians(g["lon"].to_numpy()) - lon0) * 6378137.0 * np.cos(lat0)
-    gn = (np.radians(g["lat"].to_numpy()) - lat0) * 6378137.0
-    tg = g["t"].to_numpy()
-    de = np.interp(tg, ts, e) - np.interp(tg[0], ts, e) - ge
-    dn = np.interp(tg, ts, n) - np.interp(tg[0], ts, n) - gn
-    return float(np.sqrt(np.mean(de**2))), float(np.sqrt(np.mean(dn**2)))
-
-
 def test_husky_naive_dead_reckoning_against_gps(husky):
     """The IMU's orientation is referenced to magnetic north with x north, y west (NWU): read so, plus the
-    IGRF declination (-14.8 deg), odometry dead reckoning is within RMSE 51.6 m east, 7.9 m north of the
-    fixes (measured); read as REP-103 ENU it is 93 m / 131 m off."""
-    g = husky["gps"]
-    when = dt.datetime.fromtimestamp(g["t"].iloc[0] / NS, dt.UTC).replace(tzinfo=None)
-    decl = geomag.declination_deg(geomag.field_enu(g["lat"].iloc[0], g["lon"].iloc[0], 0.0, when))
-    assert decl == pytest.approx(-14.76, abs=0.05)
-    e, n = _naive_dead_reckoning(husky, decl)
-    assert e < 2 * 51.6 and n < 2 * 7.9
-    enu = read_bag(_real(), imu_mount="90,0,-90")
-    e2, n2 = _naive_dead_reckoning(enu, decl)
-    assert np.hypot(e2, n2) > 2 * np.hypot(e, n)
+    IGRF declination (-14.76 deg), odometry dead reckoning (``gins.nav.baseline``, the README's baseline
+    column, benchmarks/husky_bench.py) is within RMSE 51.64 m east, 7.90 m north of the fixes (measured;
+    deterministic: 1% covers platform round-off); read as REP-103 ENU it is 93.1 m / 131.4 m off."""
+    r = odometry_dead_reckoning(husky)
+    assert r["declination_deg"] == pytest.approx(-14.764, abs=0.005) and r["fixes"] == 989
+    assert r["east"] == pytest.approx(51.64, rel=0.01) and r["north"] == pytest.approx(7.90, rel=0.01)
+    enu = odometry_dead_reckoning(read_bag(_real(), imu_mount="90,0,-90"))
+    assert enu["east"] == pytest.approx(93.08, rel=0.01) and enu["north"] == pytest.approx(131.42, rel=0.01)
+
+
+def test_naive_dead_reckoning_known_track():
+    """A synthetic square driven at 1 m/s with the heading exact (magnetic, declination 10 deg): the
+    track matches the fixes to the rectangle rule's error; without the declination it is rotated."""
+    import pandas as pd
+
+    from gins.io import Log
+
+    t = np.arange(0, 400.0, 0.1)
+    true = np.where(t < 100, 0.0, np.where(t < 200, 90.0, np.where(t < 300, 180.0, 270.0)))
+    e = np.cumsum(np.r_[0, np.sin(np.radians(true[:-1])) * 0.1])
+    n = np.cumsum(np.r_[0, np.cos(np.radians(true[:-1])) * 0.1])
+    lat0, lon0 = 45.0, 7.0
+    ns = (t * NS).astype(np.int64) + 1_700_000_000 * NS
+    lg = Log(source="square")
+    lg.add("speed", pd.DataFrame({"t": ns, "speed": np.ones_like(t)}))
+    lg.add("ahrs", pd.DataFrame({"t": ns, "heading": true - 10.0}), heading_reference="magnetic")
+    k = slice(None, None, 10)
+    lg.add("gps", pd.DataFrame({"t": ns[k], "lat": lat0 + np.degrees(n[k] / 6378137.0),
+                                "lon": lon0 + np.degrees(e[k] / (6378137.0 * np.cos(np.radians(lat0)))),
+                                "alt": 0.0, "fix": np.int8(0)}))
+    r = odometry_dead_reckoning(lg, declination_deg=10.0)
+    assert r["east"] < 1e-6 and r["north"] < 1e-6
+    off = odometry_dead_reckoning(lg, declination_deg=0.0)
+    assert np.hypot(off["east"], off["north"]) > 5.0   # 10 deg off over a 100 m side
+
+
+#: measured on main at 0550fb4 (the commands of husky_cli, then gins process ... --json and gins report
+#: ... --json): RMSE east, north [m] against the SBAS fixes, and ahrs_heading updates gated of 396
+EAST_2, NORTH_2, GATED_2 = 56.59, 6.768, 61
+EAST_10, NORTH_10, GATED_10 = 48.35, 7.346, 9
 
 
 @pytest.fixture(scope="module")
@@ -276,12 +286,14 @@ def husky_cli(tmp_path_factory):
 
 
 @pytest.mark.parametrize("extra, east, north, gated", [
-    ((), 52.2, 7.1, 60 / 396),                        # measured: the AHRS heading at its default 2 deg
-    (("--heading-std", "10"), 44.1, 8.2, 9 / 396)])   # at the noise measured against the gyro (husky_bench)
+    ((), EAST_2, NORTH_2, GATED_2),                     # measured: the AHRS heading at its default 2 deg
+    (("--heading-std", "10"), EAST_10, NORTH_10, GATED_10)])   # at the noise measured against the gyro
 def test_husky_through_the_cli_with_the_ahrs_heading(husky_cli, extra, east, north, gated):
     """gins process on the bag with no hand-entered heading: auto takes the IMU orientation's heading as
     the aiding (no magnetometer) and as the initial heading; the track against the SBAS fixes (reference
-    only) and the gated share within twice what benchmarks/husky_bench.py measured."""
+    only) and the gated count as benchmarks/husky_bench.py measured them: the run is deterministic, so the
+    bounds are tight (1% on the RMSE, 2 updates on the gated count: platform round-off), and a change of
+    the filter's result fails them (re-measure with the benchmark and say why it changed)."""
     run, work = husky_cli
     out = work / ("nav" + "-".join(extra))
     s = json.loads(run("process", work / "aligned", "-p", ROOT / "calibration" / "default-mems.toml", "-o", out,
@@ -290,9 +302,10 @@ def test_husky_through_the_cli_with_the_ahrs_heading(husky_cli, extra, east, nor
     assert s["initial"]["heading_from"] == "ahrs"
     c = s["counts"]["ahrs_heading"]
     assert c["total"] == 396 and s["counts"]["heading"]["total"] == 0   # one a second over 395.3 s
-    assert c["rejected"] / c["total"] < 2 * gated
+    assert abs(c["rejected"] - gated) <= 2
     m = json.loads(run("report", out, "--reference", work / "aligned", "--json"))["filters"]["ekf-rk4"]
-    assert m["vs_gps"]["east"]["rmse"] < 2 * east and m["vs_gps"]["north"]["rmse"] < 2 * north
+    assert m["vs_gps"]["east"]["rmse"] == pytest.approx(east, rel=0.01)
+    assert m["vs_gps"]["north"]["rmse"] == pytest.approx(north, rel=0.01)
 
 
 # --- hostile input
