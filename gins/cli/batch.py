@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import time
 
 import click
 
@@ -14,69 +13,47 @@ PLAIN_EVERY_S = 2.0
 
 
 class _Progress:
-    """Done/failed counts on stderr: one line redrawn on a terminal; otherwise a plain line every
-    few seconds and one per failure; nothing when quiet."""
+    """The runner's events (``run_batch(progress=...)``) drawn by ``gins.cli.terminal.Progress``: on
+    a terminal a bar over the inputs with the done/failed/skipped counts, the rate and the time
+    left (the glider calibrations' bar before it), a failure on a line of its own above; otherwise a
+    plain line of counts every few seconds and one per failure; nothing when quiet."""
 
     def __init__(self, quiet: bool, stream=None):
-        self.stream = stream or sys.stderr
-        self.quiet = quiet
-        self.tty = self.stream.isatty()
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.pending = None
+        from gins.cli.terminal import Progress
 
-    def _text(self, e: dict) -> str:
-        n = e["done"] + e["failed"] + e["skipped"]
-        return (f"gins batch: {n}/{e['total']} inputs: {e['done']} done, {e['failed']} failed, "
-                f"{e['skipped']} skipped ({time.perf_counter() - self.t0:.0f} s)")
+        self.bar = Progress(enabled=not quiet, stream=stream, every_s=PLAIN_EVERY_S)
+        self.stage = None
+
+    @staticmethod
+    def _text(e: dict) -> str:
+        return f"{e['done']} done, {e['failed']} failed, {e['skipped']} skipped"
 
     def __call__(self, e: dict) -> None:
-        if self.quiet:
-            return
         if e.get("stage") == "calibration":
             self._calibration(e)
             return
-        if self.tty:
-            n = e["done"] + e["failed"] + e["skipped"]
-            width = 24
-            full = int(width * n / max(e["total"], 1))
-            bar = "#" * full + "." * (width - full)
-            if e["error"]:
-                self.stream.write(f"\r\x1b[Kgins batch: {e['input']} failed: {e['error']}\n")
-            self.stream.write(f"\r\x1b[K[{bar}] {self._text(e)}")
-            self.stream.flush()
-            return
+        if self.stage != "inputs":
+            self.stage = "inputs"
+            self.bar.step("gins batch", e["total"], unit="inputs")
         if e["error"]:
-            print(f"gins batch: {e['input']} failed: {e['error']}", file=self.stream)
-        now = time.perf_counter()
-        if now - self.last >= PLAIN_EVERY_S:
-            print(self._text(e), file=self.stream)
-            self.last, self.pending = now, None
-        else:
-            self.pending = e
+            self.bar.note(f"gins batch: {e['input']} failed: {e['error']}")
+        self.bar.update(e["done"] + e["failed"] + e["skipped"], total=e["total"], text=self._text(e))
 
     def _calibration(self, e: dict) -> None:
         """A glider's shared magnetometer calibration done (before its dives are dispatched)."""
-        clear = "\r\x1b[K" if self.tty else ""
+        if self.stage != "calibration":
+            self.stage = "calibration"
+            self.bar.step("gins batch: magnetometer calibrations", e["total"], unit="gliders")
         if e["error"]:
-            self.stream.write(f"{clear}gins batch: glider {e['glider']}: no shared magnetometer calibration "
-                              f"({e['error']}); each dive fits its own\n")
-        text = f"gins batch: magnetometer calibrations {e['done']}/{e['total']} gliders"
-        if self.tty:
-            self.stream.write(f"\r\x1b[K{text}" + ("\n" if e["done"] == e["total"] else ""))
-        elif e["done"] == e["total"] or time.perf_counter() - self.last >= PLAIN_EVERY_S:
-            self.stream.write(text + "\n")
-            self.last = time.perf_counter()
-        self.stream.flush()
+            self.bar.note(f"gins batch: glider {e['glider']}: no shared magnetometer calibration ({e['error']}); "
+                          "each dive fits its own")
+        self.bar.update(e["done"], total=e["total"])
+        if e["done"] == e["total"]:
+            self.bar.done()
+            self.stage = None
 
     def close(self) -> None:
-        if self.quiet:
-            return
-        if self.tty:
-            self.stream.write("\n")
-        elif self.pending is not None:
-            print(self._text(self.pending), file=self.stream)
-        self.stream.flush()
+        self.bar.done()
 
 
 def summary_table(s: dict) -> str:

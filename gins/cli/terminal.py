@@ -43,63 +43,132 @@ def table(title: str, header: Sequence[str], rows: Sequence[Sequence[str]], styl
     return f"{title}\n{buf.getvalue().rstrip()}" if title else buf.getvalue().rstrip()
 
 
+PLAIN_EVERY_S = 10.0   # not a terminal: a line on a long step's progress at most this often
+
+
+def _columns():
+    """The bar's columns after the description: the bar, the count, the rate, the time left."""
+    from rich.progress import BarColumn, ProgressColumn, TextColumn, TimeRemainingColumn
+    from rich.text import Text
+
+    class Count(ProgressColumn):
+        """``37%``, or ``3/8 inputs`` in the step's own unit."""
+
+        def render(self, task) -> Text:
+            unit = task.fields.get("unit", "")
+            if unit == "%" or task.total is None:
+                return Text(f"{task.percentage:>3.0f}%" if task.total else "", style="progress.percentage")
+            return Text(f"{task.completed:.0f}/{task.total:.0f} {unit}", style="progress.percentage")
+
+    class Rate(ProgressColumn):
+        """The rate in the step's unit per second."""
+
+        def render(self, task) -> Text:
+            speed = task.finished_speed or task.speed
+            unit = task.fields.get("unit", "")
+            return Text("-" if speed is None else f"{speed:.3g} {unit}/s", style="progress.data.speed")
+
+    return BarColumn(bar_width=24), Count(), Rate(), TextColumn("eta"), TimeRemainingColumn()
+
+
 class Progress:
     """Progress over the steps of a command, on stderr.
 
-    ``step(what, total)`` starts a step (``total`` units of work, or None when unknown);
-    ``advance(n)`` or ``update(done)`` moves it; ``done()`` ends it. On a terminal a bar with the
-    rate and the time left (rich); otherwise one line per step over a second, with its duration;
-    nothing with ``-q``."""
+    ``step(what, total, unit)`` starts a step (``total`` units of work, or None when unknown);
+    ``advance(n)``, ``update(done)`` or ``fraction(f)`` (a library's callback: the fraction done, 0-1)
+    move it; ``note(text)`` prints a line of its own; ``done()`` ends it. On a terminal a bar with
+    the rate and the time left (rich); otherwise plain lines: a long step's progress at most every
+    ``every_s`` seconds and, at its end, its duration when it took over a second; nothing with ``-q``."""
 
-    def __init__(self, enabled: bool | None = None):
+    def __init__(self, enabled: bool | None = None, stream=None, every_s: float = PLAIN_EVERY_S):
+        self.stream = sys.stderr if stream is None else stream
         self.enabled = (not quiet()) if enabled is None else enabled
-        self.live = self.enabled and sys.stderr.isatty()
+        self.live = self.enabled and self.stream.isatty()
+        self.every_s = every_s
         self._bar = None
         self._task = None
-        self.t0 = 0.0
+        self.t0 = self.last = 0.0
         self.what = ""
+        self.total: float | None = None
+        self.unit = ""
+        self.done_units = 0.0
+        self.text: str | None = None      # a description given by update(); the plain line says it
+        self.pending = False             # the plain line has news not printed yet
 
-    def step(self, what: str, total: float | None = None) -> Progress:
+    def step(self, what: str, total: float | None = None, unit: str = "%") -> Progress:
         self.done()
-        self.t0 = time.perf_counter()
-        self.what = what
+        self.t0 = self.last = time.perf_counter()
+        self.what, self.total, self.unit, self.done_units, self.text = what, total, unit, 0.0, None
         if self.live:
             from rich.console import Console
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                TaskProgressColumn,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
             from rich.progress import Progress as RichProgress
+            from rich.progress import TextColumn
 
-            self._bar = RichProgress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
-                                     MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("left"),
-                                     TimeRemainingColumn(), console=Console(file=sys.stderr), transient=False)
+            self._bar = RichProgress(TextColumn("{task.description}"), *_columns(),
+                                     console=Console(file=self.stream), transient=False)
             self._bar.start()
-            self._task = self._bar.add_task(what, total=total)
+            self._task = self._bar.add_task(what, total=total, unit=unit)
         return self
 
     def advance(self, n: float = 1.0) -> None:
-        if self._bar is not None:
-            self._bar.advance(self._task, n)
+        self.update(self.done_units + n)
 
-    def update(self, done: float, total: float | None = None) -> None:
+    def fraction(self, f: float) -> None:
+        """A library's progress callback: ``f`` of the step done (0-1), on a step of total 100 (%)."""
+        self.update(max(0.0, min(1.0, float(f))) * (self.total or 100.0))
+
+    def update(self, done: float, total: float | None = None, text: str | None = None) -> None:
+        """``done`` units of the step (of ``total``, when it changes); ``text`` replaces its description."""
+        self.done_units = float(done)
+        if total is not None:
+            self.total = total
+        if text is not None:
+            self.text = text
         if self._bar is not None:
-            self._bar.update(self._task, completed=done, **({"total": total} if total is not None else {}))
+            self._bar.update(self._task, completed=done, **({"total": total} if total is not None else {}),
+                             **({"description": f"{self.what}: {text}"} if text is not None else {}))
+        elif self.enabled and self.what:
+            self.pending = True
+            now = time.perf_counter()
+            if now - self.last >= self.every_s:
+                self._plain()
+                self.last = now
+
+    def note(self, text: str) -> None:
+        """A line of its own (a failure, a finding): above the bar on a terminal."""
+        if not self.enabled:
+            return
+        if self._bar is not None:
+            self._bar.console.print(text, markup=False, highlight=False)
+        else:
+            print(text, file=self.stream, flush=True)
+
+    def _plain(self) -> None:
+        if self.unit == "%":
+            line = f"{self.what}: {self.done_units:.0f}%"
+        else:
+            line = f"{self.what}: {self.done_units:.0f}{f'/{self.total:.0f}' if self.total else ''} {self.unit}"
+        if self.text is not None:
+            line += f": {self.text}"
+        elif self.total and 0 < self.done_units < self.total:
+            rate = self.done_units / max(time.perf_counter() - self.t0, 1e-9)
+            line += f" ({rate:.3g} {self.unit}/s, about {(self.total - self.done_units) / rate:.0f} s left)"
+        print(line, file=self.stream, flush=True)
+        self.pending = False
 
     def done(self) -> None:
         if self._bar is not None:
             t = self._bar.tasks[0]
-            if t.total is not None:
+            if t.total is not None and self.unit == "%":   # a count stays what it counted
                 self._bar.update(self._task, completed=t.total)
             self._bar.stop()
             self._bar = None
-        elif self.enabled and self.what and time.perf_counter() - self.t0 > 1.0:
-            print(f"{self.what}: done in {time.perf_counter() - self.t0:.1f} s", file=sys.stderr, flush=True)
-        self.what = ""
+        elif self.enabled and self.what:
+            if self.unit != "%" and self.pending:
+                self._plain()   # a count's last state (batch: the final counts)
+            elif self.unit == "%" and time.perf_counter() - self.t0 > 1.0:
+                print(f"{self.what}: done in {time.perf_counter() - self.t0:.1f} s", file=self.stream, flush=True)
+        self.what, self.text, self.pending = "", None, False
 
     def __enter__(self) -> Progress:
         return self

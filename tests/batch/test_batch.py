@@ -490,23 +490,59 @@ class _Tty:
         pass
 
 
-def test_progress_bar_on_a_terminal():
-    """On a terminal: one line redrawn, a bar over the inputs with the done/failed counts; a failure
-    on a line of its own; the calibrations' count before."""
+def test_progress_bar_on_a_terminal(monkeypatch):
+    """On a terminal: rich's bar (gins.cli.terminal.Progress) over the inputs with the done/failed
+    counts, the count of inputs, the rate and the time left; a failure on a line of its own above
+    it; the calibrations' bar before (review: batch drew its own [####....] bar, no rate, no ETA)."""
+    import re
+
     from gins.cli.batch import _Progress
 
+    monkeypatch.setenv("COLUMNS", "120")
     tty = _Tty()
     p = _Progress(quiet=False, stream=tty)
     p({"stage": "calibration", "done": 1, "total": 1, "glider": "sg167", "error": None})
     p({"done": 1, "failed": 0, "skipped": 2, "total": 8, "input": "g/a.mcap", "error": None})
     p({"done": 1, "failed": 1, "skipped": 2, "total": 8, "input": "g/b.mcap", "error": "g/b.mcap: truncated"})
     p.close()
-    frames = tty.text.split("\r\x1b[K")
-    assert frames[1] == "gins batch: magnetometer calibrations 1/1 gliders\n"
-    assert frames[2].startswith("[#########...............] gins batch: 3/8 inputs: 1 done, 0 failed, 2 skipped")
-    assert frames[3] == "gins batch: g/b.mcap failed: g/b.mcap: truncated\n"
-    assert frames[4].startswith("[############............] gins batch: 4/8 inputs: 1 done, 1 failed, 2 skipped")
-    assert tty.text.endswith("\n")
+    text = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", tty.text)   # the terminal's control sequences out
+    frames = [f for f in re.split(r"[\r\n]", text) if f.strip()]
+    assert "[#" not in text
+    assert any(f.startswith("gins batch: magnetometer calibrations") and "1/1 gliders" in f for f in frames)
+    assert "gins batch: g/b.mcap failed: g/b.mcap: truncated" in frames     # a line of its own
+    last = frames[-1]
+    assert last.startswith("gins batch: 1 done, 1 failed, 2 skipped") and "4/8 inputs" in last
+    assert re.search(r"[0-9.e+]+ inputs/s", last) and re.search(r"eta\s+\d+:\d\d:\d\d", last), last
+    assert "━" in last                                                       # rich's bar
+    assert frames.index("gins batch: g/b.mcap failed: g/b.mcap: truncated") < len(frames) - 1
+
+
+def test_progress_plain_and_quiet():
+    """Not a terminal: plain lines (a failure each, the counts at most every 2 s and at the end), no
+    control sequences; quiet: nothing."""
+    import io
+
+    from gins.cli.batch import _Progress
+
+    class Pipe(io.StringIO):
+        def isatty(self):
+            return False
+
+    for quiet in (False, True):
+        out = Pipe()
+        p = _Progress(quiet=quiet, stream=out)
+        p({"stage": "calibration", "done": 1, "total": 1, "glider": "sg167", "error": "no mag"})
+        p({"done": 0, "failed": 1, "skipped": 0, "total": 2, "input": "g/a.mcap", "error": "g/a.mcap: bad"})
+        p({"done": 1, "failed": 1, "skipped": 0, "total": 2, "input": "g/b.mcap", "error": None})
+        p.close()
+        if quiet:
+            assert out.getvalue() == ""
+            continue
+        assert out.getvalue().splitlines() == [
+            "gins batch: glider sg167: no shared magnetometer calibration (no mag); each dive fits its own",
+            "gins batch: magnetometer calibrations: 1/1 gliders",
+            "gins batch: g/a.mcap failed: g/a.mcap: bad",
+            "gins batch: 2/2 inputs: 1 done, 1 failed, 0 skipped"]
 
 
 def test_changed_settings_rerun(tmp_path, sim_logs):
