@@ -173,9 +173,11 @@ def _gps_offset(lg: Log, ref_t: np.ndarray, anchor: int, est: dict, given: dict,
 
 
 def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_lag_s: float = 5.0,
-                     given: dict[str, float] | None = None) -> dict:
+                     given: dict[str, float] | None = None, progress=None) -> dict:
     """Clock offsets against the IMU: ahrs (attitude), mag (field direction), gps (track), depth
-    (vertical motion). Streams in ``given`` are not estimated (their offsets serve the others)."""
+    (vertical motion). Streams in ``given`` are not estimated (their offsets serve the others).
+    ``progress(fraction)``, when given, is called as each of the four is done."""
+    tick = (lambda k: progress(k / 4)) if progress is not None else (lambda k: None)
     if reference not in lg:
         raise InputError(f"{lg.source}: reference stream {reference!r} not in the log")
     given = dict(given or {})
@@ -204,6 +206,7 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
             out["ahrs"] = _refine("ahrs", lg, coarse,
                                   lambda o0, d: lagfit.fit_ahrs(tr, gyro, _seconds(ta_ns, anchor), C_a, o0, d),
                                   drift, f"attitude: ahrs orientation vs {reference} gyro integration (least squares)")
+    tick(1)
     if "mag" not in given and "mag" in lg and len(lg["mag"]) >= 20:
         # coarse: the field turns in the body frame as dm/dt = -omega x m: the gyro predicts the
         # magnetometer's rate of change (a constant hard iron has no rate); iterated to a fixed
@@ -234,10 +237,12 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
             out["mag"] = _refine("mag", lg, coarse,
                                  lambda o0, d: lagfit.fit_mag(tr, gyro, _seconds(tmg, anchor), m, o0, d), drift,
                                  f"field direction: mag vs {reference} gyro integration (least squares)")
+    tick(2)
     if "gps" not in given and "gps" in lg:
         e = _gps_offset(lg, t_ref, anchor, out, given, drift, max_lag_s, reference)
         if e is not None:
             out["gps"] = e
+    tick(3)
     if "depth" not in given and "depth" in lg and "speed" in lg and len(lg["depth"]) >= 20 and len(lg["speed"]) >= 20:
         # vertical motion: the through-water speed along the IMU's own pitch (eq. 15's up
         # component) against the depth rate; slow signals, so a long high-pass
@@ -267,12 +272,14 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
             out["depth"] = _refine("depth", lg, coarse, lambda o0, d: lagfit.fit_depth(
                 vt, _seconds(td, anchor), dp["depth"].to_numpy(dtype=float), o0, d), drift,
                 f"vertical motion: depth vs speed x {reference} pitch integrated (least squares)")
+    tick(4)
     return out
 
 
 def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = None,
           estimate: bool = False, drift: bool = False, max_gap_s: float = 2.0,
-          interpolate: tuple[str, ...] = (), gap_factor: float = 3.0, max_lag_s: float = 5.0) -> AlignResult:
+          interpolate: tuple[str, ...] = (), gap_factor: float = 3.0, max_lag_s: float = 5.0,
+          progress=None) -> AlignResult:
     """Every stream on the reference stream's clock.
 
     Parameters
@@ -287,7 +294,12 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
     interpolate : streams to resample onto the reference epochs ("all" for every
         non-event stream); the others keep their own (corrected) times, tagged with
         the reference epoch they fall in (column ``epoch``)
+    progress : called with the fraction done (0-1) as the streams are cleaned, the offsets
+        estimated and the streams put on the reference clock
     """
+    report = progress if progress is not None else (lambda f: None)
+    # the shares of the work, measured on the Husky bag with --estimate-offsets
+    clean_w, est_w = (0.1, 0.7) if estimate else (0.4, 0.0)
     if reference not in lg or len(lg[reference]) == 0:
         if "imu" not in lg and reference == "imu" and lg.streams:
             # a log without an IMU: the vehicle's attitude record (what a dead reckoning runs on), else
@@ -298,8 +310,9 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
     lg.require([reference], "align")
     offsets = dict(offsets or {})
     cleaned, reports = {}, {}
-    for name, df in lg.streams.items():
+    for i, (name, df) in enumerate(lg.streams.items()):
         cleaned[name], reports[name] = clean_stream(df, gap_factor)
+        report(clean_w * (i + 1) / len(lg.streams))
         r = reports[name]
         if r["non_monotonic"] or r["duplicates_exact"] or r["duplicates_conflicting"]:
             log.info("%s: %d out of order, %d duplicate and %d conflicting stamps fixed", name, r["non_monotonic"],
@@ -308,7 +321,8 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
                source=lg.source)
     est: dict[str, off.OffsetEstimate] = {}
     if estimate:
-        est = estimate_offsets(work, reference, drift, max_lag_s, given=offsets)
+        est = estimate_offsets(work, reference, drift, max_lag_s, given=offsets,
+                               progress=lambda f: report(clean_w + est_w * f))
     applied, stds, drifts, drift_std = {}, {}, {}, {}
     for name in work.streams:
         if name == reference:
@@ -336,7 +350,8 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
     interp = set(interpolate)
     if "all" in interp:
         interp = {n for n in work.streams if n not in EVENT_STREAMS and n != reference}
-    for name, df in work.streams.items():
+    for i, (name, df) in enumerate(work.streams.items()):
+        report(clean_w + est_w + (1 - clean_w - est_w) * i / len(work.streams))
         if name == reference:
             continue
         df = df.copy()
@@ -373,4 +388,5 @@ def align(lg: Log, reference: str = "imu", offsets: dict[str, float] | None = No
         "max_gap_s": max_gap_s,
     }
     out.meta["align"] = json.dumps(summary)
+    report(1.0)
     return AlignResult(out, summary)

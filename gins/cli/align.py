@@ -64,12 +64,19 @@ def align(logs, output, reference, offsets, estimate_offsets, drift, max_lag, ma
       gins align dive.mcap -o aligned/ --offset mag=-0.12
     """
     from gins.align import align as run_align
+    from gins.cli.terminal import Progress
 
     tmap = parse_topics(topics)
-    lg = merge_logs([read_log(p, tmap) for p in logs])
     given = parse_seconds(offsets, "--offset")
-    res = run_align(lg, reference, given, estimate_offsets, drift, max_gap, tuple(interpolate), max_lag_s=max_lag)
-    write_log(res.log, output, inputs=list(logs))
+    with Progress() as pr:
+        pr.step(f"gins align: reading {logs[0]}" + (f" and {len(logs) - 1} more" if len(logs) > 1 else ""))
+        lg = merge_logs([read_log(p, tmap) for p in logs])
+        pr.step("gins align: aligning" + (" (estimating the offsets)" if estimate_offsets else ""), 100)
+        res = run_align(lg, reference, given, estimate_offsets, drift, max_gap, tuple(interpolate),
+                        max_lag_s=max_lag, progress=pr.fraction)
+        pr.step(f"gins align: writing {output}")
+        write_log(res.log, output, inputs=list(logs))
+        pr.done()
     s = res.summary
     if as_json:
         click.echo(dumps(s))

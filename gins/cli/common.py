@@ -22,7 +22,13 @@ def run_command(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            try:
+                return fn(*args, **kwargs)
+            except BaseException:
+                terminal = sys.modules.get("gins.cli.terminal")
+                if terminal is not None:
+                    terminal.stop_live()   # a bar left mid-step: the message goes below it
+                raise
         except click.exceptions.ClickException:
             raise  # usage errors: click prints them (exit 2)
         except GinsError as exc:

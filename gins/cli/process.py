@@ -76,10 +76,10 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs,
     """Run each filter, write OUT[/filter]/nav.parquet (and the MCAP views); return a summary.
 
     ``lg`` is a log in memory or a ``FilterInput`` (see ``open_aligned``); ``progress`` a
-    ``gins.cli.terminal.Progress`` (a bar per INS filter's forward pass), or None. The INS filters write
-    their solution as it is made, in row groups, and the smoother's records go to scratch files in
-    ``scratch`` (by default a folder beside the output); ``dr`` (a log without an IMU is small)
-    runs on a log in memory."""
+    ``gins.cli.terminal.Progress`` (a bar per INS filter's forward pass and one for its smoother), or
+    None. The INS filters write their solution as it is made, in row groups, and the smoother's
+    records go to scratch files in ``scratch`` (by default a folder beside the output); ``dr`` (a
+    log without an IMU is small) runs on a log in memory."""
     from gins.io.atomic import scratch_dir
     from gins.nav import inputs as nav_inputs
 
@@ -99,10 +99,12 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs,
         else:
             if inp is None:
                 inp = lg if isinstance(lg, nav_inputs.FilterInput) else nav_inputs.from_log(lg)
+            fwd = smo = None
             if progress is not None:
-                progress.step(f"{f}: forward pass" + (" (then the smoother)" if opts.smooth else ""), 1.0)
-            res = _write_ins(inp, prof, f, opts, sub, inputs, Path(scratch) / f,
-                             None if progress is None else progress.update)
+                progress.step(f"{f}: forward pass", 100)
+                fwd = progress.fraction
+                smo = _smoother_bar(progress, f)
+            res = _write_ins(inp, prof, f, opts, sub, inputs, Path(scratch) / f, fwd, smo)
             if progress is not None:
                 progress.done()
         for w in res.warnings:
@@ -125,7 +127,16 @@ def _write_dr(lg, prof, opts, surface_drift: str, sub: Path, inputs):
     return res
 
 
-def _write_ins(inp, prof, f: str, opts, sub: Path, inputs, scratch: Path, progress=None):
+def _smoother_bar(progress, f: str):
+    """The smoother's progress callback: its own bar, begun when the smoother begins."""
+    def report(fraction: float) -> None:
+        if progress.what != f"{f}: smoother":
+            progress.step(f"{f}: smoother", 100)
+        progress.fraction(fraction)
+    return report
+
+
+def _write_ins(inp, prof, f: str, opts, sub: Path, inputs, scratch: Path, progress=None, smoother_progress=None):
     """An INS filter over ``inp``, its solution written to ``sub`` in row groups as it is made."""
     from gins.io import parquet_output
     from gins.io.spill import Scratch
@@ -136,7 +147,7 @@ def _write_ins(inp, prof, f: str, opts, sub: Path, inputs, scratch: Path, progre
     with parquet_output(sub, [*inputs, *sources]) as folder, Scratch(scratch) as tables:
         sink = ParquetSink(folder)
         try:
-            return run(inp, prof, f, opts, sink, tables, progress=progress)
+            return run(inp, prof, f, opts, sink, tables, progress=progress, smoother_progress=smoother_progress)
         finally:
             sink.close()
 

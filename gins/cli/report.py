@@ -44,12 +44,15 @@ def report(navs, reference, output, as_json, topics) -> None:
       gins report out/nav/ekf-rk4 out/nav/ekf --reference out/aligned -o report/
       gins report nav/ --reference log.mcap --json
     """
+    from gins.cli.terminal import Progress
     from gins.io import read_log
     from gins.io.atomic import check_not_input
     from gins.report.build import build_report, load_solution
 
     if output:
         check_not_input(output, [*navs, reference])
+    pr = Progress()
+    pr.step(f"gins report: reading {len(navs)} solution(s) and {reference}")
     sols = {}
     for p in navs:
         name, df = load_solution(p)
@@ -58,8 +61,11 @@ def report(navs, reference, output, as_json, topics) -> None:
         while name in sols:
             name = f"{name}-{len(sols)}"
         sols[name] = df
-    ref = read_log(reference, parse_topics(topics))
-    m = build_report(sols, ref, output)
+    with pr:
+        ref = read_log(reference, parse_topics(topics))
+        pr.step("gins report: metrics" + (" and figures" if output else ""), 100)
+        m = build_report(sols, ref, output, progress=pr.fraction)
+        pr.done()
     m.pop("_figures", None)
     if as_json:
         click.echo(dumps(m))
@@ -145,7 +151,7 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
                  as_json)
         return
     log_path = log_paths[0]
-    pr.step(f"[1/3] aligning {log_path}")
+    pr.step(f"[1/3] reading {log_path}")
     lg = read_log(log_path, parse_topics(topics))
     names = _filter_names(filters, lg)
     check_profile(prof, profile_path, names)   # refused before OUT/aligned is written
@@ -153,16 +159,18 @@ def pipeline(ctx, log_paths, profile_path, output, filters, estimate_offsets, sm
         from gins.nav.heading_aiding import choose
 
         choose(lg, heading_aiding)
-    res = align(lg, estimate=estimate_offsets)
+    pr.step(f"[1/3] aligning {log_path}", 100)
+    res = align(lg, estimate=estimate_offsets, progress=pr.fraction)
     write_log(res.log, out / "aligned", inputs=[log_path])
     pr.done()
     opts = Options(smooth=smooth, gps=gps, holdout=holdout, declination_deg=declination,
                    init_lat=init_lat, init_lon=init_lon, init_heading=init_heading, heading_aiding=heading_aiding)
     summary = run_filters(res.log, prof, names, opts, str(out / "nav"), None, [log_path, profile_path], always_sub=True,
                 surface_drift=surface_drift, progress=pr)
-    pr.step("[3/3] reporting")
+    pr.step("[3/3] reporting", 100)
     sols = dict(load_solution(str(out / "nav" / f)) for f in names)
-    m = build_report(sols, res.log, str(out / "report"), title=f"gins pipeline: {Path(log_path).name}")
+    m = build_report(sols, res.log, str(out / "report"), title=f"gins pipeline: {Path(log_path).name}",
+                     progress=pr.fraction)
     pr.done()
     m.pop("_figures", None)
     if as_json:

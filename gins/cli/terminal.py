@@ -44,6 +44,13 @@ def table(title: str, header: Sequence[str], rows: Sequence[Sequence[str]], styl
 
 
 PLAIN_EVERY_S = 10.0   # not a terminal: a line on a long step's progress at most this often
+_LIVE: set = set()      # the bars on screen: stopped by stop_live() when a command ends on an error
+
+
+def stop_live() -> None:
+    """Stop every bar still drawn (a command that failed mid-step), so the error line follows it."""
+    for p in list(_LIVE):
+        p.__exit__()
 
 
 def _columns():
@@ -107,6 +114,7 @@ class Progress:
             self._bar = RichProgress(TextColumn("{task.description}"), *_columns(),
                                      console=Console(file=self.stream), transient=False)
             self._bar.start()
+            _LIVE.add(self)
             self._task = self._bar.add_task(what, total=total, unit=unit)
         return self
 
@@ -163,8 +171,9 @@ class Progress:
                 self._bar.update(self._task, completed=t.total)
             self._bar.stop()
             self._bar = None
+            _LIVE.discard(self)
         elif self.enabled and self.what:
-            if self.unit != "%" and self.pending:
+            if self.unit != "%" and self.pending and (self.text is not None or time.perf_counter() - self.t0 > 1.0):
                 self._plain()   # a count's last state (batch: the final counts)
             elif self.unit == "%" and time.perf_counter() - self.t0 > 1.0:
                 print(f"{self.what}: done in {time.perf_counter() - self.t0:.1f} s", file=self.stream, flush=True)
@@ -177,3 +186,5 @@ class Progress:
         if self._bar is not None:
             self._bar.stop()
             self._bar = None
+        _LIVE.discard(self)
+        self.what = ""

@@ -514,7 +514,7 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
 
 def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, sink, scratch: Scratch,
         window: int | None = None, max_epochs: int | None = None, rows: int | None = None,
-        block: int | None = None, progress=None) -> NavResult:
+        block: int | None = None, progress=None, smoother_progress=None) -> NavResult:
     """Run ``filt`` over ``inp``, a window at a time, writing the solution to ``sink`` as it is made.
 
     The sink gets the forward solution's chunks under ``FORWARD`` (named ``forward`` when a smoothed
@@ -523,7 +523,9 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     (aiding epochs per engine chunk), ``rows`` (rows per chunk of the smoothed solution) and
     ``block`` (epochs per block of the backward pass; None: the modules' defaults) bound the
     memory; the solution does not depend on them. ``progress(fraction)``, when given, is called
-    after each chunk of the forward pass with the fraction of the log's time span done.
+    after each chunk of the forward pass with the fraction of the log's time span done;
+    ``smoother_progress(fraction)`` as the smoother's backward pass (the first half) and its
+    smoothed rows (the second) are made.
     """
     opts = opts or Options()
     window = window or windows.WINDOW
@@ -610,7 +612,7 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     meta["consider"] = {"speed_scale_std": cons.scale_std, "aoa_std_deg": cons.aoa_std / DEG}
     if smooth:
         widen = (lambda df: cons.widen(df, flight)) if flight is not None else None
-        sm, last = _smooth(inp, lay, rec, met, dvs, scratch, sink, t0, rows, block, widen)
+        sm, last = _smooth(inp, lay, rec, met, dvs, scratch, sink, t0, rows, block, widen, smoother_progress)
         sink.finish(NAV, "nav", meta)
     div_ns = None if diverged_at is None else t0 + int(round(diverged_at * NS))
     dives_df = _dive_table(view, lay, dvs, closure, flight, sm, last, cons, div_ns) if dvs else None
@@ -621,17 +623,20 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
 
 
 def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Scratch, sink, t0: int, rows: int,
-            block: int, widen=None):
+            block: int, widen=None, progress=None):
     """The backward pass and the smoothed solution, a chunk of rows at a time, into ``sink``
-    (each chunk through ``widen``, the consider stds, when given)."""
+    (each chunk through ``widen``, the consider stds, when given; ``progress(fraction)``: the
+    backward pass the first half, the rows the second)."""
+    report = progress if progress is not None else (lambda f: None)
     group_of, cols, nom = None, np.zeros(0, np.int64), np.zeros(0, np.int64)
     if dvs and lay.has("CURRENT"):
         def group_of(t):
             return dives.epoch_groups(t0 + np.round(t * NS).astype(np.int64), dvs)
         cols = np.arange(lay.n_err)[lay.e("CURRENT")]
         nom = np.arange(lay.n_nom)[lay.n("CURRENT")]
-    sm = smoothing.backward(rec, scratch, group_of, cols, nom, len(dvs), block)
+    sm = smoothing.backward(rec, scratch, group_of, cols, nom, len(dvs), block, lambda f: report(0.5 * f))
     last = None
+    n_rows = max(rec.nominal.n, 1)
     for r0, t_ns, states, cov in smoothing.smoothed_rows(rec, sm, inp.imu, t0, rows):
         i0, i1 = met.search("row", r0, "left"), met.search("row", r0 + len(states) - 1, "right")
         m = met.read(i0, i1)
@@ -641,6 +646,7 @@ def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Sc
             widen(df)
         sink.write(NAV, df)
         last = df.iloc[-1]
+        report(0.5 + 0.5 * (r0 + len(states)) / n_rows)
     return sm, last
 
 

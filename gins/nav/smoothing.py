@@ -85,11 +85,12 @@ class Smoothed:
 
 
 def backward(rec: Records, scratch: Scratch, group_of: Callable[[np.ndarray], np.ndarray] | None,
-             cols: np.ndarray, nom_cols: np.ndarray, n_groups: int, block: int = BLOCK) -> Smoothed:
+             cols: np.ndarray, nom_cols: np.ndarray, n_groups: int, block: int = BLOCK, progress=None) -> Smoothed:
     """The RTS backward pass over ``rec``'s epochs, a block at a time from the end.
 
     ``group_of(t)`` gives the group of epochs at times t [s] (-1: none); ``cols`` the error states
-    and ``nom_cols`` the nominal ones whose group means are wanted."""
+    and ``nom_cols`` the nominal ones whose group means are wanted; ``progress(fraction)``, when
+    given, is called after each block with the fraction of the epochs done."""
     lay = rec.lay
     n = lay.n_err
     N = rec.ep.n
@@ -128,6 +129,8 @@ def backward(rec: Records, scratch: Scratch, group_of: Callable[[np.ndarray], np
         sm.write_at(i0, {"t": r["t"][:k], "s": s[:k], "jump": r["jump"][:k], "cov": rows, "group": g, "mean": mean})
         s_next, Ps_next = s[0].copy(), r["Pp"][0].copy()
         i1 = i0
+        if progress is not None:
+            progress((N - i0) / N)
     t_first = float(rec.ep.read(0, 1, ["t"])["t"][0])
     t_last = float(rec.ep.read(N - 1, N, ["t"])["t"][0])
     group_mean = group_cov = group_count = None

@@ -41,32 +41,50 @@ def load_solution(path: str) -> tuple[str, pd.DataFrame]:
     return meta.get("filter") or (p.name if p.is_dir() else p.parent.name), df
 
 
+#: the error figures: (reference, quantity)
+FIGURES = [(ref, q) for ref in ("ahrs", "gps", "truth") for q in ("heading", "pitch", "roll", "east", "north", "up")]
+
+
 def build_report(solutions: dict[str, pd.DataFrame], reference: Log, out_dir: str | None,
-                 title: str = "gins accuracy report") -> dict:
-    """Compute the metrics; with ``out_dir`` also write metrics.json, the figures and report.html."""
+                 title: str = "gins accuracy report", progress=None) -> dict:
+    """Compute the metrics; with ``out_dir`` also write metrics.json, the figures and report.html.
+
+    ``progress(fraction)``, when given, is called as the metrics and each figure are done."""
     if not any(s in reference.streams for s in ("ahrs", "gps", "truth")):
         raise InputError(f"{reference.source}: the reference log has no ahrs, gps or truth stream")
+    n_parts = 1 + (len(FIGURES) + 3 if out_dir is not None else 0)   # metrics, error figures, track, current, html
+    done = [0]
+
+    def tick():
+        done[0] += 1
+        if progress is not None:
+            progress(done[0] / n_parts)
+
     m, series = metrics.metrics(solutions, reference)
+    tick()
     if out_dir is None:
         return m
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = min(int(df["t"].iloc[0]) for df in solutions.values())
     figs = []
-    for ref in ("ahrs", "gps", "truth"):
-        for q in ("heading", "pitch", "roll", "east", "north", "up"):
-            p = out / f"{ref}_{q}_error.png"
-            if figures.error_figure(q, ref, series, solutions, t0, str(p)):
-                figs.append(str(p))
+    for ref, q in FIGURES:
+        p = out / f"{ref}_{q}_error.png"
+        if figures.error_figure(q, ref, series, solutions, t0, str(p)):
+            figs.append(str(p))
+        tick()
     origin = metrics.local_origin(reference.streams.get("gps"), next(iter(solutions.values())))
     figures.track_figure(solutions, reference, origin, str(out / "track.png"))
     figs.insert(0, str(out / "track.png"))
+    tick()
     if figures.current_figure(solutions, reference, t0, str(out / "current.png")):
         figs.insert(1, str(out / "current.png"))
+    tick()
     with atomic_file(out / "metrics.json", "w") as f:
         json.dump(_clean(m), f, indent=2)
     with atomic_file(out / "report.html", "w") as f:
         f.write(render.html_report(m, figs, title, str(reference.source)))
+    tick()
     m["_figures"] = figs
     return m
 
