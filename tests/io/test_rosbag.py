@@ -77,7 +77,10 @@ def test_navsat_std_and_gravity_angle():
 
 # --- a synthetic ROS 2 bag: known body-frame values, an IMU mounted like the Husky's, /tf_static
 
-def _write_ros2_bag(folder: Path, with_tf: bool = True, n: int = 50) -> dict:
+def _write_ros2_bag(folder: Path, with_tf: bool = True, n: int = 50, skip: tuple[str, ...] = (),
+                    raw_imu: bool = True) -> dict:
+    """A ROS 2 bag of every message type gins reads (``skip``: topics left out; ``raw_imu`` False: the
+    Imu messages carry only their orientation, their rates' and accelerations' covariances -1)."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -101,7 +104,8 @@ def _write_ros2_bag(folder: Path, with_tf: bool = True, n: int = 50) -> dict:
             ("/pressure", "sensor_msgs/msg/FluidPressure"), ("/tf_static", "tf2_msgs/msg/TFMessage")]}
 
         def put(topic, t, msg):
-            wr.write(conns[topic], t, ts.serialize_cdr(msg, conns[topic].msgtype))
+            if topic not in skip:
+                wr.write(conns[topic], t, ts.serialize_cdr(msg, conns[topic].msgtype))
 
         if with_tf:
             q_m = frames.dcm_to_quat(HUSKY_MOUNT)
@@ -116,8 +120,9 @@ def _write_ros2_bag(folder: Path, with_tf: bool = True, n: int = 50) -> dict:
             put("/imu/data", t + 1, T["sensor_msgs/msg/Imu"](
                 header=hdr(t, "imu_link"),
                 orientation=T["geometry_msgs/msg/Quaternion"](x=q_s[1], y=q_s[2], z=q_s[3], w=q_s[0]),
-                orientation_covariance=cov9, angular_velocity=v3(M_T @ w_b[k]), angular_velocity_covariance=cov9,
-                linear_acceleration=v3(M_T @ f_b[k]), linear_acceleration_covariance=cov9))
+                orientation_covariance=cov9, angular_velocity=v3(M_T @ w_b[k]),
+                angular_velocity_covariance=cov9 if raw_imu else -np.ones(9),
+                linear_acceleration=v3(M_T @ f_b[k]), linear_acceleration_covariance=cov9 if raw_imu else -np.ones(9)))
             put("/mag", t + 2, T["sensor_msgs/msg/MagneticField"](header=hdr(t, "imu_link"),
                                                                   magnetic_field=v3(M_T @ m_b),
                                                                   magnetic_field_covariance=cov9))
@@ -330,6 +335,27 @@ def test_garbage_with_bag_extension(tmp_path, run, content):
         read_bag(p)
     _cli_error(run, ["import", "rosbag", p, "-o", tmp_path / "o.mcap"], tmp_path)
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_a_bag_with_nothing_to_navigate_with_is_refused(tmp_path, run):
+    """The importers' one rule (gins.io.importers.require_navigable, as the ULog importer's): an IMU, or
+    an attitude with depth; GPS, odometry, a magnetometer and depth alone are refused, nothing written
+    (review: a bag without an IMU was imported)."""
+    _write_ros2_bag(tmp_path / "noimu", n=10, skip=("/imu/data",))
+    out = tmp_path / "o.mcap"
+    line = _cli_error(run, ["import", "rosbag", tmp_path / "noimu", "-o", out], tmp_path)
+    assert line.startswith(f"gins: error: {tmp_path / 'noimu'}: nothing gins can navigate with"), line
+    assert "streams found: depth, gps, mag, speed" in line
+    assert not out.exists()
+    # the orientation alone (no rates) with depth: the dead reckoning can run on it
+    _write_ros2_bag(tmp_path / "ahrs", n=10, raw_imu=False)
+    lg = read_bag(tmp_path / "ahrs", imu_mount="90,0,-90")
+    assert "imu" not in lg.streams and {"ahrs", "depth"} <= set(lg.streams)
+    code, _, err = run("import", "rosbag", tmp_path / "ahrs", "-o", out, "--imu-mount", "90,0,-90")
+    assert code == 0, err
+    _write_ros2_bag(tmp_path / "ahrs-nodepth", n=10, raw_imu=False, skip=("/pressure",))
+    with pytest.raises(InputError, match="nothing gins can navigate with"):
+        read_bag(tmp_path / "ahrs-nodepth", imu_mount="90,0,-90")
 
 
 def test_missing_and_wrong_topics(tmp_path, run):

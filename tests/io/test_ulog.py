@@ -251,8 +251,16 @@ def test_missing_file_and_no_imu(tmp_path, run):
     p = tmp_path / "defs.ulg"
     p.write_bytes(data[:4000])
     line = _cli_error(run, ["import", "ulog", p, "-o", tmp_path / "o.mcap"], tmp_path)
-    assert "IMU" in line
+    # the importers' one rule (gins.io.importers.require_navigable), as the ROS bag importer's
+    assert line.startswith(f"gins: error: {p}: nothing gins can navigate with: no IMU"), line
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_the_importers_rule_of_what_can_be_navigated():
+    from gins.io.importers import navigable
+
+    assert navigable(["imu"]) and navigable(["ahrs", "depth", "gps"]) and navigable(["imu", "gps", "mag"])
+    assert not navigable(["gps", "speed", "mag", "baro", "ahrs"]) and not navigable(["depth"])
 
 
 @settings(max_examples=20, deadline=None, database=None,

@@ -38,6 +38,7 @@ import pandas as pd
 
 from gins import frames
 from gins.errors import InputError
+from gins.io.importers import require_navigable
 from gins.io.streams import Log
 from gins.units import NS, pressure_to_depth
 
@@ -318,6 +319,7 @@ def _read(path, reader, overrides, mount_given, mount_spec, world, heading_ref, 
         lg.stream_meta.pop(name, None)
     if not lg.streams:
         raise InputError(f"{path}: no usable message on the chosen topics")
+    require_navigable(lg, path)
     lg.meta.update({"import.source": "ROS bag (rosbags)", "import.files": json.dumps([os.path.basename(path)]),
                     "ros.topics": json.dumps({k: v[0].topic for k, v in chosen.items()})})
     return lg
