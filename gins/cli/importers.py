@@ -90,7 +90,10 @@ def ulog(file, output, instance, raw_imu, as_json) -> None:
     """PX4 ULog flight log (through pyulog) into streams, FRD/NED made FLU/ENU: imu (sensor_combined),
     mag (vehicle_magnetometer, gauss -> T), ahrs (vehicle_attitude, the autopilot's estimate), gps
     (vehicle_gps_position, eph/epv as std), baro (barometric altitude) and speed (true airspeed). The
-    declination in the autopilot's yaw is the log's declination_deg; times are UTC when the GPS gives it.
+    declination the autopilot applied (its field model's with EKF2_DECL_TYPE bit 0 and a GPS fix, else
+    EKF2_MAG_DECL or ATT_MAG_DECL) is the log's declination_deg; the attitude's heading is true in the
+    first case and made magnetic in the second, so that reports compare it like for like. Times are UTC
+    when the GPS gives it. A log needs an IMU (or an attitude with depth) to be imported.
 
     \b
     Examples:
@@ -105,7 +108,8 @@ def ulog(file, output, instance, raw_imu, as_json) -> None:
     emit(log_summary(output, lg, input=str(file), declination_deg=float(lg.meta["declination_deg"]),
                      declination_source=lg.meta["declination_source"], time_base=lg.meta["time_base"]),
          f"{output}: streams {', '.join(sorted(lg.streams))}, {n} samples; declination "
-         f"{float(lg.meta['declination_deg']):g} deg ({lg.meta['declination_source']}), "
+         f"{float(lg.meta['declination_deg']):g} deg ({lg.meta['declination_source']}), attitude heading "
+         f"{lg.stream_meta.get('ahrs', {}).get('heading_reference', '-')}, "
          f"time base {lg.meta['time_base'].split(' ')[0]}", as_json)
 
 

@@ -93,6 +93,86 @@ def sample():
     return read_ulog(_real("sample.ulg"))
 
 
+class _FakeULog:
+    """What read_ulog reads of pyulog's ULog, built by hand: a level vehicle at PX4 yaw 94 deg for
+    10 s, a GPS whose first 3D fix comes at 5 s (UTC known), and the parameters given."""
+
+    def __init__(self, params: dict):
+        n = 1000
+        t = 1_000_000 + np.arange(n) * 10_000.0          # us since boot, 100 Hz
+        q = _px4_quat(94.0, 0.0, 0.0)
+        sc = {"timestamp": t, "gyro_integral_dt": np.full(n, 10_000.0)}
+        for i, v in enumerate((0.0, 0.0, 0.0)):
+            sc[f"gyro_rad[{i}]"] = np.full(n, v)
+        for i, v in enumerate((0.0, 0.0, -G)):
+            sc[f"accelerometer_m_s2[{i}]"] = np.full(n, v)
+        att = {"timestamp": t, **{f"q[{i}]": np.full(n, q[i]) for i in range(4)}}
+        tg = t[::20]
+        k = len(tg)
+        gps = {"timestamp": tg, "time_utc_usec": tg + 1.6e15, "latitude_deg": np.full(k, 63.4),
+               "longitude_deg": np.full(k, 10.4), "altitude_msl_m": np.full(k, 100.0),
+               "fix_type": np.where(tg < 6_000_000, 0, 3), "eph": np.full(k, 2.0), "epv": np.full(k, 4.0)}
+        mk = lambda name, d: type("D", (), {"name": name, "multi_id": 0, "data": d})()  # noqa: E731
+        self.data_list = [mk("sensor_combined", sc), mk("vehicle_attitude", att), mk("vehicle_gps_position", gps)]
+        self.initial_parameters = params
+        self.msg_info_dict = {}
+        self.has_data_appended = True
+        self.file_corruption = False
+
+
+def _fake_read(tmp_path, monkeypatch, params):
+    from gins.io.importers import ulog
+
+    monkeypatch.setattr(ulog, "_open", lambda path: _FakeULog(params))
+    p = tmp_path / "fake.ulg"
+    p.write_bytes(b"ULog")
+    return read_ulog(p)
+
+
+def test_declination_fixed_by_the_parameter_is_taken_out(tmp_path, monkeypatch):
+    """EKF2_DECL_TYPE bit 0 clear: ekf2 applied EKF2_MAG_DECL = 4 throughout; the yaw 94 is magnetic 90,
+    so that the report adds our own declination (like for like with our heading)."""
+    lg = _fake_read(tmp_path, monkeypatch, {"EKF2_DECL_TYPE": 6, "EKF2_MAG_DECL": 4.0})
+    a = lg["ahrs"]
+    assert lg.stream_meta["ahrs"]["heading_reference"] == "magnetic"
+    np.testing.assert_allclose(a["heading"], 90.0, atol=1e-9)
+    np.testing.assert_allclose(a[["pitch", "roll"]].to_numpy(), 0.0, atol=1e-9)
+    h, _, _ = frames.quat_to_euler(a[["qw", "qx", "qy", "qz"]].to_numpy())    # the quaternion turned too
+    np.testing.assert_allclose(np.degrees(h), 90.0, atol=1e-9)
+    assert float(lg.meta["declination_deg"]) == 4.0 and lg.meta["declination_source"] == "EKF2_MAG_DECL"
+    # the Q estimator without ATT_MAG_DECL_A: the same with ATT_MAG_DECL
+    lg = _fake_read(tmp_path, monkeypatch, {"SYS_MC_EST_GROUP": 1, "ATT_MAG_DECL": -2.5, "ATT_MAG_DECL_A": 0,
+                                            "EKF2_MAG_DECL": 4.0, "EKF2_DECL_TYPE": 7})
+    assert lg.stream_meta["ahrs"]["heading_reference"] == "magnetic"
+    np.testing.assert_allclose(lg["ahrs"]["heading"], 96.5, atol=1e-9)
+
+
+def test_declination_from_the_field_model_after_the_first_fix(tmp_path, monkeypatch):
+    """EKF2_DECL_TYPE bit 0 set: before the first 3D fix (6 s) ekf2 applied EKF2_MAG_DECL = 4, from it
+    the field model's at its position: the stream is true throughout, the samples before the fix moved
+    to IGRF's declination at 63.4 N 10.4 E (2020-09-13: 4.03 deg, from ppigrf directly below)."""
+    import ppigrf
+
+    lg = _fake_read(tmp_path, monkeypatch, {"EKF2_DECL_TYPE": 7, "EKF2_MAG_DECL": 4.0})
+    a = lg["ahrs"]
+    assert lg.stream_meta["ahrs"]["heading_reference"] == "true"
+    when = dt.datetime.fromtimestamp(lg["gps"]["t"].iloc[0] / NS, dt.UTC).replace(tzinfo=None)
+    be, bn, _ = ppigrf.igrf(10.4, 63.4, 0.0, when)
+    igrf = float(np.degrees(np.arctan2(np.ravel(be)[0], np.ravel(bn)[0])))
+    assert igrf == pytest.approx(4.03, abs=0.01)
+    assert float(lg.meta["declination_deg"]) == pytest.approx(igrf, abs=0.01)
+    before = a["t"] < lg["gps"].loc[lg["gps"]["fix"] >= 0, "t"].iloc[0]   # the first 3D fix (none: fix -1)
+    assert before.sum() == 500
+    np.testing.assert_allclose(a.loc[before, "heading"], 94.0 - 4.0 + igrf, atol=0.01)
+    np.testing.assert_allclose(a.loc[~before, "heading"], 94.0, atol=1e-9)
+    # without a GPS fix the parameter stays what was applied: magnetic
+    from gins.io.importers.ulog import autopilot_declination
+
+    assert autopilot_declination({"EKF2_DECL_TYPE": 7, "EKF2_MAG_DECL": 4.0})[1:] == (4.0, "EKF2_MAG_DECL", True)
+    assert autopilot_declination({"EKF2_DECL_TYPE": 2})[3] is False
+    assert autopilot_declination({})[0] == "unknown"
+
+
 def test_sample_ulg_streams_and_metadata(sample):
     lg = sample
     assert sorted(lg.streams) == ["ahrs", "imu", "mag"]  # no GPS, no barometer sample, no airspeed
@@ -172,8 +252,12 @@ def test_sample_log_small_streams_gps_utc():
     assert lg.meta["time_base"].startswith("utc")
     start = dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC)
     assert start.strftime("%Y-%m-%d %H:%M") == "2021-04-21 06:30"  # from vehicle_gps_position.time_utc_usec
-    assert float(lg.meta["declination_deg"]) == pytest.approx(3.9908, abs=1e-4)
-    assert lg.meta["declination_source"] == "EKF2_MAG_DECL"
+    # EKF2_DECL_TYPE 7 (bit 0) with GPS: ekf2 applied its field model's declination at its position, not
+    # EKF2_MAG_DECL (3.9908, saved at an earlier place): the stream is true, on IGRF's 4.17 deg here
+    assert float(lg.meta["px4.EKF2_MAG_DECL"]) == pytest.approx(3.9908, abs=1e-4)
+    assert float(lg.meta["px4.EKF2_DECL_TYPE"]) == 7
+    assert float(lg.meta["declination_deg"]) == pytest.approx(4.17, abs=0.01)
+    assert lg.meta["declination_source"].startswith("ekf2: the field model's (WMM) declination")
     assert lg.stream_meta["ahrs"]["heading_reference"] == "true"
     g = lg["gps"]
     assert len(g) == 32

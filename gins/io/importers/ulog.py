@@ -14,10 +14,17 @@ preference, and what it becomes:
   ``sensor_combined`` (each sample once: a repeated value is not a new sample),
   else ``sensor_mag`` (raw). Gauss -> tesla, FRD -> FLU;
 - ``ahrs``: ``vehicle_attitude``, the autopilot's attitude q (FRD body -> NED),
-  made our q_b^n (FLU -> ENU) and marine Euler angles. Its yaw is magnetic plus
-  the declination the autopilot used (``EKF2_MAG_DECL`` or ``ATT_MAG_DECL``,
-  recorded as the log's ``declination_deg``): the stream's ``heading_reference``
-  is ``magnetic`` when that declination is 0, else ``true``;
+  made our q_b^n (FLU -> ENU) and marine Euler angles. Its yaw is the magnetic
+  heading plus the declination the autopilot applied (``autopilot_declination``):
+  with ``EKF2_DECL_TYPE`` bit 0 (EKF2) or ``ATT_MAG_DECL_A`` (the Q estimator) set
+  and a GPS fix, its field model's (WMM) at its position, from the first 3D fix
+  on (before it, the parameter): the stream is then ``true``, the samples before
+  the fix moved from the parameter to our IGRF declination; otherwise the
+  parameter (``EKF2_MAG_DECL``, ``ATT_MAG_DECL``) throughout, a value a user set
+  or the one saved (bit 1) at another place: it is taken out and the stream is
+  ``magnetic``, so that the report adds the declination our own solution used.
+  Either way the comparison is like for like. The log's ``declination_deg`` is
+  what the autopilot applied;
 - ``gps``: ``vehicle_gps_position`` (or ``sensor_gps``): lat/lon, the ellipsoidal
   altitude (MSL when the log has no ellipsoidal one), eph/epv as h_std/v_std;
 - ``baro``: ``vehicle_air_data`` (or old ``sensor_combined``): ``alt`` [m, up], the
@@ -210,13 +217,71 @@ def _utc_offset_us(path: str, top: _Topics) -> tuple[float, str]:
     return 0.0, "boot (no UTC in the log: t is the time since the autopilot booted, from the Unix epoch)"
 
 
-def _declination(ulog) -> tuple[float, str]:
-    """(the declination the autopilot's yaw includes [deg], the parameter it came from)."""
-    for name in ("EKF2_MAG_DECL", "ATT_MAG_DECL"):
-        v = _param(ulog, name)
-        if v is not None:
-            return v, name
-    return 0.0, "none in the log (0 assumed)"
+def autopilot_declination(params: dict) -> tuple[str, float, str, bool]:
+    """How the autopilot's yaw was referenced, from its parameters (PX4's source: ekf2's
+    ``Ekf::getMagDeclination`` and the Q estimator's ``ATT_MAG_DECL_A``).
+
+    Returns (the estimator, the declination parameter [deg] (0 when not logged), its name, whether
+    the estimator replaced it by its field model's (WMM) declination at the GPS position once it had
+    a fix). EKF2's ``EKF2_DECL_TYPE`` bits: 0 use the field model's declination when the GPS
+    position is known, 1 save it into ``EKF2_MAG_DECL`` (so the parameter holds the last place's
+    value), 2 fuse it as an observation; with bit 0 clear, ``EKF2_MAG_DECL`` always. The yaw is
+    relative to true north either way, as good as the declination applied. ``SYS_MC_EST_GROUP``
+    other than 2 (multicopters, older PX4) runs the Q attitude estimator (``ATT_MAG_DECL``, made
+    automatic by ``ATT_MAG_DECL_A``); PX4's defaults (bit 0 set, ``ATT_MAG_DECL_A`` 1) apply when
+    a parameter is not logged."""
+    group = params.get("SYS_MC_EST_GROUP")
+    ekf2 = "EKF2_MAG_DECL" in params or "EKF2_DECL_TYPE" in params
+    q = "ATT_MAG_DECL" in params or "ATT_MAG_DECL_A" in params
+    if q and (group is not None and int(group) != 2 or not ekf2):
+        auto = bool(int(params.get("ATT_MAG_DECL_A", 1)))
+        return "attitude_estimator_q", float(params.get("ATT_MAG_DECL", 0.0)), "ATT_MAG_DECL", auto
+    if ekf2:
+        auto = bool(int(params.get("EKF2_DECL_TYPE", 7)) & 1)
+        return "ekf2", float(params.get("EKF2_MAG_DECL", 0.0)), "EKF2_MAG_DECL", auto
+    return "unknown", 0.0, "none in the log (0 assumed)", False
+
+
+def first_fix_us(top: _Topics) -> float | None:
+    """The boot time [us] of the GPS's first valid 3D fix (when PX4 learns its position), or None."""
+    for name in ("vehicle_gps_position", "sensor_gps"):
+        got = top.get(name)
+        if got is None or "fix_type" not in got[0]:
+            continue
+        d = got[0]
+        ok = np.asarray(d["fix_type"], dtype=float) >= 3
+        lat = np.asarray(d["latitude_deg"], float) if "latitude_deg" in d else np.asarray(d["lat"], float) * 1e-7
+        ok &= np.isfinite(lat) & (np.abs(lat) <= 90) & (lat != 0)
+        if ok.any():
+            return float(_stamp_us(d)[ok].min())
+    return None
+
+
+def rotate_heading(q: np.ndarray, delta_rad: np.ndarray) -> np.ndarray:
+    """Our attitudes q_b^n (n, 4) with the heading turned by ``delta_rad`` (clockwise +), pitch and roll
+    kept: C' = R_z(-delta) C, the rotation about the up axis."""
+    C = frames.rot_z(-np.asarray(delta_rad, dtype=float)) @ frames.quat_to_dcm(q)
+    return frames.dcm_to_quat(C)
+
+
+def _field_declination(lg_gps: pd.DataFrame | None, offset_us: float, base: str) -> float | None:
+    """Our model's (IGRF) declination [deg] at the first valid fix and the log's date; None without
+    a fix or a date."""
+    if lg_gps is None or not base.startswith("utc"):
+        return None
+    ok = np.isfinite(lg_gps["lat"].to_numpy()) & (lg_gps["fix"].to_numpy() >= 0)
+    if not ok.any():
+        return None
+    import datetime as dt
+
+    from gins import geomag
+
+    r = lg_gps[ok].iloc[0]
+    when = dt.datetime.fromtimestamp(int(r["t"]) / 1e9, dt.UTC).replace(tzinfo=None)
+    try:
+        return float(geomag.declination_deg(geomag.field_enu(float(r["lat"]), float(r["lon"]), 0.0, when)))
+    except InputError:   # a date outside the model's span
+        return None
 
 
 def _imu(b: _Builder, top: _Topics, raw: bool) -> None:
@@ -294,7 +359,9 @@ def _mag(b: _Builder, top: _Topics) -> None:
               source=f"PX4 sensor_mag {k} (raw: uncalibrated, the sensor's frame), gauss -> T, FRD -> FLU")
 
 
-def _ahrs(b: _Builder, top: _Topics, decl_deg: float, decl_src: str) -> None:
+def _ahrs(b: _Builder, top: _Topics, ref: dict) -> None:
+    """The autopilot's attitude; ``ref`` (from ``_heading_reference``): its heading reference, the
+    parameter's declination and, for a true stream, the time of the fix and our declination."""
     got = top.get("vehicle_attitude")
     if got is None:
         return
@@ -304,15 +371,42 @@ def _ahrs(b: _Builder, top: _Topics, decl_deg: float, decl_src: str) -> None:
     good = np.isfinite(norm) & (np.abs(norm - 1) < 0.01)
     q = np.full_like(q_px4, np.nan)
     q[good] = px4_quat_to_ours(q_px4[good])
+    t = _stamp_us(d)
+    # the declination to take out of each sample [deg]: the parameter's (a magnetic stream), or before
+    # the first fix the parameter's less ours (a true stream: every sample on our declination)
+    if ref["reference"] == "magnetic":
+        delta = np.full(len(t), -ref["param_deg"])
+    else:
+        delta = np.where(t < ref["fix_us"], ref["true_deg"] - ref["param_deg"], 0.0)
+    turn = good & (delta != 0)
+    if turn.any():
+        q[turn] = rotate_heading(q[turn], np.radians(delta[turn]))
     head, pitch, roll = frames.quat_to_euler(np.where(good[:, None], q, [1.0, 0, 0, 0]))
     nan = np.where(good, 1.0, np.nan)
-    ref = "magnetic" if decl_deg == 0 else "true"
-    b.add("ahrs", _stamp_us(d), {"heading": np.degrees(head) * nan, "pitch": np.degrees(pitch) * nan,
-                                 "roll": np.degrees(roll) * nan,
-                                 "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]},
-          f"vehicle_attitude {k}", dedupe=True, heading_reference=ref,
-          source=f"PX4 vehicle_attitude (the autopilot's estimate), FRD/NED -> FLU/ENU; heading = magnetic + "
-                 f"{decl_deg:g} deg ({decl_src}): {ref}")
+    b.add("ahrs", t, {"heading": np.degrees(head) * nan, "pitch": np.degrees(pitch) * nan,
+                      "roll": np.degrees(roll) * nan,
+                      "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]},
+          f"vehicle_attitude {k}", dedupe=True, heading_reference=ref["reference"],
+          source=f"PX4 vehicle_attitude (the autopilot's estimate), FRD/NED -> FLU/ENU; {ref['why']}")
+
+
+def _heading_reference(b: _Builder, top: _Topics, base: str) -> dict:
+    """What the autopilot's yaw is relative to, and what the importer makes of it (module docstring)."""
+    params = {k: v for k, v in top.ulog.initial_parameters.items() if v is not None and np.isfinite(v)}
+    est, param_deg, name, auto = autopilot_declination(params)
+    fix_us = first_fix_us(top) if auto else None
+    if fix_us is None:
+        why = (f"heading = magnetic + {param_deg:g} deg ({name}, {est}"
+               + (", no GPS fix for its field model" if auto else "") + f"): {param_deg:g} deg taken out, magnetic")
+        return {"reference": "magnetic", "param_deg": param_deg, "decl_deg": param_deg, "source": name, "why": why}
+    ours = _field_declination(b.lg.streams.get("gps"), b.offset_us, base)
+    true_deg = param_deg if ours is None else ours
+    src = (f"{est}: the field model's (WMM) declination at its GPS position"
+           + (f" (IGRF here: {ours:.2f} deg)" if ours is not None else f" (no date: {name} assumed)"))
+    why = (f"heading true from the first 3D fix on ({src}); before it {name} = {param_deg:g} deg, replaced by "
+           f"{true_deg:.2f} deg")
+    return {"reference": "true", "param_deg": param_deg, "true_deg": true_deg, "fix_us": fix_us,
+            "decl_deg": true_deg, "source": src, "why": why}
 
 
 def _gps(b: _Builder, top: _Topics) -> None:
@@ -455,10 +549,10 @@ def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: boo
         b = _Builder(path, offset)
         try:
             _imu(b, top, raw_imu)
-            decl, decl_src = _declination(ulog)
             _mag(b, top)
-            _ahrs(b, top, decl, decl_src)
             _gps(b, top)
+            ref = _heading_reference(b, top, base)
+            _ahrs(b, top, ref)
             _baro(b, top)
             _speed(b, top)
         except (KeyError, ValueError, TypeError, IndexError) as exc:  # a field of an unexpected shape or type
@@ -471,15 +565,16 @@ def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: boo
         _home(lg, top)
     info = ulog.msg_info_dict
     lg.meta.update({
-        "declination_deg": repr(decl),
-        "declination_source": decl_src,
+        "declination_deg": repr(float(ref["decl_deg"])),
+        "declination_source": ref["source"],
         "time_base": base,
         "import.source": "PX4 ULog",
         "import.files": json.dumps([os.path.basename(path)]),
         "px4.hardware": str(info.get("ver_hw", ""))[:100],
         "px4.software": str(info.get("ver_sw", ""))[:100],
     })
-    for p in ("SENS_BOARD_ROT", "CAL_MAG0_ROT", "SYS_AUTOSTART", "SYS_MC_EST_GROUP", "EKF2_DECL_TYPE"):
+    for p in ("SENS_BOARD_ROT", "CAL_MAG0_ROT", "SYS_AUTOSTART", "SYS_MC_EST_GROUP", "EKF2_DECL_TYPE", "EKF2_MAG_DECL",
+              "ATT_MAG_DECL", "ATT_MAG_DECL_A"):
         v = _param(ulog, p)
         if v is not None:
             lg.meta[f"px4.{p}"] = repr(v)
