@@ -165,6 +165,8 @@ def test_declination_from_the_field_model_after_the_first_fix(tmp_path, monkeypa
     assert before.sum() == 500
     np.testing.assert_allclose(a.loc[before, "heading"], 94.0 - 4.0 + igrf, atol=0.01)
     np.testing.assert_allclose(a.loc[~before, "heading"], 94.0, atol=1e-9)
+    # eph (2 m) is the per-axis std, as PX4 fuses it: h_std 2 m, the sigma per axis of gins.nav.measurements.gps
+    assert (lg["gps"].loc[lg["gps"]["fix"] >= 0, "h_std"] == 2.0).all()
     # without a GPS fix the parameter stays what was applied: magnetic
     from gins.io.importers.ulog import autopilot_declination
 

@@ -434,6 +434,9 @@ def _gps(b: _Builder, top: _Topics) -> None:
     # PX4 fix_type: 0-1 none, 2 2D, 3 3D, 4 DGPS/SBAS, 5 RTK float, 6 RTK fixed -> NavSatStatus
     fix = np.select([ft < 2, ft < 4, ft < 5], [-1.0, 0.0, 1.0], 2.0)
     valid = (np.abs(lat) <= 90) & (np.abs(lon) <= 180) & (fix >= 0)
+    # eph is the 1-sigma of each horizontal axis, as PX4 uses it: ekf2 fuses north and east each with the
+    # variance max(eph, EKF2_GPS_P_NOISE)^2 (gps_control.cpp, pos_obs_var(pos_var, pos_var)), not a radial
+    # error shared by the two axes; our h_std is the same per-axis std (docs/data-model.md, Imported logs)
     h_std = np.where(valid, _col(d, "eph", path, name), np.nan)
     v_std = np.where(valid, _col(d, "epv", path, name), np.nan)
     b.add("gps", _stamp_us(d), {"lat": np.where(valid, lat, np.nan), "lon": np.where(valid, lon, np.nan),
