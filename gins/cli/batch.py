@@ -49,7 +49,7 @@ class _Progress:
                           "each dive fits its own")
         self.bar.update(e["done"], total=e["total"])
         if e["done"] == e["total"]:
-            self.bar.done()
+            self.bar.done(final=True)
             self.stage = None
 
     def close(self) -> None:

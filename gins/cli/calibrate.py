@@ -16,7 +16,15 @@ log = logging.getLogger(__name__)
 
 @click.group()
 def calibrate() -> None:
-    """Calibrate sensors from bench logs; results go into a profile TOML."""
+    """Calibrate sensors from bench logs; results go into a profile TOML.
+
+    The profile gets each key's unit and meaning in a comment line above it.
+
+    \b
+    Examples:
+      gins calibrate allan bench.mcap -o imu.toml --plot allan.png
+      gins calibrate mag tumble.mcap -o imu.toml --lat 45.78 --lon 126.68 --date 2026-06-01
+    """
 
 
 def _write_profile(out: str, update: dict, inputs: list[str], header: str) -> None:

@@ -9,7 +9,12 @@ from gins.cli.common import emit, json_option, run_command
 
 @click.group("export")
 def export() -> None:
-    """Export a mission's navigation solution to community formats: OceanGliders OG1 netCDF."""
+    """Export a mission's navigation solution to community formats: OceanGliders OG1 netCDF.
+
+    \b
+    Examples:
+      gins export og1 out-sg167/ -o sg167-og1.nc --meta deployment.toml
+    """
 
 
 @export.command()

@@ -14,7 +14,16 @@ log = logging.getLogger(__name__)
 
 @click.group("import")
 def import_group() -> None:
-    """Import vendors' logs (Seaglider, Slocum, PX4 ULog, ROS bags) as gins logs."""
+    """Import vendors' logs (Seaglider, Slocum, PX4 ULog, ROS bags) as gins logs.
+
+    A log is imported when gins can navigate with it: an IMU, or an attitude with depth.
+
+    \b
+    Examples:
+      gins import seaglider dives/ -o sg167/
+      gins import ulog flight.ulg -o flight.mcap
+      gins import rosbag test1.bag -o husky.mcap --imu-mount 90,0,-90 --orientation-frame nwu
+    """
 
 
 @import_group.command()

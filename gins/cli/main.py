@@ -93,7 +93,14 @@ def cli(verbose: int, quiet: bool) -> None:
     """Post-processing of underwater-glider navigation logs (INS/DR, EKF/RK4).
 
     Results go to stdout, messages to stderr. Logs are MCAP files (ROS 2, CDR)
-    or Parquet folders; see each command's --help.
+    or Parquet folders; see each command's --help. Shell completion:
+    eval "$(_GINS_COMPLETE=bash_source gins)" (zsh_source, fish_source).
+
+    \b
+    Examples:
+      gins pipeline
+      gins simulate trolley-rect -o t.mcap && gins info t.mcap
+      gins -q process aligned/ -p calibration/estimated.toml -o nav/ --json
     """
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     handler = logging.StreamHandler()

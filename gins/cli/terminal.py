@@ -164,7 +164,9 @@ class Progress:
         print(line, file=self.stream, flush=True)
         self.pending = False
 
-    def done(self) -> None:
+    def done(self, final: bool = False) -> None:
+        """End the step; off a terminal, a count's last state is said when it took over a second, has
+        a description, or ``final``."""
         if self._bar is not None:
             t = self._bar.tasks[0]
             if t.total is not None and self.unit == "%":   # a count stays what it counted
@@ -173,7 +175,8 @@ class Progress:
             self._bar = None
             _LIVE.discard(self)
         elif self.enabled and self.what:
-            if self.unit != "%" and self.pending and (self.text is not None or time.perf_counter() - self.t0 > 1.0):
+            said = final or self.text is not None or time.perf_counter() - self.t0 > 1.0
+            if self.unit != "%" and self.pending and said:
                 self._plain()   # a count's last state (batch: the final counts)
             elif self.unit == "%" and time.perf_counter() - self.t0 > 1.0:
                 print(f"{self.what}: done in {time.perf_counter() - self.t0:.1f} s", file=self.stream, flush=True)

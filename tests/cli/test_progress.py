@@ -94,7 +94,8 @@ def steps(monkeypatch):
 
 
 def _rises_to_one(fs: list[float], least: int = 2) -> bool:
-    return len(fs) >= least and all(b >= a for a, b in zip(fs, fs[1:])) and fs[-1] == pytest.approx(1.0)
+    rising = all(b >= a for a, b in zip(fs[:-1], fs[1:], strict=True))
+    return len(fs) >= least and rising and fs[-1] == pytest.approx(1.0)
 
 
 def test_align_process_report_report_their_progress(tmp_path, run, steps):
