@@ -1,4 +1,5 @@
-"""Frames, rotations and the Euler-angle convention: the one home of DESIGN section 1.
+"""Frames, rotations and the Euler-angle convention: the one home of docs/conventions.md#frames
+and docs/conventions.md#attitude-and-euler-angles.
 
 - navigation frame n: local-level ENU (east, north, up);
 - body frame b: FLU (forward, left, up), as ROS REP-103;

@@ -1,4 +1,4 @@
-"""Calibration profiles (DESIGN section 3): TOML files read by every command, written by calibrate.
+"""Calibration profiles (docs/profiles.md): TOML files read by every command, written by calibrate.
 
 A profile is a nested dict; ``SCHEMA`` below is the one description of its keys,
 their units and the values they accept (README "Profiles" lists it). ``load``

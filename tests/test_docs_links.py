@@ -38,9 +38,33 @@ def test_relative_links_resolve():
 
 
 def test_docs_do_not_cite_the_project_notes():
-    """The README and docs/ stand alone: no reference to the team's DESIGN.md, which a user does not
-    have (issue 16; review: docs/navigation.md cited 'DESIGN section 4')."""
-    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    """The README, docs/ and the code's docstrings and comments stand alone: no reference to the
+    team's DESIGN.md, which a user does not have (issue 16; reviews: docs/navigation.md cited 'DESIGN
+    section 4', then 34 docstrings in gins/ cited DESIGN sections)."""
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "gins").rglob("*.py"))]
     bad = [f"{f.relative_to(ROOT)}:{i}" for f in files for i, line in enumerate(f.read_text().splitlines(), 1)
            if re.search(r"\bDESIGN\b", line)]
     assert not bad, bad
+
+
+def test_code_citations_of_docs_resolve():
+    """Where a docstring or comment in gins/ points at a page of docs/ (docs/PAGE.md#heading), the
+    page and its heading exist."""
+    pages = {p.name: {_slug(m.group(1)) for m in re.finditer(r"^#+\s+(.*)$", _text(p), flags=re.M)}
+             for p in (ROOT / "docs").glob("*.md")}
+    bad, n = [], 0
+    for f in sorted((ROOT / "gins").rglob("*.py")):
+        for i, line in enumerate(f.read_text().splitlines(), 1):
+            for m in re.finditer(r"docs/([\w-]+\.md)(?:#([\w-]+))?", line):
+                n += 1
+                page, frag = m.group(1), m.group(2)
+                if page not in pages or (frag and frag not in pages[page]):
+                    bad.append(f"{f.relative_to(ROOT)}:{i}: {m.group(0)}")
+    assert n >= 34 and not bad, bad
+
+
+def test_the_profile_schema_page_is_the_schema():
+    """docs/profiles.md holds gins.profile.schema_table() as it is (one home: the schema)."""
+    from gins.profile import schema_table
+
+    assert schema_table() in (ROOT / "docs" / "profiles.md").read_text()

@@ -6,7 +6,7 @@ rad/s, accelerometer m/s^2) at interval ``tau0``; the cluster time is
 
     AVAR(tau) = < (x[k+2m] - 2 x[k+m] + x[k])^2 > / (2 tau^2),   x = tau0 * cumsum(y)
 
-The model of DESIGN section 5,
+The model of docs/sensor-models.md#the-model,
 
     AVAR(tau) = K3^2/tau + K2^2 tau/3 + K1^2 g(tau; T),
     g = (1/tau) [1 - (T/(2 tau)) (3 - 4 e^(-tau/T) + e^(-2 tau/T))],

@@ -1,4 +1,5 @@
-"""The Allan-variance model of the sensor error model (DESIGN sections 4 and 5): numpy only.
+"""The Allan-variance model of the sensor error model (docs/sensor-models.md#imu-error-model,
+docs/sensor-models.md#allan-variance-calibration): numpy only.
 
     AVAR(tau) = K3^2/tau + K2^2 tau/3 + K1^2 g(tau; T),
     g(tau; T) = (1/tau) [1 - (T/(2 tau)) (3 - 4 e^(-tau/T) + e^(-2 tau/T))]
@@ -45,7 +46,7 @@ def gm_shape(tau, T):
 
 
 def model_avar(tau, K1: float, K2: float, K3: float, T: float):
-    """The model AVAR [unit^2] at cluster times tau [s] (DESIGN section 5).
+    """The model AVAR [unit^2] at cluster times tau [s] (docs/sensor-models.md#the-model).
 
     K3 white noise density [unit/sqrt(Hz)], K2 random walk [unit/sqrt(s)],
     K1 Gauss-Markov [unit*sqrt(s)] (steady-state sigma K1/sqrt(2T)), T [s].

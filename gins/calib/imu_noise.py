@@ -23,7 +23,7 @@ SENSORS = {"gyro": ("gyro", "rad/s"), "accel": ("accel", "m/s^2")}
 
 def calibrate(lg: Log, stream: str = "imu", skip_s: float = 0.0, taus_per_decade: int = 10,
               segment: str = "all", level: float = 0.95) -> dict:
-    """Fit the DESIGN section 4 constants of every axis of a static IMU log.
+    """Fit the constants (docs/sensor-models.md#imu-error-model) of every axis of a static IMU log.
 
     Returns a dict (SI units) with ``gyro``/``accel`` -> axis -> fit, ``taus``,
     ``avar`` per sensor and axis, the checks, ``sample_rate_hz`` and ``duration_s``.

@@ -1,4 +1,4 @@
-"""Magnetometer calibration (DESIGN section 6) and tilt-compensated heading.
+"""Magnetometer calibration (docs/sensor-models.md#magnetometer-model-and-calibration) and tilt-compensated heading.
 
 ``calibrate`` fits the hard-iron offset b and the symmetric positive-definite
 soft-iron matrix W of ``h = W (m - b)`` so that |h| is the local field norm F:
@@ -68,7 +68,7 @@ def heading(m: np.ndarray, pitch, roll, hard_iron, soft_iron, declination: float
             mount: np.ndarray | str = "flu") -> np.ndarray:
     """Tilt-compensated true heading [rad] from raw magnetometer samples.
 
-    m : raw samples in the sensor frame; pitch, roll [rad] (DESIGN section 1);
+    m : raw samples in the sensor frame; pitch, roll [rad] (docs/conventions.md#attitude-and-euler-angles);
     declination [rad, east positive]; mount : sensor-to-body rotation.
     """
     h_body = apply(m, hard_iron, soft_iron) @ frames.mount_matrix(mount).T

@@ -1,4 +1,4 @@
-"""``gins convert``: MCAP <-> Parquet folder, lossless for the streams of DESIGN section 2."""
+"""``gins convert``: MCAP <-> Parquet folder, lossless for the streams of docs/data-model.md#the-streams."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``gins simulate``: realistic logs with ground truth (DESIGN section 9)."""
+"""``gins simulate``: realistic logs with ground truth (docs/simulation.md)."""
 
 from __future__ import annotations
 

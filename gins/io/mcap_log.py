@@ -1,6 +1,6 @@
 """Logs <-> MCAP (ROS 2 profile, CDR): which stream is which message, field by field.
 
-Known streams map to standard message types (DESIGN section 2); any other
+Known streams map to standard message types (docs/data-model.md#mcap); any other
 stream of numeric columns is written as a flat ``gins_msgs/msg/<Name>``
 message (a ``std_msgs/Header`` and one field per column), which ROS 2 tools
 decode from its schema text, so that every stream round-trips bit-exactly.
@@ -503,7 +503,7 @@ def read_mcap(path: str | os.PathLike, topics: dict[str, str] | None = None, ign
     Parameters
     ----------
     path : the MCAP file
-    topics : {stream: topic} overrides of the default topics (DESIGN section 2)
+    topics : {stream: topic} overrides of the default topics (docs/data-model.md#mcap)
     ignore_crc : read chunks whose CRC fails instead of dropping them
     streams : names of the streams to read (None: all)
 

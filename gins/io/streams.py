@@ -1,8 +1,8 @@
-"""The log data model (DESIGN section 2): named streams of time-sorted columns.
+"""The log data model (docs/data-model.md#logs-and-streams): named streams of time-sorted columns.
 
 A stream is a pandas DataFrame with an int64 ``t`` column (ns since the Unix
 epoch, the sample time) and SI-unit columns, except angles in degrees in the
-``ahrs``, ``gps``, ``truth`` and ``nav`` streams as DESIGN section 2 has them.
+``ahrs``, ``gps``, ``truth`` and ``nav`` streams as docs/data-model.md#the-streams has them.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Euler angles of C_b^n and their Jacobian in the phi-angle error (DESIGN section 7).
+"""Euler angles of C_b^n and their Jacobian in the phi-angle error (docs/navigation.md#the-euler-jacobian).
 
 Attitude: with ``C_est = (I - [phi x]) C_true`` the Euler angles of C_est differ
 from the true ones by ``J(C) phi`` where J is the full 3x3 Jacobian below (heading,
@@ -17,7 +17,7 @@ jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 @jit
 def euler_of(C):
-    """heading (0..2 pi), pitch, roll [rad] of C_b^n (DESIGN section 1)."""
+    """heading (0..2 pi), pitch, roll [rad] of C_b^n (docs/conventions.md#attitude-and-euler-angles)."""
     pitch = np.arctan2(C[2, 0], np.sqrt(C[2, 1] ** 2 + C[2, 2] ** 2))
     roll = np.arctan2(C[2, 1], C[2, 2])
     heading = np.arctan2(C[0, 0], C[1, 0]) % (2 * np.pi)

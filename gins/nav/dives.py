@@ -1,4 +1,5 @@
-"""Dives: segmentation of a glider log into dives, and the per-dive table (DESIGN section 11).
+"""Dives: segmentation of a glider log into dives, and the per-dive table
+(docs/navigation.md#dives-and-the-depth-averaged-current).
 
 A dive runs from the last GPS fix before the vehicle goes under (deeper than ``UNDER_M``) to the
 first fix after it is back at the surface; its underwater part from going under to coming up.

@@ -1,6 +1,6 @@
 """The filter loop, compiled: propagate -> predict -> gate -> update -> feed back.
 
-One loop serves the three filters of DESIGN section 7; they differ only where the table says:
+One loop serves the three filters of docs/navigation.md#the-three-filters; they differ only where the table says:
 
 - ``MODE_EKF_RK4``: closed loop, RK4 nominal prediction, RK4 continuous-discrete covariance;
 - ``MODE_EKF``: closed loop, first-order (Euler) nominal step, Phi = I + F dt;

@@ -1,4 +1,4 @@
-"""The phi-angle error model in ENU with metric position errors (DESIGN section 7).
+"""The phi-angle error model in ENU with metric position errors (docs/navigation.md#error-model).
 
 Errors are estimated minus true, ``C_est = (I - [phi x]) C_true``; the gyro and
 accelerometer bias errors enter as ``d omega_ib = -d b_g``, ``d f = -d b_a``:

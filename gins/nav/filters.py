@@ -307,7 +307,7 @@ def _initial_state(lay: StateLayout, psi0, pitch0, roll0, lat0, lon0, h0, aoa0) 
 def bias_time_constants(lay: StateLayout, nz: dict) -> tuple[np.ndarray, np.ndarray]:
     """The time constants [s] (3,) of the BA and BG blocks, for the accelerometer and the gyro.
 
-    The simulator's bias (and the profile's model, DESIGN section 4) is a constant turn-on bias
+    The simulator's bias (and the profile's model, docs/sensor-models.md#imu-error-model) is a constant turn-on bias
     plus a random walk plus a Gauss-Markov part. With 21 states BA/BG are the Gauss-Markov part
     (its T; nominal and error decay alike) and BA_RW/BG_RW the turn-on bias with its random walk;
     with 15 states BA/BG are the whole bias, the turn-on bias does not decay: T = inf, a random

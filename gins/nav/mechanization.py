@@ -1,4 +1,4 @@
-"""Strapdown mechanization in ENU (DESIGN section 7): the nominal state's ODE and its steps.
+"""Strapdown mechanization in ENU (docs/navigation.md#strapdown-mechanization): the nominal state's ODE and its steps.
 
 dq/dt = q * [0, omega_nb^b] / 2,   omega_nb^b = (gyro - b_g) - C^T (omega_ie^n + omega_en^n)
 dv/dt = C (accel - b_a) + g^n - (2 omega_ie^n + omega_en^n) x v

@@ -1,4 +1,4 @@
-"""Rauch-Tung-Striebel smoothing of the error-state filter's forward pass (DESIGN section 11).
+"""Rauch-Tung-Striebel smoothing of the error-state filter's forward pass (docs/navigation.md#rts-smoother).
 
 The forward pass records, at the initial state and at each aiding epoch k: P-(k) and P+(k) (before
 and after the epoch's updates), Phi(k, k-1) the transition from the previous epoch, the error

@@ -1,4 +1,4 @@
-"""The RTS smoother over a log of any length (DESIGN section 11; the algebra is ``smoother``'s).
+"""The RTS smoother over a log of any length (docs/navigation.md#rts-smoother; the algebra is ``smoother``'s).
 
 The forward pass's records (``Records``) go into column tables as the chunks come (raw scratch
 files for a long log: a day of 10 Hz aiding with 18 states is about 8 GB): per aiding epoch

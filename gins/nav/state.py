@@ -7,7 +7,7 @@ has a dimension in each. Compiled code reaches a block through the layout's
 offset arrays, indexed by the block's name (``POS``, ``VEL``, ...), never by a
 number; ``-1`` marks a block that is not in this run's state.
 
-Sign convention (DESIGN section 7): errors are estimated minus true, so the
+Sign convention (docs/conventions.md#signs-of-errors-corrections-and-offsets): errors are estimated minus true, so the
 correction of a nominal state by an error estimate ``dx`` is ``x (-) dx``.
 """
 

@@ -1,4 +1,4 @@
-"""Error statistics of navigation solutions against references (DESIGN section 8).
+"""Error statistics of navigation solutions against references (docs/reports.md#errors-against-the-references).
 
 Angles in degrees (heading errors wrapped to +-180), positions in metres in a
 local ENU frame at the first GPS fix. References are brought to the solution's

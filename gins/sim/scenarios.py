@@ -1,4 +1,4 @@
-"""The scenarios of DESIGN section 9: trajectories and what each log carries."""
+"""The scenarios (docs/simulation.md#scenarios): trajectories and what each log carries."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Sensor error models of DESIGN sections 4 and 6, exactly discretized.
+"""Sensor error models (docs/sensor-models.md#imu-error-model and
+docs/sensor-models.md#magnetometer-model-and-calibration), exactly discretized.
 
 Per axis: measured = true + x_GM + x_RW + eta, with
 ``x_GM[k+1] = e^(-dt/T) x_GM[k] + sqrt(K1^2/(2T) (1 - e^(-2dt/T))) n``,

@@ -49,7 +49,7 @@ def simulate(scenario: str, duration: float | None = None, seed: int = 0, imu_ra
     seed : random seed; the same arguments give the same log, bit for bit
     imu_rate : Hz (scenario default if None: 1 Hz for the trolley, as in the paper); glider-noimu
         has no IMU and refuses it (its truth is at ``truth_rate``, default 1 Hz)
-    profile : sensor constants (DESIGN section 3); the built-in ``SIM_TRUTH`` if None
+    profile : sensor constants (docs/profiles.md); the built-in ``SIM_TRUTH`` if None
     start_lat, start_lon : deg; date : YYYY-MM-DD (geomagnetic field, log epoch)
     clock_delays : {stream: s} added to the stamps of ahrs, mag, gps, speed, depth (default
         ``DEFAULT_CLOCK_DELAYS``; none for glider-noimu, one computer's clock); the offset that

@@ -1,7 +1,7 @@
 """PX4 flight logs (ULog, ``.ulg``) through pyulog -> gins streams.
 
 PX4's body frame is FRD (x forward, y right, z down) and its navigation frame
-NED; ours are FLU and ENU (DESIGN section 1). What is read, in order of
+NED; ours are FLU and ENU (docs/conventions.md#frames). What is read, in order of
 preference, and what it becomes:
 
 - ``imu``: ``sensor_combined`` (gyro and accelerometer, calibrated and rotated

@@ -4,7 +4,7 @@ orientation, an autopilot's attitude) against the INS heading, for logs without 
 z = psi_ref [rad] (1): the ``ahrs`` stream's heading, plus the declination when its
 ``heading_reference`` is ``magnetic`` (a true heading either way). Innovation psi_ins - psi_ref,
 wrapped to +-pi; H is the heading row of the Euler Jacobian in the phi-angle error
-(DESIGN section 7): heading depends on all three phi components.
+(docs/navigation.md#the-euler-jacobian): heading depends on all three phi components.
 
 Chosen by ``--heading-aiding`` (``gins.nav.heading_aiding``: never beside the magnetometer heading, an
 AHRS heading is mostly that magnetometer and both would count it twice), at most one a second: the

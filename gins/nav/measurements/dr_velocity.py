@@ -1,5 +1,6 @@
 """DR velocity: the speed through water along the filter's own attitude, plus the current, against
-the INS velocity over the ground (eqs. 15-19 with the glider caveat of DESIGN sections 7 and 11).
+the INS velocity over the ground (eqs. 15-19 with the glider caveat of
+docs/navigation.md#dr_velocity-the-dead-reckoning-velocity).
 
     v_ground = C_b^n u_b (1 + k) s + [c_E, c_N, 0],   u_b = [cos a, 0, -sin a]
 

@@ -1,5 +1,6 @@
 """Magnetic heading: the calibrated field in the body frame, tilt-compensated with the filter's own
-pitch and roll, plus the declination, against the INS heading (DESIGN sections 1 and 7).
+pitch and roll, plus the declination, against the INS heading (docs/conventions.md#levelling-and-magnetic-heading,
+docs/navigation.md#heading-magnetometer-heading).
 
 z = m^b [T] (3). Innovation psi_ins - psi_mag, wrapped to +-pi; H carries the heading row of the
 Euler Jacobian minus the tilt-compensation's dependence on pitch and roll.
@@ -21,7 +22,7 @@ CODE = 0
 
 @jit
 def mag_heading(m_b, pitch, roll, decl):
-    """atan2 of the levelled field + declination: DESIGN section 1."""
+    """atan2 of the levelled field + declination: docs/conventions.md#levelling-and-magnetic-heading."""
     cr, sr = np.cos(roll), np.sin(roll)
     cp, sp = np.cos(pitch), np.sin(pitch)
     y1 = cr * m_b[1] - sr * m_b[2]          # Rx(roll) m

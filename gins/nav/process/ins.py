@@ -1,4 +1,4 @@
-"""The strapdown INS as a process model (DESIGN section 7), on the named state blocks.
+"""The strapdown INS as a process model (docs/navigation.md#strapdown-mechanization), on the named state blocks.
 
 Inputs are IMU samples (rate [rad/s] and specific force [m/s^2], FLU), linearly
 interpolated within an interval. The nominal state holds q_b^n, v^n, (lat, lon, h),
