@@ -55,7 +55,7 @@ def stop_live() -> None:
 
 def _columns():
     """The bar's columns after the description: the bar, the count, the rate, the time left."""
-    from rich.progress import BarColumn, ProgressColumn, TextColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, ProgressColumn, TimeRemainingColumn
     from rich.text import Text
 
     class Count(ProgressColumn):
@@ -73,9 +73,23 @@ def _columns():
         def render(self, task) -> Text:
             speed = task.finished_speed or task.speed
             unit = task.fields.get("unit", "")
+            if task.total is None:
+                return Text("")
             return Text("-" if speed is None else f"{speed:.3g} {unit}/s", style="progress.data.speed")
 
-    return BarColumn(bar_width=24), Count(), Rate(), TextColumn("eta"), TimeRemainingColumn()
+    class Eta(ProgressColumn):
+        """``eta 0:00:12``: the time left (nothing for a step of unknown length)."""
+
+        def __init__(self):
+            super().__init__()
+            self.left = TimeRemainingColumn()
+
+        def render(self, task) -> Text:
+            if task.total is None:
+                return Text("")
+            return Text("eta ") + self.left.render(task)
+
+    return BarColumn(bar_width=24), Count(), Rate(), Eta()
 
 
 class Progress:
