@@ -227,7 +227,7 @@ def _mission(paths, prof, out: Path, smooth, holdout, surface_drift, declination
 
     def progress(i, n, name, error):
         if i == 1 or pr.what == "":
-            pr.step("dives", n)
+            pr.step("gins pipeline: dives", n, unit="dives")
         if error:
             failed.append(name)
         pr.advance()
