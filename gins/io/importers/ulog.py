@@ -54,7 +54,7 @@ import pandas as pd
 
 from gins import frames
 from gins.errors import InputError
-from gins.io.importers import navigable, require_navigable
+from gins.io.importers import require_navigable
 from gins.io.streams import Log
 from gins.units import TESLA_PER_GAUSS
 
@@ -305,9 +305,7 @@ def _imu(b: _Builder, top: _Topics, raw: bool) -> None:
         if raw:
             also = " (without --raw-imu, its sensor_combined is read)" if "sensor_combined" in top else ""
             raise InputError(f"{path}: no raw IMU data for --raw-imu: the log has no {lacks}{also}")
-        b.problems.append(f"{path}: no IMU data: the log has no sensor_combined (nor sensor_gyro and "
-                          "sensor_accel)")
-        return
+        return   # no IMU: require_navigable says what the log lacks
     (dg, ig), (da, ia) = g, a
     tg = _stamp_us(dg)
     gyro = frd_to_flu(np.stack([_col(dg, k, path, "sensor_gyro") for k in "xyz"], -1))
@@ -561,9 +559,6 @@ def read_ulog(path: str | os.PathLike, instance: int | None = None, raw_imu: boo
         except (KeyError, ValueError, TypeError, IndexError) as exc:  # a field of an unexpected shape or type
             raise InputError(f"{path}: unexpected ULog content ({type(exc).__name__}: {str(exc)[:100]})") from None
         lg = b.lg
-        if not navigable(s for s, df in lg.streams.items() if len(df)):
-            for p in b.problems:   # what was found wrong on the way, before the refusal
-                log.warning(p)
         require_navigable(lg, path)
         _home(lg, top)
     info = ulog.msg_info_dict
