@@ -97,7 +97,8 @@ class _FakeULog:
     """What read_ulog reads of pyulog's ULog, built by hand: a level vehicle at PX4 yaw 94 deg for
     10 s, a GPS whose first 3D fix comes at 5 s (UTC known), and the parameters given."""
 
-    def __init__(self, params: dict):
+    def __init__(self, params: dict, info: dict | None = None, origin_us: float | None = None,
+                 eph_before_3s: float = 2.0):
         n = 1000
         t = 1_000_000 + np.arange(n) * 10_000.0          # us since boot, 100 Hz
         q = _px4_quat(94.0, 0.0, 0.0)
@@ -111,19 +112,25 @@ class _FakeULog:
         k = len(tg)
         gps = {"timestamp": tg, "time_utc_usec": tg + 1.6e15, "latitude_deg": np.full(k, 63.4),
                "longitude_deg": np.full(k, 10.4), "altitude_msl_m": np.full(k, 100.0),
-               "fix_type": np.where(tg < 6_000_000, 0, 3), "eph": np.full(k, 2.0), "epv": np.full(k, 4.0)}
+               "fix_type": np.where(tg < 6_000_000, 0, 3), "eph": np.where(tg < 3_000_000, eph_before_3s, 2.0),
+               "epv": np.full(k, 4.0)}
         mk = lambda name, d: type("D", (), {"name": name, "multi_id": 0, "data": d})()  # noqa: E731
         self.data_list = [mk("sensor_combined", sc), mk("vehicle_attitude", att), mk("vehicle_gps_position", gps)]
+        if origin_us is not None:   # ekf2's origin set at origin_us (nan: never), as vehicle_local_position says
+            on = tg >= origin_us
+            self.data_list.append(mk("vehicle_local_position", {
+                "timestamp": tg, "xy_global": on.astype(np.uint8),
+                "ref_timestamp": np.where(on, origin_us if np.isfinite(origin_us) else 0, 0).astype(np.uint64)}))
         self.initial_parameters = params
-        self.msg_info_dict = {}
+        self.msg_info_dict = info or {}
         self.has_data_appended = True
         self.file_corruption = False
 
 
-def _fake_read(tmp_path, monkeypatch, params):
+def _fake_read(tmp_path, monkeypatch, params, **kw):
     from gins.io.importers import ulog
 
-    monkeypatch.setattr(ulog, "_open", lambda path: _FakeULog(params))
+    monkeypatch.setattr(ulog, "_open", lambda path: _FakeULog(params, **kw))
     p = tmp_path / "fake.ulg"
     p.write_bytes(b"ULog")
     return read_ulog(p)
@@ -248,19 +255,62 @@ def test_sample_ulg_accel_and_mag_agree_with_the_autopilot(sample):
     assert np.median(frames.wrap_180(h - ref_h)) == pytest.approx(0, abs=0.35)
 
 
+PX4_1_11_2 = {"ver_sw_release": 0x010B02FF}   # 1.11.2, the release of sample_log_small.ulg
+PX4_1_13_0 = {"ver_sw_release": 0x010D00FF}
+
+
+def _turned_before(lg) -> int:
+    """How many ahrs samples the importer turned from the parameter (4 deg) onto IGRF's declination:
+    the fake's yaw is 94 throughout; a sample left alone stays 94."""
+    return int((np.abs(lg["ahrs"]["heading"].to_numpy() - 94.0) > 1e-6).sum())
+
+
+def test_ekf2_up_to_1_11_takes_the_field_model_at_its_origin(tmp_path, monkeypatch):
+    """PX4 1.11's ekf2 (PX4-ECL Release_v1.11, Ekf::getMagDeclination) applies its field model's declination
+    only once _NED_origin_initialised (its GPS checks passed), not at the first fix: here the origin at 8 s
+    (vehicle_local_position.xy_global, ref_timestamp), the first 3D fix at 6 s: 700 samples (1-8 s) were on
+    EKF2_MAG_DECL, not 500."""
+    params = {"EKF2_DECL_TYPE": 7, "EKF2_MAG_DECL": 4.0}
+    lg = _fake_read(tmp_path, monkeypatch, params, info=PX4_1_11_2, origin_us=8_000_000.0)
+    assert lg.stream_meta["ahrs"]["heading_reference"] == "true"
+    assert _turned_before(lg) == 700
+    # the origin never set in the log: the parameter applied throughout, taken out (magnetic)
+    lg = _fake_read(tmp_path, monkeypatch, params, info=PX4_1_11_2, origin_us=float("nan"))
+    assert lg.stream_meta["ahrs"]["heading_reference"] == "magnetic"
+    np.testing.assert_allclose(lg["ahrs"]["heading"], 90.0, atol=1e-9)
+    assert float(lg.meta["declination_deg"]) == 4.0 and lg.meta["declination_source"] == "EKF2_MAG_DECL"
+    # from 1.12 (ECL 4c2355a: 'a rough 2D fix is still sufficient to lookup declination') the first fix
+    # with fix_type >= 2 counts even before the origin: 500 samples, the origin never set or not
+    for origin in (float("nan"), 8_000_000.0):
+        lg = _fake_read(tmp_path, monkeypatch, params, info=PX4_1_13_0, origin_us=origin)
+        assert lg.stream_meta["ahrs"]["heading_reference"] == "true"
+        assert _turned_before(lg) == 500
+
+
+def test_q_estimator_takes_the_field_model_at_the_first_gps_under_20_m(tmp_path, monkeypatch):
+    """AttitudeEstimatorQ with ATT_MAG_DECL_A: every GPS message with eph < 20 m sets the declination,
+    fix_type not looked at: eph 50 m before 3 s, 2 m after (the 3D fix only at 6 s): 200 samples turned."""
+    params = {"SYS_MC_EST_GROUP": 1, "ATT_MAG_DECL": 4.0, "ATT_MAG_DECL_A": 1}
+    lg = _fake_read(tmp_path, monkeypatch, params, eph_before_3s=50.0)
+    assert lg.stream_meta["ahrs"]["heading_reference"] == "true"
+    assert _turned_before(lg) == 200
+
+
 def test_sample_log_small_streams_gps_utc():
     lg = read_ulog(_real("sample_log_small.ulg"))
     assert sorted(lg.streams) == ["ahrs", "baro", "gps", "imu", "mag", "speed"]
     assert lg.meta["time_base"].startswith("utc")
     start = dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC)
     assert start.strftime("%Y-%m-%d %H:%M") == "2021-04-21 06:30"  # from vehicle_gps_position.time_utc_usec
-    # EKF2_DECL_TYPE 7 (bit 0) with GPS: ekf2 applied its field model's declination at its position, not
-    # EKF2_MAG_DECL (3.9908, saved at an earlier place): the stream is true, on IGRF's 4.17 deg here
+    # EKF2_DECL_TYPE 7 (bit 0) on PX4 1.11.2: ekf2 takes its field model's declination once its origin
+    # is set, which it never was in these 6.5 s (vehicle_local_position.xy_global 0 throughout; the GPS's
+    # eph 3.2 m above EKF2_REQ_EPH 3 m): EKF2_MAG_DECL (3.9908, saved at an earlier place) applied
+    # throughout, taken out: the stream is magnetic
     assert float(lg.meta["px4.EKF2_MAG_DECL"]) == pytest.approx(3.9908, abs=1e-4)
     assert float(lg.meta["px4.EKF2_DECL_TYPE"]) == 7
-    assert float(lg.meta["declination_deg"]) == pytest.approx(4.17, abs=0.01)
-    assert lg.meta["declination_source"].startswith("ekf2: the field model's (WMM) declination")
-    assert lg.stream_meta["ahrs"]["heading_reference"] == "true"
+    assert float(lg.meta["declination_deg"]) == pytest.approx(3.9908, abs=1e-4)
+    assert lg.meta["declination_source"] == "EKF2_MAG_DECL"
+    assert lg.stream_meta["ahrs"]["heading_reference"] == "magnetic"
     g = lg["gps"]
     assert len(g) == 32
     first = g.iloc[0]

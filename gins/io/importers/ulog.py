@@ -17,9 +17,10 @@ preference, and what it becomes:
   made our q_b^n (FLU -> ENU) and marine Euler angles. Its yaw is the magnetic
   heading plus the declination the autopilot applied (``autopilot_declination``):
   with ``EKF2_DECL_TYPE`` bit 0 (EKF2) or ``ATT_MAG_DECL_A`` (the Q estimator) set
-  and a GPS fix, its field model's (WMM) at its position, from the first 3D fix
-  on (before it, the parameter): the stream is then ``true``, the samples before
-  the fix moved from the parameter to our IGRF declination; otherwise the
+  and a GPS fix, its field model's (WMM) at its position from when it took it
+  (``field_model_from_us``: ekf2 up to PX4 1.11 only once its origin is set; before
+  it, the parameter): the stream is then ``true``, the samples before moved from
+  the parameter to our IGRF declination; otherwise (or never taken) the
   parameter (``EKF2_MAG_DECL``, ``ATT_MAG_DECL``) throughout, a value a user set
   or the one saved (bit 1) at another place: it is taken out and the stream is
   ``magnetic``, so that the report adds the declination our own solution used.
@@ -242,19 +243,77 @@ def autopilot_declination(params: dict) -> tuple[str, float, str, bool]:
     return "unknown", 0.0, "none in the log (0 assumed)", False
 
 
-def first_fix_us(top: _Topics) -> float | None:
-    """The boot time [us] of the GPS's first valid 3D fix (when PX4 learns its position), or None."""
+def px4_release(info: dict) -> tuple[int, int] | None:
+    """PX4's (major, minor) version from the log's ``ver_sw_release`` (0xMMmmpptt), or None."""
+    v = info.get("ver_sw_release")
+    try:
+        v = int(v)
+    except (TypeError, ValueError):
+        return None
+    return ((v >> 24) & 0xFF, (v >> 16) & 0xFF) if v > 0 else None
+
+
+def _gps_columns(top: _Topics) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """(stamps [us since boot], fix_type, eph [m], lat [deg]) of the GPS topic, or None."""
     for name in ("vehicle_gps_position", "sensor_gps"):
         got = top.get(name)
         if got is None or "fix_type" not in got[0]:
             continue
         d = got[0]
-        ok = np.asarray(d["fix_type"], dtype=float) >= 3
         lat = np.asarray(d["latitude_deg"], float) if "latitude_deg" in d else np.asarray(d["lat"], float) * 1e-7
-        ok &= np.isfinite(lat) & (np.abs(lat) <= 90) & (lat != 0)
-        if ok.any():
-            return float(_stamp_us(d)[ok].min())
+        eph = np.asarray(d["eph"], float) if "eph" in d else np.full(len(lat), np.nan)
+        return _stamp_us(d), np.asarray(d["fix_type"], dtype=float), eph, lat
     return None
+
+
+def ekf2_origin_us(top: _Topics) -> float | None:
+    """The boot time [us] ekf2 set its origin (its GPS checks passed), from ``vehicle_local_position``
+    (``xy_global``, ``ref_timestamp``); nan when the topic says it was never set, None when not logged."""
+    got = top.get("vehicle_local_position")
+    if got is None or "xy_global" not in got[0]:
+        return None
+    d = got[0]
+    on = np.asarray(d["xy_global"]).astype(bool)
+    if not on.any():
+        return float("nan")
+    i = int(np.argmax(on))
+    ref = float(d["ref_timestamp"][i]) if "ref_timestamp" in d else 0.0
+    return ref if 0 < ref <= float(_stamp_us(d)[i]) else float(_stamp_us(d)[i])
+
+
+def field_model_from_us(top: _Topics, estimator: str, release: tuple[int, int] | None) -> float | None:
+    """The boot time [us] from which the autopilot's yaw carries its field model's declination, or None.
+
+    PX4's source: the Q estimator takes it from every GPS message with ``eph`` < 20 m
+    (``AttitudeEstimatorQ``, ``ATT_MAG_DECL_A``). ekf2's ``getMagDeclination`` takes it once its origin
+    is set (its GPS checks passed: ``vehicle_local_position.xy_global``), and from PX4 1.12 on (PX4-ECL
+    4c2355a, 2020-09) already at the first rough fix (``fix_type`` >= 2, ``eph`` < 1000 m); up to 1.11
+    (ECL's ``Release_v1.11``) the parameter stays until the origin, which a log can end without. A log
+    without ``vehicle_local_position`` and before 1.12: the first 3D fix (the checks' earliest pass)."""
+    gps = _gps_columns(top)
+    good = None
+    if gps is not None:
+        t, ft, eph, lat = gps
+        good = np.isfinite(lat) & (np.abs(lat) <= 90) & (lat != 0)
+    if estimator == "attitude_estimator_q":
+        if good is None:
+            return None
+        ok = good & (eph < 20)
+        return float(t[ok].min()) if ok.any() else None
+    origin = ekf2_origin_us(top)
+    rough = None
+    if good is not None:
+        ok = good & (ft >= 2) & (eph < 1000)
+        rough = float(t[ok].min()) if ok.any() else None
+    if release is None or release >= (1, 12):
+        times = [x for x in (origin, rough) if x is not None and np.isfinite(x)]
+        return min(times) if times else None
+    if origin is not None:
+        return origin if np.isfinite(origin) else None
+    if good is None:
+        return None
+    ok = good & (ft >= 3)
+    return float(t[ok].min()) if ok.any() else None
 
 
 def rotate_heading(q: np.ndarray, delta_rad: np.ndarray) -> np.ndarray:
@@ -392,17 +451,18 @@ def _heading_reference(b: _Builder, top: _Topics, base: str) -> dict:
     """What the autopilot's yaw is relative to, and what the importer makes of it (module docstring)."""
     params = {k: v for k, v in top.ulog.initial_parameters.items() if v is not None and np.isfinite(v)}
     est, param_deg, name, auto = autopilot_declination(params)
-    fix_us = first_fix_us(top) if auto else None
+    fix_us = field_model_from_us(top, est, px4_release(top.ulog.msg_info_dict)) if auto else None
     if fix_us is None:
-        why = (f"heading = magnetic + {param_deg:g} deg ({name}, {est}"
-               + (", no GPS fix for its field model" if auto else "") + f"): {param_deg:g} deg taken out, magnetic")
+        never = ", its field model's never applied in the log: no usable fix, or ekf2's origin not set"
+        why = (f"heading = magnetic + {param_deg:g} deg ({name}, {est}" + (never if auto else "")
+               + f"): {param_deg:g} deg taken out, magnetic")
         return {"reference": "magnetic", "param_deg": param_deg, "decl_deg": param_deg, "source": name, "why": why}
     ours = _field_declination(b.lg.streams.get("gps"), b.offset_us, base)
     true_deg = param_deg if ours is None else ours
     src = (f"{est}: the field model's (WMM) declination at its GPS position"
            + (f" (IGRF here: {ours:.2f} deg)" if ours is not None else f" (no date: {name} assumed)"))
-    why = (f"heading true from the first 3D fix on ({src}); before it {name} = {param_deg:g} deg, replaced by "
-           f"{true_deg:.2f} deg")
+    why = (f"heading true from {fix_us / 1e6:.2f} s after boot on ({src}); before it {name} = {param_deg:g} deg, "
+           f"replaced by {true_deg:.2f} deg")
     return {"reference": "true", "param_deg": param_deg, "true_deg": true_deg, "fix_us": fix_us,
             "decl_deg": true_deg, "source": src, "why": why}
 
