@@ -84,6 +84,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "model": Key("string", "-", 'fitted model: "symmetric", "diagonal" or "hard-iron"'),
         "input_units": Key("string", "-", '"T" or "counts"'),
         "norm_residual_pct": Key("number", "%", "std of abs(h)/F - 1 of the fit", "nonneg"),
+        "field_error_T": Key("number", "T", "rms error of the calibrated field from the fit's parameter "
+                             "covariance (the heading bias prior: over the horizontal field)", "nonneg"),
     },
     "aiding": {
         "heading_std_deg": Key("number", "deg", "magnetic heading measurement noise", "positive"),
@@ -131,7 +133,8 @@ UPPER = {
     "imu.gyro": {"T": 1e8, "K1": 1e2, "K2": 1e2, "K3": 1e2, "bias_init": 1e3, "bias_init_std": 1e3, "lsb": 1e2},
     "imu.accel": {"T": 1e8, "K1": 1e2, "K2": 1e2, "K3": 1e2, "bias_init": 1e3, "bias_init_std": 1e3, "lsb": 1e2},
     "mag": {"hard_iron_T": 1e-2, "hard_iron_counts": 1e9, "noise_T": 1e-3, "field_norm_T": 1e-3,
-            "declination_deg": 180.0, "lsb_T": 1e-3, "norm_residual_pct": 100.0},
+            "declination_deg": 180.0, "lsb_T": 1e-3, "norm_residual_pct": 100.0,
+            "field_error_T": 1e-3},
     "aiding": {"heading_std_deg": 180.0, "speed_std": 10.0, "depth_std": 1e3, "tilt_dynamic_std": 100.0,
                "tilt_max_rate_deg_s": 1e5, "tilt_hold_s": 3600.0,
                "gps_std": 1e5, "current_rw": 1.0, "current_std": 10.0, "speed_scale_std": 1.0, "speed_scale_rw": 1.0,

@@ -46,6 +46,7 @@ class MagCalibration:
     covariance: np.ndarray
     notes: list[str] = field(default_factory=list)
     inlier_mask: np.ndarray | None = None
+    noise: float = float("nan")   # robust std of the norm residual [input unit]: the noise per axis
 
     def apply(self, m: np.ndarray) -> np.ndarray:
         return apply(m, self.hard_iron, self.soft_iron)
@@ -55,7 +56,7 @@ class MagCalibration:
                 "field_norm_T": self.field_norm, "norm_residual_pct": self.norm_residual_pct,
                 "model": self.model, "model_reason": self.reason, "inliers": self.inliers, "n": self.n,
                 "coverage": self.coverage, "condition_number": self.condition,
-                "dip_std_deg": self.dip_std_deg, "dip_deg": self.dip_deg,
+                "dip_std_deg": self.dip_std_deg, "dip_deg": self.dip_deg, "noise": self.noise,
                 "parameter_covariance": self.covariance.tolist(), "notes": self.notes}
 
 
@@ -292,7 +293,35 @@ def _calibrate(m, F, g, W_prior, source, tesla, bootstrap) -> MagCalibration:
     return MagCalibration(hard_iron=b, soft_iron=W, field_norm=float(F), model=model, reason=reason,
                           inliers=nres, n=n, norm_residual_pct=res_pct, dip_std_deg=dip_std, dip_deg=dip,
                           coverage=coverage(h[mask]), condition=cond, covariance=cov, notes=notes,
-                          inlier_mask=mask)
+                          inlier_mask=mask, noise=float(sig_n * F))
+
+
+def field_error(cal: MagCalibration) -> float:
+    """The rms error per axis [input unit] of the calibrated field h = W (m - b) that the fit's
+    parameter covariance gives, over field directions all round (|h| = F): the error of b and W
+    is a systematic error of every sample, seen in the heading as a bias of about this over the
+    horizontal field. NaN when the covariance is not known."""
+    cov = np.asarray(cal.covariance, dtype=float)
+    W, b, F = cal.soft_iron, cal.hard_iron, cal.field_norm
+    p = np.concatenate([b, ef.params_from_w(W, cal.model)])
+    k = len(p)
+    if cov.shape[0] < k or not np.isfinite(cov[:k, :k]).all():
+        return float("nan")
+    u = fibonacci_sphere(100)
+    m = b + (F * u) @ np.linalg.inv(W).T      # raw samples whose calibrated field is F u
+
+    def h_of(q):
+        Wq = ef.w_from_params(q[3:], cal.model, W)
+        return (m - q[:3]) @ Wq.T
+
+    J = np.empty((len(u), 3, k))
+    for j in range(k):
+        step = max(abs(p[j]), F if j < 3 else 1.0) * 1e-6
+        dp = np.zeros(k)
+        dp[j] = step
+        J[:, :, j] = (h_of(p + dp) - h_of(p - dp)) / (2 * step)
+    var = np.einsum("nij,jk,nik->", J, cov[:k, :k], J) / (3 * len(u))
+    return float(np.sqrt(max(var, 0.0)))
 
 
 def heading_errors(psi_est: np.ndarray, psi_ref: np.ndarray) -> dict:

@@ -144,6 +144,11 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
               "provenance": {"mag": {"inputs": list(logs), "field_source": f_src, "coverage": cal.coverage,
                                      "inliers": cal.inliers, "n": cal.n, "condition_number": cal.condition,
                                      "tool": "gins calibrate mag"}}}
+    if tesla:   # the heading's white noise and the prior of its bias (gins.nav.aiding)
+        update["mag"]["noise_T"] = cal.noise
+        err = mag.field_error(cal)
+        if np.isfinite(err):
+            update["mag"]["field_error_T"] = err
     if decl is not None:
         update["mag"]["declination_deg"] = float(decl)
     if "validation" in res:

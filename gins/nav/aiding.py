@@ -32,16 +32,29 @@ def interval_ns(t: np.ndarray) -> float:
     return float(np.median(d)) if len(d) else float(NS)
 
 
-def window_mean(t_imu, x, t, width_ns):
-    """Mean of IMU samples x (n, 3) over a window of ``width_ns`` centred on each t."""
-    c = np.concatenate([[np.zeros(3)], np.cumsum(x, axis=0)])
+def _window(t_imu, t, width_ns):
+    """The rows [lo, hi) of the IMU samples in the window of ``width_ns`` centred on each t (both
+    ends included; at least one sample)."""
     lo = np.searchsorted(t_imu, t - width_ns / 2, side="left")
     hi = np.searchsorted(t_imu, t + width_ns / 2, side="right")
     hi = np.maximum(hi, lo + 1)
     lo = np.minimum(lo, len(t_imu) - 1)
     hi = np.minimum(hi, len(t_imu))
+    return lo, hi
+
+
+def window_mean(t_imu, x, t, width_ns):
+    """Mean of IMU samples x (n, 3) over a window of ``width_ns`` centred on each t."""
+    c = np.concatenate([[np.zeros(3)], np.cumsum(x, axis=0)])
+    lo, hi = _window(t_imu, t, width_ns)
     n = (hi - lo)[:, None]
     return (c[hi] - c[lo]) / np.maximum(n, 1)
+
+
+def window_count(t_imu, t, width_ns) -> np.ndarray:
+    """The number of IMU samples (k,) each ``window_mean`` averages."""
+    lo, hi = _window(t_imu, t, width_ns)
+    return np.maximum(hi - lo, 1)
 
 
 class AidingData:
@@ -86,6 +99,7 @@ class AidingData:
         if "heading_std_deg" in self.aid:
             return float(self.aid["heading_std_deg"]) * DEG
         return heading_noise(self.log, self.prof, self.lat, self.lon)
+
 
     @property
     def speed_std(self) -> float:
@@ -141,11 +155,12 @@ class AidingData:
         t = self.tilt_epochs()
         return interval_ns(t) if len(t) > 1 else float(NS)
 
-    @property
-    def accel_white_var_per_window(self) -> np.ndarray:
-        """Variance (3,) of the accelerometer white noise averaged over a tilt window [(m/s^2)^2]."""
-        n_in = max(round(self.tilt_window_ns / self.imu_interval_ns), 1)
-        return self._accel_white**2 * (NS / self.imu_interval_ns) / n_in
+    def accel_white_var(self, t) -> np.ndarray:
+        """Variance (k, 3) of the accelerometer white noise in the tilt window mean at each stamp t
+        [ns] [(m/s^2)^2]: the per-sample variance K3^2 / dt over the number of samples the mean
+        takes (both ends of the window count: two at a window of one IMU interval)."""
+        n_in = window_count(self.t_imu, t, self.tilt_window_ns)
+        return self._accel_white[None, :] ** 2 * (NS / self.imu_interval_ns) / n_in[:, None]
 
     def imu_window_mean(self, t, which: str) -> np.ndarray:
         """Mean gyro or accel over the tilt window centred on each stamp t [ns]."""
@@ -181,13 +196,49 @@ def log_date(lg: Log) -> dt.datetime:
     return dt.datetime.fromtimestamp(lg.t0() / NS, dt.UTC).replace(tzinfo=None)
 
 
-def heading_noise(lg: Log, prof: dict, lat, lon) -> float:
-    """Magnetic heading noise [rad] from the sensor model: field noise over the horizontal field
-    and a 0.1 deg calibration floor (the tilt comes from the filter, whose error is in H)."""
+HEADING_BIAS_STD_DEG = 0.1   # deg: a profile without its calibration's field error
+DEFAULT_MAG_NOISE_T = 1e-7   # T per axis: a profile with neither noise_T nor the calibration's residual
+
+
+def _horizontal_field(lg: Log, lat, lon) -> float | None:
+    """|B_h| [T] of the IGRF field at the log's place and date (None outside the model)."""
     try:
         B = geomag.field_enu(np.degrees(lat), np.degrees(lon), 0.0, log_date(lg))
     except InputError:
+        return None
+    return float(np.hypot(B[0], B[1]))
+
+
+def mag_noise_T(mag: dict) -> float:
+    """The magnetometer's white noise per axis [T]: ``[mag] noise_T``; else the calibration's norm
+    residual (``norm_residual_pct`` of ``field_norm_T``: the noise along the field, which is the
+    noise per axis for an isotropic one); else ``DEFAULT_MAG_NOISE_T``."""
+    if "noise_T" in mag:
+        return float(mag["noise_T"])
+    if "norm_residual_pct" in mag and "field_norm_T" in mag:
+        return float(mag["norm_residual_pct"]) / 100 * float(mag["field_norm_T"])
+    return DEFAULT_MAG_NOISE_T
+
+
+def heading_noise(lg: Log, prof: dict, lat, lon) -> float:
+    """Magnetic heading white noise [rad] from the sensor model: the field noise across the
+    horizontal field, noise / |B_h| (the tilt comes from the filter, whose error is in H; the
+    systematic part is the HEADING_BIAS state's, ``heading_bias_std``)."""
+    bh = _horizontal_field(lg, lat, lon)
+    if bh is None:
         return 1.0 * DEG
-    bh = float(np.hypot(B[0], B[1]))
-    noise = float(prof.get("mag", {}).get("noise_T", 1e-7))
-    return float(np.sqrt((noise / bh) ** 2 + (0.1 * DEG) ** 2))
+    return mag_noise_T(prof.get("mag", {})) / bh
+
+
+def heading_bias_std(lg: Log, prof: dict, lat, lon) -> float:
+    """The heading's systematic error std [rad]: ``[aiding] heading_bias_std_deg``; else from the
+    calibration, ``[mag] field_error_T`` (the rms field error its parameter covariance gives,
+    ``gins calibrate mag``) over |B_h| at the log's place (lat, lon [rad]); else
+    ``HEADING_BIAS_STD_DEG``. 0: the profile knows the heading has none."""
+    if "heading_bias_std_deg" in prof.get("aiding", {}):
+        return float(prof["aiding"]["heading_bias_std_deg"]) * DEG
+    mag = prof.get("mag", {})
+    bh = _horizontal_field(lg, lat, lon)
+    if "field_error_T" not in mag or bh is None:
+        return HEADING_BIAS_STD_DEG * DEG
+    return float(mag["field_error_T"]) / bh

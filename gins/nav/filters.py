@@ -17,7 +17,7 @@ from __future__ import annotations
 import importlib.util
 import logging
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,7 @@ from gins.errors import InputError
 from gins.io.spill import Scratch
 from gins.io.streams import Log
 from gins.nav import dives, engine, heading_aiding, inputs, smoothing, windows
-from gins.nav.aiding import AidingData, log_date
+from gins.nav.aiding import AidingData, heading_bias_std, log_date
 from gins.nav.attitude import euler_jacobians
 from gins.nav.consider import Consider, DiveFlight
 from gins.nav.diagnostics import Counts, Divergence, NisWindows, chi2_ppf, nis_columns
@@ -276,12 +276,13 @@ def usable_depth(lg: Log) -> bool:
     return bool(np.isfinite(lg["depth"]["depth"].to_numpy(dtype=float)).any())
 
 
-def _layout(opts: Options, lg: Log, prof: dict, fixes_aid: bool) -> StateLayout:
+def _layout(opts: Options, lg: Log, prof: dict, fixes_aid: bool, heading_bias: bool = False) -> StateLayout:
     """The state's blocks. With fixes aiding and a speed log: CURRENT; then either the angle of attack
     (AOA, when the profile gives none and depth pins the vertical) or the speed scale (SPEED_SCALE,
     when the angle is given). Not both by default: on a dive of one heading they trade off along the
     vertical channel (measured: 2.4 deg and -8% for a truth of 0 and 0), and an unknown angle fed
-    into the speed scale through the vertical spoils the horizontal speed (DAC 2.5 cm/s off)."""
+    into the speed scale through the vertical spoils the horizontal speed (DAC 2.5 cm/s off).
+    HEADING_BIAS with the magnetometer heading when ``heading_bias`` (its prior std is not 0)."""
     has_speed = "speed" in lg and "dr_velocity" in opts.use
     current = opts.current if opts.current is not None else (fixes_aid and has_speed)
     aoa_known = opts.aoa_deg is not None or "aoa_deg" in prof.get("flight", {})
@@ -292,6 +293,10 @@ def _layout(opts: Options, lg: Log, prof: dict, fixes_aid: bool) -> StateLayout:
     scale = opts.speed_scale if opts.speed_scale is not None else (current and not aoa and has_depth)
     extra = (("CURRENT",) if current else ()) + (("SPEED_SCALE",) if scale and has_speed else ()) \
         + (("AOA",) if aoa else ())
+    # the magnetometer heading's systematic error (calibration, mount, field model): a state, not
+    # white noise at every sample
+    if heading_bias and "heading" in opts.use and "mag" in lg:
+        extra += ("HEADING_BIAS",)
     return ins_layout(opts.states, extra)
 
 
@@ -317,8 +322,10 @@ def bias_time_constants(lay: StateLayout, nz: dict) -> tuple[np.ndarray, np.ndar
     return np.full(3, np.inf), np.full(3, np.inf)
 
 
-def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_std, h_std, C0):
-    """P0 and the continuous noise densities q (per error state) of each block."""
+def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_std, h_std, C0,
+                     heading_bias_std: float = 0.0):
+    """P0 and the continuous noise densities q (per error state) of each block
+    (``heading_bias_std`` [rad]: the HEADING_BIAS prior, ``AidingData.heading_bias_std``)."""
     Ta, K1a, K2a, K3a, b0a = nz["a"]
     Tg, K1g, K2g, K3g, b0g = nz["g"]
     n = lay.n_err
@@ -368,6 +375,9 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
     if lay.has("AOA"):
         P0[e("AOA"), e("AOA")] = (float(aid.get("aoa_std_deg", AOA_STD_DEG)) * DEG) ** 2
         q[e("AOA")] = (float(aid.get("aoa_rw_deg", AOA_RW_DEG)) * DEG) ** 2
+    if lay.has("HEADING_BIAS"):
+        P0[e("HEADING_BIAS"), e("HEADING_BIAS")] = heading_bias_std**2
+        q[e("HEADING_BIAS")] = (float(aid.get("heading_bias_rw_deg", 0.0)) * DEG) ** 2
     return P0, q
 
 
@@ -419,6 +429,7 @@ class _Setup:
     decl: float
     nz: dict
     warnings: list[str]
+    heading_bias_std: float = 0.0   # rad, the HEADING_BIAS prior
 
 
 def _setup(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options) -> _Setup:
@@ -452,12 +463,13 @@ def _setup(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options) -> _Se
     # a held-out fix never enters the solution, the initial position included
     lat0, lon0, h0, pos_std, h_std = _initial_position(lg, opts, kept, c.t_first)
     decl = _declination(lg, prof, opts, lat0, lon0, warnings)
-    lay = _layout(opts, lg, prof, fixes_aid is not None)
+    hb_std = heading_bias_std(lg, prof, lat0, lon0)
+    lay = _layout(opts, lg, prof, fixes_aid is not None, hb_std > 0)
     if lay.has("CURRENT") and not usable_depth(lg):
         warnings.append("no usable depth: the angle of attack and the speed scale are not estimated (their "
                         "uncertainty is carried into the current's)")
     return _Setup(c, fixes, fixes_aid, lay, lat0, lon0, h0, pos_std,
-                  h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof, warnings), warnings)
+                  h_std if h_std is not None else max(pos_std, 1.0), decl, _noise(prof, warnings), warnings, hb_std)
 
 
 def _initial_attitude(inp: inputs.FilterInput, opts: Options, su: _Setup, win: windows.Windows,
@@ -490,11 +502,48 @@ def _initial_attitude(inp: inputs.FilterInput, opts: Options, su: _Setup, win: w
     return circular_mean(psi), pitch0, roll0, "mag"
 
 
-def _heading_std(inp: inputs.FilterInput, prof: dict, opts: Options, su: _Setup) -> float:
-    """The magnetometer heading noise of the run (option, profile or sensor model: ``AidingData``)."""
+def _run_aiding(inp: inputs.FilterInput, prof: dict, opts: Options, su: _Setup) -> AidingData:
+    """The run's ``AidingData`` of the whole log's small streams (no IMU samples): the noise levels
+    every window shares."""
     one = np.zeros((1, 3))
     return AidingData(inp.view, prof, opts, np.zeros(1, np.int64), one, one, su.decl, su.lat0, su.lon0,
-                      su.nz["a"][3], su.fixes_aid).heading_std
+                      su.nz["a"][3], su.fixes_aid)
+
+
+def _with_log_noise(opts: Options, lg: Log, aid: dict) -> tuple[Options, dict]:
+    """``opts`` with the noise levels the option and the profile leave open estimated from the
+    log's own records (``gins.calib.aiding_noise``), and where each level came from: the speed
+    log's and the depth's white noise (second differences), and the tilt update's allowance for
+    the vehicle's own acceleration, the rms acceleration along the path the speed log shows (the
+    turns' centripetal part is the tilt model's own)."""
+    from gins.calib.aiding_noise import rate_rms, white_std
+
+    def series(stream):
+        if stream not in lg.streams or stream not in lg[stream].columns:
+            return None
+        return lg[stream]["t"].to_numpy(), lg[stream][stream].to_numpy(dtype=float)
+
+    est = {}
+    if (sp := series("speed")) is not None:
+        est["speed_std"] = (white_std(*sp), "estimated from the log (second differences)")
+    if (dp := series("depth")) is not None:
+        est["depth_std"] = (white_std(*dp), "estimated from the log (second differences)")
+    src, new = {}, {}
+    for key in ("speed_std", "depth_std", "tilt_dynamic_std"):
+        if key == "tilt_dynamic_std" and sp is not None:   # after the speed's noise is settled
+            white = opts.speed_std if opts.speed_std is not None else new.get("speed_std", aid.get("speed_std"))
+            if white is not None:
+                est[key] = (rate_rms(*sp, float(white)), "estimated from the log (the speed log's acceleration)")
+        value, what = est.get(key, (None, ""))
+        if getattr(opts, key) is not None:
+            src[key] = "option"
+        elif key in aid:
+            src[key] = "profile [aiding]"
+        elif value is not None:
+            new[key], src[key] = value, what
+        else:
+            src[key] = "default"
+    return replace(opts, **new), src
 
 
 def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None = None) -> NavResult:
@@ -534,14 +583,17 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     opts, aiding_record = heading_aiding.with_heading_aiding(opts, inp.view, prof)
     su = _setup(inp, prof, filt, opts)
     lay, c, view = su.lay, su.consts, inp.view
-    heading_std = _heading_std(inp, prof, opts, su)
+    opts, noise_from = _with_log_noise(opts, view, prof.get("aiding", {}))
+    run_aid = _run_aiding(inp, prof, opts, su)
+    heading_std = run_aid.heading_std
     win = windows.Windows(inp, c, windows.Setting(prof, opts, su.decl, su.lat0, su.lon0, su.nz["a"][3],
                                                   su.fixes_aid, heading_std))
     psi0, pitch0, roll0, psi0_from = _initial_attitude(inp, opts, su, win, aiding_record["used"] == "ahrs")
     mp = _measurement_params(su.decl, opts, prof)
     x0 = _initial_state(lay, psi0, pitch0, roll0, su.lat0, su.lon0, su.h0, mp[MP_AOA])
     P0, q_psd = _prior_and_noise(lay, su.nz, opts, prof.get("aiding", {}), su.pos_std, su.h_std,
-                                 frames.euler_to_dcm(psi0, pitch0, roll0))
+                                 frames.euler_to_dcm(psi0, pitch0, roll0),
+                                 su.heading_bias_std if lay.has("HEADING_BIAS") else 0.0)
     gates = np.array([chi2_ppf(opts.gate_probability, m.dof) for m in REGISTRY])
     T_a, T_g = bias_time_constants(lay, su.nz)
     model = engine.EngineModel(q_psd, T_a, T_g, lay.nom, lay.err,
@@ -603,7 +655,12 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
             "smoothed": bool(smooth), "diverged": diverged_at is not None, "diverged_at_s": diverged_at,
             "recoveries": {m.name: {"count": int(recov[m.code, 0]), "first_t_s": float(recov[m.code, 1])}
                            for m in REGISTRY if recov[m.code, 0] > 0},
-            "aoa_deg": float(mp[MP_AOA] / DEG)}
+            "aoa_deg": float(mp[MP_AOA] / DEG),
+            "noise": {"heading_std_deg": heading_std / DEG, "speed_std": run_aid.speed_std,
+                      "depth_std": run_aid.depth_std, "tilt_dynamic_std": run_aid.tilt_dynamic_std,
+                      "from": noise_from,
+                      **({"heading_bias_std_deg": su.heading_bias_std / DEG}
+                         if lay.has("HEADING_BIAS") else {})}}
     sink.finish(FORWARD, "forward" if smooth else "nav", meta)
     sm = None
     cons = _consider(lay, prof, opts)

@@ -33,7 +33,7 @@ BLOCKS: dict[str, tuple[int, int, str]] = {
     "CURRENT": (2, 2, "ocean current east, north [m/s]"),
     "SPEED_SCALE": (1, 1, "speed-through-water scale factor error [-] (nominal 1 + k)"),
     "AOA": (1, 1, "a glider's angle of attack at full pitch [rad] (the glide path is pitch minus it)"),
-    "HEADING_BIAS": (1, 1, "heading sensor bias [rad]: measured = true + bias (dead reckoning)"),
+    "HEADING_BIAS": (1, 1, "heading sensor bias [rad]: measured = true + bias (dead reckoning; INS: the mag heading)"),
     "SURFACE_DRIFT": (2, 2, "drift over the ground at the surface, east, north [m/s] (dead reckoning)"),
 }
 NAMES = tuple(BLOCKS)

@@ -48,6 +48,7 @@ SIM_TRUTH: dict = {
         "soft_iron": [[1.06, 0.03, -0.02], [0.03, 0.95, 0.015], [-0.02, 0.015, 1.02]],
         "noise_T": 5.0e-8,
         "lsb_T": 2.0**-30,
+        "field_error_T": 0.0,     # T: the filter is given the exact calibration (no heading bias)
     },
     "aiding": {
         "speed_std": 0.01,        # m/s, white

@@ -1,8 +1,11 @@
 """Magnetic heading: the calibrated field in the body frame, tilt-compensated with the filter's own
 pitch and roll, plus the declination, against the INS heading (DESIGN sections 1 and 7).
 
-z = m^b [T] (3). Innovation psi_ins - psi_mag, wrapped to +-pi; H carries the heading row of the
-Euler Jacobian minus the tilt-compensation's dependence on pitch and roll.
+z = m^b [T] (3). Innovation psi_ins + b - psi_mag, wrapped to +-pi, with b the HEADING_BIAS block
+when the state carries it (measured = true + b: the calibration's, the mount's and the field
+model's systematic error, a state rather than white noise at every sample); H carries the
+heading row of the Euler Jacobian minus the tilt-compensation's dependence on pitch and roll,
+and +1 on HEADING_BIAS. R: the field noise across the horizontal field (``aiding.heading_noise``).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import numpy as np
 from gins.nav.attitude import euler_jacobian, euler_of
 from gins.nav.measurements.base import MP_DECLINATION, MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import quat_to_dcm
-from gins.nav.state import ATT
+from gins.nav.state import ATT, HEADING_BIAS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 CODE = 0
@@ -45,12 +48,15 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     a = le[ATT]
     H[0, a:a + 3] = J[0] - dth * J[1] - dph * J[2]
     y = np.zeros(3)
-    y[0] = (psi - psi_m + np.pi) % (2 * np.pi) - np.pi
+    bias = x[ln[HEADING_BIAS]] if ln[HEADING_BIAS] >= 0 else 0.0
+    if le[HEADING_BIAS] >= 0:
+        H[0, le[HEADING_BIAS]] = 1.0
+    y[0] = (psi + bias - psi_m + np.pi) % (2 * np.pi) - np.pi
     return y, H, 1, Rz
 
 
 class Heading(MeasurementModel):
-    name, dof, blocks, code = "heading", 1, ("ATT",), CODE
+    name, dof, blocks, code = "heading", 1, ("ATT", "HEADING_BIAS"), CODE
 
     def prepare(self, aiding) -> Measurements | None:
         mh = aiding.mag_heading()

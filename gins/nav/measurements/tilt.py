@@ -77,7 +77,7 @@ class Tilt(MeasurementModel):
         ok = (np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < aiding.opts.tilt_band_g) \
             & still(t, rate, float(aid.get("tilt_max_rate_deg_s", MAX_RATE_DEG_S)),
                     float(aid.get("tilt_hold_s", HOLD_S)) * 1e9)
-        var = (aiding.accel_white_var_per_window + aiding.tilt_dynamic_std**2
+        var = (aiding.accel_white_var(t) + aiding.tilt_dynamic_std**2
                + ((np.linalg.norm(w_mean, axis=1) * spd) ** 2)[:, None])
         if not ok.any():
             return None
