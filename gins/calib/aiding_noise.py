@@ -42,23 +42,29 @@ def white_std(t_ns: np.ndarray, x: np.ndarray) -> float | None:
     return 1.4826 * mad / np.sqrt(6.0)
 
 
-def rate_rms(t_ns: np.ndarray, x: np.ndarray, white: float) -> float | None:
-    """The rms rate of change [unit/s] of the signal under the record x (k,) at stamps t_ns (k,)
-    [ns] whose white noise has std ``white``: the mean square of the first differences over
-    regular intervals dt, less the noise's share 2 white^2, over dt^2 (0 when the noise explains
-    it all). None with fewer than ``MIN_TRIPLES`` regular intervals. A speed log's: the vehicle's
-    acceleration along its path [m/s^2]."""
+def local_rate(t_ns: np.ndarray, x: np.ndarray, white: float, half: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """The rate of change [unit/s] of the record x (k,) at each of its stamps t_ns (k,) [ns], by a
+    straight line fitted over the ``half`` samples either side (fewer at the ends), and its std
+    from the record's white noise ``white``, white / sqrt(sum (t_i - mean t)^2). A speed log's:
+    the acceleration along the path [m/s^2]. Non-finite samples give NaN rates."""
     t = np.asarray(t_ns, dtype=np.int64)
     x = np.asarray(x, dtype=float)
-    ok = np.isfinite(x)
-    t, x = t[ok], x[ok]
-    if len(t) < MIN_TRIPLES + 1:
-        return None
-    dt = np.diff(t).astype(float)
-    med = float(np.median(dt))
-    reg = np.abs(dt - med) <= REGULAR * med
-    if med <= 0 or reg.sum() < MIN_TRIPLES:
-        return None
-    d = np.diff(x)[reg]
-    ms = float(np.mean(d**2)) - 2 * white**2
-    return float(np.sqrt(max(ms, 0.0))) / (med / 1e9)
+    k = len(t)
+    rate, std = np.full(k, np.nan), np.full(k, np.nan)
+    if k < 2:
+        return rate, std
+    ts = (t - t[0]) / 1e9
+    idx = np.arange(k)[:, None] + np.arange(-half, half + 1)[None, :]
+    inside = (idx >= 0) & (idx < k)
+    idx = np.clip(idx, 0, k - 1)
+    tw, xw = ts[idx], x[idx]
+    inside &= np.isfinite(xw)
+    n = inside.sum(axis=1)
+    tm = np.where(inside, tw, 0).sum(axis=1) / np.maximum(n, 1)
+    dt = np.where(inside, tw - tm[:, None], 0.0)
+    sxx = (dt**2).sum(axis=1)
+    ok = (n >= 2) & (sxx > 0) & np.isfinite(x)
+    sxy = (dt * np.where(inside, xw, 0.0)).sum(axis=1)
+    rate[ok] = sxy[ok] / sxx[ok]
+    std[ok] = white / np.sqrt(sxx[ok])
+    return rate, std

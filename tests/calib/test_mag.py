@@ -276,3 +276,29 @@ def test_imu_mount_gives_the_body_frame_calibration(imu_mount, monkeypatch):
     print(f"{imu_mount}: dip std {ref.dip_std_deg:.3f} deg; mount ignored: b off by "
           f"{np.abs(wrong.hard_iron - ref.hard_iron).max() * 1e6:.3f} uT, dip std {wrong.dip_std_deg} deg")
     assert wrong.dip_std_deg is None or wrong.dip_std_deg > 10 * ref.dip_std_deg
+
+
+def test_noise_and_field_error_match_the_truth_over_seeds():
+    """``noise`` (the robust norm residual) against the simulated noise per axis, and
+    ``field_error`` (the rms calibrated-field error the parameter covariance predicts) against the
+    rms error of each fit's calibrated field computed from the true b and W, over 40 draws (no
+    dip: 0.1 s a fit). The filter's heading noise and heading-bias prior rest on these two."""
+    W = np.array(SIM_TRUTH["mag"]["soft_iron"])
+    b = np.array(SIM_TRUTH["mag"]["hard_iron_T"])
+    F, frac = 50e-6, 0.01
+    u = mag.fibonacci_sphere(200)
+    raw = b + (F * u) @ np.linalg.inv(W).T    # noiseless raw samples of field F u
+    noise, predicted, actual = [], [], []
+    for seed in range(40):
+        m, _, _ = _synthetic_tumble(seed, noise=frac, F=F)
+        cal = mag.calibrate(m, F)
+        noise.append(cal.noise)
+        predicted.append(mag.field_error(cal))
+        err = (raw - cal.hard_iron) @ cal.soft_iron.T - F * u
+        actual.append(np.mean(err**2))
+    noise_ratio = np.mean(noise) / (frac * F)
+    err_ratio = np.sqrt(np.mean(np.square(predicted)) / np.mean(actual))
+    print(f"noise/true {noise_ratio:.3f}; predicted/actual field error {err_ratio:.3f}")
+    assert abs(noise_ratio - 1) < 0.015   # measured 0.997
+    # the empirical mean square of 40 draws is uncertain by about 12% in its root
+    assert 0.8 < err_ratio < 1.25

@@ -14,7 +14,7 @@ from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DECLINATION
 from gins.nav.process import ins
 from gins.nav.state import ins_layout
 
-LAY = ins_layout(15, ("CURRENT", "SPEED_SCALE", "AOA"))
+LAY = ins_layout(15, ("CURRENT", "SPEED_SCALE", "AOA", "HEADING_BIAS"))
 Z = {"heading": [2e-5, -1e-5, -4e-5, 0.0], "tilt": [1.0, -0.5, 9.7, 0.0], "dr_velocity": [0.3, 0.0, 0.0, 0.0],
      "depth": [-48.0, 0.0, 0.0, 0.0], "gps": [0.3 + 2e-6, 1.5 - 3e-6, 0.0, 0.0],
      "ahrs_heading": [np.radians(37.0), 0.0, 0.0, 0.0]}
@@ -29,6 +29,7 @@ def _state(pitch_deg: float) -> np.ndarray:
     x[LAY.n("CURRENT")] = 0.05, -0.02
     x[LAY.n("SPEED_SCALE")] = 0.03
     x[LAY.n("AOA")] = np.radians(3)
+    x[LAY.n("HEADING_BIAS")] = np.radians(0.4)
     return x
 
 
