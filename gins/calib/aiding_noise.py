@@ -41,30 +41,3 @@ def white_std(t_ns: np.ndarray, x: np.ndarray) -> float | None:
         return None
     return 1.4826 * mad / np.sqrt(6.0)
 
-
-def local_rate(t_ns: np.ndarray, x: np.ndarray, white: float, half: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """The rate of change [unit/s] of the record x (k,) at each of its stamps t_ns (k,) [ns], by a
-    straight line fitted over the ``half`` samples either side (fewer at the ends), and its std
-    from the record's white noise ``white``, white / sqrt(sum (t_i - mean t)^2). A speed log's:
-    the acceleration along the path [m/s^2]. Non-finite samples give NaN rates."""
-    t = np.asarray(t_ns, dtype=np.int64)
-    x = np.asarray(x, dtype=float)
-    k = len(t)
-    rate, std = np.full(k, np.nan), np.full(k, np.nan)
-    if k < 2:
-        return rate, std
-    ts = (t - t[0]) / 1e9
-    idx = np.arange(k)[:, None] + np.arange(-half, half + 1)[None, :]
-    inside = (idx >= 0) & (idx < k)
-    idx = np.clip(idx, 0, k - 1)
-    tw, xw = ts[idx], x[idx]
-    inside &= np.isfinite(xw)
-    n = inside.sum(axis=1)
-    tm = np.where(inside, tw, 0).sum(axis=1) / np.maximum(n, 1)
-    dt = np.where(inside, tw - tm[:, None], 0.0)
-    sxx = (dt**2).sum(axis=1)
-    ok = (n >= 2) & (sxx > 0) & np.isfinite(x)
-    sxy = (dt * np.where(inside, xw, 0.0)).sum(axis=1)
-    rate[ok] = sxy[ok] / sxx[ok]
-    std[ok] = white / np.sqrt(sxx[ok])
-    return rate, std

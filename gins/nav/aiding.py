@@ -167,21 +167,6 @@ class AidingData:
         x = self.accel if which == "accel" else self.gyro
         return window_mean(self.t_imu, x, t, self.tilt_window_ns)
 
-    def path_accel_at(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """The acceleration along the path [m/s^2] and its std at times t [ns], interpolated in
-        time between the whole log's speed samples (``Options.tilt_path_accel``: a window gets the
-        same numbers as the whole log; at 1 Hz the nearest sample would be up to 0.5 s off on a
-        ramp); zeros without one."""
-        pa = getattr(self.opts, "tilt_path_accel", None)
-        if pa is None:
-            return np.zeros(len(t)), np.zeros(len(t))
-        ts, rate, std = pa
-        ok = np.isfinite(rate) & np.isfinite(std)
-        if not ok.any():
-            return np.zeros(len(t)), np.zeros(len(t))
-        tt = np.asarray(t, dtype=float)
-        return np.interp(tt, ts[ok].astype(float), rate[ok]), np.interp(tt, ts[ok].astype(float), std[ok])
-
     def speed_at(self, t) -> np.ndarray:
         """Speed [m/s] at times t from the speed stream (nearest earlier sample), 0 without one."""
         lg = self.log

@@ -59,10 +59,7 @@ class Options:
     tilt_band_g: float = 0.05           # specific force within this fraction of g: tilt measured
     heading_std_deg: float | None = None
     heading_aiding: str = "auto"        # mag | ahrs | none | auto (gins.nav.heading_aiding)
-    tilt_dynamic_std: float | None = None   # m/s^2 allowance for vehicle accelerations, each axis
-    # (stamps [ns], the acceleration along the path (body x) [m/s^2], its std) at every speed sample
-    # of the log (the speed log's local slope, ``_with_log_noise``), or None
-    tilt_path_accel: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    tilt_dynamic_std: float | None = None   # m/s^2 allowance for vehicle accelerations
     speed_std: float | None = None
     depth_std: float | None = None
     init_lat: float | None = None
@@ -384,8 +381,6 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
     return P0, q
 
 
-PATH_ACCEL_HALF = 1      # speed samples either side of the slope that gives the acceleration along the path
-
 # documented defaults of the [aiding] keys for the optional blocks
 CURRENT_STD = 0.3        # m/s, prior of each current component
 CURRENT_RW = 1e-4        # m/s/sqrt(s): about 0.6 cm/s drift in an hour
@@ -516,44 +511,24 @@ def _run_aiding(inp: inputs.FilterInput, prof: dict, opts: Options, su: _Setup) 
 
 
 def _with_log_noise(opts: Options, lg: Log, aid: dict) -> tuple[Options, dict]:
-    """``opts`` with the noise levels the option and the profile leave open estimated from the
-    log's own records (``gins.calib.aiding_noise``), and where each level came from: the speed
-    log's and the depth's white noise (second differences), and the tilt update's allowance for
-    the vehicle's own acceleration, the rms acceleration along the path the speed log shows (the
-    turns' centripetal part is the tilt model's own)."""
-    from gins.calib.aiding_noise import local_rate, white_std
+    """``opts`` with the speed log's and the depth's white noise, when neither the option nor the
+    profile gives it, estimated from the log's own records (``gins.calib.aiding_noise``: second
+    differences), and where each level came from."""
+    from gins.calib.aiding_noise import white_std
 
-    def series(stream):
-        if stream not in lg.streams or stream not in lg[stream].columns:
-            return None
-        return lg[stream]["t"].to_numpy(), lg[stream][stream].to_numpy(dtype=float)
-
-    est = {}
-    if (sp := series("speed")) is not None:
-        est["speed_std"] = (white_std(*sp), "estimated from the log (second differences)")
-    if (dp := series("depth")) is not None:
-        est["depth_std"] = (white_std(*dp), "estimated from the log (second differences)")
     src, new = {}, {}
-    for key in ("speed_std", "depth_std", "tilt_dynamic_std"):
-        if key == "tilt_dynamic_std" and sp is not None:   # after the speed's noise is settled
-            white = opts.speed_std if opts.speed_std is not None else new.get("speed_std", aid.get("speed_std"))
-            if white is not None and len(sp[0]) > 2 * PATH_ACCEL_HALF:
-                # the vehicle's acceleration is along its path (body x), and the speed log shows it
-                # when it happens: taken out of the tilt measurement, not an allowance on every axis
-                rate, std = local_rate(*sp, float(white), PATH_ACCEL_HALF)
-                new["tilt_path_accel"] = (np.asarray(sp[0], dtype=np.int64), rate, std)
-                est[key] = (0.0, "0: the speed log's acceleration along the path taken out (tilt_path_accel)")
-        value, what = est.get(key, (None, ""))
+    for key, stream in (("speed_std", "speed"), ("depth_std", "depth")):
+        est = None
+        if stream in lg.streams and stream in lg[stream].columns:
+            est = white_std(lg[stream]["t"].to_numpy(), lg[stream][stream].to_numpy(dtype=float))
         if getattr(opts, key) is not None:
             src[key] = "option"
         elif key in aid:
             src[key] = "profile [aiding]"
-        elif value is not None:
-            new[key], src[key] = value, what
+        elif est is not None:
+            new[key], src[key] = est, "estimated from the log (second differences)"
         else:
             src[key] = "default"
-    if src["tilt_dynamic_std"] in ("option", "profile [aiding]"):
-        new.pop("tilt_path_accel", None)   # a given allowance replaces the estimate
     return replace(opts, **new), src
 
 
@@ -669,8 +644,6 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
             "aoa_deg": float(mp[MP_AOA] / DEG),
             "noise": {"heading_std_deg": heading_std / DEG, "speed_std": run_aid.speed_std,
                       "depth_std": run_aid.depth_std, "tilt_dynamic_std": run_aid.tilt_dynamic_std,
-                      "tilt_path_accel_rms": (float(np.sqrt(np.nanmean(opts.tilt_path_accel[1] ** 2)))
-                                              if opts.tilt_path_accel is not None else None),
                       "from": noise_from,
                       **({"heading_bias_std_deg": su.heading_bias_std / DEG}
                          if lay.has("HEADING_BIAS") else {})}}

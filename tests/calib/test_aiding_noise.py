@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from gins.calib.aiding_noise import local_rate, white_std
+from gins.calib.aiding_noise import white_std
 
 
 def _glider_depth(rng, n=4000, sigma=0.02):
@@ -35,24 +34,3 @@ def test_white_std_refuses_what_it_cannot_tell():
     assert white_std(t[:15], np.zeros(15)) is None          # too few
     assert white_std(t, np.round(np.linspace(0, 1, 100), 0)) is None   # quantized constant runs
     assert white_std(t, np.full(100, np.nan)) is None
-
-
-def test_local_rate_and_its_std_over_seeds():
-    """The slope of a smooth speed record (ramps of up to 0.05 m/s^2) under 0.01 m/s of noise at
-    1 Hz: the error against the true derivative has the std the function reports (the noise's
-    share; the ramps' curvature adds little at this rate), for one and two samples either side."""
-    t = np.arange(3000, dtype=float)
-    speed = 1.0 + 0.5 * np.sin(2 * np.pi * t / 300)
-    true = 0.5 * 2 * np.pi / 300 * np.cos(2 * np.pi * t / 300)
-    tn = (t * 1e9).astype(np.int64)
-    for half, want in ((1, 0.01 / np.sqrt(2)), (2, 0.01 / np.sqrt(10))):
-        errs, stds = [], []
-        for seed in range(10):
-            meas = speed + 0.01 * np.random.default_rng(seed).standard_normal(len(t))
-            rate, std = local_rate(tn, meas, 0.01, half)
-            errs.append((rate - true)[half:-half])
-            stds.append(std[half:-half])
-        ratio = np.std(np.concatenate(errs)) / np.mean(np.concatenate(stds))
-        print(f"half {half}: error std / reported {ratio:.3f}")
-        assert np.mean(np.concatenate(stds)) == pytest.approx(want, rel=1e-9)
-        assert abs(ratio - 1) < 0.03

@@ -65,6 +65,7 @@ def test_heading_innovation_wrapped_after_the_error_estimate():
     code = next(m.code for m in REGISTRY if m.name == "heading")
     x, n = _state(0.0), LAY.n_err
     x[LAY.n("ATT")] = frames.euler_to_quat(np.radians(10), 0.0, 0.0)
+    x[LAY.n("HEADING_BIAS")] = 0.0
     B = np.array([0.0, 2e-5, -4e-5])                       # north and down, no declination
     z = np.zeros(4)
     z[:3] = frames.euler_to_dcm(np.radians(340), 0.0, 0.0).T @ B

@@ -62,16 +62,10 @@ def test_heading_bias_prior_from_the_calibration(glider):
         assert lay.has("HEADING_BIAS") is on
 
 
-def test_speed_depth_and_tilt_allowance_from_the_log(glider):
-    """Simulated: speed 0.01 m/s, depth 0.02 m, a glider's acceleration along its path ~1e-3 m/s^2;
-    the option and the profile come first."""
+def test_speed_and_depth_noise_from_the_log(glider):
+    """Simulated: speed 0.01 m/s, depth 0.02 m; the option and the profile come first."""
     opts, src = filters._with_log_noise(Options(), glider, {})
     assert opts.speed_std == pytest.approx(0.01, rel=0.05) and opts.depth_std == pytest.approx(0.02, rel=0.05)
-    t, a, a_std = opts.tilt_path_accel
-    assert opts.tilt_dynamic_std == 0.0 and len(t) == len(glider["speed"])
-    # a 5-sample slope of 0.01 m/s noise at 1 Hz: 0.01 / sqrt(10) m/s^2 inside, more at the ends
-    assert np.nanmedian(a_std) == pytest.approx(opts.speed_std / np.sqrt(10), rel=1e-6)
-    assert np.sqrt(np.nanmean(a**2)) < 2 * np.nanmedian(a_std)   # a glider barely accelerates
     assert all(v.startswith("estimated from the log") for v in src.values()), src
     opts, src = filters._with_log_noise(Options(speed_std=0.05), glider, {"depth_std": 0.07})
     assert (opts.speed_std, opts.depth_std) == (0.05, None)

@@ -3,9 +3,8 @@
 The bias-corrected specific force at rest is ``C^T g_up + b_a``, so z = f - b_a_est - C_est^T g_up
 = C^T [g_up x] phi - d b_a. Used only while |f| is close to g and the vehicle is not rotating fast
 (``still``); the centripetal acceleration of a turn (w x (s, 0, 0) in the body frame, per axis),
-and the profile's allowance for any other acceleration (``tilt_dynamic_std``, every axis) widen
-the noise. The acceleration along the path that the speed log shows (``Options.tilt_path_accel``:
-its local slope) is taken out of z on body x, its std added to R there.
+and the allowance for the vehicle's other accelerations (``tilt_dynamic_std``, every axis) widen
+the noise.
 """
 
 from __future__ import annotations
@@ -79,15 +78,10 @@ class Tilt(MeasurementModel):
         ok = (np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < aiding.opts.tilt_band_g) \
             & still(t, rate, float(aid.get("tilt_max_rate_deg_s", MAX_RATE_DEG_S)),
                     float(aid.get("tilt_hold_s", HOLD_S)) * 1e9)
-        # the vehicle's own acceleration in the body frame, moving along its x axis at the speed s:
-        # the turn's centripetal w x (s, 0, 0) per axis, the path's rms acceleration on x
+        # the turn's centripetal acceleration w x (s, 0, 0) per body axis (moving along x at s)
         v_b = np.zeros_like(w_mean)
         v_b[:, 0] = spd
         var = (aiding.accel_white_var(t) + aiding.tilt_dynamic_std**2 + np.cross(w_mean, v_b) ** 2)
-        a_path, a_std = aiding.path_accel_at(t)
-        f_mean = f_mean.copy()
-        f_mean[:, 0] -= a_path     # f^b = C^T (a^n + g_up) + b_a: the known part of a^n taken out
-        var[:, 0] += a_std**2
         if not ok.any():
             return None
         return Measurements.of(t[ok], f_mean[ok], diag_R(var[ok]))
