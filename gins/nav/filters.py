@@ -394,10 +394,15 @@ AOA_RW_DEG = 1e-3        # deg/sqrt(s)
 
 
 def _touch_matrix(lay: StateLayout) -> np.ndarray:
-    """(n_kinds, n_err) the states each measurement kind observes (its registry blocks)."""
+    """(n_kinds, n_err) the states each measurement kind's gating recovery inflates: its registry
+    blocks, less a systematic error of the sensor itself (``MeasurementModel.systematic``: the
+    magnetometer heading's HEADING_BIAS, a random constant; inflated by a recovery it stays free,
+    and the heading with it: 26 deg of heading error on the README's two-dive mission)."""
     touch = np.zeros((len(REGISTRY), lay.n_err), dtype=np.bool_)
     for m in REGISTRY:
         for b in m.blocks:
+            if b in m.systematic:
+                continue
             if lay.has(b):
                 touch[m.code, lay.e(b)] = True
     return touch

@@ -70,3 +70,17 @@ def test_speed_and_depth_noise_from_the_log(glider):
     opts, src = filters._with_log_noise(Options(speed_std=0.05), glider, {"depth_std": 0.07})
     assert (opts.speed_std, opts.depth_std) == (0.05, None)
     assert src["speed_std"] == "option" and src["depth_std"] == "profile [aiding]"
+
+
+def test_recovery_never_frees_the_heading_bias():
+    """The gating recovery inflates the states a rejected sensor sees, but not its own systematic
+    error: a random constant inflated once stays free, and the heading with it (the README's
+    two-dive mission: 26 deg of heading error, 0.90 with the bias kept out of the recovery)."""
+    from gins.nav.measurements import BY_NAME
+    from gins.nav.state import ins_layout
+
+    lay = ins_layout(15, ("HEADING_BIAS",))
+    touch = filters._touch_matrix(lay)
+    hb, att = lay.e("HEADING_BIAS"), lay.e("ATT")
+    assert touch[BY_NAME["heading"].code, att].all()
+    assert not touch[:, hb].any()

@@ -56,6 +56,7 @@ class MeasurementModel:
     name: str = ""
     dof: int = 1
     blocks: tuple[str, ...] = ()
+    systematic: tuple[str, ...] = ()   # blocks of the sensor's own systematic error: never inflated
     code: int = -1
 
     def prepare(self, aiding) -> Measurements | None:  # pragma: no cover - interface

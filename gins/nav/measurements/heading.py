@@ -57,6 +57,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
 
 class Heading(MeasurementModel):
     name, dof, blocks, code = "heading", 1, ("ATT", "HEADING_BIAS"), CODE
+    systematic = ("HEADING_BIAS",)
 
     def prepare(self, aiding) -> Measurements | None:
         mh = aiding.mag_heading()
