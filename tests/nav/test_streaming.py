@@ -81,13 +81,13 @@ def test_tiny_chunks_equal_one_chunk(trolley, filt):
 
 def _windows(lg, prof, opts):
     from gins.nav import windows
-    from gins.nav.filters import _heading_std, _setup
+    from gins.nav.filters import _run_aiding, _setup
 
     inp = inputs.from_log(lg)
     su = _setup(inp, prof, "ekf-rk4", opts)
     return inp, windows.Windows(inp, su.consts, windows.Setting(prof, opts, su.decl, su.lat0, su.lon0,
                                                                 su.nz["a"][3], su.fixes_aid,
-                                                                _heading_std(inp, prof, opts, su)))
+                                                                _run_aiding(inp, prof, opts, su).heading_std))
 
 
 @pytest.mark.parametrize("name", ["trolley", "glider"])
