@@ -39,25 +39,6 @@ def gain(Pp, Phi, Pm_next):
 
 
 @jit
-def smoothed_cov(Pp, Phi, Pm_next, Ps_next, A):
-    """The smoothed covariance P+ + A (Ps_next - P-_next) A^T in the Joseph-like form
-    (I - A Phi) P+ (I - A Phi)^T + A (Q + Ps_next) A^T, Q = P-_next - Phi P+ Phi^T (the process
-    noise, with any inflation the forward pass recorded in P-): the same matrix (A P- A^T =
-    A Phi P+), but a sum of positive semi-definite terms. The plain form subtracts two nearly
-    equal matrices: where an update pins a combination of states (10 Hz tilt updates: pitch
-    against the accelerometer bias) it went indefinite, pitch std 0 over the bundled glider's
-    last 440 s."""
-    Q = Pm_next - Phi @ Pp @ Phi.T
-    Q = 0.5 * (Q + Q.T)
-    w, V = np.linalg.eigh(Q)
-    if w.min() < 0.0:   # the rounding of the subtraction (and of Phi against the RK4 of P-): Q >= 0
-        Q = (V * np.maximum(w, 0.0)) @ V.T
-    IA = np.eye(len(Pp)) - A @ Phi
-    Ps = IA @ Pp @ IA.T + A @ (Q + Ps_next) @ A.T
-    return 0.5 * (Ps + Ps.T)
-
-
-@jit
 def rts_block(Pm, Pp, Phi, dxm, dxp, jump, group, cols, s, M, gsum, gcount, last):
     """The backward pass over a block of consecutive epochs 0..L-1, in place.
 
@@ -79,7 +60,8 @@ def rts_block(Pm, Pp, Phi, dxm, dxp, jump, group, cols, s, M, gsum, gcount, last
     for k in range(L - 2, -1, -1):
         A = gain(Pp[k], Phi[k + 1], Pm[k + 1])
         s[k] = dxp[k] + A @ (s[k + 1] + jump[k + 1] - dxm[k + 1])
-        Ps = smoothed_cov(Pp[k], Phi[k + 1], Pm[k + 1], Pp[k + 1], A)
+        Ps = Pp[k] + A @ (Pp[k + 1] - Pm[k + 1]) @ A.T
+        Ps = 0.5 * (Ps + Ps.T)
         g = group[k]
         if g >= 0:
             if group[k + 1] == g:

@@ -140,10 +140,8 @@ def test_engine_records_smooth_to_the_batch_solution(seed):
     print(f"max |track - batch| {np.abs(est[:, :2] - xb[:, :2]).max():.2e} m, current "
           f"{np.abs(est[:, 2:] - xb[:, 2:]).max():.2e} m/s, covariance {np.abs(P - Pb).max():.2e}; "
           f"forward pass {np.abs(forward[:, :2] - xb[:, :2]).max():.2f} m")
-    # measured: 1.1-1.3e-9 m, 1.4-3.5e-11 m/s, covariance 2.3e-9 (m^2; of variances up to ~1e2:
-    # double precision over 61 epochs; 3e-10 with the plain P+ + A (Ps - P-) A^T, which the
-    # positive semi-definite form smoother.smoothed_cov replaced)
+    # measured: 1.1-1.3e-9 m, 1.4-3.5e-11 m/s, 2.9-3.2e-10 (double precision over 61 epochs)
     assert np.abs(est[:, :2] - xb[:, :2]).max() < 3e-9          # m
     assert np.abs(est[:, 2:] - xb[:, 2:]).max() < 1e-10         # m/s
-    assert np.abs(P - Pb).max() < 5e-9
+    assert np.abs(P - Pb).max() < 1e-9
     assert np.abs(forward[:, :2] - xb[:, :2]).max() > 1.0      # the forward pass alone is metres off
