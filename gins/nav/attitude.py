@@ -34,14 +34,16 @@ def euler_jacobian(C):
     da = np.array([0.0, -c0[2], c0[1]])     # row 0 of [c0 x]... d(C00)/d(phi)
     db = np.array([c0[2], 0.0, -c0[0]])     # d(C10)/d(phi)
     r = a * a + b * b
-    J[0] = (b * da - a * db) / r
+    for i in range(3):   # rows by element: a row assignment compiles a shape check (``process.ins.core_into``)
+        J[0, i] = (b * da[i] - a * db[i]) / r
     # row 2 of C' = row2 - ([phi x] C)[2] = row2 + phi_y C[0] - phi_x C[1]
     d20 = np.array([-C[1, 0], C[0, 0], 0.0])
     d21 = np.array([-C[1, 1], C[0, 1], 0.0])
     d22 = np.array([-C[1, 2], C[0, 2], 0.0])
     cp = np.sqrt(C[2, 1] ** 2 + C[2, 2] ** 2)
-    J[1] = d20 / cp
-    J[2] = (C[2, 2] * d21 - C[2, 1] * d22) / (C[2, 1] ** 2 + C[2, 2] ** 2)
+    for i in range(3):
+        J[1, i] = d20[i] / cp
+        J[2, i] = (C[2, 2] * d21[i] - C[2, 1] * d22[i]) / (C[2, 1] ** 2 + C[2, 2] ** 2)
     return J
 
 
@@ -50,5 +52,8 @@ def euler_jacobians(C):
     """``euler_jacobian`` for each of (n, 3, 3) DCMs."""
     out = np.empty((C.shape[0], 3, 3))
     for i in range(C.shape[0]):
-        out[i] = euler_jacobian(np.ascontiguousarray(C[i]))
+        J = euler_jacobian(np.ascontiguousarray(C[i]))
+        for r in range(3):
+            for c in range(3):
+                out[i, r, c] = J[r, c]
     return out

@@ -109,6 +109,23 @@ S_F0, S_FM, S_F1 = range(3)
 
 
 @jit
+def copy_vec(dst, src):
+    """dst[:] = src by element: a slice or row assignment from an array makes numba compile a shape
+    check with its formatted error message (seconds of first-run compile time in each kernel that
+    holds one); these loops do not."""
+    for i in range(len(src)):
+        dst[i] = src[i]
+
+
+@jit
+def copy_mat(dst, src):
+    """dst[:, :] = src by element (``copy_vec``)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@jit
 def predict_work(n):
     """(float scratch (N_WORK, n, n), column lists (3, n, n), counts (3, n)) for ``predict_into``."""
     return np.zeros((N_WORK, n, n)), np.zeros((3, n, n), dtype=np.int64), np.zeros((3, n), dtype=np.int64)
@@ -267,7 +284,8 @@ def predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
             for j in range(n):
                 s += Phi[i, j] * dx[j]
             d[i] = s
-        dx[:] = d
+        for i in range(n):
+            dx[i] = d[i]
         return
     for i in range(n):
         for j in range(n):
@@ -423,22 +441,24 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     e = first_rec - 1
 
     if at_start:
-        out[0] = x
+        copy_vec(out[0], x)
         summarize(P, le, cov[0])
         if keep_cov:
-            covs[0] = P
+            copy_mat(covs[0], P)
         if record:
             h_t[0] = t[0]
-            h_Pm[0] = P
-            h_Pp[0] = P
-            h_Phi[0] = np.eye(ns)
-            h_x[0] = x
+            copy_mat(h_Pm[0], P)
+            copy_mat(h_Pp[0], P)
+            for i in range(ns):
+                h_Phi[0, i, i] = 1.0
+            copy_vec(h_x[0], x)
     for k in range(k_start, n - 1):
         if curvature and g0 + k > 0:
             interpolation_noise(P, le, gyro, accel, t, k)
         ta = t[k]
-        ga[:] = gyro[k]
-        aa[:] = accel[k]
+        for i in range(3):
+            ga[i] = gyro[k, i]
+            aa[i] = accel[k, i]
         t_end = t[k + 1]
         span = t_end - t[k]
         while True:
@@ -466,8 +486,8 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 if record:
                     Phi_acc = Phi @ Phi_acc
                 acc_dt = 0.0
-                x_cov[:] = x
-                a_cov[:] = ab
+                copy_vec(x_cov, x)
+                copy_vec(a_cov, ab)
                 F0 = F1
                 Q0, Q1 = Q1, Q0
                 lin_ok = True
@@ -478,14 +498,15 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 e += 1
                 h_t[e] = t_m[j]
                 h_k[e] = g0 + k
-                h_Pm[e] = P
-                h_Phi[e] = Phi_acc
-                h_dxm[e] = dx
+                copy_mat(h_Pm[e], P)
+                copy_mat(h_Phi[e], Phi_acc)
+                copy_vec(h_dxm[e], dx)
                 Phi_acc = np.eye(ns)
             # --- gate and update with measurement j, then feed back
             kind = kind_m[j]
             y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
-            innov[j, :dim] = y[:dim]
+            for i in range(dim):
+                innov[j, i] = y[i]
             Rj = np.ascontiguousarray(Rfull[:dim, :dim])
             P_prior = P
             P, dx, _, _, nis[j], acc[j], recovered = measure_update(P, dx, y, H, dim, Rj, gates[kind], touch[kind],
@@ -500,32 +521,33 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
             if ok and closed:
                 x = ins.inject(x, dx, ln, le)
                 if record:
-                    h_jump[e] += dx
+                    for i in range(ns):
+                        h_jump[e, i] += dx[i]
                 dx[:] = 0.0
-                x_cov[:] = x
+                copy_vec(x_cov, x)
                 lin_ok = False
             last = j + 1 >= m or t_m[j + 1] != t_m[j]
             if record and last:
-                h_Pp[e] = P
-                h_x[e] = x
-                h_dxp[e] = dx
+                copy_mat(h_Pp[e], P)
+                copy_vec(h_x[e], x)
+                copy_vec(h_dxp[e], dx)
             j += 1
             ta = tb
-            ga[:] = gb
-            aa[:] = ab
+            copy_vec(ga, gb)
+            copy_vec(aa, ab)
         r = k - k_start + off
-        out[r] = x
+        copy_vec(out[r], x)
         if not closed:
-            dx_out[r] = dx
+            copy_vec(dx_out[r], dx)
         summarize(P, le, cov[r])
         if keep_cov:
-            covs[r] = P
-    s_x[:] = x
-    s_P[:, :] = P
-    s_dx[:] = dx
-    s_Phi[:, :] = Phi_acc
-    s_xcov[:] = x_cov
-    s_acov[:] = a_cov
+            copy_mat(covs[r], P)
+    copy_vec(s_x, x)
+    copy_mat(s_P, P)
+    copy_vec(s_dx, dx)
+    copy_mat(s_Phi, Phi_acc)
+    copy_vec(s_xcov, x_cov)
+    copy_vec(s_acov, a_cov)
     s_accdt[0] = acc_dt
     ne = e + 1
     hist = (h_t[:ne], h_k[:ne], h_Pm[:ne], h_Pp[:ne], h_Phi[:ne], h_x[:ne], h_dxm[:ne], h_dxp[:ne], h_jump[:ne])
@@ -537,5 +559,5 @@ def apply_corrections(out, ln, le, corr):
     """out[i] (-) corr[i] for each epoch: the nominal states corrected by error estimates (n, n_err)."""
     res = out.copy()
     for i in range(len(out)):
-        res[i] = ins.inject(res[i].copy(), corr[i], ln, le)
+        copy_vec(res[i], ins.inject(res[i].copy(), corr[i], ln, le))
     return res

@@ -30,16 +30,12 @@ def skew(v):
 
 
 @jit
-def put(M, le, row, col, block):
-    """Write a 3x3 ``block`` into M at the error-state blocks (row, col)."""
-    r, c = le[row], le[col]
-    M[r:r + 3, c:c + 3] = block
-
-
-@jit
-def add(M, le, row, col, block):
-    r, c = le[row], le[col]
-    M[r:r + 3, c:c + 3] += block
+def put(M, r, c, block):
+    """Write a 3x3 ``block`` into M at rows r.., columns c.. (the error-state offsets ``le[row]``,
+    ``le[col]``: taken as run-time integers, so that one compiled ``put`` serves every block)."""
+    for i in range(3):
+        for j in range(3):
+            M[r + i, c + j] = block[i, j]
 
 
 @jit
@@ -84,25 +80,25 @@ def system_matrix(xc, accel, T_a, T_g, le, n):
     f_n = C @ (accel - xc[C_BA:C_BA + 3])
     Fpp, dwie_dp, dwen_dp, dwen_dv = position_jacobians(lat, h, v)
     eye = np.eye(3)
-    put(F, le, POS, POS, Fpp)
-    put(F, le, POS, VEL, eye)
-    put(F, le, VEL, ATT, skew(f_n))
-    put(F, le, VEL, VEL, -skew(2.0 * wie + wen) + skew(v) @ dwen_dv)
+    put(F, le[POS], le[POS], Fpp)
+    put(F, le[POS], le[VEL], eye)
+    put(F, le[VEL], le[ATT], skew(f_n))
+    put(F, le[VEL], le[VEL], -skew(2.0 * wie + wen) + skew(v) @ dwen_dv)
     dv_dp = skew(v) @ (2.0 * dwie_dp + dwen_dp)
     # the free-air gradient (the unstable vertical channel) and its latitude dependence
     dv_dp[2, 2] -= (gravity(lat, h + 1.0) - gravity(lat, h - 1.0)) / 2.0
     dv_dp[2, 1] -= (gravity(lat + 1e-6, h) - gravity(lat - 1e-6, h)) / 2e-6 / (rn + h)
-    put(F, le, VEL, POS, dv_dp)
-    put(F, le, VEL, BA, -C)
-    put(F, le, ATT, ATT, -skew(wie + wen))
-    put(F, le, ATT, POS, dwie_dp + dwen_dp)
-    put(F, le, ATT, VEL, dwen_dv)
-    put(F, le, ATT, BG, C)
+    put(F, le[VEL], le[POS], dv_dp)
+    put(F, le[VEL], le[BA], -C)
+    put(F, le[ATT], le[ATT], -skew(wie + wen))
+    put(F, le[ATT], le[POS], dwie_dp + dwen_dp)
+    put(F, le[ATT], le[VEL], dwen_dv)
+    put(F, le[ATT], le[BG], C)
     a, g = le[BA], le[BG]
     for i in range(3):
         F[a + i, a + i] = -1.0 / T_a[i]
         F[g + i, g + i] = -1.0 / T_g[i]
     if le[BA_RW] >= 0:
-        put(F, le, VEL, BA_RW, -C)
-        put(F, le, ATT, BG_RW, C)
+        put(F, le[VEL], le[BA_RW], -C)
+        put(F, le[ATT], le[BG_RW], C)
     return F

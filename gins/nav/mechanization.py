@@ -121,7 +121,8 @@ def derivative(x, gyro, accel):
 @jit
 def _normalize(x):
     n = np.sqrt(x[C_Q] ** 2 + x[C_Q + 1] ** 2 + x[C_Q + 2] ** 2 + x[C_Q + 3] ** 2)
-    x[C_Q:C_Q + 4] /= n
+    for i in range(C_Q, C_Q + 4):
+        x[i] /= n
     return x
 
 

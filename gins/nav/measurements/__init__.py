@@ -49,7 +49,11 @@ def innovation_of_estimate(code, x, dx, ln, le, n, z, Rz, mp):
     +-pi *after* H dx is taken off: in the open loop (kf-rk4) the free INS's heading can be far from
     the estimate's, and wrapping before would leave an innovation 2 pi off."""
     y, H, dim, R = innovation(code, x, dx, ln, le, n, z, Rz, mp)
-    y[:dim] -= H[:dim] @ dx
+    for a in range(dim):   # H dx by element: no slice assignment's shape check, no BLAS call to compile
+        s = 0.0
+        for j in range(len(dx)):
+            s += H[a, j] * dx[j]
+        y[a] -= s
     if code == heading.CODE or code == ahrs_heading.CODE:
         y[0] = (y[0] + np.pi) % (2 * np.pi) - np.pi
     return y, H, dim, R

@@ -39,7 +39,8 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     J = euler_jacobian(C)
     H = np.zeros((3, n))
     a = le[ATT]
-    H[0, a:a + 3] = J[0]
+    for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+        H[0, a + i] = J[0, i]
     y = np.zeros(3)
     y[0] = (psi - z[0] + np.pi) % (2 * np.pi) - np.pi
     return y, H, 1, Rz

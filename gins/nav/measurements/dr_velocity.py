@@ -68,17 +68,27 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     for i in range(3):
         H[i, le[VEL] + i] = 1.0
     a = le[ATT]
-    H[:, a:a + 3] = -skew(v_w)
+    # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+    Sv = skew(v_w)
+    for i in range(3):
+        for k in range(3):
+            H[i, a + k] = -Sv[i, k]
     if du_dpitch[0] != 0.0 or du_dpitch[2] != 0.0:  # inside the taper: the angle moves with the pitch
         J = euler_jacobian(C)
-        H[:, a:a + 3] -= np.outer(C @ du_dpitch * (scale * s), J[1])
+        Ht = np.outer(C @ du_dpitch * (scale * s), J[1])
+        for i in range(3):
+            for k in range(3):
+                H[i, a + k] -= Ht[i, k]
     if le[CURRENT] >= 0:
         H[0, le[CURRENT]] = -1.0
         H[1, le[CURRENT] + 1] = -1.0
     if le[SPEED_SCALE] >= 0:
-        H[:, le[SPEED_SCALE]] = -u_n * s
+        for i in range(3):
+            H[i, le[SPEED_SCALE]] = -u_n[i] * s
     if le[AOA] >= 0:
-        H[:, le[AOA]] = -(C @ du_b) * (scale * s)
+        Ca = C @ du_b
+        for i in range(3):
+            H[i, le[AOA]] = -Ca[i] * (scale * s)
     # R: speed noise along the path, direction noise across it (more near an inflection, where the
     # angle of attack is unknown)
     sig_dir2 = mp[MP_DIRECTION_STD] ** 2 + (aoa * (1.0 - w)) ** 2

@@ -43,7 +43,8 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     dph = (mag_heading(m, th, ph + e, decl) - mag_heading(m, th, ph - e, decl)) / (2 * e)
     H = np.zeros((3, n))
     a = le[ATT]
-    H[0, a:a + 3] = J[0] - dth * J[1] - dph * J[2]
+    for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+        H[0, a + i] = J[0, i] - dth * J[1, i] - dph * J[2, i]
     y = np.zeros(3)
     y[0] = (psi - psi_m + np.pi) % (2 * np.pi) - np.pi
     return y, H, 1, Rz

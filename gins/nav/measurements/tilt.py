@@ -56,7 +56,10 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     y = z[0:3] - b - C.T @ g_up
     H = np.zeros((3, n))
     a = le[ATT]
-    H[:, a:a + 3] = C.T @ skew(g_up)
+    Ha = C.T @ skew(g_up)
+    for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+        for k in range(3):
+            H[i, a + k] = Ha[i, k]
     for i in range(3):
         H[i, le[BA] + i] = -1.0
         if le[BA_RW] >= 0:

@@ -43,14 +43,19 @@ def core(x, ln):
 @jit
 def core_into(x, ln, xc):
     """``core`` written into xc (16,)."""
-    xc[C_Q:C_Q + 4] = x[ln[ATT]:ln[ATT] + 4]
-    xc[C_V:C_V + 3] = x[ln[VEL]:ln[VEL] + 3]
-    xc[C_P:C_P + 3] = x[ln[POS]:ln[POS] + 3]
-    xc[C_BA:C_BA + 3] = x[ln[BA]:ln[BA] + 3]
-    xc[C_BG:C_BG + 3] = x[ln[BG]:ln[BG] + 3]
+    # element loops, not slice assignments: numba compiles a slice assignment's shape check with
+    # its formatted error message, seconds of first-run compile time per kernel that holds one
+    for i in range(4):
+        xc[C_Q + i] = x[ln[ATT] + i]
+    for i in range(3):
+        xc[C_V + i] = x[ln[VEL] + i]
+        xc[C_P + i] = x[ln[POS] + i]
+        xc[C_BA + i] = x[ln[BA] + i]
+        xc[C_BG + i] = x[ln[BG] + i]
     if ln[BA_RW] >= 0:
-        xc[C_BA:C_BA + 3] += x[ln[BA_RW]:ln[BA_RW] + 3]
-        xc[C_BG:C_BG + 3] += x[ln[BG_RW]:ln[BG_RW] + 3]
+        for i in range(3):
+            xc[C_BA + i] += x[ln[BA_RW] + i]
+            xc[C_BG + i] += x[ln[BG_RW] + i]
 
 
 @jit
@@ -82,9 +87,11 @@ def propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
     else:
         euler_into(xc, g0, a0, g1, a1, dt, n_sub, work)
     if not plain:
-        x[ln[ATT]:ln[ATT] + 4] = xc[C_Q:C_Q + 4]
-        x[ln[VEL]:ln[VEL] + 3] = xc[C_V:C_V + 3]
-        x[ln[POS]:ln[POS] + 3] = xc[C_P:C_P + 3]
+        for i in range(4):
+            x[ln[ATT] + i] = xc[C_Q + i]
+        for i in range(3):
+            x[ln[VEL] + i] = xc[C_V + i]
+            x[ln[POS] + i] = xc[C_P + i]
     decay_biases(x, ln, T_a, T_g, dt)
 
 
@@ -146,7 +153,8 @@ def noise_into(x, ln, le, q_psd, Qc):
 def inject(x, dx, ln, le):
     """x_true = x_est (-) dx: every block of the error estimate applied to the nominal state."""
     correct_position(x, ln[POS], dx, le[POS])
-    x[ln[VEL]:ln[VEL] + 3] -= dx[le[VEL]:le[VEL] + 3]
+    for i in range(3):   # by element, as in ``core_into``
+        x[ln[VEL] + i] -= dx[le[VEL] + i]
     phi = dx[le[ATT]:le[ATT] + 3]
     ang = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
     dq = np.array([1.0, 0.0, 0.0, 0.0])
@@ -155,10 +163,13 @@ def inject(x, dx, ln, le):
         dq = np.array([np.cos(ang / 2), s * phi[0], s * phi[1], s * phi[2]])
     a = ln[ATT]
     q = quat_mul(dq, x[a:a + 4])  # C_true = R(phi) C_est
-    x[a:a + 4] = q / np.sqrt(np.sum(q * q))
+    qn = np.sqrt(np.sum(q * q))
+    for i in range(4):
+        x[a + i] = q[i] / qn
     for b in range(len(ln)):
         if b != POS and b != VEL and b != ATT and ln[b] >= 0:
             d = le[b]
             k = ERR_DIM[b]
-            x[ln[b]:ln[b] + k] -= dx[d:d + k]
+            for i in range(k):
+                x[ln[b] + i] -= dx[d + i]
     return x
