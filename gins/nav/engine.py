@@ -41,6 +41,7 @@ import numpy as np
 from gins.nav.gating import measure_update, record_recovery
 from gins.nav.measurements import innovation_of_estimate
 from gins.nav.process import ins
+from gins.nav.small import copy_mat, copy_vec, matmul
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
 
 MODE_EKF_RK4, MODE_EKF, MODE_KF_RK4 = 0, 1, 2
@@ -106,23 +107,6 @@ class EngineState:
 # the covariance step's scratch (``PredictWork``): float matrices and the sparsity of F0, Fm, F1
 W_FM, W_QM, W_A, W_K1, W_K2, W_K3, W_K4, W_PT, W_PHI, N_WORK = range(10)
 S_F0, S_FM, S_F1 = range(3)
-
-
-@jit
-def copy_vec(dst, src):
-    """dst[:] = src by element: a slice or row assignment from an array makes numba compile a shape
-    check with its formatted error message (seconds of first-run compile time in each kernel that
-    holds one); these loops do not."""
-    for i in range(len(src)):
-        dst[i] = src[i]
-
-
-@jit
-def copy_mat(dst, src):
-    """dst[:, :] = src by element (``copy_vec``)."""
-    for i in range(src.shape[0]):
-        for j in range(src.shape[1]):
-            dst[i, j] = src[i, j]
 
 
 @jit
@@ -484,7 +468,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 ins.noise_into(x, ln, le, q_psd, Q1)
                 predict_into(P, dx, F0, F1, Q0, Q1, acc_dt, mode, record, Phi, fw, cols, cnt)
                 if record:
-                    Phi_acc = Phi @ Phi_acc
+                    Phi_acc = matmul(Phi, Phi_acc)
                 acc_dt = 0.0
                 copy_vec(x_cov, x)
                 copy_vec(a_cov, ab)

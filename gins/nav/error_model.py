@@ -19,6 +19,7 @@ import numba
 import numpy as np
 
 from gins.nav.mechanization import C_BA, C_P, C_Q, C_V, OMEGA, gravity, quat_to_dcm, radii, rates
+from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -77,14 +78,14 @@ def system_matrix(xc, accel, T_a, T_g, le, n):
     lat, h = xc[C_P], xc[C_P + 2]
     rn, _ = radii(lat)
     wie, wen = rates(lat, h, v)
-    f_n = C @ (accel - xc[C_BA:C_BA + 3])
+    f_n = matvec(C, accel - xc[C_BA:C_BA + 3])
     Fpp, dwie_dp, dwen_dp, dwen_dv = position_jacobians(lat, h, v)
     eye = np.eye(3)
     put(F, le[POS], le[POS], Fpp)
     put(F, le[POS], le[VEL], eye)
     put(F, le[VEL], le[ATT], skew(f_n))
-    put(F, le[VEL], le[VEL], -skew(2.0 * wie + wen) + skew(v) @ dwen_dv)
-    dv_dp = skew(v) @ (2.0 * dwie_dp + dwen_dp)
+    put(F, le[VEL], le[VEL], -skew(2.0 * wie + wen) + matmul(skew(v), dwen_dv))
+    dv_dp = matmul(skew(v), 2.0 * dwie_dp + dwen_dp)
     # the free-air gradient (the unstable vertical channel) and its latitude dependence
     dv_dp[2, 2] -= (gravity(lat, h + 1.0) - gravity(lat, h - 1.0)) / 2.0
     dv_dp[2, 1] -= (gravity(lat + 1e-6, h) - gravity(lat - 1e-6, h)) / 2e-6 / (rn + h)

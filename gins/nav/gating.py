@@ -10,6 +10,7 @@ import numba
 import numpy as np
 
 from gins.nav.measurements import innovation_of_estimate
+from gins.nav.small import quadratic, sandwich
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -18,7 +19,8 @@ MAX_INFLATION = 1e6  # one recovery scales a covariance by at most this
 
 @jit
 def det_small(A):
-    """det of a square matrix; a 1x1, 2x2 or 3x3 one in closed form (no LAPACK call)."""
+    """det of a 1x1, 2x2 or 3x3 matrix in closed form (no LAPACK call: a measurement has at most
+    three rows, ``measurements.base``; LAPACK's wrappers cost seconds of first-run compile time)."""
     d = A.shape[0]
     if d == 1:
         return A[0, 0]
@@ -27,15 +29,15 @@ def det_small(A):
     if d == 3:
         return (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
                 + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
-    return np.linalg.det(A)
+    raise ValueError("det_small: at most 3x3")
 
 
 @jit
 def inv_small(A):
-    """The inverse of a square matrix; a 1x1, 2x2 or 3x3 one by its adjugate (no LAPACK call)."""
+    """The inverse of a 1x1, 2x2 or 3x3 matrix by its adjugate (no LAPACK call: ``det_small``)."""
     d = A.shape[0]
     if d > 3:
-        return np.linalg.inv(A)
+        raise ValueError("inv_small: at most 3x3")
     out = np.empty((d, d))
     if d == 1:
         out[0, 0] = 1.0 / A[0, 0]
@@ -157,10 +159,10 @@ def inflate(P, touch, Hd, factor):
 
 @jit
 def _inflated_nis(P, touch, Hd, R, v, f):
-    S = Hd @ inflate(P, touch, Hd, f) @ Hd.T + R
+    S = sandwich(Hd, inflate(P, touch, Hd, f)) + R
     if not np.isfinite(S).all() or not det_small(S) > 0.0:   # a diverged covariance: nothing fits
         return np.inf
-    return v @ inv_small(S) @ v
+    return quadratic(v, inv_small(S))
 
 
 @jit

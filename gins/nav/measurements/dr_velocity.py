@@ -29,6 +29,7 @@ from gins.nav.attitude import euler_jacobian
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DIRECTION_STD, MeasurementModel, Measurements
 from gins.nav.mechanization import quat_to_dcm
+from gins.nav.small import matvec
 from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -58,7 +59,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     u_b, du_b, du_dpitch, w = water_direction(C, aoa, mp)
     s = z[0]
     scale = 1.0 + x[ln[SPEED_SCALE]] if ln[SPEED_SCALE] >= 0 else 1.0
-    u_n = C @ u_b
+    u_n = matvec(C, u_b)
     v_w = u_n * (scale * s)
     y = x[ln[VEL]:ln[VEL] + 3] - v_w
     if ln[CURRENT] >= 0:
@@ -75,7 +76,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
             H[i, a + k] = -Sv[i, k]
     if du_dpitch[0] != 0.0 or du_dpitch[2] != 0.0:  # inside the taper: the angle moves with the pitch
         J = euler_jacobian(C)
-        Ht = np.outer(C @ du_dpitch * (scale * s), J[1])
+        Ht = np.outer(matvec(C, du_dpitch) * (scale * s), J[1])
         for i in range(3):
             for k in range(3):
                 H[i, a + k] -= Ht[i, k]
@@ -86,7 +87,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         for i in range(3):
             H[i, le[SPEED_SCALE]] = -u_n[i] * s
     if le[AOA] >= 0:
-        Ca = C @ du_b
+        Ca = matvec(C, du_b)
         for i in range(3):
             H[i, le[AOA]] = -Ca[i] * (scale * s)
     # R: speed noise along the path, direction noise across it (more near an inflection, where the

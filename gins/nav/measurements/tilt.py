@@ -14,6 +14,7 @@ import numpy as np
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import gravity, quat_to_dcm
+from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, POS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -53,10 +54,11 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     b = x[ln[BA]:ln[BA] + 3].copy()
     if ln[BA_RW] >= 0:
         b += x[ln[BA_RW]:ln[BA_RW] + 3]
-    y = z[0:3] - b - C.T @ g_up
+    Ct = np.ascontiguousarray(C.T)
+    y = z[0:3] - b - matvec(Ct, g_up)
     H = np.zeros((3, n))
     a = le[ATT]
-    Ha = C.T @ skew(g_up)
+    Ha = matmul(Ct, skew(g_up))
     for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
         for k in range(3):
             H[i, a + k] = Ha[i, k]

@@ -1,0 +1,61 @@
+"""First run after ``pip install``: ``gins process`` and ``gins pipeline`` with an empty numba cache
+(every kernel compiled), against the same commands with the cache they left (kernels loaded), in the
+same run.
+
+    python benchmarks/first_run_bench.py [--log sample_logs/trolley-rect.mcap]
+
+The log is aligned first (``gins align``, with a cache of its own), so that the ``process`` figure is
+the filter's kernels alone; ``pipeline`` then starts from the MCAP file with a fresh cache again
+(align, the three INS filters, the smoother, the report). Prints wall and CPU seconds (user + system
+of the command); the machine has two shared cores, so the CPU time and the first/warm ratio are the
+figures to compare. Goal: the first command <= 10 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PROFILE = ROOT / "calibration" / "estimated.toml"
+
+
+def timed(args: list[str], cache: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of ``python -m gins.cli.main ARGS`` with ``NUMBA_CACHE_DIR=cache``."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT))
+    t0, c0 = time.perf_counter(), os.times()
+    r = subprocess.run([sys.executable, "-m", "gins.cli.main", "-q", *args], cwd=ROOT, env=env, capture_output=True,
+                       text=True)
+    wall, c1 = time.perf_counter() - t0, os.times()
+    if r.returncode:
+        raise SystemExit(f"gins {' '.join(args)}: {(r.stderr.strip().splitlines() or ['failed'])[-1]}")
+    return wall, (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--log", default="sample_logs/trolley-rect.mcap")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        timed(["align", args.log, "-o", str(d / "aligned")], d / "cache-align")
+        res = {}
+        for name, cmd in (("process", ["process", str(d / "aligned"), "-p", str(PROFILE), "-o", str(d / "nav")]),
+                          ("pipeline", ["pipeline", args.log, "-o", str(d / "out")])):
+            cache = d / f"cache-{name}"
+            first = timed(cmd, cache)
+            warm = timed(cmd, cache)
+            res[name] = first, warm
+    log = Path(args.log).name
+    for name, ((fw, fc), (ww, wc)) in res.items():
+        print(f"gins {name} on {log}: first run (empty numba cache) {fw:.1f} s wall, {fc:.1f} s CPU; "
+              f"cache warm {ww:.1f} s wall, {wc:.1f} s CPU ({fc / wc:.0f}x; goal: first <= 10 s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""Small dense products and copies for the compiled filter, as element loops.
+
+numba compiles ``@`` on small arrays into a BLAS call with its own checks (and, on loading the
+cache, scipy's BLAS), and a slice or row assignment from an array into a shape check with a
+formatted error message: seconds of first-run compile time in each kernel that holds one, for
+3x3 to 21x21 matrices whose products cost microseconds. These loops compile in a fraction of that;
+the sums run in index order (``sum_k A[i, k] B[k, j]``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@jit
+def matmul(A, B):
+    """A (m, k) B (k, n)."""
+    m, k = A.shape
+    n = B.shape[1]
+    out = np.empty((m, n))
+    for i in range(m):
+        for j in range(n):
+            s = 0.0
+            for t in range(k):
+                s += A[i, t] * B[t, j]
+            out[i, j] = s
+    return out
+
+
+@jit
+def matvec(A, v):
+    """A (m, k) v (k,)."""
+    m, k = A.shape
+    out = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for t in range(k):
+            s += A[i, t] * v[t]
+        out[i] = s
+    return out
+
+
+@jit
+def sandwich(H, P):
+    """H P H^T for H (d, n), P (n, n)."""
+    return matmul(matmul(H, P), np.ascontiguousarray(H.T))
+
+
+@jit
+def quadratic(v, M):
+    """v^T M v for v (d,), M (d, d), summed as (v^T M) v."""
+    d = len(v)
+    r = 0.0
+    for j in range(d):
+        s = 0.0
+        for i in range(d):
+            s += v[i] * M[i, j]
+        r += s * v[j]
+    return r
+
+
+@jit
+def copy_vec(dst, src):
+    """dst[:] = src by element."""
+    for i in range(len(src)):
+        dst[i] = src[i]
+
+
+@jit
+def copy_mat(dst, src):
+    """dst[:, :] = src by element."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
