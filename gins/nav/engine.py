@@ -48,6 +48,9 @@ MODE_EKF_RK4, MODE_EKF, MODE_KF_RK4 = 0, 1, 2
 SUMMARY_EXTRA = 15   # covariance summary per epoch: the diagonal, then the ATT block (9), bias sums (6)
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @dataclass(frozen=True)
@@ -176,7 +179,7 @@ def predict(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi):
     return P, dx, Phi
 
 
-@jit
+@inline
 def predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
     """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt [s], in
     place in (P, dx, Phi); (fw, cols, cnt) the scratch of ``predict_work``.

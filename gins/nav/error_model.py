@@ -23,6 +23,9 @@ from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @jit
@@ -68,7 +71,7 @@ def position_jacobians(lat, h, v):
     return Fpp, dwie_dp, dwen_dp, dwen_dv
 
 
-@jit
+@inline
 def system_matrix(xc, accel, T_a, T_g, le, n):
     """F (n, n) at the INS core state xc (16: q, v, lat/lon/h, total accel and gyro biases) for the raw
     specific force ``accel`` (3,); T_a, T_g (3,) [s] the Gauss-Markov time constants."""

@@ -13,6 +13,9 @@ from gins.nav.measurements import innovation_of_estimate
 from gins.nav.small import quadratic, sandwich
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 MAX_INFLATION = 1e6  # one recovery scales a covariance by at most this
 
@@ -165,7 +168,7 @@ def _inflated_nis(P, touch, Hd, R, v, f):
     return quadratic(v, inv_small(S))
 
 
-@jit
+@inline
 def recovery_factor(P, touch, Hd, R, v):
     """The inflation of a recovery: the smallest factor in [2, ``MAX_INFLATION``] whose inflated
     covariance (``inflate``) makes the innovation's NIS its expected value, the degrees of freedom
@@ -195,7 +198,7 @@ def recovery_prior(P, touch, Hd, R, v):
     return inflate(P, touch, Hd, recovery_factor(P, touch, Hd, R, v))
 
 
-@jit
+@inline
 def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after):
     """Gate and update with an innovation already made (y, H, R): the Kalman update when its NIS
     passes ``gate``. After ``recover_after`` rejections in a row of ``kind`` the filter may be

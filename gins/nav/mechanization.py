@@ -19,6 +19,9 @@ from gins import earth
 OMEGA = earth.OMEGA_IE
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 radii = jit(earth.radii)
@@ -136,7 +139,7 @@ def _deriv_at(x, g0, a0, g1, a1, s, out):
                     a0[0] + s * (a1[0] - a0[0]), a0[1] + s * (a1[1] - a0[1]), a0[2] + s * (a1[2] - a0[2]), out)
 
 
-@jit
+@inline
 def rk4_into(x, g0, a0, g1, a1, dt, n_sub, work):
     """RK4 over [0, dt] in n_sub sub-steps, IMU interpolated linearly from (g0, a0) to (g1, a1):
     x (16,) is advanced in place; ``work`` (WORK_ROWS, 16) is scratch."""
@@ -158,7 +161,7 @@ def rk4_into(x, g0, a0, g1, a1, dt, n_sub, work):
         _normalize(x)
 
 
-@jit
+@inline
 def euler_into(x, g0, a0, g1, a1, dt, n_sub, work):
     """First-order (Euler) step with the IMU at the start of each sub-step, x advanced in place."""
     h = dt / n_sub

@@ -24,9 +24,12 @@ N_KINDS = len(REGISTRY)
 DOF = {m.name: m.dof for m in REGISTRY}
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
-@jit
+@inline
 def innovation(code, x, dx, ln, le, n, z, Rz, mp):
     """Innovation (y = H dx to first order: see ``base``), H (3, n), dimension and R for a measurement
     of ``code``."""
@@ -43,7 +46,7 @@ def innovation(code, x, dx, ln, le, n, z, Rz, mp):
     return depth.innovation(x, dx, ln, le, n, z, Rz, mp)
 
 
-@jit
+@inline
 def innovation_of_estimate(code, x, dx, ln, le, n, z, Rz, mp):
     """The innovation of the estimate x (-) dx, to first order y - H dx, with an angle wrapped to
     +-pi *after* H dx is taken off: in the open loop (kf-rk4) the free INS's heading can be far from

@@ -28,11 +28,14 @@ from gins.nav.state import ATT
 from gins.units import DEG, NS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 5
 AHRS_HEADING_STD_DEG = 2.0   # a MEMS AHRS's datasheet heading accuracy (1-3 deg)
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     psi, _, _ = euler_of(C)

@@ -9,10 +9,13 @@ from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.state import POS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 3
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     y = np.zeros(3)
     y[0] = x[ln[POS] + 2] - z[0]

@@ -33,6 +33,9 @@ from gins.nav.small import matvec
 from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 2
 R_FLOOR = 1e-8  # (m/s)^2: keeps R positive definite at rest
 
@@ -52,7 +55,7 @@ def water_direction(C, aoa, mp):
     return np.array([np.cos(a), 0.0, -np.sin(a)]), du_da * da, du_da * da_dpitch, w
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     aoa = x[ln[AOA]] if ln[AOA] >= 0 else mp[MP_AOA]

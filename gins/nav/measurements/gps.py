@@ -20,6 +20,9 @@ from gins.nav.mechanization import radii
 from gins.nav.state import POS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 4
 DEFAULT_STD = 5.0  # m per axis, a consumer receiver in the open
 DEFAULT_CORRELATION_S = 60.0
@@ -37,7 +40,7 @@ def correlation_factor(t_ns: np.ndarray, tau: float, burst_gap_s: float = 60.0) 
     return np.clip(np.minimum(2.0 * tau / np.maximum(gap, 1e-3), count), 1.0, None)
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     p = ln[POS]
     lat, lon, h = x[p], x[p + 1], x[p + 2]

@@ -16,6 +16,9 @@ from gins.nav.mechanization import quat_to_dcm
 from gins.nav.state import ATT
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 0
 
 
@@ -30,7 +33,7 @@ def mag_heading(m_b, pitch, roll, decl):
     return np.arctan2(y1, xh) + decl
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     psi, th, ph = euler_of(C)

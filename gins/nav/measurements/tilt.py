@@ -18,6 +18,9 @@ from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, POS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 1
 MAX_RATE_DEG_S = 30.0   # default [aiding] tilt_max_rate_deg_s
 HOLD_S = 0.5            # default [aiding] tilt_hold_s
@@ -46,7 +49,7 @@ def still(t: np.ndarray, rate: np.ndarray, max_rate: float, hold_ns: float) -> n
     return np.minimum(after, before) > hold_ns
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     p = ln[POS]

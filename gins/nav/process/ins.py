@@ -30,9 +30,12 @@ from gins.nav.process.position import correct_position
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, ERR_DIM, POS, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
-@jit
+@inline
 def core(x, ln):
     """The INS core vector (16): q, v, lat/lon/h, total accelerometer and gyro biases."""
     xc = np.empty(CORE_SIZE)
@@ -72,7 +75,7 @@ def _plain(ln) -> bool:
         and ln[BG] == C_BG
 
 
-@jit
+@inline
 def propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
     """The nominal state x advanced in place over dt [s], the IMU going linearly from (g0, a0) to
     (g1, a1); ``work`` from ``workspace``. As ``propagate``, without making an array."""
