@@ -2,6 +2,9 @@
 
     python benchmarks/run_all.py [--only NAME ...] [--check]
 
+``--only`` runs the benchmarks named and replaces their rows; the other rows stay as they were
+(each row carries the load average of its own run).
+
 Each benchmark prints what it measured with the peer it is measured against, in the same run
 (allantools, mcap_ros2, the kernel before a rebuild, the basestation's linear dead reckoning); the
 table between ``<!-- begin:performance -->`` and ``<!-- end:performance -->`` in README.md holds
@@ -62,22 +65,39 @@ def replace(text: str, table: str) -> str:
     return pat.sub(lambda m: m.group(1) + table + "\n" + m.group(2), text)
 
 
+def current_rows(text: str) -> dict[str, str]:
+    """The README table's rows as they stand, by the benchmark's ``what`` (first column)."""
+    m = re.search(r"<!-- begin:performance -->\n(.*?)<!-- end:performance -->", text, re.S)
+    rows = {}
+    for line in (m.group(1) if m else "").splitlines()[2:]:
+        cells = line.split(" | ")
+        if line.startswith("| ") and len(cells) >= 3:
+            rows[cells[0][2:]] = line
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", nargs="*", choices=list(BENCHES), help="run these only (implies --check)")
+    ap.add_argument("--only", nargs="*", choices=list(BENCHES),
+                    help="run these only: their rows are replaced, the others' kept as they stand")
     ap.add_argument("--check", action="store_true", help="print the table, do not write README.md")
     args = ap.parse_args()
-    if args.only:
-        args.check = True  # a partial run does not replace the whole table
+    text = README.read_text()
+    kept = current_rows(text) if args.only else {}
     rows = ["| benchmark | command | result, as the benchmark printed it |", "| --- | --- | --- |"]
-    for name in args.only or list(BENCHES):
+    for name in BENCHES:
+        what = BENCHES[name][0]
+        if args.only and name not in args.only:
+            if what in kept:
+                rows.append(kept[what])
+            continue
         what, cmd, result = run(name)
         print(f"{name}: {result}", flush=True)
         rows.append(f"| {what} | `{cmd}` | {result} |")
     table = "\n".join(rows)
     print(table)
     if not args.check:
-        README.write_text(replace(README.read_text(), table))
+        README.write_text(replace(text, table))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,82 @@
+"""What keeps the filter's first-run compile time down (issue 14): one compiled ``put`` for every
+block of F, no ``@`` (numba's BLAS wrappers) and no slice assignment from an array (numba's shape
+check with its formatted error) in the INS filter's kernels, and the element-loop products that
+replace them against numpy's."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import textwrap
+
+import numba
+import numpy as np
+import pytest
+from numba.core.registry import CPUDispatcher
+
+from gins.nav import attitude, engine, error_model, gating, mechanization, small
+from gins.nav import measurements as meas
+from gins.nav.measurements import ahrs_heading, depth, dr_velocity, gps, heading, tilt
+from gins.nav.process import ins, position
+from gins.nav.state import ins_layout
+
+KERNEL_MODULES = (engine, gating, error_model, mechanization, attitude, small, ins, position, meas, ahrs_heading,
+                  depth, dr_velocity, gps, heading, tilt)
+
+
+def _kernels():
+    for mod in KERNEL_MODULES:
+        for name, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == mod.__name__:
+                yield f"{mod.__name__}.{name}", obj.py_func
+
+
+def _has_slice(node: ast.AST) -> bool:
+    return any(isinstance(n, ast.Slice) for n in ast.walk(node))
+
+
+@pytest.mark.parametrize("name,func", list(_kernels()), ids=lambda v: v if isinstance(v, str) else "")
+def test_kernel_has_no_matmul_or_array_slice_assignment(name, func):
+    tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
+    for node in ast.walk(tree):
+        assert not (isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult)), \
+            f"{name} line {node.lineno}: '@' compiles numba's BLAS wrapper: use gins.nav.small"
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target] \
+            if isinstance(node, ast.AugAssign) else []
+        for t in targets:
+            scalar = isinstance(node.value, ast.Constant) and not isinstance(node, ast.AugAssign)
+            assert not (isinstance(t, ast.Subscript) and _has_slice(t.slice) and not scalar), \
+                f"{name} line {node.lineno}: a slice assignment from an array: use element loops"
+
+
+def test_put_compiles_once_for_every_block():
+    """``system_matrix`` writes 12 blocks; with the offsets passed as run-time integers one ``put``
+    serves them all (it had 12 specializations, one per literal pair of block names)."""
+    lay = ins_layout(15)
+    xc = np.zeros(16)
+    xc[0], xc[7] = 1.0, 0.7
+    fresh = numba.njit(error_model.system_matrix.py_func)   # typed now, not loaded from the cache
+    F = fresh(xc, np.array([0.1, 0.2, 9.8]), np.full(3, 300.0), np.full(3, 300.0), lay.err, lay.n_err)
+    assert np.array_equal(F, error_model.system_matrix(xc, np.array([0.1, 0.2, 9.8]), np.full(3, 300.0),
+                                                       np.full(3, 300.0), lay.err, lay.n_err))
+    assert len(error_model.put.signatures) == 1, error_model.put.signatures
+
+
+@pytest.mark.parametrize("m,k,n", [(3, 3, 3), (3, 15, 15), (15, 15, 15), (1, 21, 21), (2, 4, 1)])
+def test_small_products_are_numpys(m, k, n):
+    rng = np.random.default_rng(m * 100 + k * 10 + n)
+    A, B, v = rng.normal(size=(m, k)), rng.normal(size=(k, n)), rng.normal(size=k)
+    eps = np.finfo(float).eps
+    # the sums' round-off: at most k eps of the sum of |terms| (measured: < 2 eps of it)
+    assert np.all(np.abs(small.matmul(A, B) - A @ B) <= k * eps * (np.abs(A) @ np.abs(B)))
+    assert np.all(np.abs(small.matvec(A, v) - A @ v) <= k * eps * (np.abs(A) @ np.abs(v)))
+    P = B @ B.T if n == k else rng.normal(size=(k, k))
+    assert np.all(np.abs(small.sandwich(A, P) - A @ P @ A.T) <= 2 * k * eps * (np.abs(A) @ np.abs(P) @ np.abs(A).T))
+    M = rng.normal(size=(m, m))
+    w = rng.normal(size=m)
+    assert abs(small.quadratic(w, M) - w @ M @ w) <= 2 * m * eps * (np.abs(w) @ np.abs(M) @ np.abs(w))
+    dst = np.zeros((m, k))
+    small.copy_mat(dst, A)
+    out = np.zeros(k)
+    small.copy_vec(out, v)
+    assert np.array_equal(dst, A) and np.array_equal(out, v)
