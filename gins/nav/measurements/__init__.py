@@ -24,9 +24,12 @@ N_KINDS = len(REGISTRY)
 DOF = {m.name: m.dof for m in REGISTRY}
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
-@jit
+@inline
 def innovation(code, x, dx, ln, le, n, z, Rz, mp):
     """Innovation (y = H dx to first order: see ``base``), H (3, n), dimension and R for a measurement
     of ``code``."""
@@ -43,13 +46,17 @@ def innovation(code, x, dx, ln, le, n, z, Rz, mp):
     return depth.innovation(x, dx, ln, le, n, z, Rz, mp)
 
 
-@jit
+@inline
 def innovation_of_estimate(code, x, dx, ln, le, n, z, Rz, mp):
     """The innovation of the estimate x (-) dx, to first order y - H dx, with an angle wrapped to
     +-pi *after* H dx is taken off: in the open loop (kf-rk4) the free INS's heading can be far from
     the estimate's, and wrapping before would leave an innovation 2 pi off."""
     y, H, dim, R = innovation(code, x, dx, ln, le, n, z, Rz, mp)
-    y[:dim] -= H[:dim] @ dx
+    for a in range(dim):   # H dx by element: no slice assignment's shape check, no BLAS call to compile
+        s = 0.0
+        for j in range(len(dx)):
+            s += H[a, j] * dx[j]
+        y[a] -= s
     if code == heading.CODE or code == ahrs_heading.CODE:
         y[0] = (y[0] + np.pi) % (2 * np.pi) - np.pi
     return y, H, dim, R

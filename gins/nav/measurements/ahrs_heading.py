@@ -28,18 +28,22 @@ from gins.nav.state import ATT
 from gins.units import DEG, NS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 5
 AHRS_HEADING_STD_DEG = 2.0   # a MEMS AHRS's datasheet heading accuracy (1-3 deg)
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     psi, _, _ = euler_of(C)
     J = euler_jacobian(C)
     H = np.zeros((3, n))
     a = le[ATT]
-    H[0, a:a + 3] = J[0]
+    for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+        H[0, a + i] = J[0, i]
     y = np.zeros(3)
     y[0] = (psi - z[0] + np.pi) % (2 * np.pi) - np.pi
     return y, H, 1, Rz

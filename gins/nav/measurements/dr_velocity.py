@@ -30,9 +30,13 @@ from gins.nav.attitude import euler_jacobian
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DIRECTION_STD, MeasurementModel, Measurements
 from gins.nav.mechanization import quat_to_dcm
+from gins.nav.small import matvec
 from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 2
 R_FLOOR = 1e-8  # (m/s)^2: keeps R positive definite at rest
 
@@ -52,14 +56,14 @@ def water_direction(C, aoa, mp):
     return np.array([np.cos(a), 0.0, -np.sin(a)]), du_da * da, du_da * da_dpitch, w
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     aoa = x[ln[AOA]] if ln[AOA] >= 0 else mp[MP_AOA]
     u_b, du_b, du_dpitch, w = water_direction(C, aoa, mp)
     s = z[0]
     scale = 1.0 + x[ln[SPEED_SCALE]] if ln[SPEED_SCALE] >= 0 else 1.0
-    u_n = C @ u_b
+    u_n = matvec(C, u_b)
     v_w = u_n * (scale * s)
     y = x[ln[VEL]:ln[VEL] + 3] - v_w
     if ln[CURRENT] >= 0:
@@ -69,17 +73,27 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     for i in range(3):
         H[i, le[VEL] + i] = 1.0
     a = le[ATT]
-    H[:, a:a + 3] = -skew(v_w)
+    # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+    Sv = skew(v_w)
+    for i in range(3):
+        for k in range(3):
+            H[i, a + k] = -Sv[i, k]
     if du_dpitch[0] != 0.0 or du_dpitch[2] != 0.0:  # inside the taper: the angle moves with the pitch
         J = euler_jacobian(C)
-        H[:, a:a + 3] -= np.outer(C @ du_dpitch * (scale * s), J[1])
+        Ht = np.outer(matvec(C, du_dpitch) * (scale * s), J[1])
+        for i in range(3):
+            for k in range(3):
+                H[i, a + k] -= Ht[i, k]
     if le[CURRENT] >= 0:
         H[0, le[CURRENT]] = -1.0
         H[1, le[CURRENT] + 1] = -1.0
     if le[SPEED_SCALE] >= 0:
-        H[:, le[SPEED_SCALE]] = -u_n * s
+        for i in range(3):
+            H[i, le[SPEED_SCALE]] = -u_n[i] * s
     if le[AOA] >= 0:
-        H[:, le[AOA]] = -(C @ du_b) * (scale * s)
+        Ca = matvec(C, du_b)
+        for i in range(3):
+            H[i, le[AOA]] = -Ca[i] * (scale * s)
     # R: speed noise along the path, direction noise across it (more near an inflection, where the
     # angle of attack is unknown)
     sig_dir2 = mp[MP_DIRECTION_STD] ** 2 + (aoa * (1.0 - w)) ** 2

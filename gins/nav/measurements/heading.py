@@ -20,6 +20,9 @@ from gins.nav.mechanization import quat_to_dcm
 from gins.nav.state import ATT, HEADING_BIAS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 0
 
 
@@ -34,7 +37,7 @@ def mag_heading(m_b, pitch, roll, decl):
     return np.arctan2(y1, xh) + decl
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     psi, th, ph = euler_of(C)
@@ -47,7 +50,8 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     dph = (mag_heading(m, th, ph + e, decl) - mag_heading(m, th, ph - e, decl)) / (2 * e)
     H = np.zeros((3, n))
     a = le[ATT]
-    H[0, a:a + 3] = J[0] - dth * J[1] - dph * J[2]
+    for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+        H[0, a + i] = J[0, i] - dth * J[1, i] - dph * J[2, i]
     y = np.zeros(3)
     bias = x[ln[HEADING_BIAS]] if ln[HEADING_BIAS] >= 0 else 0.0
     if le[HEADING_BIAS] >= 0:

@@ -15,9 +15,13 @@ import numpy as np
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import gravity, quat_to_dcm
+from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, POS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 CODE = 1
 MAX_RATE_DEG_S = 30.0   # default [aiding] tilt_max_rate_deg_s
 HOLD_S = 0.5            # default [aiding] tilt_hold_s
@@ -46,7 +50,7 @@ def still(t: np.ndarray, rate: np.ndarray, max_rate: float, hold_ns: float) -> n
     return np.minimum(after, before) > hold_ns
 
 
-@jit
+@inline
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     p = ln[POS]
@@ -54,10 +58,14 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     b = x[ln[BA]:ln[BA] + 3].copy()
     if ln[BA_RW] >= 0:
         b += x[ln[BA_RW]:ln[BA_RW] + 3]
-    y = z[0:3] - b - C.T @ g_up
+    Ct = np.ascontiguousarray(C.T)
+    y = z[0:3] - b - matvec(Ct, g_up)
     H = np.zeros((3, n))
     a = le[ATT]
-    H[:, a:a + 3] = C.T @ skew(g_up)
+    Ha = matmul(Ct, skew(g_up))
+    for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
+        for k in range(3):
+            H[i, a + k] = Ha[i, k]
     for i in range(3):
         H[i, le[BA] + i] = -1.0
         if le[BA_RW] >= 0:
