@@ -59,6 +59,21 @@ def inv_small(A):
 
 
 @jit
+def usable_innovation_covariance(S) -> bool:
+    """Whether an innovation covariance S (d x d, d <= 3) can gate a measurement: finite, a positive
+    diagonal and a determinant of its correlation matrix of at least 1e-12. A singular or indefinite
+    S (a diverged covariance) fits nothing: the update and the recovery's NIS search both refuse it."""
+    if not np.isfinite(S).all():
+        return False
+    diag = 1.0
+    for a in range(S.shape[0]):
+        if not S[a, a] > 0.0:
+            return False
+        diag *= S[a, a]
+    return det_small(S) / diag >= 1e-12
+
+
+@jit
 def update(P, dx, y, H, dim, R, gate):
     """Gate the innovation by its NIS; if accepted, the Kalman update (Joseph form).
 
@@ -80,11 +95,8 @@ def update(P, dx, y, H, dim, R, gate):
                 s += Hd[a, j] * PHt[j, b]
             S[a, b] = s + R[a, b]
     v = y[:dim]
-    if not (np.isfinite(S).all() and np.isfinite(v).all()):
+    if not (np.isfinite(v).all() and usable_innovation_covariance(S)):
         return P, dx, np.inf, False
-    dS = np.diag(S)
-    if dS.min() <= 0 or abs(det_small(S / np.sqrt(np.outer(dS, dS)))) < 1e-12:
-        return P, dx, np.inf, False  # a singular innovation covariance: nothing to learn from it
     Si = inv_small(S)
     nis = 0.0
     for a in range(dim):
@@ -163,7 +175,7 @@ def inflate(P, touch, Hd, factor):
 @jit
 def _inflated_nis(P, touch, Hd, R, v, f):
     S = sandwich(Hd, inflate(P, touch, Hd, f)) + R
-    if not np.isfinite(S).all() or not det_small(S) > 0.0:   # a diverged covariance: nothing fits
+    if not usable_innovation_covariance(S):
         return np.inf
     return quadratic(v, inv_small(S))
 

@@ -101,3 +101,25 @@ def test_smoothed_covariance_never_exceeds_the_forward_one_across_a_recovery():
     for c in ("lat_std", "lon_std", "alt_std", "v_e_std", "v_n_std", "heading_std", "pitch_std", "roll_std"):
         ratio = (r.nav[c] / r.forward[c]).to_numpy()
         assert np.nanmax(ratio) <= 1.0 + 1e-9, (c, np.nanmax(ratio))
+
+
+def test_one_rule_for_an_unusable_innovation_covariance():
+    """The update and the recovery's NIS search refuse the same S: not finite, a non-positive
+    diagonal, or a correlation matrix whose determinant is below 1e-12 (singular or indefinite),
+    checked against numpy's eigenvalues of the correlation matrix."""
+    from gins.nav.gating import _inflated_nis, update, usable_innovation_covariance
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        d = int(rng.integers(1, 4))
+        A = rng.normal(size=(d, d))
+        S = A @ A.T * 10 ** rng.uniform(-6, 6) + np.diag(rng.normal(scale=0.3, size=d))   # some indefinite
+        dS = np.diag(S)
+        ok = bool(np.all(dS > 0)) and np.prod(np.linalg.eigvalsh(S / np.sqrt(np.outer(dS, dS)))) >= 1e-12
+        assert usable_innovation_covariance(S) == ok, S
+    # an indefinite 2x2 (negative determinant): the update used to take |det| and accept it
+    S = np.array([[1.0, 2.0], [2.0, 1.0]])
+    P = np.zeros((2, 2))
+    _, _, nis, accepted = update(P, np.zeros(2), np.array([0.1, 0.1]), np.eye(2), 2, S, 100.0)
+    assert not accepted and np.isinf(nis)
+    assert np.isinf(_inflated_nis(P, np.ones(2, dtype=np.bool_), np.eye(2), S, np.array([0.1, 0.1]), 2.0))
