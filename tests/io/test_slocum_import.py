@@ -6,9 +6,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from gins.io import read_log
+from gins.units import NS
 from tests.conftest import REALDATA
 
 dbdreader = pytest.importorskip("dbdreader")
@@ -136,3 +138,108 @@ def test_several_segments_and_cli(tmp_path, run):
     back = read_log(out)
     assert {"water_velocity", "water_velocity_final", "ahrs", "depth", "gps"} <= set(back.streams)
     assert back.stream_meta["ahrs"]["heading_reference"] == "magnetic" and "flight.aoa_deg" in back.meta
+
+
+# ------------------------------------------------------------ a file cut short or damaged
+ALL = ["amadeus-2014-204-05-000.dbd", "amadeus-2014-204-05-000.ebd", "sebastian-2014-204-05-000.dbd",
+       "sebastian-2014-204-05-000.ebd", "01600001.dbd"]
+
+
+def _real_file(name):
+    if not (SL / name).is_file():
+        pytest.skip(f"{SL / name} not found")
+    return SL / name
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_whole_records_of_intact_files_against_dbdreader(name):
+    """The record walk finds every record of an intact file (the files of 2014 end with 'X', the
+    one of 2023 without it): as many as dbdreader's time stamps, and its first, which dbdreader skips."""
+    from gins.io.importers.slocum import whole_records
+
+    p = _real_file(name)
+    d = dbdreader.DBD(str(p), cacheDir=str(SL / "cac"))
+    try:
+        n, end, wrong = whole_records(p.read_bytes(), d.fp_binary_start, d.n_state_bytes, d.byteSizes)
+        t = d.get(d.timeVariable)[0]
+    finally:
+        d.close()
+    assert wrong == ""
+    assert n == len(t) + 1
+    assert p.stat().st_size - end in (0, 1)   # at the end, or at its 'X'
+
+
+def _cut_copy(tmp_path, name, keep: int) -> tuple:
+    src = _real_file(name)
+    data = src.read_bytes()
+    p = tmp_path / name
+    p.write_bytes(data[:keep] if keep > 0 else data[: len(data) + keep])
+    return src, p
+
+
+@pytest.mark.parametrize("name", ["amadeus-2014-204-05-000.dbd", "amadeus-2014-204-05-000.ebd", "01600001.dbd"])
+@pytest.mark.parametrize("frac", [1 / 3, 0.5, 0.9])
+def test_a_cut_file_warns_what_was_lost_and_reads_its_whole_records(tmp_path, name, frac):
+    """A file cut short (once: imported with exit 0, a third of its samples and no warning) warns,
+    naming the file, where it ends, how many whole records were read and after when it is lost; what
+    is read is exactly the intact file's first samples (the cut record's bytes are not read as values)."""
+    import re
+
+    src = _real_file(name)
+    size = src.stat().st_size
+    _, p = _cut_copy(tmp_path, name, int(frac * size))
+    full = read_files([src], str(SL / "cac"))
+    got = read_files([p], str(SL / "cac"))
+    cut = [q for q in got.problems if "cut short" in q]
+    assert len(cut) == 1 and cut[0].startswith(f"{p}: cut short or damaged: it ends at byte {int(frac * size)}"), \
+        got.problems
+    m = re.search(r"its (\d+) whole records read, its last (\d+) bytes, what it logged after (\S+) lost", cut[0])
+    assert m, cut[0]
+    stream = "depth" if name.endswith(".dbd") else "ctd"
+    a, f = got.streams[stream], full.streams[stream]
+    assert 0 < len(a) < len(f)
+    assert a.equals(f.iloc[: len(a)].reset_index(drop=True))
+    if name == "amadeus-2014-204-05-000.dbd":   # m_depth in every record but the first, which dbdreader skips
+        assert len(a) == int(m[1]) - 1
+    last = pd.Timestamp(m[3]).value   # [ns]: the time said, to the second
+    assert a.t.iloc[-1] < last + NS and f.t.iloc[len(a)] > last   # the first sample lost comes after it
+    assert int(m[2]) < size * (1 - frac) + 10_000   # what is lost: the cut record and nothing before it
+
+
+def test_a_cut_file_through_the_cli(tmp_path, run):
+    """gins import slocum on a cut flight file: exit 0, one warning naming the file, a log written."""
+    src, p = _cut_copy(tmp_path, "amadeus-2014-204-05-000.dbd", 701666 // 3)
+    out = tmp_path / "o.mcap"
+    code, _, err = run("import", "slocum", p, "-o", out, "--cache", SL / "cac")
+    assert code == 0, err
+    warned = [ln for ln in err.splitlines() if ln.startswith(f"gins: warning: {p}: cut short or damaged")]
+    assert len(warned) == 1, err
+    assert len(read_log(out, warn=False).streams["ahrs"]) == 288   # of 897
+
+
+@pytest.mark.parametrize("keep", [405 + 10, 405 + 16 + 5, 2000])
+def test_a_file_cut_before_its_first_whole_record_is_an_error(tmp_path, run, keep):
+    """Cut inside its byte-order bytes, its first state bytes or its first record: nothing to read."""
+    _, p = _cut_copy(tmp_path, "amadeus-2014-204-05-000.dbd", keep)
+    code, _, err = run("import", "slocum", p, "-o", tmp_path / "o.mcap", "--cache", SL / "cac")
+    assert code == 2, err
+    assert err.strip().splitlines() == [err.strip()] and err.startswith(f"gins: error: {p}: cut short or damaged, "
+                                                                        "no whole record"), err
+    assert not (tmp_path / "o.mcap").exists()
+
+
+def test_a_damaged_state_byte_is_said_and_the_records_before_it_read(tmp_path):
+    """A flipped state byte changes its record's length: the walk finds the next byte opening no
+    record and says so; the records before the damage are read."""
+    src = _real_file("amadeus-2014-204-05-000.dbd")
+    data = bytearray(src.read_bytes())
+    data[59719] ^= 0x80   # a state byte of record 68 (found by hand: its record then overruns)
+    p = tmp_path / src.name
+    p.write_bytes(bytes(data))
+    got = read_files([p], str(SL / "cac"))
+    hit = [q for q in got.problems if "opens no record" in q]
+    assert len(hit) == 1 and hit[0].startswith(f"{p}: cut short or damaged: byte "), got.problems
+    full = read_files([src], str(SL / "cac")).streams["ahrs"]
+    a = got.streams["ahrs"]
+    assert 0 < len(a) < 100
+    assert a.iloc[: len(a) - 2].equals(full.iloc[: len(a) - 2])   # (the damaged record's own values aside)

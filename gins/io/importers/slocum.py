@@ -38,6 +38,7 @@ import datetime as dt
 import json
 import logging
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -121,6 +122,94 @@ def check_header(path: Path) -> None:
     raise InputError(f"{path}: damaged Slocum header (no usable num_ascii_tags line)")
 
 
+KNOWN_BYTES = 16  # after the sensor list: "s", "a", int16 0x1234, float32 123.456, float64 (the byte order)
+CYCLE_TAG, END_TAG = 0x64, 0x58  # "d" opens each record (a cycle of the sensors), "X" may end the file
+
+
+def whole_records(data: bytes, start: int, n_state: int, sizes) -> tuple[int, int, str]:
+    """Walk the records of a Slocum binary log: how many are whole, where the last one ends, and
+    what cuts them short ("" if the file is whole).
+
+    A record is the tag ``d``, ``n_state`` state bytes (2 bits a sensor, 2: a new value follows)
+    and the new values (``sizes``: bytes of each sensor, in the sensor list's order); the file
+    ends at its last record's end or with the tag ``X``. dbdreader reads a record cut by the end
+    of the file as if it were whole (its missing bytes as values) and says nothing.
+
+    Parameters
+    ----------
+    data : the file's bytes
+    start : where the binary part begins (after the header and sensor list) [byte]
+    n_state : state bytes a record (``state_bytes_per_cycle``)
+    sizes : value size of each sensor in a record [bytes]
+
+    Returns
+    -------
+    (whole records, end of the last whole record [byte], what is wrong or "")
+    """
+    each = np.zeros(4 * n_state, np.int64)
+    k = min(len(sizes), 4 * n_state)
+    each[:k] = np.asarray(sizes, np.int64)[:k]
+    codes = np.arange(256)
+    # bytes of new values one state byte announces, by its position in the record and its value
+    table = sum(((codes[None, :] >> (6 - 2 * k)) & 3 == 2) * each[k::4][:, None] for k in range(4))
+    rows = np.arange(n_state)
+    size, pos, n = len(data), start + KNOWN_BYTES, 0
+    if pos > size:
+        return 0, start, f"it ends at byte {size}, inside the bytes that give its byte order"
+    while pos < size:   # each record is at least one byte long: bounded by the file's size
+        tag = data[pos]
+        if tag == END_TAG:
+            return n, pos, ""
+        if tag != CYCLE_TAG:
+            return n, pos, f"byte {pos} opens no record (0x{tag:02x}, not 'd'): damaged there"
+        if pos + 1 + n_state > size:
+            return n, pos, f"it ends at byte {size}, inside the state bytes of record {n + 1}"
+        length = 1 + n_state + int(table[rows, np.frombuffer(data, np.uint8, n_state, pos + 1)].sum())
+        if pos + length > size:
+            return n, pos, (f"it ends at byte {size}, inside record {n + 1} (from byte {pos}, "
+                            f"{length} bytes)")
+        pos, n = pos + length, n + 1
+    return n, pos, ""
+
+
+def _open(dbdreader, path: Path, cache: str | None):
+    try:
+        return dbdreader.DBD(str(path), cacheDir=cache) if cache else dbdreader.DBD(str(path))
+    except Exception as exc:
+        why = " ".join(str(exc).split())
+        raise InputError(f"{path}: dbdreader cannot read it ({why}); its sensor-list cache (.cac files) belongs in "
+                         "cac/ beside it (gins import slocum --cache DIR)") from None
+
+
+def _whole_part(dbdreader, d, path: Path, cache: str | None, tmp: str, problems: list[str]):
+    """``d`` (dbdreader's reader of ``path``), or, for a file cut short or damaged, a reader of a
+    copy (in ``tmp``) of its whole records, what was lost said in ``problems``."""
+    if d.n_state_bytes != (len(d.byteSizes) + 3) // 4:
+        d.close()
+        raise InputError(f"{path}: damaged Slocum header (state_bytes_per_cycle: {d.n_state_bytes} for "
+                         f"{len(d.byteSizes)} sensors a record, not {(len(d.byteSizes) + 3) // 4})")
+    data = path.read_bytes()
+    n, end, wrong = whole_records(data, d.fp_binary_start, d.n_state_bytes, d.byteSizes)
+    if not wrong:
+        return d
+    d.close()
+    if not n:
+        raise InputError(f"{path}: cut short or damaged, no whole record: {wrong}")
+    part = Path(tmp) / path.name
+    part.write_bytes(data[:end])
+    d = _open(dbdreader, part, cache)
+    try:
+        t = np.asarray(d.get(d.timeVariable)[0], float)
+    except Exception:
+        t = np.zeros(0)
+    t = t[np.isfinite(t) & (t > 0) & (t < MAX_TIME_S)]
+    after = (f", what it logged after {dt.datetime.fromtimestamp(float(t.max()), dt.UTC):%Y-%m-%dT%H:%M:%SZ}"
+             if len(t) else "")
+    problems.append(f"{path}: cut short or damaged: {wrong}; its {n} whole records read, its last "
+                    f"{len(data) - end} bytes{after} lost")
+    return d
+
+
 def read_files(paths, cache_dir: str | None = None) -> Log:
     """Slocum files (flight and/or science) as one Log; ``cache_dir`` holds the ``.cac`` sensor lists."""
     try:
@@ -142,55 +231,53 @@ def read_files(paths, cache_dir: str | None = None) -> Log:
     def add(name, df):
         parts.setdefault(name, []).append(df)
 
-    for p in paths:
-        try:
-            d = dbdreader.DBD(str(p), cacheDir=cache) if cache else dbdreader.DBD(str(p))
-        except Exception as exc:
-            why = " ".join(str(exc).split())
-            raise InputError(f"{p}: dbdreader cannot read it ({why}); its sensor-list cache (.cac files) belongs in "
-                             "cac/ beside it (gins import slocum --cache DIR)") from None
-        try:
-            if p.suffix.lower() in FLIGHT:
-                h, pi, r = (_get(d, n) for n in ("m_heading", "m_pitch", "m_roll"))
-                if h is not None and pi is not None and r is not None and len(h[0]) == len(pi[0]) == len(r[0]):
-                    add("ahrs", pd.DataFrame({"t": _ns(h[0]), "heading": np.degrees(h[1]) % 360,
-                                              "pitch": np.degrees(pi[1]), "roll": np.degrees(r[1])}))
-                dep = _get(d, "m_depth")
-                if dep is not None:
-                    add("depth", pd.DataFrame({"t": _ns(dep[0]), "depth": dep[1],
-                                               "pressure": 101325.0 + dep[1] * 1025 * 9.80665}))
-                la, lo = _get(d, "m_gps_lat"), _get(d, "m_gps_lon")
-                if la is not None and lo is not None and len(la[0]) == len(lo[0]):
-                    ok = (np.abs(la[1]) <= 90) & (np.abs(lo[1]) <= 180)
-                    k = int(ok.sum())
-                    add("gps", pd.DataFrame({"t": _ns(la[0][ok]), "lat": la[1][ok], "lon": lo[1][ok],
-                                             "alt": np.zeros(k), "fix": np.zeros(k, np.int8),
-                                             "h_std": np.full(k, np.nan), "v_std": np.full(k, np.nan)}))
-                la, lo = _get(d, "m_lat"), _get(d, "m_lon")
-                if la is not None and lo is not None and len(la[0]) == len(lo[0]):
-                    ok = (np.abs(la[1]) <= 90) & (np.abs(lo[1]) <= 180)
-                    add("dr", pd.DataFrame({"t": _ns(la[0][ok]), "lat": la[1][ok], "lon": lo[1][ok]}))
-                for stream, (nx, ny) in (("water_velocity", ("m_water_vx", "m_water_vy")),
-                                         ("water_velocity_final", ("m_final_water_vx", "m_final_water_vy"))):
-                    vx, vy = _get(d, nx), _get(d, ny)
-                    if vx is not None and vy is not None and np.array_equal(vx[0], vy[0]):
-                        add(stream, pd.DataFrame({"t": _ns(vx[0]), "vx": vx[1], "vy": vy[1]}))
-                sp = _speed(d)
-                if sp is not None:
-                    add("speed", sp)
-                segments.append(_segment(d, p, dep, problems))
-            else:
-                ts = _get(d, "sci_ctd41cp_timestamp")
-                pr = _get(d, "sci_water_pressure")
-                if ts is not None:
-                    ok = (ts[1] > 1e8) & (ts[1] < MAX_TIME_S)  # the CTD stamps 0 until it has a time
-                    df = pd.DataFrame({"t": _ns(ts[0][ok]), "t_instrument": _ns(ts[1][ok])})
-                    if pr is not None and len(pr[0]) == len(ts[0]):
-                        df["pressure"] = pr[1][ok] * 1e5 + 101325.0
-                    add("ctd", df)
-        finally:
-            d.close()
+    with tempfile.TemporaryDirectory(prefix="gins-slocum-") as tmp:   # the whole records of a cut file
+        for p in paths:
+            d = _whole_part(dbdreader, _open(dbdreader, p, cache), p, cache, tmp, problems)
+            try:
+                if p.suffix.lower() in FLIGHT:
+                    h, pi, r = (_get(d, n) for n in ("m_heading", "m_pitch", "m_roll"))
+                    if h is not None and pi is not None and r is not None and len(h[0]) == len(pi[0]) == len(r[0]):
+                        add("ahrs", pd.DataFrame({"t": _ns(h[0]), "heading": np.degrees(h[1]) % 360,
+                                                  "pitch": np.degrees(pi[1]), "roll": np.degrees(r[1])}))
+                    dep = _get(d, "m_depth")
+                    if dep is not None:
+                        add("depth", pd.DataFrame({"t": _ns(dep[0]), "depth": dep[1],
+                                                   "pressure": 101325.0 + dep[1] * 1025 * 9.80665}))
+                    la, lo = _get(d, "m_gps_lat"), _get(d, "m_gps_lon")
+                    if la is not None and lo is not None and len(la[0]) == len(lo[0]):
+                        ok = (np.abs(la[1]) <= 90) & (np.abs(lo[1]) <= 180)
+                        k = int(ok.sum())
+                        add("gps", pd.DataFrame({"t": _ns(la[0][ok]), "lat": la[1][ok], "lon": lo[1][ok],
+                                                 "alt": np.zeros(k), "fix": np.zeros(k, np.int8),
+                                                 "h_std": np.full(k, np.nan), "v_std": np.full(k, np.nan)}))
+                    la, lo = _get(d, "m_lat"), _get(d, "m_lon")
+                    if la is not None and lo is not None and len(la[0]) == len(lo[0]):
+                        ok = (np.abs(la[1]) <= 90) & (np.abs(lo[1]) <= 180)
+                        add("dr", pd.DataFrame({"t": _ns(la[0][ok]), "lat": la[1][ok], "lon": lo[1][ok]}))
+                    for stream, (nx, ny) in (("water_velocity", ("m_water_vx", "m_water_vy")),
+                                             ("water_velocity_final", ("m_final_water_vx", "m_final_water_vy"))):
+                        vx, vy = _get(d, nx), _get(d, ny)
+                        if vx is not None and vy is not None and np.array_equal(vx[0], vy[0]):
+                            add(stream, pd.DataFrame({"t": _ns(vx[0]), "vx": vx[1], "vy": vy[1]}))
+                    sp = _speed(d)
+                    if sp is not None:
+                        add("speed", sp)
+                    segments.append(_segment(d, p, dep, problems))
+                else:
+                    ts = _get(d, "sci_ctd41cp_timestamp")
+                    pr = _get(d, "sci_water_pressure")
+                    if ts is not None:
+                        ok = (ts[1] > 1e8) & (ts[1] < MAX_TIME_S)  # the CTD stamps 0 until it has a time
+                        df = pd.DataFrame({"t": _ns(ts[0][ok]), "t_instrument": _ns(ts[1][ok])})
+                        if pr is not None and len(pr[0]) == len(ts[0]):
+                            df["pressure"] = pr[1][ok] * 1e5 + 101325.0
+                        add("ctd", df)
+            finally:
+                d.close()
     if not parts:
+        for q in problems:   # what was cut short, before the error
+            log.warning(q)
         raise InputError(f"{', '.join(map(str, paths))}: no heading, depth, GPS or CTD data found")
     lg = Log(source=",".join(map(str, paths)))
     for name, dfs in parts.items():
