@@ -34,17 +34,23 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from gins.batch.inputs import GLIDER_ID
+from gins.batch.partition import DIVES_DIR, NAV_DIR
 from gins.errors import InputError
 from gins.io.atomic import atomic_file
 
 NAME = "manifest.parquet"
 STATUSES = ("done", "skipped", "failed")
 META_KEY = b"gins.batch"
+_ID = GLIDER_ID.pattern[1:-1]
+_OUTPUT = re.compile(rf"{NAV_DIR}/glider={_ID}/dive=-?[0-9]{{1,19}}/nav\.parquet"
+                     rf"|{DIVES_DIR}/glider={_ID}/dives\.parquet")   # what a row's outputs may name
 
 SCHEMA = pa.schema([
     ("glider", pa.string()),
@@ -94,6 +100,13 @@ def read(path: str | os.PathLike) -> tuple[dict[str, dict], dict]:
     bad = sorted({str(r["status"]) for r in rows} - set(STATUSES))
     if bad:
         raise InputError(f"{path}: unknown status {', '.join(bad)}")
+    for r in rows:   # paths the run removes and checks: never outside the output folder
+        wrong = [o for o in r["outputs"] or () if not isinstance(o, str) or not _OUTPUT.fullmatch(o)]
+        if r["glider"] is not None and not GLIDER_ID.fullmatch(r["glider"]):
+            wrong.insert(0, f"glider {r['glider']!r}")
+        if wrong:
+            raise InputError(f"{path}: the row of {str(r['input'])[:200]!r} names {str(wrong[0])[:200]!r}, not a "
+                             f"file of the dataset (nav/glider=<id>/dive=<n>/nav.parquet); move it away to start anew")
     raw = (table.schema.metadata or {}).get(META_KEY, b"{}")
     try:
         meta = json.loads(raw)

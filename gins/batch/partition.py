@@ -66,9 +66,14 @@ def publish(staged: str | os.PathLike, target: str | os.PathLike) -> None:
 
 
 def remove(out: Path, rels) -> None:
-    """Remove output files (relative to ``out``) and the partition folders they leave empty."""
+    """Remove output files (relative to ``out``) and the partition folders they leave empty; a
+    path that would leave ``out`` (``..``, a link out of it: a damaged or hostile manifest) is
+    never followed."""
+    inside = Path(out).resolve()
     for rel in rels:
         p = out / rel
+        if not p.resolve().is_relative_to(inside) or ".." in Path(rel).parts:
+            continue
         with contextlib.suppress(FileNotFoundError):
             p.unlink()
         d = p.parent
