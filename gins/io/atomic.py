@@ -5,7 +5,9 @@ previous complete version, or nothing. Temporaries are named
 ``.<name>.<host>-<pid>.<random>.tmp``; the next write of the same target removes
 those of processes of this host that no longer run, so they do not collect. A
 folder being replaced is first moved to ``.<name>.<host>-<pid>.old``; if a run
-dies between the two renames, the next one puts the old folder back first.
+dies between the two renames, the next one puts the old folder back first. One of
+this process's own id that it did not make is a dead run's: a container restarted
+after a kill runs again as the same process id (PID 1) on the same host name.
 """
 
 from __future__ import annotations
@@ -45,6 +47,25 @@ def _tag() -> str:
     return f"{_host()}-{os.getpid()}"
 
 
+_MINE: set[str] = set()   # the temporaries this process made and has not finished with (absolute paths)
+
+
+@contextlib.contextmanager
+def _mine(p: Path) -> Iterator[Path]:
+    _MINE.add(str(p.absolute()))
+    try:
+        yield p
+    finally:
+        _MINE.discard(str(p.absolute()))
+
+
+def _stale(sib: Path, pid: int) -> bool:
+    """A temporary of process ``pid`` of this host whose run is over."""
+    if pid == os.getpid():
+        return str(sib.absolute()) not in _MINE
+    return not _alive(pid)
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -72,7 +93,7 @@ def clean_stale(path: str | os.PathLike) -> None:
     pat = re.compile(rf"^\.{re.escape(path.name)}\.{re.escape(_host())}-(\d+)\.(?:[^.]+\.tmp|old)$")
     for sib in path.parent.iterdir():
         m = pat.match(sib.name)
-        if not m or _alive(int(m.group(1))):
+        if not m or not _stale(sib, int(m.group(1))):
             continue
         if sib.name.endswith(".old") and not path.exists():
             os.replace(sib, path)  # the previous complete version
@@ -97,6 +118,7 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     path.parent.mkdir(parents=True, exist_ok=True)
     clean_stale(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{_tag()}.", suffix=".tmp", dir=path.parent)
+    _MINE.add(str(Path(tmp).absolute()))
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh
@@ -109,6 +131,8 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    finally:
+        _MINE.discard(str(Path(tmp).absolute()))
 
 
 @contextlib.contextmanager
@@ -123,6 +147,7 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     if path.exists() and not path.is_dir():
         raise InputError(f"output {path} exists and is not a folder")
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{_tag()}.", suffix=".tmp", dir=path.parent))
+    _MINE.add(str(tmp.absolute()))
     try:
         yield tmp
         for f in tmp.iterdir():
@@ -132,15 +157,18 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
         os.chmod(tmp, 0o777 & ~_umask())
         if path.exists():
             old = path.with_name(f".{path.name}.{_tag()}.old")
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
+            with _mine(old):
+                os.replace(path, old)
+                os.replace(tmp, path)
+                shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, path)
         fsync_dir(path.parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        _MINE.discard(str(tmp.absolute()))
 
 
 @contextlib.contextmanager
@@ -152,6 +180,7 @@ def scratch_dir(path: str | os.PathLike) -> Iterator[Path]:
     clean_stale(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{_tag()}.", suffix=".tmp", dir=path.parent))
     try:
-        yield tmp
+        with _mine(tmp):
+            yield tmp
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from gins.io import Log, read_log, write_log
-from gins.io.atomic import _host, atomic_dir, atomic_file, clean_stale
+from gins.io.atomic import _host, atomic_dir, atomic_file, clean_stale, scratch_dir
 from tests.conftest import T0, make_log
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -150,7 +150,7 @@ def test_folder_moved_aside_by_a_dead_run_is_put_back(tmp_path):
 
 def test_live_runs_temporaries_are_kept(tmp_path):
     out = tmp_path / "x.mcap"
-    live = tmp_path / f".x.mcap.{_host()}-{os.getpid()}.abcd1234.tmp"
+    live = tmp_path / f".x.mcap.{_host()}-{os.getppid()}.abcd1234.tmp"   # a process that runs
     dead = tmp_path / f".x.mcap.{_host()}-{_dead_pid()}.abcd1234.tmp"
     other_host = tmp_path / f".x.mcap.elsewhere-{_dead_pid()}.abcd1234.tmp"
     for p in (live, dead, other_host):
@@ -159,6 +159,28 @@ def test_live_runs_temporaries_are_kept(tmp_path):
         fh.write(b"data")
     assert live.exists() and other_host.exists() and not dead.exists()
     assert out.read_bytes() == b"data"
+
+
+def test_a_dead_runs_temporaries_of_this_process_id_are_removed(tmp_path):
+    """A container restarted after a kill runs again as PID 1 on the same host name: what the dead
+    run left under this process's id, and this process did not make, is removed (they collected:
+    once taken for this live run's), its folder moved aside put back; this run's own are kept."""
+    me = f"{_host()}-{os.getpid()}"
+    dead_tmp = tmp_path / f".x.mcap.{me}.abcd1234.tmp"
+    dead_tmp.write_bytes(b"partial")
+    with atomic_file(tmp_path / "x.mcap") as fh:
+        fh.write(b"data")
+    assert not dead_tmp.exists() and (tmp_path / "x.mcap").read_bytes() == b"data"
+    out = tmp_path / "pq"
+    write_log(make_log(20), out)
+    before = _digest(out)
+    os.replace(out, tmp_path / f".pq.{me}.old")   # as if killed between the two renames
+    clean_stale(out)
+    assert _digest(out) == before and not (tmp_path / f".pq.{me}.old").exists()
+    with scratch_dir(out) as scratch, atomic_dir(out) as new:   # this run's scratch beside its output
+        (new / "f").write_text("x")
+        assert scratch.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pq", "x.mcap"]
 
 
 def test_failed_write_leaves_previous_version(tmp_path):
