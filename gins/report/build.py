@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import re
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from gins.errors import InputError
-from gins.io.atomic import atomic_file
+from gins.io.atomic import atomic_dir
 from gins.io.parquet import read_stream
 from gins.io.streams import Log
 from gins.report import figures, metrics, render
@@ -41,6 +44,27 @@ def load_solution(path: str) -> tuple[str, pd.DataFrame]:
     return meta.get("filter") or (p.name if p.is_dir() else p.parent.name), df
 
 
+REPORT_FILE = re.compile(r"[A-Za-z0-9_.-]+\.png|metrics\.json|report\.html")   # what a report folder holds
+
+
+@contextlib.contextmanager
+def report_folder(out_dir: str | Path) -> Iterator[Path]:
+    """A temporary folder to write a report into, which takes the place of ``out_dir`` once
+    complete (``gins.io.atomic.atomic_dir``): a report killed mid-write leaves the previous one
+    or nothing. An existing ``out_dir`` must be a report (figures, metrics.json, report.html):
+    a folder holding anything else is not replaced."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output {out} exists and is not a folder")
+    if out.is_dir():
+        other = sorted(p.name for p in out.iterdir() if not (p.is_file() and REPORT_FILE.fullmatch(p.name)))
+        if other:
+            raise InputError(f"{out}: the folder exists and holds more than a report ({', '.join(other[:3])}"
+                             f"{', ...' if len(other) > 3 else ''}); choose another output")
+    with atomic_dir(out) as tmp:
+        yield tmp
+
+
 def build_report(solutions: dict[str, pd.DataFrame], reference: Log, out_dir: str | None,
                  title: str = "gins accuracy report") -> dict:
     """Compute the metrics; with ``out_dir`` also write metrics.json, the figures and report.html."""
@@ -49,8 +73,15 @@ def build_report(solutions: dict[str, pd.DataFrame], reference: Log, out_dir: st
     m, series = metrics.metrics(solutions, reference)
     if out_dir is None:
         return m
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with report_folder(out_dir) as tmp:
+        figs = _write_report(m, series, solutions, reference, tmp, title)
+    m["_figures"] = [str(Path(out_dir) / Path(p).name) for p in figs]
+    return m
+
+
+def _write_report(m: dict, series, solutions: dict[str, pd.DataFrame], reference: Log, out: Path,
+                  title: str) -> list[str]:
+    """The figures, metrics.json and report.html into ``out``; returns the figures' paths."""
     t0 = min(int(df["t"].iloc[0]) for df in solutions.values())
     figs = []
     for ref in ("ahrs", "gps", "truth"):
@@ -63,12 +94,11 @@ def build_report(solutions: dict[str, pd.DataFrame], reference: Log, out_dir: st
     figs.insert(0, str(out / "track.png"))
     if figures.current_figure(solutions, reference, t0, str(out / "current.png")):
         figs.insert(1, str(out / "current.png"))
-    with atomic_file(out / "metrics.json", "w") as f:
+    with open(out / "metrics.json", "w") as f:
         json.dump(_clean(m), f, indent=2)
-    with atomic_file(out / "report.html", "w") as f:
+    with open(out / "report.html", "w") as f:
         f.write(render.html_report(m, figs, title, str(reference.source)))
-    m["_figures"] = figs
-    return m
+    return figs
 
 
 def _clean(o):

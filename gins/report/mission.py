@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from gins.io.atomic import atomic_file
 from gins.units import NS
 
 MAX_LEGEND = 12   # dives named in a figure's legend (a long mission: none)
@@ -126,18 +125,24 @@ def _figures(res, out: Path) -> list[str]:
 
 
 def _save(fig, path: Path) -> str:
-    with atomic_file(path, "wb") as f:
+    with open(path, "wb") as f:
         fig.savefig(f, format="png", dpi=110, bbox_inches="tight")
     return str(path)
 
 
 def mission_report(res, out_dir: str) -> dict:
-    """metrics.json, the figures and report.html for a mission; returns the metrics (+ ``table``)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """metrics.json, the figures and report.html for a mission (the folder whole or not at all:
+    ``report_folder``); returns the metrics (+ ``table``)."""
+    from gins.report.build import report_folder
+
+    with report_folder(out_dir) as tmp:
+        return _write(res, tmp)
+
+
+def _write(res, out: Path) -> dict:
     m = metrics(res)
     figs = _figures(res, out)
-    with atomic_file(out / "metrics.json", "w") as f:
+    with open(out / "metrics.json", "w") as f:
         json.dump(m, f, indent=2, default=float)
     rows = html.escape(table(res.dives))
     failed = "".join(f"<li>{html.escape(k)}: {html.escape(v)}</li>" for k, v in res.failed.items())
@@ -154,7 +159,7 @@ def mission_report(res, out_dir: str) -> dict:
                 f"(norm residual {cal.get('norm_residual_pct', float('nan')):.2f}%).</p>") if cal else ""
     table_units = (f"<h2>Sources</h2>{cal_line}<table border=1 cellpadding=3><tr><th>dive</th><th>heading</th>"
                    f"<th>speed</th><th>surface drift</th><th>notes</th></tr>{detail}</table>") if detail else ""
-    with atomic_file(out / "report.html", "w") as f:
+    with open(out / "report.html", "w") as f:
         f.write(f"<!doctype html><html><head><meta charset='utf-8'><title>gins mission report</title></head><body>"
                 f"<h1>gins mission report</h1><h2>Dives: depth-averaged current (+-1 sigma)</h2><pre>{rows}</pre>"
                 f"{fx_line}{'<h2>Failed</h2><ul>' + failed + '</ul>' if failed else ''}{table_units}{imgs}"
