@@ -193,13 +193,13 @@ def _walk(d: dict, prefix: str, source: str, unknown: list[str]) -> None:
             _check(section[k], v, dotted, source)
         elif dotted in SCHEMA or any(s.startswith(dotted + ".") for s in SCHEMA):
             if not isinstance(v, dict):
-                raise InputError(f"{source}: {dotted} = {_show(v)}: must be a table [{dotted}]")
+                raise InputError(f"{source}: {dotted} = {show_value(v)}: must be a table [{dotted}]")
             _walk(v, dotted + ".", source, unknown)
         else:
             unknown.append(f"[{dotted}]" if isinstance(v, dict) else dotted)
 
 
-def _show(v) -> str:
+def show_value(v) -> str:
     """A value as it would read in TOML (for messages)."""
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"')[:60] + '"'
@@ -208,7 +208,7 @@ def _show(v) -> str:
     if isinstance(v, float) and math.isnan(v):
         return "nan"
     if isinstance(v, list):
-        s = "[" + ", ".join(_show(x) for x in v[:6]) + (", ..." if len(v) > 6 else "") + "]"
+        s = "[" + ", ".join(show_value(x) for x in v[:6]) + (", ..." if len(v) > 6 else "") + "]"
         return s
     if isinstance(v, dict):
         return "{...}"
@@ -217,7 +217,7 @@ def _show(v) -> str:
 
 
 def _number(v, key: Key, dotted: str, source: str, shown=None) -> float:
-    bad = f"{source}: {dotted} = {_show(v if shown is None else shown)}"
+    bad = f"{source}: {dotted} = {show_value(v if shown is None else shown)}"
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise InputError(f"{bad}: must be a number [{key.unit}]")
     try:
@@ -236,7 +236,7 @@ def _number(v, key: Key, dotted: str, source: str, shown=None) -> float:
 
 
 def _check(key: Key, v, dotted: str, source: str) -> None:
-    bad = f"{source}: {dotted} = {_show(v)}"
+    bad = f"{source}: {dotted} = {show_value(v)}"
     if key.kind == "string":
         if not isinstance(v, str):
             raise InputError(f"{bad}: must be a string")
@@ -280,7 +280,7 @@ def _check(key: Key, v, dotted: str, source: str) -> None:
 
 
 def _matrix3(v, key: Key, dotted: str, source: str) -> list[list[float]]:
-    bad = f"{source}: {dotted} = {_show(v)}"
+    bad = f"{source}: {dotted} = {show_value(v)}"
     if not (isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) and len(r) == 3 for r in v)):
         raise InputError(f"{bad}: must be a 3x3 matrix (3 rows of 3 numbers)")
     return [[_number(x, Key("number", key.unit, key.doc), dotted, source, shown=v) for x in r] for r in v]

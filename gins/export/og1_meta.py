@@ -13,6 +13,7 @@ import logging
 from dataclasses import dataclass, field
 
 from gins.errors import InputError
+from gins.profile import show_value
 
 log = logging.getLogger("gins")
 
@@ -216,9 +217,9 @@ def validate(doc: dict, source: str) -> Og1Meta:
     t = t.astimezone(dt.UTC)
     lat, lon = dep["latitude"], dep["longitude"]   # checked before float(): TOML's integers are unbounded
     if not -90 <= lat <= 90:
-        raise InputError(f"{source}: deployment.latitude = {str(lat)[:20]}: must be within [-90, 90] deg")
+        raise InputError(f"{source}: deployment.latitude = {show_value(lat)}: must be within [-90, 90] deg")
     if not -180 <= lon <= 180:
-        raise InputError(f"{source}: deployment.longitude = {str(lon)[:20]}: must be within [-180, 180] deg")
+        raise InputError(f"{source}: deployment.longitude = {show_value(lon)}: must be within [-180, 180] deg")
     lat, lon = float(lat), float(lon)
     mode = dep["data_mode"]
     if mode not in DATA_MODES:

@@ -507,7 +507,8 @@ WRONG = [  # (old, new, what the message says)
     ("latitude = 47.7", 'latitude = "47.7"', "deployment.latitude must be a number, not a string"),
     ("latitude = 47.7", "latitude = true", "deployment.latitude must be a number, not a boolean"),
     ("latitude = 47.7", "latitude = 147.7", "deployment.latitude = 147.7: must be within [-90, 90]"),
-    ("latitude = 47.7", "latitude = 1" + "0" * 400, "deployment.latitude = 10000000000000000000: must be within"),
+    ("latitude = 47.7", "latitude = 1" + "0" * 400,
+     "deployment.latitude = 100000000000... (401 digits): must be within"),   # once an internal error
     ('data_mode = "D"', 'data_mode = "delayed"', "deployment.data_mode = 'delayed': must be one of R"),
     ('name = "Jane Doe"', 'name = "Doe, Jane"', "holds a comma"),
     ('serial_number = "sg167"', 'serial_number = "sg 167"', "no spaces or slashes"),
