@@ -90,3 +90,36 @@ def test_non_monotonic_stream_keeps_its_order(tmp_path):
     write_log(lg, p)
     back = read_log(p)
     assert np.array_equal(back["mag"]["t"].to_numpy(), t)
+
+
+REAL = ROOT.parent / "shared" / "realdata"
+IMPORTS = [("seaglider", "seaglider-sg167/p1670093.nc"), ("ulog", "px4-ulog/sample_log_small.ulg"),
+           ("rosbag", "ros1-husky/test1.bag"),
+           ("slocum", "slocum-dbdreader/amadeus-2014-204-05-000.dbd", "slocum-dbdreader/amadeus-2014-204-05-000.ebd")]
+
+
+def test_align_and_process_outputs(tmp_path, run):
+    """gins align's file and gins process --mcap's solution, read by the official tools."""
+    code, _, err = run("simulate", "trolley-line", "-o", tmp_path / "sim.mcap", "--duration", 60)
+    assert code == 0, err
+    code, _, err = run("align", tmp_path / "sim.mcap", "-o", tmp_path / "al.mcap")
+    assert code == 0, err
+    assert check_official(tmp_path / "al.mcap") == sum(len(d) for d in read_log(tmp_path / "al.mcap").streams.values())
+    code, _, err = run("process", tmp_path / "al.mcap", "-p", ROOT / "calibration" / "estimated.toml",
+                       "-o", tmp_path / "nav", "--filter", "ekf", "--mcap", tmp_path / "nav.mcap")
+    assert code == 0, err
+    assert check_official(tmp_path / "nav.mcap") > 0
+
+
+@pytest.mark.parametrize("args", IMPORTS, ids=lambda a: a[0])
+def test_importer_outputs(tmp_path, run, args):
+    """Every importer's file (on the real logs; skipped where absent), read by the official tools."""
+    kind, *files = args
+    paths = [REAL / f for f in files]
+    if not all(p.is_file() for p in paths):
+        pytest.skip(f"{paths[0]} not found")
+    pytest.importorskip({"seaglider": "scipy", "ulog": "pyulog", "rosbag": "rosbags", "slocum": "dbdreader"}[kind])
+    code, _, err = run("import", kind, *paths, "-o", tmp_path / "o.mcap")
+    assert code == 0, err
+    n = check_official(tmp_path / "o.mcap")
+    assert n == sum(len(d) for d in read_log(tmp_path / "o.mcap").streams.values())
