@@ -243,3 +243,24 @@ def test_a_damaged_state_byte_is_said_and_the_records_before_it_read(tmp_path):
     a = got.streams["ahrs"]
     assert 0 < len(a) < 100
     assert a.iloc[: len(a) - 2].equals(full.iloc[: len(a) - 2])   # (the damaged record's own values aside)
+
+
+@pytest.mark.parametrize("crc", ["../../escaped", "/ABSOLUTE/escaped", "61b1780f/../../escaped"])
+def test_a_header_crc_that_is_a_path_writes_nothing_outside(tmp_path, run, crc):
+    """dbdreader names (and, for a file carrying its own sensor list, writes) ``<cache>/<crc>.cac``
+    from the header's sensor_list_crc: once, a crafted ``../../escaped`` wrote escaped.cac two
+    folders above the cache. Refused, nothing written."""
+    src = _real_file("amadeus-2014-204-05-000.ebd")   # sensor_list_factored: 0, its list in the file
+    data = src.read_bytes()
+    i = data.index(b"sensor_list_crc:")
+    j = data.index(b"\n", i)
+    deep = tmp_path / "a" / "b"
+    (deep / "cac").mkdir(parents=True)
+    crc = crc.replace("/ABSOLUTE", str(tmp_path))
+    p = deep / "x.ebd"
+    p.write_bytes(data[:i] + f"sensor_list_crc:    {crc}".encode() + data[j:])
+    code, _, err = run("import", "slocum", p, "-o", deep / "o.mcap", "--cache", deep / "cac")
+    assert code == 2, err
+    assert err.strip() == (f"gins: error: {p}: damaged Slocum header (sensor_list_crc {crc[:40]!r} is not a "
+                           "hexadecimal CRC; it names the sensor-list cache file)")
+    assert sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*")) == ["a", "a/b", "a/b/cac", "a/b/x.ebd"]

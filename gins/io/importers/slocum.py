@@ -38,6 +38,7 @@ import datetime as dt
 import json
 import logging
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -117,9 +118,22 @@ def check_header(path: Path) -> None:
             except ValueError:
                 break
             if n >= k:
+                _check_crc(path, lines[:n])
                 return
             break
     raise InputError(f"{path}: damaged Slocum header (no usable num_ascii_tags line)")
+
+
+def _check_crc(path: Path, header: list[bytes]) -> None:
+    """Refuse a ``sensor_list_crc`` that is not a CRC: dbdreader names its sensor-list cache file
+    ``<cache>/<crc>.cac`` from it, and writes that file for a file carrying its own list (a crafted
+    ``../../x`` or ``/etc/x`` wrote outside the cache folder)."""
+    for line in header:
+        key, _, value = line.partition(b":")
+        crc = value.strip()
+        if key.strip() == b"sensor_list_crc" and not re.fullmatch(rb"[0-9A-Fa-f]{1,16}", crc):
+            raise InputError(f"{path}: damaged Slocum header (sensor_list_crc {crc[:40].decode('ascii', 'replace')!r} "
+                             "is not a hexadecimal CRC; it names the sensor-list cache file)")
 
 
 KNOWN_BYTES = 16  # after the sensor list: "s", "a", int16 0x1234, float32 123.456, float64 (the byte order)
