@@ -73,8 +73,12 @@ def test_fuzzed_command_lines(files, run, data):
     event(f"{path[-1]} exit {code}")
     assert code in (0, 2), (args, err)
     assert "internal error" not in err and "Traceback" not in err, (args, err)
-    if code == 2 and err.startswith("gins: error:"):
-        assert len(err.strip().splitlines()) == 1, (args, err)
+    if code == 2 and not (err.startswith(("Usage:", "Error: ")) or "\nError: " in err):   # not click's usage error:
+        # one error line, the last, what was read and lost said before it
+        lines = err.strip().splitlines()
+        assert lines and lines[-1].startswith("gins: error: "), (args, err)
+        assert sum(ln.startswith("gins: error:") for ln in lines) == 1, (args, err)
+        assert not any(ln.startswith("gins: internal error") for ln in lines), (args, err)
 
 
 @pytest.mark.parametrize("args", [
@@ -159,6 +163,10 @@ def test_fuzzed_command_lines_of_the_other_commands(mission, run, data):
     event(f"{path[-1]} exit {code}")
     assert code in ((0, 1, 2) if path == ("batch",) else (0, 2)), (args, err)   # batch: 1 when an input failed
     assert "internal error" not in err and "Traceback" not in err, (args, err)
-    if code == 2 and err.startswith("gins: error:"):
-        assert len(err.strip().splitlines()) == 1, (args, err)
+    if code == 2 and not (err.startswith(("Usage:", "Error: ")) or "\nError: " in err):   # not click's usage error:
+        # one error line, the last, what was read and lost said before it
+        lines = err.strip().splitlines()
+        assert lines and lines[-1].startswith("gins: error: "), (args, err)
+        assert sum(ln.startswith("gins: error:") for ln in lines) == 1, (args, err)
+        assert not any(ln.startswith("gins: internal error") for ln in lines), (args, err)
     assert (d / "sim.mcap").read_bytes() == (d / "logs" / "a.mcap").read_bytes(), args   # never an input
