@@ -16,7 +16,15 @@ log = logging.getLogger(__name__)
 
 @click.group()
 def calibrate() -> None:
-    """Calibrate sensors from bench logs; results go into a profile TOML."""
+    """Calibrate sensors from bench logs; results go into a profile TOML.
+
+    The profile gets each key's unit and meaning in a comment line above it.
+
+    \b
+    Examples:
+      gins calibrate allan bench.mcap -o imu.toml --plot allan.png
+      gins calibrate mag tumble.mcap -o imu.toml --lat 45.78 --lon 126.68 --date 2026-06-01
+    """
 
 
 def _write_profile(out: str, update: dict, inputs: list[str], header: str) -> None:
@@ -144,6 +152,11 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
               "provenance": {"mag": {"inputs": list(logs), "field_source": f_src, "coverage": cal.coverage,
                                      "inliers": cal.inliers, "n": cal.n, "condition_number": cal.condition,
                                      "tool": "gins calibrate mag"}}}
+    if tesla:   # the heading's white noise and the prior of its bias (gins.nav.aiding)
+        update["mag"]["noise_T"] = cal.noise
+        err = mag.field_error(cal)
+        if np.isfinite(err):
+            update["mag"]["field_error_T"] = err
     if decl is not None:
         update["mag"]["declination_deg"] = float(decl)
     if "validation" in res:
