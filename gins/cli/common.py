@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import logging
@@ -44,6 +45,10 @@ def run_command(fn):
             click.echo("gins: interrupted", err=True)
             sys.exit(130)
         except Exception as exc:  # a bug: say so in one line, traceback with -v
+            # a path given that the system refuses (a name too long, a loop of links): the user's error
+            if isinstance(exc, OSError) and exc.errno in (errno.ENAMETOOLONG, errno.ELOOP):
+                click.echo(f"gins: error: {exc.filename or ''}: {exc.strerror}", err=True)
+                sys.exit(2)
             if log.isEnabledFor(logging.DEBUG):
                 traceback.print_exc()
             click.echo(f"gins: internal error: {type(exc).__name__}: {exc} "

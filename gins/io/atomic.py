@@ -29,8 +29,16 @@ def check_not_input(output: str | os.PathLike, inputs: Iterable[str | os.PathLik
     out = Path(output).resolve()
     for i in inputs:
         src = Path(i).resolve()
-        if out == src or src.is_relative_to(out) or (src.is_dir() and out.is_relative_to(src)):
+        if out == src or src.is_relative_to(out) or (_is_dir(src) and out.is_relative_to(src)):
             raise InputError(f"output {output} would overwrite the input {i}; choose another path")
+
+
+def _is_dir(p: Path) -> bool:
+    """``p.is_dir()``, False for a name the system refuses (too long: an OSError from pathlib)."""
+    try:
+        return p.is_dir()
+    except OSError:
+        return False
 
 
 def _umask() -> int:

@@ -97,6 +97,7 @@ def test_fuzzed_command_lines(files, run, data):
     ["convert", "{d}/in.mcap", "{d}/" + "x" * 300 + ".mcap"],
     ["import", "slocum", "{d}/" + "x" * 300 + ".dbd", "-o", "{d}/o.mcap"],
     ["import", "seaglider", "{d}/" + "x" * 300 + ".nc", "-o", "{d}/o.mcap"],
+    ["pipeline", "x" * 300],   # once an internal error (OSError: File name too long)
 ])
 def test_bad_values_refused(files, run, args):
     code, _, err = run(*[a.format(d=files) for a in args])
@@ -167,6 +168,8 @@ def test_fuzzed_command_lines_of_the_other_commands(mission, run, data):
         # one error line, the last, what was read and lost said before it
         lines = err.strip().splitlines()
         assert lines and lines[-1].startswith("gins: error: "), (args, err)
-        assert sum(ln.startswith("gins: error:") for ln in lines) == 1, (args, err)
+        assert all(ln.startswith(("gins: warning: ", "gins: error: ")) for ln in lines), (args, err)
+        if path != ("pipeline",):   # a mission of several logs says each one that failed, then that none was done
+            assert sum(ln.startswith("gins: error:") for ln in lines) == 1, (args, err)
         assert not any(ln.startswith("gins: internal error") for ln in lines), (args, err)
     assert (d / "sim.mcap").read_bytes() == (d / "logs" / "a.mcap").read_bytes(), args   # never an input
