@@ -239,8 +239,11 @@ def _mission(paths, prof, out: Path, smooth, holdout, surface_drift, declination
         pr.done()
     for w in res.warnings:
         log.warning("%s", w)
+    # each failed dive is an error when others were processed (exit 1); when none was, a warning
+    # before the one error line that says so (exit 2)
+    say = log.error if len(res.nav) else log.warning
     for name, err in res.failed.items():
-        log.error("%s failed: %s", name, err)
+        say("%s failed: %s", name, err)
     if not len(res.nav):
         where = paths[0] if len(paths) == 1 else f"{paths[0]} (and {len(paths) - 1} more)"
         raise InputError(f"{where}: no dive of the mission could be processed")

@@ -169,7 +169,20 @@ def test_fuzzed_command_lines_of_the_other_commands(mission, run, data):
         lines = err.strip().splitlines()
         assert lines and lines[-1].startswith("gins: error: "), (args, err)
         assert all(ln.startswith(("gins: warning: ", "gins: error: ")) for ln in lines), (args, err)
-        if path != ("pipeline",):   # a mission of several logs says each one that failed, then that none was done
-            assert sum(ln.startswith("gins: error:") for ln in lines) == 1, (args, err)
+        assert sum(ln.startswith("gins: error:") for ln in lines) == 1, (args, err)
         assert not any(ln.startswith("gins: internal error") for ln in lines), (args, err)
     assert (d / "sim.mcap").read_bytes() == (d / "logs" / "a.mcap").read_bytes(), args   # never an input
+
+
+def test_a_mission_of_which_no_dive_could_be_read_is_one_error_line(tmp_path, run):
+    """gins pipeline on Seaglider dives that all fail: each failure a warning, then one error line
+    (each was an error line before, then the final one: several errors for one failed command)."""
+    for name in ("p1670093.nc", "p1670094.nc"):
+        (tmp_path / name).write_bytes(b"CDF\x01garbage")
+    code, _, err = run("pipeline", tmp_path, "-o", tmp_path.parent / (tmp_path.name + "-out"))
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert [ln for ln in lines if ln.startswith("gins: error:")] == [lines[-1]], err
+    assert lines[-1] == f"gins: error: {tmp_path}: no dive of the mission could be processed"
+    assert sum("p16700" in ln and "failed:" in ln and ln.startswith("gins: warning:") for ln in lines) == 2, err
+    assert not (tmp_path.parent / (tmp_path.name + "-out")).exists()
