@@ -264,3 +264,67 @@ def test_a_header_crc_that_is_a_path_writes_nothing_outside(tmp_path, run, crc):
     assert err.strip() == (f"gins: error: {p}: damaged Slocum header (sensor_list_crc {crc[:40]!r} is not a "
                            "hexadecimal CRC; it names the sensor-list cache file)")
     assert sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*")) == ["a", "a/b", "a/b/cac", "a/b/x.ebd"]
+
+
+def _header_with(data: bytes, n_tags: bytes, crc: bytes | None = None) -> bytes:
+    """``data`` with its num_ascii_tags line replaced by ``n_tags`` (lines) and, if given, its CRC."""
+    i = data.index(b"num_ascii_tags:")
+    j = data.index(b"\n", i)
+    data = data[:i] + n_tags + data[j:]
+    if crc is not None:
+        i = data.index(b"sensor_list_crc:")
+        j = data.index(b"\n", i)
+        data = data[:i] + b"sensor_list_crc:    " + crc + data[j:]
+    return data
+
+
+def test_a_crc_past_an_early_num_ascii_tags_writes_nothing_outside(tmp_path, run):
+    """dbdreader takes the last num_ascii_tags it has read: an early ``num_ascii_tags: 4`` followed
+    by the true count once hid the CRC line after it from the check, and ``../../escaped.cac`` was
+    written two folders above the cache."""
+    src = _real_file("amadeus-2014-204-05-000.ebd")   # its sensor list in the file: dbdreader writes the .cac
+    data = src.read_bytes()
+    i = data.index(b"num_ascii_tags:")
+    n = int(data[i:data.index(b"\n", i)].split(b":")[1])
+    deep = tmp_path / "a" / "b"
+    (deep / "cac").mkdir(parents=True)
+    p = deep / "x.ebd"
+    p.write_bytes(_header_with(data, b"num_ascii_tags:    4\nnum_ascii_tags:    %d" % (n + 1), b"../../escaped"))
+    code, _, err = run("import", "slocum", p, "-o", deep / "o.mcap", "--cache", deep / "cac")
+    assert code == 2, err
+    assert err.strip() == (f"gins: error: {p}: damaged Slocum header (sensor_list_crc '../../escaped' is not a "
+                           "hexadecimal CRC; it names the sensor-list cache file)")
+    assert sorted(str(q.relative_to(tmp_path)) for q in tmp_path.rglob("*")) == ["a", "a/b", "a/b/cac", "a/b/x.ebd"]
+
+
+def test_a_count_that_dbdreader_never_reaches_is_refused(tmp_path):
+    """``num_ascii_tags: 4`` on line 3, then ``num_ascii_tags: 2`` on line 4: dbdreader's count of
+    lines read never equals the last count given, and its header loop never ends (it reads on past
+    the end of the file). Refused before dbdreader sees it."""
+    from gins.errors import InputError
+    from gins.io.importers.slocum import check_header
+
+    src = _real_file("amadeus-2014-204-05-000.dbd")
+    p = tmp_path / "x.dbd"
+    p.write_bytes(_header_with(src.read_bytes(), b"num_ascii_tags:    4\nnum_ascii_tags:    2"))
+    with pytest.raises(InputError, match="no usable num_ascii_tags line"):
+        check_header(p)
+    check_header(src)   # the real file's header passes
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_real_files_import_unchanged_with_an_uppercase_crc(tmp_path, name):
+    """Every real file's header passes, and with its CRC in capitals (dbdreader lower-cases it to
+    name the .cac) it imports the same samples."""
+    src = _real_file(name)
+    data = src.read_bytes()
+    i = data.index(b"sensor_list_crc:")
+    j = data.index(b"\n", i)
+    key, _, crc = data[i:j].partition(b":")
+    assert crc.strip() != crc.strip().upper()   # the test changes something
+    p = tmp_path / src.name
+    p.write_bytes(data[:i] + key + b":" + crc.upper() + data[j:])
+    want = read_files([src], str(SL / "cac")).streams
+    got = read_files([p], str(SL / "cac")).streams
+    assert sorted(got) == sorted(want)
+    assert all(got[k].equals(want[k]) for k in want)

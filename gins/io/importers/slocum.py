@@ -101,26 +101,28 @@ def _speed(d) -> pd.DataFrame | None:
 def check_header(path: Path) -> None:
     """Refuse a file whose ASCII header dbdreader would loop on forever.
 
-    dbdreader reads header lines until it has read ``num_ascii_tags`` of them; a
-    header without that tag, or whose tag comes after the count it gives, never
-    ends that loop (dbdreader 0.5). The header is checked here first, bounded.
+    dbdreader reads header lines until the count it has read equals the last
+    ``num_ascii_tags`` it has parsed; a header without that tag, or whose count is
+    never reached, never ends that loop (dbdreader 0.5). The header is checked here
+    first, bounded, with dbdreader's rule, and its sensor_list_crc (``_check_crc``)
+    on every line dbdreader parses.
     """
     with open(path, "rb") as f:
         head = f.read(1 << 16)
     lines = head.split(b"\n")[:-1]  # complete lines only
     if not lines or not lines[0].startswith(b"dbd_label:"):
         raise InputError(f"{path}: not a Slocum binary log (no dbd_label header)")
+    count = None
     for k, line in enumerate(lines[:1000], start=1):
         key, _, value = line.partition(b":")
-        if key.strip() == b"num_ascii_tags":
+        if key == b"num_ascii_tags":   # as dbdreader reads it: the key as it stands, its last value
             try:
-                n = int(value.strip())
+                count = int(value.strip())
             except ValueError:
                 break
-            if n >= k:
-                _check_crc(path, lines[:n])
-                return
-            break
+        if k > 1 and count == k:   # where dbdreader's header ends: the lines it parses, all checked
+            _check_crc(path, lines[:k])
+            return
     raise InputError(f"{path}: damaged Slocum header (no usable num_ascii_tags line)")
 
 
