@@ -176,7 +176,7 @@ def discover(src: str | os.PathLike) -> tuple[list[Input], list[str]]:
 
 def check_glider_id(glider: str) -> str:
     """The glider id as a partition value, or an ``InputError`` saying what is wrong with it."""
-    if not GLIDER_ID.match(glider):
+    if not GLIDER_ID.fullmatch(glider):
         raise InputError(f"glider id {glider!r}: must be 1-64 letters, digits, '.', '_' or '-' "
                          "(starting with a letter or digit), to be a partition folder name")
     return glider

@@ -72,7 +72,11 @@ def remove(out: Path, rels) -> None:
     inside = Path(out).resolve()
     for rel in rels:
         p = out / rel
-        if not p.resolve().is_relative_to(inside) or ".." in Path(rel).parts:
+        try:
+            real = p.resolve()
+        except (OSError, RuntimeError):   # a loop of links (RuntimeError up to Python 3.12): not followed
+            continue
+        if not real.is_relative_to(inside) or ".." in Path(rel).parts:
             continue
         with contextlib.suppress(FileNotFoundError):
             p.unlink()

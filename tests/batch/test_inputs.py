@@ -70,7 +70,7 @@ def test_hash_of_a_folder_and_of_a_slocum_pair(tmp_path):
 
 def test_glider_ids(tmp_path):
     assert check_glider_id("sg167") == "sg167"
-    for bad in ("", "a b", "../x", "-x", "é", "x" * 65):
+    for bad in ("", "a b", "../x", "-x", "é", "x" * 65, "sim\n"):   # ("$" matches before a final newline)
         with pytest.raises(InputError):
             check_glider_id(bad)
     with pytest.raises(InputError, match="not a folder"):

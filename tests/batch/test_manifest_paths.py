@@ -90,3 +90,16 @@ def test_batch_on_a_tampered_manifest_deletes_nothing_outside(ref, tmp_path):
     assert code == 2, err
     assert err.startswith(f"gins: error: {out / manifest.NAME}: the row of ") and len(err.strip().splitlines()) == 1
     assert victim.read_text() == "precious"
+
+
+def test_remove_skips_a_loop_of_links(tmp_path):
+    """A loop of links in the output folder (a damaged folder) is not followed: once, pathlib's
+    resolve raised from ``remove`` (an internal error)."""
+    out = tmp_path / "out"
+    (out / "nav" / "glider=sim" / "dive=2").mkdir(parents=True)
+    (out / GOOD).write_text("x")
+    (out / "nav" / "glider=a").symlink_to("glider=b")
+    (out / "nav" / "glider=b").symlink_to("glider=a")
+    partition.remove(out, ["nav/glider=a/dive=1/nav.parquet", GOOD])
+    assert not (out / GOOD).exists()
+    assert (out / "nav" / "glider=a").is_symlink() and (out / "nav" / "glider=b").is_symlink()
