@@ -45,9 +45,11 @@ def run_command(fn):
             click.echo("gins: interrupted", err=True)
             sys.exit(130)
         except Exception as exc:  # a bug: say so in one line, traceback with -v
-            # a path given that the system refuses (a name too long, a loop of links): the user's error
-            if isinstance(exc, OSError) and exc.errno in (errno.ENAMETOOLONG, errno.ELOOP):
-                click.echo(f"gins: error: {exc.filename or ''}: {exc.strerror}", err=True)
+            # a path given that the system refuses (a name too long, a loop of links): the user's error;
+            # pathlib's resolve (up to Python 3.12) raises a loop as a RuntimeError from the OSError
+            os_exc = exc.__context__ if isinstance(exc, RuntimeError) else exc
+            if isinstance(os_exc, OSError) and os_exc.errno in (errno.ENAMETOOLONG, errno.ELOOP):
+                click.echo(f"gins: error: {os_exc.filename or ''}: {os_exc.strerror}", err=True)
                 sys.exit(2)
             if log.isEnabledFor(logging.DEBUG):
                 traceback.print_exc()

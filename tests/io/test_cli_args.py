@@ -5,6 +5,8 @@ ends in success or a usage/input error (exit 2, one line), never an internal err
 from __future__ import annotations
 
 import contextlib
+import errno
+import os
 from pathlib import Path
 
 import click
@@ -103,6 +105,22 @@ def test_bad_values_refused(files, run, args):
     code, _, err = run(*[a.format(d=files) for a in args])
     assert code == 2, err
     assert err.startswith(("gins: error:", "Usage:")) and "internal error" not in err, err
+
+
+
+@pytest.mark.parametrize("args", [["convert", "{d}/in.mcap", "{loop}/out_pq"], ["convert", "{d}/in.mcap", "{loop}"],
+                                  ["align", "{d}/in.mcap", "-o", "{loop}/a.parquet"]])
+def test_an_output_in_a_loop_of_links_is_refused(files, tmp_path, run, args):
+    """A loop of links: once an internal error (pathlib's resolve raises it as a RuntimeError up to
+    Python 3.12, from the OSError ELOOP); now one line naming the path, exit 2, nothing written."""
+    (tmp_path / "a").symlink_to("b")
+    (tmp_path / "b").symlink_to("a")
+    code, _, err = run(*[a.format(d=files, loop=tmp_path / "a") for a in args])
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"gins: error: {tmp_path / 'a'}"), err
+    assert lines[0].endswith(os.strerror(errno.ELOOP)), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b"]
 
 
 # ------------------------------------------- the commands that read logs and write results
