@@ -168,7 +168,7 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
             with _mine(old):
                 os.replace(path, old)
                 os.replace(tmp, path)
-                shutil.rmtree(old, ignore_errors=True)
+                _remove(old)   # (a link moved aside is unlinked: rmtree refuses a link)
         else:
             os.replace(tmp, path)
         fsync_dir(path.parent)

@@ -243,3 +243,17 @@ def test_existing_folder_with_other_files_is_not_replaced(tmp_path, run):
     code, _, err = run("simulate", "trolley-line", "-o", out, "--duration", "5")
     assert code == 2 and "holds more than <stream>.parquet files (thesis.tex)" in err
     assert (out / "thesis.tex").read_text() == "years of work" and len(list(out.iterdir())) == 1
+
+
+def test_a_link_to_a_folder_replaced_leaves_nothing_beside_it(tmp_path):
+    """An output that is a link to a folder: the new folder takes the link's place, the link's
+    target is left as it was, and no moved-aside link stays beside it (once, rmtree refused the
+    link and ``ignore_errors`` left ``.<name>.<host>-<pid>.old`` there)."""
+    (tmp_path / "real").mkdir()
+    (tmp_path / "real" / "metrics.json").write_text("old")
+    (tmp_path / "link").symlink_to("real")
+    with atomic_dir(tmp_path / "link") as tmp:
+        (tmp / "metrics.json").write_text("new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+    assert not (tmp_path / "link").is_symlink() and (tmp_path / "link" / "metrics.json").read_text() == "new"
+    assert (tmp_path / "real" / "metrics.json").read_text() == "old"
