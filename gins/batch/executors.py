@@ -174,7 +174,10 @@ class Dask:
 
         if not tasks:
             return
-        prof = self.client.scatter(profile, broadcast=True)
+        # one object under a key of its own: a dict given to scatter is scattered value by value
+        # under its own keys ('imu', 'mag', ...), the same in every run, and the release of one
+        # run's futures then deleted the next run's data ("lost dependencies": every input failed)
+        [prof] = self.client.scatter([profile], broadcast=True, hash=False)
         futures = {self.client.submit(fn, t, prof, pure=False, key=f"gins-batch-{t['key']}"): t
                    for t in tasks}
         for fut in as_completed(futures, loop=self.client.loop):

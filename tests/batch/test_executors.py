@@ -9,6 +9,8 @@ import signal
 import threading
 import time
 
+import pytest
+
 from gins import profile
 from gins.batch.executors import DIED, Pool
 from gins.batch.worker import Settings
@@ -59,3 +61,28 @@ def test_a_worker_killed_twice_fails_its_input_alone(ref, tmp_path, sim_logs):
     assert results["g/stuck.mcap"]["ok"] is False and results["g/stuck.mcap"]["error"] == DIED
     assert results["g/dive0002.mcap"]["ok"] is True, results["g/dive0002.mcap"]["error"]
     assert results["g/dive0002.mcap"]["dives"] == [0]     # dr.mcap: no number in its name
+
+def _echo(task: dict, profile: dict) -> dict:
+    return {"input": task["rel"], "ok": profile == {"imu": [1, 2, 3], "mag": "x"}}
+
+
+def test_back_to_back_dask_runs_keep_their_profile():
+    """A profile dict given to scatter as it is was scattered value by value under its own keys
+    ('imu', 'mag'), the same in every run: the release of one run's futures deleted the next run's
+    data, and its inputs failed with 'lost dependencies' (33 of 60 here; gins batch's calibration
+    run then its dive run on one client: the flaky pool/Dask test). Now none."""
+    pytest.importorskip("distributed")
+    from distributed import Client, LocalCluster
+
+    from gins.batch.executors import Dask
+
+    profile = {"imu": [1, 2, 3], "mag": "x"}
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster, set_as_default=False) as client:
+        ex = Dask(client=client)
+        results = []
+        for run in range(20):
+            tasks = [{"rel": f"{run}-{i}", "key": f"{run}-{i}", "glider": "g"} for i in range(3)]
+            results += list(ex.run(tasks, profile, _echo))
+    assert len(results) == 60
+    assert [r for r in results if not r.get("ok")] == []
