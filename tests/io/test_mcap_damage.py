@@ -723,6 +723,27 @@ def test_resync_is_not_quadratic_on_fake_chunk_headers(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------ read once, warn once
+PROFILE = Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml"
+
+
+def _count_reads(monkeypatch) -> list[bool]:
+    """Each McapReader.read from now on, by its ignore_crc."""
+    reads: list[bool] = []
+    orig = mcap_file.McapReader.read
+    monkeypatch.setattr(mcap_file.McapReader, "read",
+                        lambda self, *a, **k: reads.append(self.ignore_crc) or orig(self, *a, **k))
+    return reads
+
+
+def _process_warns_once(run, p: Path, out: Path) -> None:
+    """gins process on p succeeds, says the CRC failure, and says each problem once."""
+    code, _, err = run("process", p, "-p", PROFILE, "-o", out, "--filter", "ekf")
+    assert code == 0, err
+    warned = [ln for ln in err.splitlines() if ln.startswith("gins: warning: ") and str(p) in ln]
+    assert any("fails its CRC" in ln for ln in warned), err
+    assert len(warned) == len(set(warned)), err
+
+
 @pytest.mark.parametrize("aligned", [False, True], ids=["unaligned", "aligned"])
 def test_process_reads_a_damaged_file_once_and_warns_once(tmp_path, run, monkeypatch, aligned):
     """gins process on a damaged MCAP (a chunk failing its CRC; the unaligned one also cut after its
@@ -745,19 +766,11 @@ def test_process_reads_a_damaged_file_once_and_warns_once(tmp_path, run, monkeyp
     if not aligned:   # cut after its data end: no summary, so whether it is aligned is not known before a read
         data = data[: struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]]
     p.write_bytes(bytes(data))
-    reads = []
-    orig = mcap_file.McapReader.read
-    monkeypatch.setattr(mcap_file.McapReader, "read",
-                        lambda self, *a, **k: reads.append(self.ignore_crc) or orig(self, *a, **k))
-    prof = Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml"
-    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav", "--filter", "ekf")
-    assert code == 0, err
+    reads = _count_reads(monkeypatch)
+    _process_warns_once(run, p, tmp_path / "nav")
     assert reads == [False]
-    warned = [ln for ln in err.splitlines() if ln.startswith("gins: warning: ") and str(p) in ln]
-    assert any("fails its CRC" in ln for ln in warned), err
-    assert len(warned) == len(set(warned)), err
     reads.clear()
-    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav2", "--filter", "ekf", "--ignore-crc")
+    code, _, err = run("process", p, "-p", PROFILE, "-o", tmp_path / "nav2", "--filter", "ekf", "--ignore-crc")
     assert code == 0, err
     assert reads == [True]
 
@@ -796,17 +809,9 @@ def test_process_reads_once_a_damaged_aligned_file_whose_channel_the_summary_dec
     assert stream_mcap(p, lambda s, df: None).late == 0   # was every magnetometer message
     with Scratch(tmp_path / "sc") as sc:
         assert from_mcap(p, sc) is not None
-    reads = []
-    orig = mcap_file.McapReader.read
-    monkeypatch.setattr(mcap_file.McapReader, "read",
-                        lambda self, *a, **k: reads.append(self.ignore_crc) or orig(self, *a, **k))
-    prof = Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml"
-    code, _, err = run("process", p, "-p", prof, "-o", tmp_path / "nav", "--filter", "ekf")
-    assert code == 0, err
+    reads = _count_reads(monkeypatch)
+    _process_warns_once(run, p, tmp_path / "nav")
     assert reads == [False]
-    warned = [ln for ln in err.splitlines() if ln.startswith("gins: warning: ") and str(p) in ln]
-    assert any("fails its CRC" in ln for ln in warned), err
-    assert len(warned) == len(set(warned)), err
 
 
 # ------------------------------------- a damaged chunk length, summary intact
