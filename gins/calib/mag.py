@@ -141,7 +141,8 @@ def _bootstrap_bias(m, g, F, b, W, model, f_scale, dip_scale, W_prior, k: int):
 
 
 def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.ndarray | None = None,
-              source: str = "data", tesla: bool = True, bootstrap: int = 8) -> MagCalibration:
+              source: str = "data", tesla: bool = True, bootstrap: int = 8,
+              g_bias_cov: np.ndarray | None = None) -> MagCalibration:
     """Fit b and W to magnetometer samples.
 
     Parameters
@@ -152,20 +153,24 @@ def calibrate(m: np.ndarray, F: float, g: np.ndarray | None = None, W_prior: np.
     W_prior : W for the hard-iron-only model (default: identity scaled to the data)
     source : name for messages; tesla : whether m is in tesla (enables the norm check)
     bootstrap : refits of the parametric-bootstrap bias correction (0: none)
+    g_bias_cov : (3, 3) covariance of a constant error of ``g`` [its unit squared] (what is left
+        of the accelerometer's bias: ``mag_log.samples``'s ``accel_bias_cov``): its effect on the
+        parameters is added to their covariance (a consider term), or None
 
     Runs with the BLAS on one thread: its least-squares problems are tall and thin (n x 10), where
     threads only contend (SG167 dives 93-97 on a busy 2-core machine: 1.1 s on one thread, 8 s on two).
     """
     with threadpool_limits(limits=1, user_api="blas"):
-        return _calibrate(m, F, g, W_prior, source, tesla, bootstrap)
+        return _calibrate(m, F, g, W_prior, source, tesla, bootstrap, g_bias_cov)
 
 
-def _calibrate(m, F, g, W_prior, source, tesla, bootstrap) -> MagCalibration:
+def _calibrate(m, F, g, W_prior, source, tesla, bootstrap, g_bias_cov) -> MagCalibration:
     m = np.asarray(m, dtype=float)
     ok = np.isfinite(m).all(axis=1)
     n_bad = int((~ok).sum())
     m = m[ok]
-    g = _gravity_dirs(g[ok]) if g is not None else None
+    g_raw = np.asarray(g, dtype=float)[ok] if g is not None else None
+    g = _gravity_dirs(g_raw)
     if g is not None and not np.isfinite(g).all(axis=1).any():
         g = None
     n = len(m)
@@ -288,12 +293,42 @@ def _calibrate(m, F, g, W_prior, source, tesla, bootstrap) -> MagCalibration:
     except np.linalg.LinAlgError:
         n_p = 3 + {"symmetric": 6, "diagonal": 3, "hard-iron": 1}[model] + (1 if g is not None else 0)
         cov = np.full((n_p, n_p), np.nan)
+    if g is not None and g_bias_cov is not None and np.isfinite(cov).all():
+        cov = cov + _gravity_bias_effect(m[mask], g_raw[mask], F, b, W, s, model, sig_n, sig_dd, W_prior,
+                                         np.asarray(g_bias_cov, dtype=float))
     if g is not None and n_dip < nres:
         notes.append(f"dip constraint on {n_dip} of {nres} inlier samples (gravity known there)")
     return MagCalibration(hard_iron=b, soft_iron=W, field_norm=float(F), model=model, reason=reason,
                           inliers=nres, n=n, norm_residual_pct=res_pct, dip_std_deg=dip_std, dip_deg=dip,
                           coverage=coverage(h[mask]), condition=cond, covariance=cov, notes=notes,
                           inlier_mask=mask, noise=float(sig_n * F))
+
+
+def _parameters(b, W, s, model: str, W_prior) -> np.ndarray:
+    """(b, W parameters, sin dip) as ``ellipsoid_fit.parameter_covariance`` orders them."""
+    w = ef.params_from_w(W, model) if model != "hard-iron" else [np.trace(W) / np.trace(W_prior)]
+    return np.concatenate([b, w, [s]])
+
+
+def _gravity_bias_effect(m, g_raw, F, b, W, s, model, sig_n, sig_d, W_prior, C) -> np.ndarray:
+    """Covariance (k, k) that a constant error of the specific force ``g_raw`` with covariance
+    ``C`` (3, 3) adds to the parameters (a consider term): the fit is repeated with g_raw moved
+    by +-sqrt(lambda) v along each eigenvector v of C, and the half-differences of the
+    parameters are summed as outer products (linear propagation, exact to first order)."""
+    lam, V = np.linalg.eigh((C + C.T) / 2)
+    p0 = _parameters(b, W, s, model, W_prior)
+    out = np.zeros((len(p0), len(p0)))
+    for lk, v in zip(lam, V.T, strict=True):
+        if not lk > 0:
+            continue
+        d = np.sqrt(lk) * v
+        ends = []
+        for sign in (1.0, -1.0):
+            bk, Wk, sk, _ = ef.refine(m, F, b, W, model, _gravity_dirs(g_raw + sign * d), sig_n, W_prior, sig_d)
+            ends.append(_parameters(bk, (Wk + Wk.T) / 2, sk, model, W_prior))
+        col = (ends[0] - ends[1]) / 2
+        out += np.outer(col, col)
+    return out
 
 
 def field_error(cal: MagCalibration) -> float:

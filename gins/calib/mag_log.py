@@ -8,7 +8,7 @@ import logging
 import numpy as np
 
 from gins import frames, geomag
-from gins.calib import mag
+from gins.calib import accel_bias, mag
 from gins.errors import InputError
 from gins.io.streams import Log, stream_units
 from gins.units import DEG, G0, NS
@@ -20,7 +20,7 @@ GRAVITY_BAND = 0.02   # |f| within this fraction of g: the specific force is tak
 
 
 def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu", band: float = GRAVITY_BAND,
-            notes: list[str] | None = None, imu_mount="flu"):
+            notes: list[str] | None = None, imu_mount="flu", gravity: dict | None = None):
     """Magnetometer samples (sensor frame) and the gravity-up direction at their times.
 
     ``mount`` is the magnetometer's sensor-to-body rotation and ``imu_mount`` the IMU's (the
@@ -33,8 +33,12 @@ def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu", ban
     magnetometer sample's interval centred on its stamp put on the IMU clock (the
     magnetometer's clock offset estimated as ``gins align`` does, unless the log is
     already aligned), and only where |f| is within ``band`` of g (elsewhere the
-    accelerometer also measures motion: NaN rows, no dip constraint there); else from
-    the ``ahrs`` pitch and roll; None if neither is there or ``use_dip`` is off.
+    accelerometer also measures motion: NaN rows, no dip constraint there), less the
+    accelerometer's bias fitted on those samples (``accel_bias.fit``: |f - b| = g); else from
+    the ``ahrs`` pitch and roll; None if neither is there or ``use_dip`` is off. ``gravity``,
+    when given, receives ``accel_bias`` (3,) [m/s^2, body frame] and ``accel_bias_cov`` (3, 3)
+    in the magnetometer's frame (what is left of the bias's uncertainty: ``mag.calibrate``'s
+    ``g_bias_cov``).
     Returns (t [ns], m (n, 3) in the magnetometer's frame, g (n, 3) in the magnetometer's frame or
     None, the body's pitch, roll [rad] or None, tesla?).
     ``notes`` collects what was done (offset applied, samples gated).
@@ -64,6 +68,18 @@ def samples(lg: Log, stream: str = "mag", use_dip: bool = True, mount="flu", ban
         if notes is not None and (~static).any():
             notes.append(f"{int((~static).sum())} of {len(t)} samples without a dip constraint: |f| not within "
                          f"{band:.0%} of g (the sensor accelerated)")
+        ab = accel_bias.fit(f[static]) if use_dip else None
+        if ab is not None:
+            f = f - ab.bias
+            pitch, roll = frames.level_from_specific_force(f)
+            if notes is not None:
+                sd = np.sqrt(np.diag(ab.covariance)) * 1e3
+                notes.append("accelerometer bias " + ", ".join(f"{v * 1e3:+.2f}" for v in ab.bias)
+                             + " mm/s^2 (std " + ", ".join(f"{v:.2f}" for v in sd) + f") on {ab.n} static samples "
+                             "(|f - b| = g), taken out of the gravity direction")
+            if gravity is not None:
+                gravity["accel_bias"] = ab.bias
+                gravity["accel_bias_cov"] = R.T @ ab.covariance @ R
         g_body = np.where(static[:, None], f, np.nan)
     elif "ahrs" in lg and len(lg["ahrs"]) > 1:
         a = lg["ahrs"]

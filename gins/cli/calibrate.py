@@ -129,14 +129,20 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
     mount = base.get("mag", {}).get("mount", "flu")
     imu_mount = base.get("imu", {}).get("mount", "flu")   # the accelerometer's, for the dip constraint
     sample_notes: list[str] = []
-    parts = [mag_log.samples(lg, stream, not no_dip, mount, notes=sample_notes, imu_mount=imu_mount) for lg in lgs]
+    grav = [{} for _ in lgs]
+    parts = [mag_log.samples(lg, stream, not no_dip, mount, notes=sample_notes, imu_mount=imu_mount, gravity=gv)
+             for lg, gv in zip(lgs, grav, strict=True)]
     tesla = all(p[5] for p in parts)
     m = np.concatenate([p[1] for p in parts])
     g = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
+    # each log's accelerometer bias is its own; their leftover uncertainty is taken as one common
+    # error of the mean size (exact for one log)
+    bias_cov = (np.mean([gv["accel_bias_cov"] for gv in grav], axis=0)
+                if g is not None and all("accel_bias_cov" in gv for gv in grav) else None)
     F, decl, f_src = mag_log.field_and_declination(lgs[0], field_norm, lat, lon, date, base.get("mag"))
     W_prior = base.get("mag", {}).get("soft_iron")
     cal = mag.calibrate(m, F, g, np.asarray(W_prior) if W_prior is not None and tesla else None,
-                        source=", ".join(logs), tesla=tesla)
+                        source=", ".join(logs), tesla=tesla, g_bias_cov=bias_cov)
     cal.notes[:0] = sample_notes
     res = cal.as_dict()
     res["field_source"] = f_src

@@ -8,8 +8,8 @@ heading's inside; the NEES, the tilt's and the DR velocity's bounded, with what 
 its band (measured: NEES 8.48 [8.51, 9.50], heading 1.021, tilt 0.365, DR velocity 1.060). Each run's [mag] is
 calibrated on a tumble of its own seed. Before the noise levels were measured (mag noise from the
 calibration's residual, the 0.1 deg white floor made a heading-bias state, speed and depth noise
-from the log, the speed log's acceleration taken out of the tilt instead of 0.03 m/s^2 on every
-axis) the same runs gave NEES 5.87, heading 0.276, tilt 0.342, DR velocity 0.444 (the bundled
+from the log; the tilt keeps its 0.03 m/s^2 allowance on every axis: docs/navigation.md, tilt)
+the same runs gave NEES 5.87, heading 0.276, tilt 0.342, DR velocity 0.444 (the bundled
 trolley-rect: NEES 4.20, heading 0.266, tilt 0.339, dr_velocity 0.448).
 """
 
@@ -52,9 +52,10 @@ def _calibrated(est: dict, seed: int) -> dict:
     (as sample_logs/make.sh makes mag-tumble.mcap): the calibration's own estimation error then
     varies over the seeds as it would over vehicles, instead of one draw for every run."""
     lg = simulate("mag-tumble", duration=300, imu_rate=50, aiding_rate=10, seed=seed)
-    _, m, g, _, _, _ = mag_log.samples(lg)
+    grav: dict = {}
+    _, m, g, _, _, _ = mag_log.samples(lg, gravity=grav)
     F = json.loads(lg.meta["sim.mag"])["field_norm_T"]   # the profile's field_norm_T, as for the bundled one
-    cal = mag.calibrate(m, F, g)
+    cal = mag.calibrate(m, F, g, g_bias_cov=grav["accel_bias_cov"])
     prof = copy.deepcopy(est)
     prof["mag"].update(hard_iron_T=cal.hard_iron.tolist(), soft_iron=cal.soft_iron.tolist(), field_norm_T=F,
                        noise_T=cal.noise, field_error_T=mag.field_error(cal))
