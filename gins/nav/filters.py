@@ -519,19 +519,24 @@ def _with_log_noise(opts: Options, lg: Log, aid: dict) -> tuple[Options, dict]:
     """``opts`` with the speed log's and the depth's white noise, when neither the option nor the
     profile gives it, estimated from the log's own records (``gins.calib.aiding_noise``: second
     differences), and where each level came from."""
-    from gins.calib.aiding_noise import white_std
+    from gins.calib.aiding_noise import WHITE_CORRELATION, WHITE_TOLERANCE, second_difference_correlation, white_std
 
     src, new = {}, {}
     for key, stream in (("speed_std", "speed"), ("depth_std", "depth")):
-        est = None
+        est = rho = None
         if stream in lg.streams and stream in lg[stream].columns:
-            est = white_std(lg[stream]["t"].to_numpy(), lg[stream][stream].to_numpy(dtype=float))
+            t, x = lg[stream]["t"].to_numpy(), lg[stream][stream].to_numpy(dtype=float)
+            est = white_std(t, x)
+            rho = second_difference_correlation(t, x) if est is None else None
         if getattr(opts, key) is not None:
             src[key] = "option"
         elif key in aid:
             src[key] = "profile [aiding]"
         elif est is not None:
             new[key], src[key] = est, "estimated from the log (second differences)"
+        elif rho is not None and abs(rho - WHITE_CORRELATION) > WHITE_TOLERANCE:
+            src[key] = (f"default (the {stream} record is not white noise on a signal: its second differences' "
+                        f"lag-1 correlation {rho:+.2f}, white noise {WHITE_CORRELATION:+.2f})")
         else:
             src[key] = "default"
     return replace(opts, **new), src

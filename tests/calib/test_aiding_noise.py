@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from gins.calib.aiding_noise import white_std
+from gins.calib.aiding_noise import second_difference_correlation, white_std
 
 
 def _glider_depth(rng, n=4000, sigma=0.02):
@@ -34,3 +35,39 @@ def test_white_std_refuses_what_it_cannot_tell():
     assert white_std(t[:15], np.zeros(15)) is None          # too few
     assert white_std(t, np.round(np.linspace(0, 1, 100), 0)) is None   # quantized constant runs
     assert white_std(t, np.full(100, np.nan)) is None
+
+
+def test_second_differences_of_white_noise_correlate_minus_two_thirds():
+    """Independent: d_i = x_{i+1} - 2 x_i + x_{i-1} and d_{i+1} share x_i, x_{i+1} with weights
+    (-2, 1) and (1, -2): covariance -4 sigma^2 over the variance 6 sigma^2. Measured over 20
+    records of 4000: -0.663 +- 0.009 (sd), at most 0.021 from -2/3."""
+    rng = np.random.default_rng(7)
+    rho = [second_difference_correlation(*_glider_depth(rng)) for _ in range(20)]
+    assert np.all(np.abs(np.array(rho) + 2 / 3) < 0.045), rho
+
+
+def test_white_std_refuses_a_filtered_record():
+    """A record whose noise is smoothed (a flight model's speed, a filtered depth) is not white
+    noise on a signal: its second differences measure the filter, not a sensor's noise (a 10 s
+    running mean: lag-1 correlation -0.46 to -0.49 over 5 seeds, measured)."""
+    rng = np.random.default_rng(3)
+    t, x = _glider_depth(rng)
+    smooth = np.convolve(x - np.median(x), np.ones(10) / 10, mode="same") + np.median(x)
+    assert second_difference_correlation(t, smooth) > -0.52
+    assert white_std(t, smooth) is None
+    assert white_std(t, x) is not None     # the same record before smoothing
+
+
+def test_white_std_refuses_the_seaglider_flight_model_speed(realdata):
+    """SG167 dive 93's speed is the basestation's flight model (smooth: lag-1 correlation of its
+    second differences +0.007, measured; white noise -0.67): before the check white_std said
+    0.48 mm/s, which the INS filter would have taken as the speed noise."""
+    from gins.io.importers.seaglider import read_dive
+
+    f = realdata / "seaglider-sg167" / "p1670093.nc"
+    if not f.is_file():
+        pytest.skip(f"{f} not present")
+    sp = read_dive(f)["speed"]
+    t, x = sp["t"].to_numpy(), sp["speed"].to_numpy(float)
+    assert abs(second_difference_correlation(t, x) + 2 / 3) > 0.5
+    assert white_std(t, x) is None
