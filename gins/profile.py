@@ -106,7 +106,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "positive"),
         "surface_drift_std": Key("number", "m/s", "surface drift prior std (dead reckoning)", "nonneg"),
         "surface_drift_rw": Key("number", "m/s/sqrt(s)", "surface drift random walk (dead reckoning)", "nonneg"),
-        "heading_bias_rw_deg": Key("number", "deg/sqrt(s)", "heading bias random walk (dead reckoning)", "nonneg"),
+        "heading_bias_rw_deg": Key("number", "deg/sqrt(s)", "heading bias random walk (INS: default 0; dead "
+                                   "reckoning: default 1e-3)", "nonneg"),
         "gps_correlation_s": Key("number", "s", "correlation time of the GPS errors (fix variance x 2 tau/dt)",
                                  "nonneg"),
         "direction_std_deg": Key("number", "deg", "water-relative direction noise (sideslip, angle-of-attack "

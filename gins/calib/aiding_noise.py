@@ -23,8 +23,10 @@ import numpy as np
 MIN_TRIPLES = 20      # fewer regular triples: no estimate
 REGULAR = 0.1         # an interval within 10% of the median is regular
 WHITE_CORRELATION = -2.0 / 3.0
-WHITE_TOLERANCE = 0.15   # |lag-1 correlation of the second differences + 2/3| beyond this: not white
-                         # (its sampling std is ~0.04 at 300 triples; simulated logs: -0.672, -0.659)
+WHITE_TOLERANCE = 0.25   # |lag-1 correlation of the second differences + 2/3| beyond this: not white
+                         # (sampling std ~0.03 at 330 triples; the simulated trolley's speed, whose
+                         # corners add second differences of their own, -0.51 to -0.64 over seeds; the
+                         # glider -0.672, -0.659; SG167 flight-model speed +0.007, 20 s depth -0.24)
 
 
 def _second_differences(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:

@@ -48,12 +48,15 @@ def test_second_differences_of_white_noise_correlate_minus_two_thirds():
 
 def test_white_std_refuses_a_filtered_record():
     """A record whose noise is smoothed (a flight model's speed, a filtered depth) is not white
-    noise on a signal: its second differences measure the filter, not a sensor's noise (a 10 s
-    running mean: lag-1 correlation -0.46 to -0.49 over 5 seeds, measured)."""
+    noise on a signal: its second differences measure the filter, not a sensor's noise (a
+    second-order low-pass at a fifth of the Nyquist rate, forward and back: lag-1 correlation
+    +0.75, measured)."""
+    from scipy.signal import butter, filtfilt
+
     rng = np.random.default_rng(3)
     t, x = _glider_depth(rng)
-    smooth = np.convolve(x - np.median(x), np.ones(10) / 10, mode="same") + np.median(x)
-    assert second_difference_correlation(t, smooth) > -0.52
+    smooth = filtfilt(*butter(2, 0.2), x - np.median(x)) + np.median(x)
+    assert second_difference_correlation(t, smooth) > 0.5
     assert white_std(t, smooth) is None
     assert white_std(t, x) is not None     # the same record before smoothing
 

@@ -5,8 +5,10 @@ The time-averaged NEES (the report's nine terms, forward filter) and each sensor
 their two-sided 95% chi-square bands, for the effective number of independent epochs pooled over
 the runs (``gins.report.metrics.effective_sample_size``: consecutive errors are correlated): the
 heading's inside; the NEES, the tilt's and the DR velocity's bounded, with what keeps each from
-its band (measured: NEES 8.48 [8.51, 9.50], heading 1.021, tilt 0.365, DR velocity 1.060). Each run's [mag] is
-calibrated on a tumble of its own seed. Before the noise levels were measured (mag noise from the
+its band (measured: NEES 8.25 [8.46, 9.56], heading 1.015, tilt 0.367, DR velocity 1.061; tilt
+and DR velocity inside their bands is a known failure, marked so). Each run's [mag] is calibrated
+on a tumble of its own seed, the accelerometer's bias taken out of its dip constraint (with it
+left in, the heading's NEES term was 1.41 against 1.34 now). Before the noise levels were measured (mag noise from the
 calibration's residual, the 0.1 deg white floor made a heading-bias state, speed and depth noise
 from the log; the tilt keeps its 0.03 m/s^2 allowance on every axis: docs/navigation.md, tilt)
 the same runs gave NEES 5.87, heading 0.276, tilt 0.342, DR velocity 0.444 (the bundled
@@ -20,6 +22,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy.stats import chi2
 
 from gins import profile
@@ -67,7 +70,10 @@ def _band(k: int, n: float) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def test_nees_and_nis_inside_their_bands_with_the_estimated_profile():
+@pytest.fixture(scope="module")
+def runs() -> dict:
+    """The runs' NEES and NIS, pooled: {name: (mean, lo, hi)} with the bands for the effective
+    number of independent epochs, and the text of all."""
     est = profile.load(ROOT / "calibration" / "estimated.toml")
     nees_runs, nis_runs = [], {}
     for seed in SEEDS:
@@ -81,31 +87,41 @@ def test_nees_and_nis_inside_their_bands_with_the_estimated_profile():
             v = nav[c].to_numpy()
             if c.startswith("nis_") and np.isfinite(v).any():
                 nis_runs.setdefault(c[4:], []).append(v[np.isfinite(v)])
-    report = []
-    n_eff = sum(effective_sample_size(x) for x in nees_runs)
-    avg = float(np.mean(np.concatenate(nees_runs)))
-    lo, hi = _band(9, n_eff)
-    report.append(f"NEES {avg:.2f} [{lo:.2f}, {hi:.2f}] (n_eff {n_eff:.0f})")
-    inside = {"nees": lo <= avg <= hi}
-    for name, runs in nis_runs.items():
-        n = sum(effective_sample_size(x) for x in runs)
-        m = float(np.mean(np.concatenate(runs)))
-        lo, hi = _band(DOF[name], n)
-        report.append(f"NIS {name} {m:.3f} [{lo:.3f}, {hi:.3f}] (n_eff {n:.0f})")
-        inside[name] = lo <= m <= hi
-    print("; ".join(report))
-    text = "; ".join(report)
-    assert {"heading", "tilt", "dr_velocity"} <= set(nis_runs)
-    assert inside["heading"], text     # measured 1.021 [0.945, 1.057]
-    # NEES measured 8.48 for the band [8.51, 9.50]: just below it, the attitude's std a little
-    # too large from the tilt allowance below (not inside: bounded within half a unit of it)
-    lo, hi = _band(9, sum(effective_sample_size(x) for x in nees_runs))
-    assert lo - 0.5 < avg < hi, text
-    # tilt: the default 0.03 m/s^2 allowance for the vehicle's accelerations, on every axis, is
-    # far above the trolley's (it also absorbs the ekf's and kf-rk4's model errors: see
-    # docs/navigation.md, tilt): the NIS is low, bounded here, not inside
-    assert 0.15 < float(np.mean(np.concatenate(nis_runs["tilt"]))) < 0.8, text
-    # dr_velocity: the path's dof is the measured speed noise's; the two across it are nearly
-    # noise-free in the simulator (its vehicles move along their body x exactly) while the default
-    # direction noise is a real vehicle's 1 deg of sideslip
-    assert 0.75 < float(np.mean(np.concatenate(nis_runs["dr_velocity"]))) < 1.25, text
+    out = {"nees": (float(np.mean(np.concatenate(nees_runs))),
+                    *_band(9, sum(effective_sample_size(x) for x in nees_runs)))}
+    for name, rs in nis_runs.items():
+        out[name] = (float(np.mean(np.concatenate(rs))), *_band(DOF[name], sum(effective_sample_size(x) for x in rs)))
+    out["text"] = "; ".join(f"{k} {m:.3f} [{lo:.3f}, {hi:.3f}]" for k, (m, lo, hi) in out.items())
+    print(out["text"])
+    return out
+
+
+def test_heading_nis_inside_its_band(runs):
+    m, lo, hi = runs["heading"]
+    assert lo <= m <= hi, runs["text"]     # measured 1.015 [0.945, 1.057]
+
+
+def test_nees_within_half_a_unit_of_its_band(runs):
+    # measured 8.25 for the band [8.46, 9.56]: just below it, the velocity and roll terms
+    # low (the DR velocity's and the tilt's noise below) while the heading's is high
+    m, lo, hi = runs["nees"]
+    assert lo - 0.5 < m < hi, runs["text"]
+
+
+def test_tilt_and_dr_velocity_nis_where_measured(runs):
+    """What keeps them from their bands (regression bounds, two-sided, about the measured):
+    tilt: the default 0.03 m/s^2 allowance for the vehicle's accelerations, on every axis, far
+    above the trolley's (it also absorbs the ekf's and kf-rk4's model errors: docs/navigation.md,
+    tilt); dr_velocity: the path's dof is the measured speed noise's, the two across it nearly
+    noise-free in the simulator (its vehicles move along their body x exactly) while the default
+    direction noise is a real vehicle's 1 deg of sideslip."""
+    assert 0.31 < runs["tilt"][0] < 0.43, runs["text"]          # measured 0.366 (band ~[2.8, 3.2])
+    assert 0.90 < runs["dr_velocity"][0] < 1.25, runs["text"]   # measured 1.061 (band ~[2.9, 3.1])
+
+
+@pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's 0.03 m/s^2 allowance and the DR velocity's "
+                   "1 deg direction noise are priors for real vehicles, above the simulator's")
+def test_tilt_and_dr_velocity_nis_inside_their_bands(runs):
+    for name in ("tilt", "dr_velocity"):
+        m, lo, hi = runs[name]
+        assert lo <= m <= hi, runs["text"]
