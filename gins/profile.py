@@ -86,6 +86,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "norm_residual_pct": Key("number", "%", "std of abs(h)/F - 1 of the fit", "nonneg"),
         "field_error_T": Key("number", "T", "rms error of the calibrated field from the fit's parameter "
                              "covariance (the heading bias prior: over the horizontal field)", "nonneg"),
+        "mount_yaw_std_deg": Key("number", "deg", "the mount's yaw error about the body z axis, in the heading "
+                                 "bias's prior (default 0; a calibration cannot see it)", "nonneg"),
     },
     "aiding": {
         "heading_std_deg": Key("number", "deg", "magnetic heading measurement noise", "positive"),
@@ -99,7 +101,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "current_std": Key("number", "m/s", "water current prior std", "nonneg"),
         "speed_scale_std": Key("number", "-", "speed scale-factor prior std", "nonneg"),
         "speed_scale_rw": Key("number", "1/sqrt(s)", "speed scale-factor random walk", "nonneg"),
-        "heading_bias_std_deg": Key("number", "deg", "heading bias (systematic) prior std", "nonneg"),
+        "heading_bias_std_deg": Key("number", "deg", "heading bias (systematic) prior std, the whole of it "
+                                    "(default: from [mag] field_error_T, declination_std_deg, mount_yaw_std_deg)",
+                                    "nonneg"),
+        "declination_std_deg": Key("number", "deg", "the field model's declination error, in the heading bias's "
+                                   "prior (default 0; a main-field model: a few tenths of a degree at mid latitudes)",
+                                   "nonneg"),
         "pitch_std_deg": Key("number", "deg", "pitch measurement noise (dr: the solution's pitch_std; default 0.5)",
                              "positive"),
         "roll_std_deg": Key("number", "deg", "roll measurement noise (dr: the solution's roll_std; default 0.5)",
@@ -135,11 +142,12 @@ UPPER = {
     "imu.accel": {"T": 1e8, "K1": 1e2, "K2": 1e2, "K3": 1e2, "bias_init": 1e3, "bias_init_std": 1e3, "lsb": 1e2},
     "mag": {"hard_iron_T": 1e-2, "hard_iron_counts": 1e9, "noise_T": 1e-3, "field_norm_T": 1e-3,
             "declination_deg": 180.0, "lsb_T": 1e-3, "norm_residual_pct": 100.0,
-            "field_error_T": 1e-3},
+            "field_error_T": 1e-3, "mount_yaw_std_deg": 45.0},
     "aiding": {"heading_std_deg": 180.0, "speed_std": 10.0, "depth_std": 1e3, "tilt_dynamic_std": 100.0,
                "tilt_max_rate_deg_s": 1e5, "tilt_hold_s": 3600.0,
                "gps_std": 1e5, "current_rw": 1.0, "current_std": 10.0, "speed_scale_std": 1.0, "speed_scale_rw": 1.0,
-               "heading_bias_std_deg": 180.0, "pitch_std_deg": 90.0, "roll_std_deg": 90.0, "surface_drift_std": 10.0,
+               "heading_bias_std_deg": 180.0, "declination_std_deg": 45.0,
+               "pitch_std_deg": 90.0, "roll_std_deg": 90.0, "surface_drift_std": 10.0,
                "surface_drift_rw": 1.0, "heading_bias_rw_deg": 10.0, "gps_correlation_s": 1e6,
                "direction_std_deg": 90.0, "aoa_std_deg": 45.0, "aoa_rw_deg": 10.0},
     "flight": {"aoa_deg": 45.0, "aoa_std_deg": 45.0, "hd_s": 10.0,

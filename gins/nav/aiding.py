@@ -231,14 +231,24 @@ def heading_noise(lg: Log, prof: dict, lat, lon) -> float:
 
 
 def heading_bias_std(lg: Log, prof: dict, lat, lon) -> float:
-    """The heading's systematic error std [rad]: ``[aiding] heading_bias_std_deg``; else from the
-    calibration, ``[mag] field_error_T`` (the rms field error its parameter covariance gives,
-    ``gins calibrate mag``) over |B_h| at the log's place (lat, lon [rad]); else
-    ``HEADING_BIAS_STD_DEG``. 0: the profile knows the heading has none."""
-    if "heading_bias_std_deg" in prof.get("aiding", {}):
-        return float(prof["aiding"]["heading_bias_std_deg"]) * DEG
-    mag = prof.get("mag", {})
+    """The heading's systematic error std [rad]: ``[aiding] heading_bias_std_deg`` (the whole of
+    it); else the root sum of squares of what a calibration sees and what it cannot:
+
+    - the calibration's error, ``[mag] field_error_T`` (the rms field error its parameter
+      covariance gives, ``gins calibrate mag``) over |B_h| at the log's place (lat, lon [rad]),
+      else ``HEADING_BIAS_STD_DEG``;
+    - the field model's declination error, ``[aiding] declination_std_deg`` (default 0);
+    - the magnetometer mount's yaw error, ``[mag] mount_yaw_std_deg`` (default 0).
+
+    A rotation of the field about gravity changes neither its norm nor its dip, so neither of the
+    last two is in the calibration's covariance; both default to 0 because on simulated logs the
+    field is the model's and the mount exact (for a real vehicle: docs/navigation.md#heading-magnetometer-heading).
+    0 in all: the profile knows the heading has none (no HEADING_BIAS block)."""
+    aid, mag = prof.get("aiding", {}), prof.get("mag", {})
+    if "heading_bias_std_deg" in aid:
+        return float(aid["heading_bias_std_deg"]) * DEG
     bh = _horizontal_field(lg, lat, lon)
-    if "field_error_T" not in mag or bh is None:
-        return HEADING_BIAS_STD_DEG * DEG
-    return float(mag["field_error_T"]) / bh
+    cal = (float(mag["field_error_T"]) / bh if ("field_error_T" in mag and bh is not None)
+           else HEADING_BIAS_STD_DEG * DEG)
+    return float(np.sqrt(cal**2 + (float(aid.get("declination_std_deg", 0.0)) * DEG) ** 2
+                         + (float(mag.get("mount_yaw_std_deg", 0.0)) * DEG) ** 2))

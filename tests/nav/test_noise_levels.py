@@ -54,6 +54,15 @@ def test_heading_bias_prior_from_the_calibration(glider):
     assert heading_bias_std(glider, est, lat, lon) == pytest.approx(est["mag"]["field_error_T"] / bh, rel=1e-9)
     assert heading_bias_std(glider, {"mag": {}}, lat, lon) == pytest.approx(0.1 * DEG)
     assert heading_bias_std(glider, {"aiding": {"heading_bias_std_deg": 0.3}}, lat, lon) == pytest.approx(0.3 * DEG)
+    # what a calibration cannot see, the field model's declination and the mount's yaw, add to its
+    # own error in quadrature (hand-computed: 0.3 and 0.4 deg with the calibration's part)
+    cal = est["mag"]["field_error_T"] / bh
+    more = {"mag": {**est["mag"], "mount_yaw_std_deg": 0.4}, "aiding": {"declination_std_deg": 0.3}}
+    assert heading_bias_std(glider, more, lat, lon) == pytest.approx(np.sqrt(cal**2 + (0.3 * DEG) ** 2
+                                                                             + (0.4 * DEG) ** 2), rel=1e-9)
+    # the whole of it, when given, is the whole
+    more["aiding"]["heading_bias_std_deg"] = 0.2
+    assert heading_bias_std(glider, more, lat, lon) == pytest.approx(0.2 * DEG)
     # the simulator's own profile knows its calibration exactly: no block
     truth = profile.load(ROOT / "calibration" / "sim-truth.toml")
     assert heading_bias_std(glider, truth, lat, lon) == 0.0
