@@ -60,9 +60,12 @@ def inv_small(A):
 
 @jit
 def usable_innovation_covariance(S) -> bool:
-    """Whether an innovation covariance S (d x d, d <= 3) can gate a measurement: finite, a positive
-    diagonal and a determinant of its correlation matrix of at least 1e-12. A singular or indefinite
-    S (a diverged covariance) fits nothing: the update and the recovery's NIS search both refuse it."""
+    """Whether an innovation covariance S (d x d, d <= 3) can gate a measurement: positive definite
+    and not nearly singular. Sylvester's criterion on its correlation matrix: the leading principal
+    minors positive (the diagonal, then S00 S11 - S01 S10), the last, the determinant, at least
+    1e-12. (A positive diagonal and determinant alone pass an indefinite 3x3 with two negative
+    eigenvalues: (10, -1, -1).) A singular or indefinite S (a diverged covariance) fits nothing:
+    the update and the recovery's NIS search both refuse it."""
     if not np.isfinite(S).all():
         return False
     diag = 1.0
@@ -70,6 +73,8 @@ def usable_innovation_covariance(S) -> bool:
         if not S[a, a] > 0.0:
             return False
         diag *= S[a, a]
+    if S.shape[0] == 3 and not S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0] > 0.0:
+        return False
     return det_small(S) / diag >= 1e-12
 
 

@@ -104,19 +104,37 @@ def test_smoothed_covariance_never_exceeds_the_forward_one_across_a_recovery():
 
 
 def test_one_rule_for_an_unusable_innovation_covariance():
-    """The update and the recovery's NIS search refuse the same S: not finite, a non-positive
-    diagonal, or a correlation matrix whose determinant is below 1e-12 (singular or indefinite),
-    checked against numpy's eigenvalues of the correlation matrix."""
+    """The update and the recovery's NIS search refuse the same S: not finite, not positive definite
+    (numpy: the smallest eigenvalue of the correlation matrix not positive), or nearly singular
+    (its determinant below 1e-12)."""
     from gins.nav.gating import _inflated_nis, update, usable_innovation_covariance
 
     rng = np.random.default_rng(3)
-    for _ in range(200):
+    n_indef_pos_det = 0
+    for k in range(2000):
         d = int(rng.integers(1, 4))
-        A = rng.normal(size=(d, d))
-        S = A @ A.T * 10 ** rng.uniform(-6, 6) + np.diag(rng.normal(scale=0.3, size=d))   # some indefinite
+        if k % 2:   # random eigenvalues of either sign in a random basis
+            Q = np.linalg.qr(rng.normal(size=(d, d)))[0]
+            S = Q @ np.diag(rng.choice([-1.0, 1.0], d, p=[0.3, 0.7]) * 10 ** rng.uniform(-3, 3, d)) @ Q.T
+        else:
+            A = rng.normal(size=(d, d))
+            S = A @ A.T * 10 ** rng.uniform(-6, 6) + np.diag(rng.normal(scale=0.3, size=d))
         dS = np.diag(S)
-        ok = bool(np.all(dS > 0)) and np.prod(np.linalg.eigvalsh(S / np.sqrt(np.outer(dS, dS)))) >= 1e-12
+        if not np.all(dS > 0):
+            assert not usable_innovation_covariance(S), S
+            continue
+        ev = np.linalg.eigvalsh(S / np.sqrt(np.outer(dS, dS)))
+        ok = ev.min() > 0 and np.prod(ev) >= 1e-12
+        n_indef_pos_det += ev.min() <= 0 and np.prod(ev) > 0
         assert usable_innovation_covariance(S) == ok, S
+    assert n_indef_pos_det > 0     # the case a determinant rule alone lets through was drawn
+    # two negative eigenvalues, a positive diagonal and determinant (review of issue 13: accepted
+    # with NIS -2.0 before)
+    S3 = np.full((3, 3), 11 / 3) - np.eye(3)       # 11 u u^T - I, u = (1, 1, 1)/sqrt(3): eigenvalues 10, -1, -1
+    assert np.all(np.diag(S3) > 0) and np.linalg.det(S3) > 0
+    assert not usable_innovation_covariance(S3)
+    _, _, nis3, acc3 = update(np.zeros((3, 3)), np.zeros(3), np.full(3, 0.1), np.eye(3), 3, S3, 100.0)
+    assert not acc3 and np.isinf(nis3)
     # an indefinite 2x2 (negative determinant): the update used to take |det| and accept it
     S = np.array([[1.0, 2.0], [2.0, 1.0]])
     P = np.zeros((2, 2))
