@@ -23,7 +23,7 @@ residuals (``gins.align.lsq``). Times are in seconds from the anchor.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -38,7 +38,7 @@ FRAME_RATE_PRIOR = 1e-4
 GYRO_BIAS_PRIOR = 1e-2
 BIN_S = 0.2        # s: residuals are compared as means over bins this long (or one sample)
 REWEIGHT = (3, 5)   # iterations at which the AR(1) coefficients and the robust weights are re-estimated
-MAG_WINDOW_S = 900.0   # s: longer magnetometer records are fitted by windows (``fit_mag``)
+WINDOW_S = 900.0   # s: records longer than two of these are fitted by windows (``_by_windows``)
 
 
 def _small(x: np.ndarray, st: lsq.Step, drift: bool) -> bool:
@@ -78,15 +78,25 @@ def _robust_weights(e: np.ndarray, t, rho, dt0, k: float = 5.0) -> np.ndarray:
     return (np.abs(ew) <= k * np.maximum(s, 1e-300)).astype(float)
 
 
-def fit_ahrs(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFit:
+def fit_ahrs(t_imu, gyro, t, C_a, o0: float, drift: bool = False, window_s: float = WINDOW_S) -> LagFit:
     """Offset of an AHRS clock from its orientation against the gyro-integrated one.
+
+    A record longer than two windows is fitted window by window (``_by_windows``: each window
+    with its own gyro integration, level, mount, bias and frame rotation), as ``fit_mag``.
 
     Parameters
     ----------
     t_imu : (n,) IMU times [s from the anchor]; gyro : (n, 3) rates [rad/s]
     t : (k,) AHRS stamps [s from the anchor]; C_a : (k, 3, 3) AHRS attitude C_b^n
     o0 : starting offset [s] (from a coarse search)
+    window_s : length of the windows [s]
     """
+    return _by_windows(_fit_ahrs_span, t_imu, gyro, t, C_a, o0, drift, window_s)
+
+
+def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFit:
+    """The AHRS's offset fitted on one stretch of record (``fit_ahrs``), one constant gyro bias
+    over it: the arguments as ``fit_ahrs``'s."""
     inside = (t + o0 > t_imu[0]) & (t + o0 < t_imu[-1])
     t, C_a = t[inside], C_a[inside]
     n = len(t)
@@ -175,15 +185,11 @@ def _solve_mag_linear(m_w: np.ndarray, X_w: np.ndarray):
     return np.array(rows), np.stack(r, -1)
 
 
-def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False, window_s: float = MAG_WINDOW_S) -> LagFit:
+def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False, window_s: float = WINDOW_S) -> LagFit:
     """Offset of a magnetometer clock from the field direction the gyro integration predicts.
 
-    A record longer than two windows is fitted window by window (``_fit_mag_span``, each with its
-    own gyro integration, field direction, bias and calibration) and the windows' offsets combined
-    by weighted least squares (a constant offset, or with ``drift`` an offset and a drift through
-    the windows' centres): over hours a MEMS gyro's integration drifts away from the
-    constant-bias model, and the lag, which couples to every rotation, absorbs the misfit (a
-    7000 s glider mission gave +5.5 +- 0.23 s for a true +0.12 s fitted whole).
+    A record longer than two windows is fitted window by window (``_by_windows``: each window
+    with its own gyro integration, field direction, bias and calibration).
 
     Parameters
     ----------
@@ -192,24 +198,62 @@ def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False, window_s: float =
     o0 : starting offset [s]
     window_s : length of the windows [s]
     """
+    return _by_windows(_fit_mag_span, t_imu, gyro, t, m, o0, drift, window_s)
+
+
+def _by_windows(fit_span, t_imu, gyro, t, y, o0: float, drift: bool, window_s: float) -> LagFit:
+    """``fit_span(t_imu, gyro, t, y, o0, drift)`` on the whole record, or, on a record longer than
+    two windows, on windows of about ``window_s`` [s] (each its own fit, without drift) whose
+    offsets are combined (``_combine_windows``: a constant, or with ``drift`` a line through the
+    windows' centres). Over hours a MEMS gyro's integration drifts away from a fit's constant-bias
+    model and the lag, which couples to every rotation, absorbs the misfit (a 7000 s glider mission
+    gave the magnetometer +5.5 +- 0.23 s for a true +0.12 s fitted whole). Too few windows that
+    converge: the whole record's fit.
+
+    Parameters
+    ----------
+    t_imu, gyro : IMU times [s from the anchor] and rates [rad/s]
+    t : (k,) the stream's stamps [s from the anchor]; y : (k, ...) its samples
+    o0 : starting offset [s]
+    """
     span = float(t[-1] - t[0]) if len(t) else 0.0
     if span <= 2 * window_s:
-        return _fit_mag_span(t_imu, gyro, t, m, o0, drift)
+        return fit_span(t_imu, gyro, t, y, o0, drift)
     edges = np.linspace(t[0], t[-1], int(np.ceil(span / window_s)) + 1)
-    fits, centres = [], []
-    margin = abs(o0) + 10.0
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        sel = (t >= a) & (t <= b)
-        imu = (t_imu >= a - margin) & (t_imu <= b + margin)
-        if sel.sum() < 20 or imu.sum() < 20:
-            continue
-        f = _fit_mag_span(t_imu[imu], gyro[imu], t[sel], m[sel], o0, False)
-        if f.converged and np.isfinite(f.std_s) and f.std_s > 0:
-            fits.append(f)
-            centres.append(0.5 * (a + b))
+    windows = [((t >= a) & (t <= b), 0.5 * (a + b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+    def by_windows(d: float, starts: list[float]) -> tuple[list[LagFit], list[float], list[float]]:
+        """Each window fitted on the stamps ``t (1 + d)``; its offsets put back on the stamps
+        at the window's centre (``o + d tc``)."""
+        fits, centres, done = [], [], []
+        margin = max(abs(s) for s in starts) + abs(d) * span + 10.0
+        for (sel, tc), s in zip(windows, starts, strict=True):
+            ts = t[sel] * (1 + d)
+            imu = (t_imu >= ts[0] - margin) & (t_imu <= ts[-1] + margin) if len(ts) else np.zeros(0, bool)
+            if sel.sum() < 20 or imu.sum() < 20:
+                done.append(np.nan)
+                continue
+            f = fit_span(t_imu[imu], gyro[imu], ts, y[sel], s - d * tc, False)
+            ok = f.converged and np.isfinite(f.std_s) and f.std_s > 0
+            done.append(f.offset_s + d * tc if ok else np.nan)
+            if ok:
+                fits.append(replace(f, offset_s=f.offset_s + d * tc))
+                centres.append(tc)
+        return fits, centres, done
+
+    fits, centres, done = by_windows(0.0, [o0] * len(windows))
     if len(fits) < (3 if drift else 2):
-        return _fit_mag_span(t_imu, gyro, t, m, o0, drift)
-    return _combine_windows(fits, np.array(centres), drift)
+        return fit_span(t_imu, gyro, t, y, o0, drift)
+    out = _combine_windows(fits, np.array(centres), drift)
+    if drift:
+        # a window fitted with a constant offset sees the drift as a misfit (200 ppm: 0.18 s over
+        # 900 s): fitted again on stamps corrected by the drift found, the windows' offsets
+        # are those of the drift-free residual
+        d1 = out.drift_ppm * 1e-6
+        fits2, centres2, _ = by_windows(d1, [o if np.isfinite(o) else o0 for o in done])
+        if len(fits2) >= 3:
+            out = _combine_windows(fits2, np.array(centres2), drift)
+    return out
 
 
 def _combine_windows(fits: list[LagFit], tc: np.ndarray, drift: bool) -> LagFit:
