@@ -240,13 +240,40 @@ def test_mag_offset_on_a_two_hour_glider_mission():
 
 def test_mag_drift_through_windows():
     """A magnetometer clock 200 ppm fast over an hour (four 900 s windows): the line through the
-    windows' offsets; measured -198.7 +- 4.8 ppm and +0.1183 +- 0.0098 s at the anchor."""
+    windows' offsets, the windows fitted again on stamps corrected by the first line's drift;
+    measured -199.2 +- 1.1 ppm and +0.1189 +- 0.0018 s at the anchor (one pass, the windows
+    seeing the drift as a misfit: -198.7 +- 4.8 ppm, +0.1183 +- 0.0098 s)."""
     from gins.align.pipeline import estimate_offsets
 
     lg = simulate("mag-glider", duration=3600, seed=2, clock_drift_ppm={"mag": 200.0}, clean=False)
     e = estimate_offsets(lg, drift=True, given={"ahrs": -0.35})["mag"]
-    assert abs(e.drift_ppm + 200.0) < 3 * e.drift_std_ppm and e.drift_std_ppm < 10.0, (e.drift_ppm, e.drift_std_ppm)
-    assert abs(e.anchored_offset_s - 0.12) < 3 * e.anchored_std_s and e.anchored_std_s < 0.02, (
+    assert abs(e.drift_ppm + 200.0) < 3 * e.drift_std_ppm and e.drift_std_ppm < 2.5, (e.drift_ppm, e.drift_std_ppm)
+    assert abs(e.anchored_offset_s - 0.12) < 3 * e.anchored_std_s and e.anchored_std_s < 0.004, (
+        e.anchored_offset_s, e.anchored_std_s)
+
+
+def test_ahrs_offset_on_a_six_hour_glider_mission():
+    """Six hours of dives: fitted whole with one constant gyro bias, the gyro integration's drift
+    went into the lag (-7.07 +- 1.17 s, not converged, for a true -0.35 s); by 900 s windows
+    combined, measured -0.325 +- 0.025 s."""
+    from gins.align.pipeline import estimate_offsets
+
+    lg = simulate("glider-sawtooth", duration=21600, seed=21, aiding_rate=1, truth_rate=1, clean=False,
+                  current=(0.10, 0.05), aoa_deg=2.5, speed_scale=1.03)
+    truth = json.loads(lg.meta["sim.true_offsets_s"])["ahrs"]
+    e = estimate_offsets(lg, given={"mag": 0.12, "gps": -0.2, "depth": 0.0})["ahrs"]
+    assert abs(e.offset_s - truth) < 3 * e.std_s and e.std_s < 0.05, (e.offset_s, e.std_s, truth)
+
+
+def test_ahrs_drift_through_windows():
+    """An AHRS clock 200 ppm fast over an hour (four windows): the drift and the offset at the
+    anchor from the windows' line; measured -199.81 +- 0.21 ppm and -0.34997 +- 0.00043 s."""
+    from gins.align.pipeline import estimate_offsets
+
+    lg = simulate("mag-glider", duration=3600, seed=2, clock_drift_ppm={"ahrs": 200.0}, clean=False)
+    e = estimate_offsets(lg, drift=True, given={"mag": 0.12})["ahrs"]
+    assert abs(e.drift_ppm + 200.0) < 3 * e.drift_std_ppm and e.drift_std_ppm < 0.5, (e.drift_ppm, e.drift_std_ppm)
+    assert abs(e.anchored_offset_s + 0.35) < 3 * e.anchored_std_s and e.anchored_std_s < 0.001, (
         e.anchored_offset_s, e.anchored_std_s)
 
 
