@@ -38,7 +38,7 @@ FRAME_RATE_PRIOR = 1e-4
 GYRO_BIAS_PRIOR = 1e-2
 BIN_S = 0.2        # s: residuals are compared as means over bins this long (or one sample)
 REWEIGHT = (3, 5)   # iterations at which the AR(1) coefficients and the robust weights are re-estimated
-WINDOW_S = 900.0   # s: records longer than two of these are fitted by windows (``_by_windows``)
+WINDOW_S = 900.0   # s: records of 2.5 of these or more are fitted by windows (``_by_windows``)
 
 
 def _small(x: np.ndarray, st: lsq.Step, drift: bool) -> bool:
@@ -81,7 +81,7 @@ def _robust_weights(e: np.ndarray, t, rho, dt0, k: float = 5.0) -> np.ndarray:
 def fit_ahrs(t_imu, gyro, t, C_a, o0: float, drift: bool = False, window_s: float = WINDOW_S) -> LagFit:
     """Offset of an AHRS clock from its orientation against the gyro-integrated one.
 
-    A record longer than two windows is fitted window by window (``_by_windows``: each window
+    A record of 2.5 windows or more is fitted window by window (``_by_windows``: each window
     with its own gyro integration, level, mount, bias and frame rotation), as ``fit_mag``.
 
     Parameters
@@ -188,7 +188,7 @@ def _solve_mag_linear(m_w: np.ndarray, X_w: np.ndarray):
 def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False, window_s: float = WINDOW_S) -> LagFit:
     """Offset of a magnetometer clock from the field direction the gyro integration predicts.
 
-    A record longer than two windows is fitted window by window (``_by_windows``: each window
+    A record of 2.5 windows or more is fitted window by window (``_by_windows``: each window
     with its own gyro integration, field direction, bias and calibration).
 
     Parameters
@@ -202,8 +202,8 @@ def fit_mag(t_imu, gyro, t, m, o0: float, drift: bool = False, window_s: float =
 
 
 def _by_windows(fit_span, t_imu, gyro, t, y, o0: float, drift: bool, window_s: float) -> LagFit:
-    """``fit_span(t_imu, gyro, t, y, o0, drift)`` on the whole record, or, on a record longer than
-    two windows, on windows of about ``window_s`` [s] (each its own fit, without drift) whose
+    """``fit_span(t_imu, gyro, t, y, o0, drift)`` on the whole record, or, on a record of three
+    windows or more, on windows of about ``window_s`` [s] (each its own fit, without drift) whose
     offsets are combined (``_combine_windows``: a constant, or with ``drift`` a line through the
     windows' centres). Over hours a MEMS gyro's integration drifts away from a fit's constant-bias
     model and the lag, which couples to every rotation, absorbs the misfit (a 7000 s glider mission
@@ -217,9 +217,12 @@ def _by_windows(fit_span, t_imu, gyro, t, y, o0: float, drift: bool, window_s: f
     o0 : starting offset [s]
     """
     span = float(t[-1] - t[0]) if len(t) else 0.0
-    if span <= 2 * window_s:
+    # windows as near window_s as a whole number of them allows; fitted whole below three (a
+    # record of 2 x 900 s whose stamps run 200 ppm fast, 1800.4 s, is fitted whole as before)
+    k = int(span / window_s + 0.5)
+    if k < 3:
         return fit_span(t_imu, gyro, t, y, o0, drift)
-    edges = np.linspace(t[0], t[-1], int(np.ceil(span / window_s)) + 1)
+    edges = np.linspace(t[0], t[-1], k + 1)
     windows = [((t >= a) & (t <= b), 0.5 * (a + b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
     def by_windows(d: float, starts: list[float]) -> tuple[list[LagFit], list[float], list[float]]:
