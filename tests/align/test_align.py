@@ -241,8 +241,8 @@ def test_mag_offset_on_a_two_hour_glider_mission():
 def test_mag_drift_through_windows():
     """A magnetometer clock 200 ppm fast over an hour (four 900 s windows): the line through the
     windows' offsets, the windows fitted again on stamps corrected by the first line's drift;
-    measured -199.2 +- 1.1 ppm and +0.1189 +- 0.0018 s at the anchor (one pass, the windows
-    seeing the drift as a misfit: -198.7 +- 4.8 ppm, +0.1183 +- 0.0098 s)."""
+    measured -199.35 +- 1.06 ppm and +0.1187 +- 0.0021 s at the anchor (one pass, the windows
+    seeing the drift as a misfit: -199.6 +- 6.7 ppm, +0.1196 +- 0.0140 s)."""
     from gins.align.pipeline import estimate_offsets
 
     lg = simulate("mag-glider", duration=3600, seed=2, clock_drift_ppm={"mag": 200.0}, clean=False)
@@ -267,7 +267,8 @@ def test_ahrs_offset_on_a_six_hour_glider_mission():
 
 def test_ahrs_drift_through_windows():
     """An AHRS clock 200 ppm fast over an hour (four windows): the drift and the offset at the
-    anchor from the windows' line; measured -199.81 +- 0.21 ppm and -0.34997 +- 0.00043 s."""
+    anchor from the windows' line, the windows fitted again on drift-corrected stamps; measured
+    -199.80 +- 0.21 ppm and -0.35003 +- 0.00042 s (one pass: +- 6.7 ppm, +- 0.0136 s)."""
     from gins.align.pipeline import estimate_offsets
 
     lg = simulate("mag-glider", duration=3600, seed=2, clock_drift_ppm={"ahrs": 200.0}, clean=False)
