@@ -165,16 +165,61 @@ def joseph(P, K, Hd, R, PHt):
 
 @jit
 def inflate(P, touch, Hd, factor):
-    """Scale the covariance of the states the measurement sees (in ``touch``, the model's blocks, and
-    with a non-zero column of ``Hd``) by ``factor`` (rows and columns by its root): a depth recovery
-    widens the vertical, not the horizontal it has no evidence about."""
+    """Inflate the covariance along what the measurement sees, by ``factor``.
+
+    With h the rows of ``Hd`` restricted to the states in ``touch`` (the model's blocks) and
+    S = h P h^T, the touched block gets P + (factor - 1) P h^T S^-1 h P: the predicted measurement
+    covariance h P h^T becomes factor S, and only the directions of the state that the measurement
+    sees grow (a heading recovery widens the heading, and pitch and roll by no more than their
+    correlation with it; a depth recovery the vertical, not the horizontal it has no evidence
+    about). Scaling every touched state's rows and columns instead inflated all three attitude
+    angles for a heading rejection, and the next heading update pulled pitch and roll by degrees
+    (PX4 sample.ulg with the default-mems profile). When S is not usable, the touched states' rows
+    and columns are scaled by the root of ``factor``."""
     n = P.shape[0]
-    d = np.ones(n)
-    r = np.sqrt(factor)
+    d = Hd.shape[0]
+    V = np.zeros((n, d))       # P h^T on the touched rows
     for i in range(n):
-        if touch[i] and np.abs(Hd[:, i]).max() > 0:
-            d[i] = r
-    return P * np.outer(d, d)
+        if touch[i]:
+            for a in range(d):
+                s = 0.0
+                for j in range(n):
+                    if touch[j]:
+                        s += P[i, j] * Hd[a, j]
+                V[i, a] = s
+    S = np.zeros((d, d))
+    for a in range(d):
+        for b in range(d):
+            s = 0.0
+            for j in range(n):
+                if touch[j]:
+                    s += Hd[a, j] * V[j, b]
+            S[a, b] = s
+    out = P.copy()
+    if not usable_innovation_covariance(S):
+        r = np.sqrt(factor)
+        for i in range(n):
+            for j in range(n):
+                out[i, j] *= (r if (touch[i] and np.abs(Hd[:, i]).max() > 0) else 1.0) * \
+                    (r if (touch[j] and np.abs(Hd[:, j]).max() > 0) else 1.0)
+        return out
+    Si = inv_small(S)
+    W = np.zeros((n, d))       # V S^-1
+    for i in range(n):
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += V[i, b] * Si[b, a]
+            W[i, a] = s
+    for i in range(n):
+        if touch[i]:
+            for j in range(n):
+                if touch[j]:
+                    s = 0.0
+                    for a in range(d):
+                        s += W[i, a] * V[j, a]
+                    out[i, j] += (factor - 1.0) * s
+    return out
 
 
 @jit

@@ -265,11 +265,13 @@ def test_naive_dead_reckoning_known_track():
     assert np.hypot(off["east"], off["north"]) > 5.0   # 10 deg off over a 100 m side
 
 
-#: measured on main at dba88ec (the commands of husky_cli, then gins process ... --json and gins report
-#: ... --json): RMSE east, north [m] against the SBAS fixes, and ahrs_heading updates gated of 396
-#: (0550fb4: 56.59, 6.768, 61 and 48.35, 7.346, 9; moved by the heading-bias state and tilt noise of issue 13)
-EAST_2, NORTH_2, GATED_2 = 56.61, 6.847, 54
-EAST_10, NORTH_10, GATED_10 = 47.95, 7.417, 9
+#: measured (the commands of husky_cli, then gins process ... --json and gins report ... --json): RMSE
+#: east, north [m] against the SBAS fixes, and ahrs_heading updates gated of 396 (0550fb4: 56.59, 6.768,
+#: 61 and 48.35, 7.346, 9; dba88ec, after the heading-bias state and tilt noise of issue 13: 56.61, 6.847,
+#: 54 and 47.95, 7.417, 9; then the gating recovery made to inflate the covariance along what the
+#: measurement sees, not every state it touches: these)
+EAST_2, NORTH_2, GATED_2 = 48.52, 7.456, 92
+EAST_10, NORTH_10, GATED_10 = 37.89, 7.363, 5
 
 
 @pytest.fixture(scope="module")

@@ -480,8 +480,11 @@ def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
     of any sensor's updates gated. Measured: heading 0.34, pitch 0.075, roll 0.076 deg; 1 of 5,997
     heading and 1 of 5,609 tilt updates gated. Without the tilt's rotation gate (the same profile
     with tilt_max_rate_deg_s beyond the log's rates) the in-motion tilt updates are rejected, the
-    gating recovery lets the rotation into the accelerometer bias and the pitch is tens of degrees
-    off (measured 49 deg with default-mems before the fix)."""
+    gating recovery lets the rotation into the accelerometer bias (measured 49 deg of pitch with
+    default-mems before the fix; 15.4 deg while a recovery inflated every state its sensor touches,
+    0.28 deg since it inflates along what the measurement sees). With default-mems (its magnetometer
+    noise a seventh of the real one: about half the heading updates gated) the heading recoveries
+    pulled pitch and roll 8.7 and 7.6 deg off through the inflated attitude; now 0.20 and 0.17."""
     from gins import profile
     from gins.align import align
     from gins.nav.filters import Options, run_filter
@@ -505,7 +508,10 @@ def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
     assert r.meta["declination_deg"] == 2.5 and any("no date" in w for w in r.warnings)
     loose = {**prof, "aiding": {**prof.get("aiding", {}), "tilt_max_rate_deg_s": 1e4}}
     bad = _attitude_rms(run_filter(al, loose, "ekf-rk4", opts).nav, al["ahrs"])
-    assert bad["pitch"] > 10, bad
+    assert 2 * rms["pitch"] < bad["pitch"] < 0.6, bad      # measured 0.28 against 0.075
+    dm = profile.load(Path(__file__).resolve().parents[2] / "calibration" / "default-mems.toml")
+    mems = _attitude_rms(run_filter(al, dm, "ekf-rk4", opts).nav, al["ahrs"])
+    assert mems["pitch"] < 0.4 and mems["roll"] < 0.35 and mems["heading"] < 1.8, mems   # 0.20, 0.17, 0.91
 
 
 def test_raw_imu_missing_says_what_is_missing(tmp_path, run):

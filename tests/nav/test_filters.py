@@ -38,10 +38,13 @@ def _errors(nav, tr):
 
 
 # (horizontal RMS [m], largest attitude RMS [deg]) against the truth: twice what was measured
-# (line: ekf-rk4 0.30 m / 0.060 deg, ekf 1.92 / 0.094, kf-rk4 6.13 / 0.240; rectangle: ekf-rk4
-# 0.32 / 0.075, ekf 3.65 / 1.59, kf-rk4 0.30 / 0.098)
-BOUNDS = {"trolley-line": {"ekf-rk4": (0.6, 0.12), "ekf": (3.9, 0.19), "kf-rk4": (12.3, 0.48)},
-          "trolley-rect": {"ekf-rk4": (0.65, 0.15), "ekf": (7.3, 3.2), "kf-rk4": (0.6, 0.2)}}
+# (line: ekf-rk4 0.30 m / 0.060 deg, ekf 6.51 / 0.092, kf-rk4 6.13 / 0.240; rectangle: ekf-rk4
+# 0.32 / 0.075, ekf 3.45 / 1.62, kf-rk4 0.30 / 0.098). The first-order ekf's DR velocity is
+# rejected and recovered 15 times on the line: since the recovery inflates the covariance along
+# what the measurement sees (not every touched state's), it went 1.92 -> 6.51 m there, 3.65 -> 3.45 m
+# on the rectangle.
+BOUNDS = {"trolley-line": {"ekf-rk4": (0.6, 0.12), "ekf": (13.0, 0.19), "kf-rk4": (12.3, 0.48)},
+          "trolley-rect": {"ekf-rk4": (0.65, 0.15), "ekf": (6.9, 3.3), "kf-rk4": (0.6, 0.2)}}
 
 
 @pytest.mark.parametrize("name", ["trolley-line", "trolley-rect"])

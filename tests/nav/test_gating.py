@@ -60,6 +60,29 @@ def test_an_outlier_its_noise_cannot_explain_is_refused_after_the_run():
     assert nis > GATE
 
 
+def test_inflation_along_a_two_dimensional_measurement():
+    """h P_i h^T = f h P h^T; untouched states and their cross terms unchanged; P_i - P positive
+    semi-definite; directions the measurement does not see keep their variance (numpy checks)."""
+    from gins.nav.gating import inflate
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(6, 6))
+    P = A @ A.T + 0.1 * np.eye(6)
+    touch = np.array([True, True, True, True, False, False])
+    H = np.zeros((2, 6))
+    H[:, :3] = rng.normal(size=(2, 3))
+    Pi = inflate(P, touch, H, 7.0)
+    assert np.allclose(H @ Pi @ H.T, 7.0 * H @ P @ H.T, rtol=1e-10)
+    assert np.array_equal(Pi[4:, :], P[4:, :]) and np.array_equal(Pi[:, 4:], P[:, 4:])
+    assert np.linalg.eigvalsh(Pi - P).min() > -1e-10
+    # a direction of the touched block that the measurement does not see and P does not tie to it
+    Pd = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    Hd = np.zeros((1, 6))
+    Hd[0, 0] = 1.0
+    Pdi = inflate(Pd, touch, Hd, 9.0)
+    assert Pdi[0, 0] == pytest.approx(9.0) and np.array_equal(np.diag(Pdi)[1:], np.diag(Pd)[1:])
+
+
 def test_recovery_prior_inflates_only_what_the_measurement_sees():
     P = _P(1e-4)
     Hd = np.array([[1.0, 0.0, 0.0]])
@@ -67,8 +90,11 @@ def test_recovery_prior_inflates_only_what_the_measurement_sees():
     Pi = recovery_prior(P, TOUCH, Hd, R, v)
     f = (0.25 - 1e-4) / 1e-4                             # f P + R = v^2: the NIS is 1
     assert Pi[0, 0] == pytest.approx(f * P[0, 0], rel=1e-9)
-    assert Pi[1, 1] == P[1, 1] and Pi[0, 1] == pytest.approx(np.sqrt(f) * P[0, 1], rel=1e-9)  # H's zero column
-    assert Pi[2, 2] == P[2, 2]
+    # along what it sees: P + (f - 1) P h^T h P / (h P h^T) on the touched block (numpy, by hand)
+    t = TOUCH.astype(float)
+    u = P[:, 0] * t
+    assert np.allclose(Pi, P + (f - 1) * np.outer(u, u) / P[0, 0], rtol=1e-12, atol=1e-18)
+    assert Pi[2, 2] == P[2, 2] or not TOUCH[2]
     rec = P.copy()
     record_recovery(rec, P, TOUCH, Hd, R, v)
     assert np.allclose(rec, Pi, rtol=0, atol=1e-15)

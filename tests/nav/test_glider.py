@@ -122,7 +122,8 @@ def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
 
 def test_kf_rk4_divergence_is_reported_not_scored(dive, prof, smoothed):
     r = run_filter(dive, prof, "kf-rk4", Options(smooth=True))
-    assert r.meta["diverged"] and 150 < r.meta["diverged_at_s"] < 700      # measured 351 s
+    # measured 1320 s (351 s while a recovery inflated every state its sensor touches)
+    assert r.meta["diverged"] and 150 < r.meta["diverged_at_s"] < 2640
     nav = r.nav.copy()
     nav.attrs["gins"] = {"meta": r.meta, "dives": r.dives}
     good = smoothed.nav.copy()
