@@ -29,6 +29,11 @@ from the previous epoch, the nominal state after the updates and the correction 
 The loop runs over a log in chunks of IMU samples (``run_chunk``): the filter's state
 (``EngineState``) carries over from one chunk to the next, so that memory is bounded by the chunk
 and the numbers do not depend on where the log is cut.
+
+The loop calls its big pieces (the INS propagation, F, G Q G^T, the covariance prediction, each
+measurement model's innovation, the gated update, the error injection) through function values
+(``kernels``; ``gins.nav.compiled``): each is compiled once in a module of its own, not again
+inside the loop's, and only the measurement models of the kinds a log has are compiled.
 """
 
 from __future__ import annotations
@@ -38,8 +43,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from gins.nav.gating import measure_update, record_recovery
-from gins.nav.measurements import innovation_of_estimate
+from gins.nav import compiled
+from gins.nav.compiled import B1, BVEC, F8, I8, IMAT, IMAT3, IVEC, MAT, MAT3, VEC
+from gins.nav.gating import measure_update
+from gins.nav.measurements import innovation_values, of_estimate
 from gins.nav.process import ins
 from gins.nav.small import copy_mat, copy_vec, matmul
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
@@ -349,7 +356,7 @@ def summarize(P, le, row):
 
 
 @jit
-def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, n_epochs, record, keep_cov):
+def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, n_epochs, record, keep_cov, kern):
     """The filter over one chunk of IMU intervals and the measurements inside them.
 
     The chunk holds IMU samples ``t, gyro, accel`` [s, rad/s, m/s^2]; its local sample 0 is the log's
@@ -371,6 +378,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     of rejections, recoveries (n_kinds, 2) count and time of the first.
     ``n_epochs``: the chunk's aiding epochs (distinct measurement times), recorded for the
     smoother when ``record``.
+    ``kern``: the compiled pieces, ``kernels(kinds)`` for the kinds in ``kind_m``.
 
     Returns (out, cov, nis, acc, innov, covs, hist, dx_out), a row per output epoch (the end of
     each interval run, and the initial state first at the log's start): out (rows, n_nom) nominal
@@ -382,6 +390,8 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     """
     q_psd, T_a, T_g, ln, le, mode, n_sub, cov_dt, gates, touch, recover_after, mp, curvature = model
     s_x, s_P, s_dx, s_Phi, s_xcov, s_acov, s_accdt, rejected_run, recoveries = state
+    (propagate_into_k,), (system_k,), (noise_into_k,), (predict_into_k,), innovations, (measure_update_k,), \
+        (inject_k,) = kern
     n = len(t)
     m = len(t_m)
     ns = len(s_P)
@@ -424,6 +434,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     work = ins.workspace()
     fw, cols, cnt = predict_work(ns)
     ga, aa, gb, ab = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    no_rec = np.zeros((ns, ns))   # measure_update's record of a recovery when nothing is recorded
     j = 0
     e = first_rec - 1
 
@@ -457,7 +468,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 gb[i] = gyro[k, i] + fb * (gyro[k + 1, i] - gyro[k, i])
                 ab[i] = accel[k, i] + fb * (accel[k + 1, i] - accel[k, i])
             if dt > 0:
-                ins.propagate_into(x, ln, ga, aa, gb, ab, dt, n_sub, use_rk4, T_a, T_g, work)
+                propagate_into_k(x, ln, ga, aa, gb, ab, dt, n_sub, use_rk4, T_a, T_g, work)
                 acc_dt += dt
             is_meas = j < m and t_m[j] <= t_end
             # --- predict the covariance (every cov_dt, and at each measurement)
@@ -465,11 +476,11 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 # F and GQG^T at the step's start (x_cov, a_cov: the last step's end, unless an
                 # update moved the state since) and at its end (x, ab)
                 if not lin_ok:
-                    F0 = ins.system(x_cov, ln, le, a_cov, T_a, T_g, ns)
-                    ins.noise_into(x_cov, ln, le, q_psd, Q0)
-                F1 = ins.system(x, ln, le, ab, T_a, T_g, ns)
-                ins.noise_into(x, ln, le, q_psd, Q1)
-                predict_into(P, dx, F0, F1, Q0, Q1, acc_dt, mode, record, Phi, fw, cols, cnt)
+                    F0 = system_k(x_cov, ln, le, a_cov, T_a, T_g, ns)
+                    noise_into_k(x_cov, ln, le, q_psd, Q0)
+                F1 = system_k(x, ln, le, ab, T_a, T_g, ns)
+                noise_into_k(x, ln, le, q_psd, Q1)
+                predict_into_k(P, dx, F0, F1, Q0, Q1, acc_dt, mode, record, Phi, fw, cols, cnt)
                 if record:
                     Phi_acc = matmul(Phi, Phi_acc)
                 acc_dt = 0.0
@@ -491,22 +502,22 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
                 Phi_acc = np.eye(ns)
             # --- gate and update with measurement j, then feed back
             kind = kind_m[j]
-            y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
+            y, H, dim, Rfull = innovations[kind](x, dx, ln, le, ns, z_m[j], np.ascontiguousarray(R_m[j]), mp)
+            of_estimate(kind, y, H, dim, dx)
             for i in range(dim):
                 innov[j, i] = y[i]
             Rj = np.ascontiguousarray(Rfull[:dim, :dim])
-            P_prior = P
-            P, dx, _, _, nis[j], acc[j], recovered = measure_update(P, dx, y, H, dim, Rj, gates[kind], touch[kind],
-                                                                    rejected_run, kind, recover_after)
+            # a recovery's inflation is process noise of this epoch: in its P- for the smoother
+            Pm_rec = h_Pm[e] if record else no_rec
+            P, dx, _, _, nis[j], acc[j], recovered = measure_update_k(P, dx, y, H, dim, Rj, gates[kind], touch[kind],
+                                                                      rejected_run, kind, recover_after, Pm_rec)
             ok = acc[j] > 0
             if recovered:
-                if record:  # the inflation is process noise of this epoch: in its P- for the smoother
-                    record_recovery(h_Pm[e], P_prior, touch[kind], np.ascontiguousarray(H[:dim]), Rj, y[:dim])
                 if recoveries[kind, 0] == 0:
                     recoveries[kind, 1] = t_m[j]
                 recoveries[kind, 0] += 1
             if ok and closed:
-                x = ins.inject(x, dx, ln, le)
+                x = inject_k(x, dx, ln, le)
                 if record:
                     for i in range(ns):
                         h_jump[e, i] += dx[i]
@@ -539,6 +550,34 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     ne = e + 1
     hist = (h_t[:ne], h_k[:ne], h_Pm[:ne], h_Pp[:ne], h_Phi[:ne], h_x[:ne], h_dxm[:ne], h_dxp[:ne], h_jump[:ne])
     return out, cov, nis, acc, innov, covs, hist, dx_out
+
+
+# the pieces' signatures (``kernels``): the types run_chunk calls them with
+PROPAGATE_SIG = numba.types.none(VEC, IVEC, VEC, VEC, VEC, VEC, F8, I8, B1, VEC, VEC, MAT)
+SYSTEM_SIG = MAT(VEC, IVEC, IVEC, VEC, VEC, VEC, I8)
+NOISE_SIG = numba.types.none(VEC, IVEC, IVEC, VEC, MAT)
+PREDICT_SIG = numba.types.none(MAT, VEC, MAT, MAT, MAT, MAT, F8, I8, B1, MAT, MAT3, IMAT3, IMAT)
+UPDATE_SIG = numba.types.Tuple((MAT, VEC, VEC, I8, F8, I8, B1))(MAT, VEC, VEC, MAT, I8, MAT, F8, BVEC, IVEC, I8, I8,
+                                                                  MAT)
+INJECT_SIG = VEC(VEC, VEC, IVEC, IVEC)
+_KERNELS: dict = {}
+
+
+def kernels(kinds) -> tuple:
+    """``run_chunk``'s pieces as function values for a chunk whose measurements are of ``kinds``
+    (codes): each compiled (or loaded from numba's cache) the first time a run needs it, the
+    measurement models of the kinds in ``kinds`` only (``innovation_values``). Each piece is in a
+    1-tuple: numba types a tuple of compiled-once dispatchers as function values, one dispatcher
+    alone as itself (a direct call, linked into the loop's module)."""
+    key = frozenset(int(k) for k in np.unique(np.asarray(kinds)))
+    kern = _KERNELS.get(key)
+    if kern is None:
+        kern = ((compiled.value(ins.propagate_into, PROPAGATE_SIG),), (compiled.value(ins.system, SYSTEM_SIG),),
+                (compiled.value(ins.noise_into, NOISE_SIG),), (compiled.value(predict_into, PREDICT_SIG),),
+                innovation_values(key), (compiled.value(measure_update, UPDATE_SIG),),
+                (compiled.value(ins.inject, INJECT_SIG),))
+        _KERNELS[key] = kern
+    return kern
 
 
 @jit

@@ -43,6 +43,28 @@ def put(M, r, c, block):
 
 
 @jit
+def lin3(a, A, b, B):
+    """a A + b B for 3x3 A, B, by element: numba compiles each array expression into a broadcasting
+    loop of its own (first-run compile time); with a, b of +-1 and 2 the same numbers as the
+    expression."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a * A[i, j] + b * B[i, j]
+    return out
+
+
+@jit
+def neg3(A):
+    """-A for a 3x3 A, by element (``lin3``)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = -A[i, j]
+    return out
+
+
+@jit
 def position_jacobians(lat, h, v):
     """d(dp)/dt w.r.t. dp, and the partials of w_ie, w_en w.r.t. (dE, dN, dU) and dv (3x3 each)."""
     rn, re = radii(lat)
@@ -81,21 +103,30 @@ def system_matrix(xc, accel, T_a, T_g, le, n):
     lat, h = xc[C_P], xc[C_P + 2]
     rn, _ = radii(lat)
     wie, wen = rates(lat, h, v)
-    f_n = matvec(C, accel - xc[C_BA:C_BA + 3])
+    f_b = np.empty(3)
+    w2 = np.empty(3)   # 2 w_ie + w_en
+    w1 = np.empty(3)   # w_ie + w_en
+    for i in range(3):   # by element, as ``lin3``
+        f_b[i] = accel[i] - xc[C_BA + i]
+        w2[i] = 2.0 * wie[i] + wen[i]
+        w1[i] = wie[i] + wen[i]
+    f_n = matvec(C, f_b)
     Fpp, dwie_dp, dwen_dp, dwen_dv = position_jacobians(lat, h, v)
     eye = np.eye(3)
+    sv = skew(v)
     put(F, le[POS], le[POS], Fpp)
     put(F, le[POS], le[VEL], eye)
     put(F, le[VEL], le[ATT], skew(f_n))
-    put(F, le[VEL], le[VEL], -skew(2.0 * wie + wen) + matmul(skew(v), dwen_dv))
-    dv_dp = matmul(skew(v), 2.0 * dwie_dp + dwen_dp)
+    put(F, le[VEL], le[VEL], lin3(-1.0, skew(w2), 1.0, matmul(sv, dwen_dv)))
+    dv_dp = matmul(sv, lin3(2.0, dwie_dp, 1.0, dwen_dp))
     # the free-air gradient (the unstable vertical channel) and its latitude dependence
     dv_dp[2, 2] -= (gravity(lat, h + 1.0) - gravity(lat, h - 1.0)) / 2.0
     dv_dp[2, 1] -= (gravity(lat + 1e-6, h) - gravity(lat - 1e-6, h)) / 2e-6 / (rn + h)
     put(F, le[VEL], le[POS], dv_dp)
-    put(F, le[VEL], le[BA], -C)
-    put(F, le[ATT], le[ATT], -skew(wie + wen))
-    put(F, le[ATT], le[POS], dwie_dp + dwen_dp)
+    mC = neg3(C)
+    put(F, le[VEL], le[BA], mC)
+    put(F, le[ATT], le[ATT], neg3(skew(w1)))
+    put(F, le[ATT], le[POS], lin3(1.0, dwie_dp, 1.0, dwen_dp))
     put(F, le[ATT], le[VEL], dwen_dv)
     put(F, le[ATT], le[BG], C)
     a, g = le[BA], le[BG]
@@ -103,6 +134,6 @@ def system_matrix(xc, accel, T_a, T_g, le, n):
         F[a + i, a + i] = -1.0 / T_a[i]
         F[g + i, g + i] = -1.0 / T_g[i]
     if le[BA_RW] >= 0:
-        put(F, le[VEL], le[BA_RW], -C)
+        put(F, le[VEL], le[BA_RW], mC)
         put(F, le[ATT], le[BG_RW], C)
     return F

@@ -10,7 +10,7 @@ import numba
 import numpy as np
 
 from gins.nav.measurements import innovation_of_estimate
-from gins.nav.small import quadratic, sandwich
+from gins.nav.small import all_finite_mat, all_finite_vec, column_max_abs, quadratic, sandwich
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
@@ -66,7 +66,7 @@ def usable_innovation_covariance(S) -> bool:
     1e-12. (A positive diagonal and determinant alone pass an indefinite 3x3 with two negative
     eigenvalues: (10, -1, -1).) A singular or indefinite S (a diverged covariance) fits nothing:
     the update and the recovery's NIS search both refuse it."""
-    if not np.isfinite(S).all():
+    if not all_finite_mat(S):
         return False
     diag = 1.0
     for a in range(S.shape[0]):
@@ -100,7 +100,7 @@ def update(P, dx, y, H, dim, R, gate):
                 s += Hd[a, j] * PHt[j, b]
             S[a, b] = s + R[a, b]
     v = y[:dim]
-    if not (np.isfinite(v).all() and usable_innovation_covariance(S)):
+    if not (all_finite_vec(v) and usable_innovation_covariance(S)):
         return P, dx, np.inf, False
     Si = inv_small(S)
     nis = 0.0
@@ -172,14 +172,21 @@ def inflate(P, touch, Hd, factor):
     d = np.ones(n)
     r = np.sqrt(factor)
     for i in range(n):
-        if touch[i] and np.abs(Hd[:, i]).max() > 0:
+        if touch[i] and column_max_abs(Hd, i) > 0:
             d[i] = r
-    return P * np.outer(d, d)
+    out = np.empty((n, n))
+    for i in range(n):   # P * outer(d, d) by element (numba's array expressions cost seconds of compile)
+        for j in range(n):
+            out[i, j] = P[i, j] * (d[i] * d[j])
+    return out
 
 
 @jit
 def _inflated_nis(P, touch, Hd, R, v, f):
-    S = sandwich(Hd, inflate(P, touch, Hd, f)) + R
+    S = sandwich(Hd, inflate(P, touch, Hd, f))
+    for a in range(S.shape[0]):
+        for b in range(S.shape[1]):
+            S[a, b] += R[a, b]
     if not usable_innovation_covariance(S):
         return np.inf
     return quadratic(v, inv_small(S))
@@ -215,15 +222,17 @@ def recovery_prior(P, touch, Hd, R, v):
     return inflate(P, touch, Hd, recovery_factor(P, touch, Hd, R, v))
 
 
-@inline
-def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after):
+@jit
+def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after, Pm_rec):
     """Gate and update with an innovation already made (y, H, R): the Kalman update when its NIS
     passes ``gate``. After ``recover_after`` rejections in a row of ``kind`` the filter may be
     over-confident: the covariance of the states the sensor sees (``touch``) is inflated until the
     innovation fits (``recovery_prior``) and the measurement gated again against the inflated
     covariance, with the same gate; it is used, with the inflation, only if it passes. One that fails even so (its own
     noise R cannot explain it, or it needs more than ``MAX_INFLATION``) is an outlier: rejected,
-    and the covariance left as it was (each further rejection in the run tries again).
+    and the covariance left as it was (each further rejection in the run tries again). A recovery's
+    inflation is added to ``Pm_rec`` (the epoch's recorded P-, ``record_recovery``; a caller that
+    records nothing passes scratch).
 
     Returns (P, dx, y, dim, nis, flag, recovered): flag 1 used, 0 gated, 2 used after a recovery;
     ``rejected_run`` (n_kinds,) is updated in place."""
@@ -239,17 +248,20 @@ def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recove
     if not ok:
         return P, dx, y, dim, nis, 0, False
     rejected_run[kind] = 0
+    record_recovery(Pm_rec, P, Pi)
     return P2, dx2, y, dim, nis2, 2, True
 
 
 @jit
-def record_recovery(Pm_rec, P_prior, touch, Hd, R, v):
-    """Add a recovery's inflation of ``P_prior`` (the covariance the measurement was rejected
-    against) to the smoother's record ``Pm_rec`` of the epoch's P-, in place: the inflation is
-    process noise added at the epoch, and the record's P- must hold it for the RTS gain and
-    covariance to match the P+ the inflated update gave (without it the smoothed covariance came
-    out larger than the forward one before a recovery)."""
-    Pm_rec += recovery_prior(P_prior, touch, Hd, R, v) - P_prior
+def record_recovery(Pm_rec, P_prior, Pi):
+    """Add a recovery's inflation ``Pi - P_prior`` (``recovery_prior`` of the covariance the
+    measurement was rejected against) to the smoother's record ``Pm_rec`` of the epoch's P-, in
+    place: the inflation is process noise added at the epoch, and the record's P- must hold it for
+    the RTS gain and covariance to match the P+ the inflated update gave (without it the smoothed
+    covariance came out larger than the forward one before a recovery)."""
+    for i in range(Pm_rec.shape[0]):
+        for j in range(Pm_rec.shape[1]):
+            Pm_rec[i, j] += Pi[i, j] - P_prior[i, j]
 
 
 @jit
@@ -262,8 +274,4 @@ def measure(P, dx, x, ln, le, kind, z, Rz, mp, gate, touch, rejected_run, recove
     ns = len(P)
     y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z, Rz, mp)
     Rj = np.ascontiguousarray(Rfull[:dim, :dim])
-    P1, dx1, y, dim, nis, flag, recovered = measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind,
-                                                           recover_after)
-    if recovered:
-        record_recovery(Pm_rec, P, touch, np.ascontiguousarray(H[:dim]), Rj, y[:dim])
-    return P1, dx1, y, dim, nis, flag, recovered
+    return measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after, Pm_rec)

@@ -75,3 +75,35 @@ def copy_mat(dst, src):
     for i in range(src.shape[0]):
         for j in range(src.shape[1]):
             dst[i, j] = src[i, j]
+
+
+@jit
+def all_finite_vec(v) -> bool:
+    """``np.isfinite(v).all()`` by element."""
+    for i in range(len(v)):
+        if not np.isfinite(v[i]):
+            return False
+    return True
+
+
+@jit
+def all_finite_mat(A) -> bool:
+    """``np.isfinite(A).all()`` by element."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if not np.isfinite(A[i, j]):
+                return False
+    return True
+
+
+@jit
+def column_max_abs(A, j):
+    """``np.abs(A[:, j]).max()`` by element: NaN if the column holds one (as numpy's max)."""
+    m = abs(A[0, j])
+    for i in range(1, A.shape[0]):
+        a = abs(A[i, j])
+        if np.isnan(a):
+            return a
+        if a > m:
+            m = a
+    return m

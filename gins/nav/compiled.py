@@ -1,0 +1,53 @@
+"""Compiled kernels as first-class function values, for the filter loops' big pieces.
+
+numba links every compiled function a kernel calls into the kernel's own LLVM module and optimizes
+the whole again: a loop that calls the propagation, the covariance prediction, the measurement
+models and the update re-optimized all of them (and their callees) in its own compile, after each
+had been optimized on its own, and the first run paid the call tree's sum (issue 14: 43 s for the
+INS loop alone). Called through a function value (``numba.types.FunctionType``: a pointer the
+loop takes as an argument) a piece is compiled once, for one signature, in its own module; the
+loop holds only the call. The call costs an indirect jump and no inlining across it, nothing
+against the microseconds each piece runs.
+
+``value(kernel, sig)`` is the function value of ``kernel`` (a jit dispatcher) for ``sig``,
+compiled (or loaded from numba's cache) on first use only, so that a command compiles only the
+pieces it calls. The type names below are the pieces' argument types (C-contiguous arrays).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numba
+from numba import types
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+# numba types a tuple of function values "experimental" at every call: the feature is what this
+# module is for, and the warning would repeat for each chunk of a log
+warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
+
+F8 = types.float64
+I8 = types.int64
+B1 = types.boolean
+VEC = types.float64[::1]
+MAT = types.float64[:, ::1]
+MAT3 = types.float64[:, :, ::1]
+IVEC = types.int64[::1]
+IMAT = types.int64[:, ::1]
+IMAT3 = types.int64[:, :, ::1]
+BVEC = types.boolean[::1]
+
+_VALUES: dict = {}
+
+
+def value(kernel, sig):
+    """``kernel`` (a ``numba.njit`` dispatcher) as a function value of the one signature ``sig``:
+    a dispatcher of its Python function compiled for ``sig`` only (its compile disabled after, which
+    is what lets numba type it as a ``FunctionType``), made once per process."""
+    key = (kernel.py_func, sig)
+    d = _VALUES.get(key)
+    if d is None:
+        opts = {k: v for k, v in kernel.targetoptions.items() if k in ("fastmath", "nogil", "error_model")}
+        d = numba.njit(sig, cache=True, **opts)(kernel.py_func)
+        _VALUES[key] = d
+    return d
