@@ -299,6 +299,19 @@ def predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
         dx[i] = dx[i] + dt / 6.0 * (d1[i] + 2 * d2[i] + 2 * d3[i] + d4[i])
 
 
+@jit
+def predict_rk4_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
+    """``predict_into`` for the RK4 modes (``mode`` is not read): the function value of ekf-rk4
+    and kf-rk4 (``kernels``), compiled without the first-order step."""
+    predict_into(P, dx, F0, F1, Q0, Q1, dt, MODE_EKF_RK4, want_phi, Phi, fw, cols, cnt)
+
+
+@jit
+def predict_euler_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
+    """``predict_into`` for ``MODE_EKF`` (``mode`` is not read), compiled without the RK4 step."""
+    predict_into(P, dx, F0, F1, Q0, Q1, dt, MODE_EKF, want_phi, Phi, fw, cols, cnt)
+
+
 UNIFORM_RATIO = 1.5   # neighbouring IMU intervals further apart than this: no curvature estimate
 
 
@@ -378,7 +391,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
     of rejections, recoveries (n_kinds, 2) count and time of the first.
     ``n_epochs``: the chunk's aiding epochs (distinct measurement times), recorded for the
     smoother when ``record``.
-    ``kern``: the compiled pieces, ``kernels(kinds)`` for the kinds in ``kind_m``.
+    ``kern``: the compiled pieces, ``kernels(mode, kinds)`` for the kinds in ``kind_m``.
 
     Returns (out, cov, nis, acc, innov, covs, hist, dx_out), a row per output epoch (the end of
     each interval run, and the initial state first at the log's start): out (rows, n_nom) nominal
@@ -563,18 +576,23 @@ INJECT_SIG = VEC(VEC, VEC, IVEC, IVEC)
 _KERNELS: dict = {}
 
 
-def kernels(kinds) -> tuple:
-    """``run_chunk``'s pieces as function values for a chunk whose measurements are of ``kinds``
-    (codes): each compiled (or loaded from numba's cache) the first time a run needs it, the
-    measurement models of the kinds in ``kinds`` only (``innovation_values``). Each piece is in a
+def kernels(mode: int, kinds) -> tuple:
+    """``run_chunk``'s pieces as function values for the filter ``mode`` and a chunk whose
+    measurements are of ``kinds`` (codes): each compiled (or loaded from numba's cache) the first
+    time a run needs it: the steps of ``mode`` only (RK4 or first-order), the measurement models of
+    the kinds in ``kinds`` only (``innovation_values``). Each piece is in a
     1-tuple: numba types a tuple of compiled-once dispatchers as function values, one dispatcher
     alone as itself (a direct call, linked into the loop's module)."""
-    key = frozenset(int(k) for k in np.unique(np.asarray(kinds)))
+    codes = frozenset(int(k) for k in np.unique(np.asarray(kinds)))
+    key = (int(mode), codes)
     kern = _KERNELS.get(key)
     if kern is None:
-        kern = ((compiled.value(ins.propagate_into, PROPAGATE_SIG),), (compiled.value(ins.system, SYSTEM_SIG),),
-                (compiled.value(ins.noise_into, NOISE_SIG),), (compiled.value(predict_into, PREDICT_SIG),),
-                innovation_values(key), (compiled.value(measure_update, UPDATE_SIG),),
+        euler = mode == MODE_EKF
+        propagate = ins.propagate_euler_into if euler else ins.propagate_rk4_into
+        predict = predict_euler_into if euler else predict_rk4_into
+        kern = ((compiled.value(propagate, PROPAGATE_SIG),), (compiled.value(ins.system, SYSTEM_SIG),),
+                (compiled.value(ins.noise_into, NOISE_SIG),), (compiled.value(predict, PREDICT_SIG),),
+                innovation_values(codes), (compiled.value(measure_update, UPDATE_SIG),),
                 (compiled.value(ins.inject, INJECT_SIG),))
         _KERNELS[key] = kern
     return kern

@@ -44,6 +44,16 @@ def matvec(A, v):
 
 
 @jit
+def outer(u, v):
+    """``np.outer(u, v)`` (m, n) by element (numba's ``np.outer`` costs two seconds of compile)."""
+    out = np.empty((len(u), len(v)))
+    for i in range(len(u)):
+        for j in range(len(v)):
+            out[i, j] = u[i] * v[j]
+    return out
+
+
+@jit
 def sandwich(H, P):
     """H P H^T for H (d, n), P (n, n)."""
     return matmul(matmul(H, P), np.ascontiguousarray(H.T))

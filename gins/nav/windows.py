@@ -299,7 +299,7 @@ def forward(inp: FilterInput, win: Windows, model: engine.EngineModel, state: en
             t = (blk["t"] - t0) / NS
             res = engine.run_chunk(t, blk["gyro"], blk["accel"], g0, a2 - g0, t_m[j0:j1], kind[j0:j1], z[j0:j1],
                                    R[j0:j1], mt, st, int(new_ep[j0 - p0:j1 - p0].sum()), record, keep_cov,
-                                   engine.kernels(kind[j0:j1]))
+                                   engine.kernels(model.mode, kind[j0:j1]))
             out, cov, nis, acc, innov, covs, hist, dx_out = res
             r0 = 0 if a2 == 0 else a2 + 1
             # the measurements before the first sample (first chunk) and after the last (last chunk)

@@ -16,8 +16,9 @@ RECOVER_AFTER = 3
 TOUCH = np.array([True, True, False])       # the measurement's blocks: states 0 and 1
 
 
-def _run(P, y, R, n=RECOVER_AFTER):
-    """The same scalar measurement of state 0 ``n`` times in a row: the flags and the last result."""
+def _run(P, y, R, n=RECOVER_AFTER, Pm_rec=None):
+    """The same scalar measurement of state 0 ``n`` times in a row: the flags and the last result
+    (a recovery's inflation added to ``Pm_rec``, when given)."""
     H = np.zeros((3, 3))
     H[0, 0] = 1.0
     run = np.zeros(1, dtype=np.int64)
@@ -25,7 +26,8 @@ def _run(P, y, R, n=RECOVER_AFTER):
     flags = []
     for _ in range(n):
         P1, dx1, _, _, nis, flag, rec = measure_update(P, dx, np.array([y, 0.0, 0.0]), H, 1, np.array([[R]]), GATE,
-                                                      TOUCH, run, 0, RECOVER_AFTER)
+                                                      TOUCH, run, 0, RECOVER_AFTER,
+                                                      np.zeros((3, 3)) if Pm_rec is None else Pm_rec)
         flags.append(int(flag))
     return flags, P1, dx1, nis, rec
 
@@ -41,8 +43,11 @@ def test_an_over_confident_filter_is_recovered():
     covariance is inflated until the innovation's NIS is 1 (f P + R = y^2: f = 9999) and the
     measurement is used. (Before: f = 2 NIS = 10,000 whatever R, then used ungated.)"""
     P = _P(1e-4)
-    flags, P1, dx1, nis, rec = _run(P, 1.0, 1e-4)
+    Pm_rec = P.copy()   # the epoch's recorded P-: the smoother's, with the inflation added
+    flags, P1, dx1, nis, rec = _run(P, 1.0, 1e-4, Pm_rec=Pm_rec)
     assert flags == [0, 0, 2] and rec
+    Pi = recovery_prior(P, TOUCH, np.array([[1.0, 0.0, 0.0]]), np.array([[1e-4]]), np.array([1.0]))
+    assert np.allclose(Pm_rec, Pi, rtol=1e-15, atol=0) and Pm_rec[0, 0] > 1e3 * P[0, 0]
     assert nis == pytest.approx(1.0, rel=1e-9)            # the used NIS is the inflated one's
     f = (1.0 - 1e-4) / 1e-4
     assert dx1[0] == pytest.approx(f * 1e-4 / (f * 1e-4 + 1e-4), rel=1e-9)   # the inflated P's gain
@@ -70,7 +75,7 @@ def test_recovery_prior_inflates_only_what_the_measurement_sees():
     assert Pi[1, 1] == P[1, 1] and Pi[0, 1] == pytest.approx(np.sqrt(f) * P[0, 1], rel=1e-9)  # H's zero column
     assert Pi[2, 2] == P[2, 2]
     rec = P.copy()
-    record_recovery(rec, P, TOUCH, Hd, R, v)
+    record_recovery(rec, P, Pi)
     assert np.allclose(rec, Pi, rtol=0, atol=1e-15)
     assert recovery_prior(P, TOUCH, Hd, R, np.array([1e-3]))[0, 0] == pytest.approx(2.0 * P[0, 0])  # at least 2
     assert recovery_prior(P, TOUCH, Hd, R, np.array([1e5]))[0, 0] == pytest.approx(MAX_INFLATION * P[0, 0])

@@ -30,7 +30,7 @@ from gins.nav.attitude import euler_jacobian
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DIRECTION_STD, MeasurementModel, Measurements
 from gins.nav.mechanization import quat_to_dcm
-from gins.nav.small import matvec
+from gins.nav.small import matvec, outer
 from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -80,7 +80,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
             H[i, a + k] = -Sv[i, k]
     if du_dpitch[0] != 0.0 or du_dpitch[2] != 0.0:  # inside the taper: the angle moves with the pitch
         J = euler_jacobian(C)
-        Ht = np.outer(matvec(C, du_dpitch) * (scale * s), J[1])
+        Ht = outer(matvec(C, du_dpitch) * (scale * s), J[1])
         for i in range(3):
             for k in range(3):
                 H[i, a + k] -= Ht[i, k]
@@ -97,7 +97,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     # R: speed noise along the path, direction noise across it (more near an inflection, where the
     # angle of attack is unknown)
     sig_dir2 = mp[MP_DIRECTION_STD] ** 2 + (aoa * (1.0 - w)) ** 2
-    along = np.outer(u_n, u_n)
+    along = outer(u_n, u_n)
     R = along * (Rz[0, 0] * scale * scale) + (np.eye(3) - along) * (sig_dir2 * (scale * s) ** 2) + np.eye(3) * R_FLOOR
     return y, H, 3, R
 

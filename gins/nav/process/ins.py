@@ -99,6 +99,19 @@ def propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
 
 
 @jit
+def propagate_rk4_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
+    """``propagate_into`` with RK4 (``use_rk4`` is not read): the INS loop's function value for the
+    RK4 filters (``gins.nav.engine.kernels``), compiled without the Euler step."""
+    propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, True, T_a, T_g, work)
+
+
+@jit
+def propagate_euler_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
+    """``propagate_into`` with the first-order step (``use_rk4`` is not read), for ekf."""
+    propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, False, T_a, T_g, work)
+
+
+@jit
 def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g):
     """The nominal state after dt [s], the IMU going linearly from (g0, a0) to (g1, a1).
 
