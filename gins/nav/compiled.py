@@ -11,7 +11,8 @@ against the microseconds each piece runs.
 
 ``value(kernel, sig)`` is the function value of ``kernel`` (a jit dispatcher) for ``sig``,
 compiled (or loaded from numba's cache) on first use only, so that a command compiles only the
-pieces it calls. The type names below are the pieces' argument types (C-contiguous arrays).
+pieces it calls; ``values`` packs them for a loop's argument. The type names below are the pieces'
+argument types (C-contiguous arrays).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import warnings
 import numba
 from numba import types
 from numba.core.errors import NumbaExperimentalFeatureWarning
+from numba.extending import typeof_impl
 
 # numba types a tuple of function values "experimental" at every call: the feature is what this
 # module is for, and the warning would repeat for each chunk of a log
@@ -51,3 +53,27 @@ def value(kernel, sig):
         d = numba.njit(sig, cache=True, **opts)(kernel.py_func)
         _VALUES[key] = d
     return d
+
+
+class Values(tuple):
+    """A tuple of function values (and of tuples of them) with its numba type made once
+    (``values``): numba types a tuple of dispatchers anew at every call, milliseconds (each
+    element's signature looked up and unified), which a loop called per chunk of a log would pay
+    each time."""
+
+    numba_type = None
+
+
+def values(items) -> Values:
+    """``items`` (function values ``value``, 1-tuples of them, tuples of one signature) as a
+    ``Values``. numba types a tuple of dispatchers of one signature as function values, a
+    dispatcher alone as itself (a direct call, linked into the caller): a single piece goes in a
+    1-tuple."""
+    v = Values(items)
+    v.numba_type = numba.typeof(tuple(items))
+    return v
+
+
+@typeof_impl.register(Values)
+def _typeof_values(val, c):
+    return val.numba_type

@@ -580,9 +580,8 @@ def kernels(mode: int, kinds) -> tuple:
     """``run_chunk``'s pieces as function values for the filter ``mode`` and a chunk whose
     measurements are of ``kinds`` (codes): each compiled (or loaded from numba's cache) the first
     time a run needs it: the steps of ``mode`` only (RK4 or first-order), the measurement models of
-    the kinds in ``kinds`` only (``innovation_values``). Each piece is in a
-    1-tuple: numba types a tuple of compiled-once dispatchers as function values, one dispatcher
-    alone as itself (a direct call, linked into the loop's module)."""
+    the kinds in ``kinds`` only (``innovation_values``). Each piece is in a 1-tuple
+    (``compiled.values``)."""
     codes = frozenset(int(k) for k in np.unique(np.asarray(kinds)))
     key = (int(mode), codes)
     kern = _KERNELS.get(key)
@@ -590,10 +589,10 @@ def kernels(mode: int, kinds) -> tuple:
         euler = mode == MODE_EKF
         propagate = ins.propagate_euler_into if euler else ins.propagate_rk4_into
         predict = predict_euler_into if euler else predict_rk4_into
-        kern = ((compiled.value(propagate, PROPAGATE_SIG),), (compiled.value(ins.system, SYSTEM_SIG),),
-                (compiled.value(ins.noise_into, NOISE_SIG),), (compiled.value(predict, PREDICT_SIG),),
-                innovation_values(codes), (compiled.value(measure_update, UPDATE_SIG),),
-                (compiled.value(ins.inject, INJECT_SIG),))
+        v = compiled.value
+        kern = compiled.values(((v(propagate, PROPAGATE_SIG),), (v(ins.system, SYSTEM_SIG),),
+                                (v(ins.noise_into, NOISE_SIG),), (v(predict, PREDICT_SIG),), innovation_values(codes),
+                                (v(measure_update, UPDATE_SIG),), (v(ins.inject, INJECT_SIG),)))
         _KERNELS[key] = kern
     return kern
 
