@@ -315,7 +315,7 @@ def predict_euler_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols,
 UNIFORM_RATIO = 1.5   # neighbouring IMU intervals further apart than this: no curvature estimate
 
 
-@jit
+@inline
 def interpolation_noise(P, le, gyro, accel, t, k):
     """The IMU is interpolated linearly between samples: the curvature it misses enters the
     covariance as model noise, for the interval k (t[k] .. t[k+1]). The curvature f'' is the

@@ -64,7 +64,7 @@ def neg3(A):
     return out
 
 
-@jit
+@inline
 def position_jacobians(lat, h, v):
     """d(dp)/dt w.r.t. dp, and the partials of w_ie, w_en w.r.t. (dE, dN, dU) and dv (3x3 each)."""
     rn, re = radii(lat)

@@ -58,7 +58,7 @@ def inv_small(A):
     return out
 
 
-@jit
+@inline
 def usable_innovation_covariance(S) -> bool:
     """Whether an innovation covariance S (d x d, d <= 3) can gate a measurement: positive definite
     and not nearly singular. Sylvester's criterion on its correlation matrix: the leading principal
@@ -123,7 +123,7 @@ def update(P, dx, y, H, dim, R, gate):
     return joseph(P, K, Hd, R, PHt), dx2, nis, True
 
 
-@jit
+@inline
 def joseph(P, K, Hd, R, PHt):
     """The Joseph form (I - K H) P (I - K H)^T + K R K^T, symmetrized, for a symmetric P (n, n),
     a gain K (n, d) of few columns d and PHt = P H^T: with M = (I - K H) P = P - K PHt^T, the
@@ -252,7 +252,7 @@ def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recove
     return P2, dx2, y, dim, nis2, 2, True
 
 
-@jit
+@inline
 def record_recovery(Pm_rec, P_prior, Pi):
     """Add a recovery's inflation ``Pi - P_prior`` (``recovery_prior`` of the covariance the
     measurement was rejected against) to the smoother's record ``Pm_rec`` of the epoch's P-, in

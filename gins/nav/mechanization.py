@@ -69,7 +69,7 @@ def rates(lat, h, v):
     return wie, wen
 
 
-@jit
+@inline
 def derivative_into(x, gx, gy, gz, ax, ay, az, out):
     """d(nominal)/dt into ``out`` (16,) for nominal x (16,) and raw IMU rate (gx, gy, gz) [rad/s]
     and specific force (ax, ay, az) [m/s^2]: the ODE of the module docstring in scalars, with no
@@ -121,7 +121,7 @@ def derivative(x, gyro, accel):
     return out
 
 
-@jit
+@inline
 def _normalize(x):
     n = np.sqrt(x[C_Q] ** 2 + x[C_Q + 1] ** 2 + x[C_Q + 2] ** 2 + x[C_Q + 3] ** 2)
     for i in range(C_Q, C_Q + 4):

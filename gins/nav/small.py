@@ -13,6 +13,9 @@ import numba
 import numpy as np
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @jit
@@ -87,7 +90,7 @@ def copy_mat(dst, src):
             dst[i, j] = src[i, j]
 
 
-@jit
+@inline
 def all_finite_vec(v) -> bool:
     """``np.isfinite(v).all()`` by element."""
     for i in range(len(v)):
@@ -96,7 +99,7 @@ def all_finite_vec(v) -> bool:
     return True
 
 
-@jit
+@inline
 def all_finite_mat(A) -> bool:
     """``np.isfinite(A).all()`` by element."""
     for i in range(A.shape[0]):
@@ -106,7 +109,7 @@ def all_finite_mat(A) -> bool:
     return True
 
 
-@jit
+@inline
 def column_max_abs(A, j):
     """``np.abs(A[:, j]).max()`` by element: NaN if the column holds one (as numpy's max)."""
     m = abs(A[0, j])

@@ -1,20 +1,27 @@
-"""What keeps the filter's first-run compile time down (issue 14): one compiled ``put`` for every
-block of F, no ``@`` (numba's BLAS wrappers) and no slice assignment from an array (numba's shape
-check with its formatted error) in the INS filter's kernels, and the element-loop products that
-replace them against numpy's."""
+"""What keeps the filter's first-run compile time down (issue 14): the INS loop calls its big pieces
+through function values (each compiled once, in its own module, only the measurement models a log
+has), one compiled ``put`` for every block of F, no ``@`` (numba's BLAS wrappers), no ``np.outer``
+and no slice assignment from an array (numba's shape check with its formatted error) in the INS
+filter's kernels, and the element-loop products that replace them against numpy's."""
 
 from __future__ import annotations
 
 import ast
 import inspect
+import json
+import os
+import subprocess
+import sys
 import textwrap
+from pathlib import Path
 
 import numba
 import numpy as np
 import pytest
+from numba import types
 from numba.core.registry import CPUDispatcher
 
-from gins.nav import attitude, engine, error_model, gating, mechanization, small
+from gins.nav import attitude, compiled, engine, error_model, gating, mechanization, small
 from gins.nav import measurements as meas
 from gins.nav.measurements import ahrs_heading, depth, dr_velocity, gps, heading, tilt
 from gins.nav.process import ins, position
@@ -47,6 +54,70 @@ def test_kernel_has_no_matmul_or_array_slice_assignment(name, func):
             scalar = isinstance(node.value, ast.Constant) and not isinstance(node, ast.AugAssign)
             assert not (isinstance(t, ast.Subscript) and _has_slice(t.slice) and not scalar), \
                 f"{name} line {node.lineno}: a slice assignment from an array: use element loops"
+        assert not (isinstance(node, ast.Attribute) and node.attr == "outer"
+                    and isinstance(node.value, ast.Name) and node.value.id == "np"), \
+            f"{name} line {node.lineno}: np.outer costs two seconds of compile: use gins.nav.small.outer"
+
+
+def _leaves(ty):
+    if isinstance(ty, types.BaseTuple):
+        for t in ty.types:
+            yield from _leaves(t)
+    else:
+        yield ty
+
+
+@pytest.mark.parametrize("mode", [engine.MODE_EKF_RK4, engine.MODE_EKF, engine.MODE_KF_RK4])
+def test_the_loop_calls_its_pieces_through_function_values(mode):
+    """``run_chunk``'s pieces reach it as function values (numba ``FunctionType``: a pointer, their
+    code not linked into the loop's module and optimized again there), of one type whatever the
+    mode and the kinds present (one compiled loop for all), the mode's step only, and for a kind
+    absent from the chunk the placeholder ``absent``, not its model."""
+    kern = engine.kernels(mode, [heading.CODE, tilt.CODE])
+    ty = numba.typeof(kern)
+    assert all(isinstance(t, types.FunctionType) for t in _leaves(ty)), ty
+    assert ty == numba.typeof(engine.kernels(engine.MODE_EKF_RK4, [gps.CODE]))
+    inn = kern[4]
+    absent = compiled.value(meas.absent, meas.INNOVATION_SIG)
+    assert [inn[c] is absent for c in range(meas.N_KINDS)] == [c not in (heading.CODE, tilt.CODE)
+                                                               for c in range(meas.N_KINDS)]
+    step = kern[0][0].py_func
+    assert step is (ins.propagate_euler_into if mode == engine.MODE_EKF else ins.propagate_rk4_into).py_func
+
+
+ROOT = Path(__file__).resolve().parents[2]
+_RUN = """
+import json, numpy as np
+from gins import profile
+from gins.io import read_log
+from gins.nav import compiled, engine
+from gins.nav.filters import Options, run_filter
+from gins.nav.measurements import _MODELS, BY_CODE
+lg = read_log("sample_logs/trolley-rect.mcap")
+prof = profile.load("calibration/estimated.toml")
+for filt in ("ekf-rk4", "kf-rk4", "ekf"):
+    res = run_filter(lg, prof, filt, Options(smooth=filt == "ekf-rk4"))
+made = {f.__name__ + "." + f.__module__ for f, _ in compiled._VALUES}
+print(json.dumps({"models": sorted(BY_CODE[c].name for c, k in _MODELS.items()
+                                   if k.__name__ + "." + k.__module__ in made),
+                  "used": sorted(k for k, v in res.counts.items() if v["total"]),
+                  "loops": len(engine.run_chunk.signatures),
+                  "pieces": sorted(len(d.signatures) for d in compiled._VALUES.values())}))
+"""
+
+
+def test_a_run_compiles_the_models_of_its_log_and_one_loop():
+    """The bundled trolley (magnetometer heading, tilt, speed; GPS as the reference only) through
+    the three filters, in a fresh process: the measurement models compiled are those of the kinds
+    it has (no depth, GPS or AHRS heading), and the loop has one signature (no re-specialization
+    between the filters, with and without the smoother's records), each piece one."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-c", _RUN], cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["models"] == got["used"] == ["dr_velocity", "heading", "tilt"]
+    assert got["loops"] == 1
+    assert set(got["pieces"]) == {1}
 
 
 def test_put_compiles_once_for_every_block():

@@ -41,7 +41,7 @@ CODE = 2
 R_FLOOR = 1e-8  # (m/s)^2: keeps R positive definite at rest
 
 
-@jit
+@inline
 def water_direction(C, aoa, mp):
     """The unit water-relative direction u_b (body) for the pitch of C and the angle-of-attack
     magnitude aoa [rad]; d(u_b)/d(aoa); d(u_b)/d(pitch) (inside the taper the angle follows the

@@ -43,7 +43,7 @@ def core(x, ln):
     return xc
 
 
-@jit
+@inline
 def core_into(x, ln, xc):
     """``core`` written into xc (16,)."""
     # element loops, not slice assignments: numba compiles a slice assignment's shape check with
@@ -67,7 +67,7 @@ def workspace() -> np.ndarray:
     return np.empty((WORK_ROWS + 1, CORE_SIZE))
 
 
-@jit
+@inline
 def _plain(ln) -> bool:
     """The INS core sits first in the state, in its own order (state.ins_layout) and without
     random-walk bias parts: the first 16 elements are the core as they are."""
@@ -121,7 +121,7 @@ def propagate(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g):
     return x
 
 
-@jit
+@inline
 def decay_biases(x, ln, T_a, T_g, dt):
     """The nominal Gauss-Markov biases after dt [s]: b e^(-dt/T) per axis, the expected value of
     a first-order Gauss-Markov process, so that the nominal and its error (F = -1/T,

@@ -9,9 +9,12 @@ import numpy as np
 from gins.nav.mechanization import radii
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
-@jit
+@inline
 def correct_position(x, p, dx, e):
     """x[p:p+3] = (lat, lon [rad], h [m]) corrected by the error estimate dx[e:e+3] = (east, north,
     up) [m], estimated minus true: the true position is the estimate minus the error."""
