@@ -120,3 +120,40 @@ def column_max_abs(A, j):
         if a > m:
             m = a
     return m
+
+
+@jit
+def solve(A, B):
+    """X (n, m) with A X = B for a square A (n, n): Gaussian elimination with partial pivoting, then
+    back substitution (the algorithm of LAPACK's ``gesv``, without numba's LAPACK wrapper and its
+    seconds of compile; an exactly singular A gives inf or NaN, not an error)."""
+    n = A.shape[0]
+    m = B.shape[1]
+    LU = A.copy()
+    X = B.copy()
+    for k in range(n):
+        p = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > big:
+                big = abs(LU[i, k])
+                p = i
+        if p != k:
+            for j in range(n):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+            for j in range(m):
+                X[k, j], X[p, j] = X[p, j], X[k, j]
+        piv = LU[k, k]
+        for i in range(k + 1, n):
+            f = LU[i, k] / piv
+            for j in range(k + 1, n):
+                LU[i, j] -= f * LU[k, j]
+            for j in range(m):
+                X[i, j] -= f * X[k, j]
+    for k in range(n - 1, -1, -1):
+        for j in range(m):
+            v = X[k, j]
+            for t in range(k + 1, n):
+                v -= LU[k, t] * X[t, j]
+            X[k, j] = v / LU[k, k]
+    return X

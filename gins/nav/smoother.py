@@ -22,20 +22,38 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from gins.nav.small import all_finite_mat, copy_mat, copy_vec, matmul, matvec, solve
+
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# products, solve and copies by element (gins.nav.small), not numba's BLAS/LAPACK wrappers, slice
+# assignments and fancy indexing: each costs seconds of first-run compile time (issue 14)
 
 
 @jit
 def gain(Pp, Phi, Pm_next):
     """A = P+ Phi^T (P-)^-1, through a solve on the unit-diagonal scaling of P- (its diagonal spans
     metres squared to (rad/s)^2)."""
-    if not (np.isfinite(Pp).all() and np.isfinite(Phi).all() and np.isfinite(Pm_next).all()):
-        return np.zeros_like(Pp)  # a diverged forward pass: nothing to carry back
-    d = 1.0 / np.sqrt(np.maximum(np.diag(Pm_next), 1e-300))
-    Pn = Pm_next * np.outer(d, d) + np.eye(len(d)) * 1e-12  # a state without variance (a fixed block)
-    B = (Phi @ Pp) * d[:, None]          # D Phi P+
-    At = np.linalg.solve(Pn, B) * d[:, None]
-    return np.ascontiguousarray(At.T)
+    n = Pp.shape[0]
+    if not (all_finite_mat(Pp) and all_finite_mat(Phi) and all_finite_mat(Pm_next)):
+        return np.zeros((n, n))  # a diverged forward pass: nothing to carry back
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = 1.0 / np.sqrt(max(Pm_next[i, i], 1e-300))
+    Pn = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            # 1e-12 on the diagonal: a state without variance (a fixed block)
+            Pn[i, j] = Pm_next[i, j] * (d[i] * d[j]) + (1e-12 if i == j else 0.0)
+    B = matmul(Phi, Pp)
+    for i in range(n):                   # D Phi P+
+        for j in range(n):
+            B[i, j] *= d[i]
+    At = solve(Pn, B)
+    A = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            A[j, i] = At[i, j] * d[i]
+    return A
 
 
 @jit
@@ -49,28 +67,60 @@ def rts_block(Pm, Pp, Phi, dxm, dxp, jump, group, cols, s, M, gsum, gcount, last
     overwrites ``Pp`` with the smoothed covariances, updates ``M`` for epoch 0 and adds the
     block's part to ``gsum`` and ``gcount``; a log run block by block from its end gives the same
     numbers as one block (see ``rts_backward`` for the arrays)."""
-    L = dxp.shape[0]
+    L, n = dxp.shape
+    c = len(cols)
     if last:
-        s[L - 1] = dxp[L - 1]
+        copy_vec(s[L - 1], dxp[L - 1])
         g = group[L - 1]
         if g >= 0:
-            M[:, :] = Pp[L - 1][:, cols]
-            gsum[g] += M[cols, :] + M[cols, :].T - Pp[L - 1][cols][:, cols]
+            for i in range(n):
+                for b in range(c):
+                    M[i, b] = Pp[L - 1, i, cols[b]]
+            _add_group(gsum[g], M, Pp[L - 1], cols)
             gcount[g] += 1
+    r = np.empty(n)
+    D = np.empty((n, n))
     for k in range(L - 2, -1, -1):
         A = gain(Pp[k], Phi[k + 1], Pm[k + 1])
-        s[k] = dxp[k] + A @ (s[k + 1] + jump[k + 1] - dxm[k + 1])
-        Ps = Pp[k] + A @ (Pp[k + 1] - Pm[k + 1]) @ A.T
-        Ps = 0.5 * (Ps + Ps.T)
+        for i in range(n):
+            r[i] = s[k + 1, i] + jump[k + 1, i] - dxm[k + 1, i]
+        Ar = matvec(A, r)
+        for i in range(n):
+            s[k, i] = dxp[k, i] + Ar[i]
+        for i in range(n):
+            for j in range(n):
+                D[i, j] = Pp[k + 1, i, j] - Pm[k + 1, i, j]
+        ADA = matmul(matmul(A, D), np.ascontiguousarray(A.T))
+        for i in range(n):
+            for j in range(n):
+                D[i, j] = Pp[k, i, j] + ADA[i, j]
+        Ps = np.empty((n, n))
+        for i in range(n):   # symmetrized
+            for j in range(n):
+                Ps[i, j] = 0.5 * (D[i, j] + D[j, i])
         g = group[k]
         if g >= 0:
             if group[k + 1] == g:
-                M[:, :] = Ps[:, cols] + A @ M
+                AM = matmul(A, M)
+                for i in range(n):
+                    for b in range(c):
+                        M[i, b] = Ps[i, cols[b]] + AM[i, b]
             else:
-                M[:, :] = Ps[:, cols]
-            gsum[g] += M[cols, :] + M[cols, :].T - Ps[cols][:, cols]
+                for i in range(n):
+                    for b in range(c):
+                        M[i, b] = Ps[i, cols[b]]
+            _add_group(gsum[g], M, Ps, cols)
             gcount[g] += 1
-        Pp[k] = Ps
+        copy_mat(Pp[k], Ps)
+
+
+@jit
+def _add_group(G, M, Ps, cols):
+    """G += M[cols, :] + M[cols, :]^T - Ps[cols][:, cols] by element (G (c, c), M (n, c))."""
+    c = len(cols)
+    for a in range(c):
+        for b in range(c):
+            G[a, b] += M[cols[a], b] + M[cols[b], a] - Ps[cols[a], cols[b]]
 
 
 @jit
@@ -120,12 +170,13 @@ def interpolate(t, t_ep, s, jump, fallback):
         while e + 1 < N and t_ep[e + 1] <= t[i]:
             e += 1
         if t[i] < t_ep[0]:
-            corr[i] = s[0]
+            copy_vec(corr[i], s[0])
         elif e + 1 >= N:
-            corr[i] = fallback[i] if fallback.shape[0] == n_t else fallback[0]
+            copy_vec(corr[i], fallback[i] if fallback.shape[0] == n_t else fallback[0])
             if t[i] == t_ep[N - 1]:
-                corr[i] = s[N - 1]
+                copy_vec(corr[i], s[N - 1])
         else:
             w = (t[i] - t_ep[e]) / (t_ep[e + 1] - t_ep[e])
-            corr[i] = (1.0 - w) * s[e] + w * (s[e + 1] + jump[e + 1])
+            for j in range(n):   # by element, the same sums as the row expression
+                corr[i, j] = (1.0 - w) * s[e, j] + w * (s[e + 1, j] + jump[e + 1, j])
     return corr

@@ -21,14 +21,14 @@ import pytest
 from numba import types
 from numba.core.registry import CPUDispatcher
 
-from gins.nav import attitude, compiled, engine, error_model, gating, mechanization, small
+from gins.nav import attitude, compiled, engine, error_model, gating, mechanization, small, smoother
 from gins.nav import measurements as meas
 from gins.nav.measurements import ahrs_heading, depth, dr_velocity, gps, heading, tilt
 from gins.nav.process import ins, position
 from gins.nav.state import ins_layout
 
 KERNEL_MODULES = (engine, gating, error_model, mechanization, attitude, small, ins, position, meas, ahrs_heading,
-                  depth, dr_velocity, gps, heading, tilt)
+                  depth, dr_velocity, gps, heading, tilt, smoother)
 
 
 def _kernels():
@@ -146,6 +146,9 @@ def test_small_products_are_numpys(m, k, n):
     M = rng.normal(size=(m, m))
     w = rng.normal(size=m)
     assert abs(small.quadratic(w, M) - w @ M @ w) <= 2 * m * eps * (np.abs(w) @ np.abs(M) @ np.abs(w))
+    if m == k:   # the solve (partial pivoting) against LAPACK's: round-off of the condition number's order
+        X = small.solve(M, A)
+        assert np.abs(X - np.linalg.solve(M, A)).max() <= 10 * m * eps * np.linalg.cond(M) * np.abs(X).max()
     dst = np.zeros((m, k))
     small.copy_mat(dst, A)
     out = np.zeros(k)
