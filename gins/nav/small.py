@@ -13,6 +13,9 @@ import numba
 import numpy as np
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# compiled into its one caller (numba IR inlining): not a library of its own that every
+# caller up the chain re-optimizes and re-emits (first-run compile time)
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @jit
@@ -40,6 +43,16 @@ def matvec(A, v):
         for t in range(k):
             s += A[i, t] * v[t]
         out[i] = s
+    return out
+
+
+@jit
+def outer(u, v):
+    """``np.outer(u, v)`` (m, n) by element (numba's ``np.outer`` costs two seconds of compile)."""
+    out = np.empty((len(u), len(v)))
+    for i in range(len(u)):
+        for j in range(len(v)):
+            out[i, j] = u[i] * v[j]
     return out
 
 
@@ -75,3 +88,72 @@ def copy_mat(dst, src):
     for i in range(src.shape[0]):
         for j in range(src.shape[1]):
             dst[i, j] = src[i, j]
+
+
+@inline
+def all_finite_vec(v) -> bool:
+    """``np.isfinite(v).all()`` by element."""
+    for i in range(len(v)):
+        if not np.isfinite(v[i]):
+            return False
+    return True
+
+
+@inline
+def all_finite_mat(A) -> bool:
+    """``np.isfinite(A).all()`` by element."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if not np.isfinite(A[i, j]):
+                return False
+    return True
+
+
+@inline
+def column_max_abs(A, j):
+    """``np.abs(A[:, j]).max()`` by element: NaN if the column holds one (as numpy's max)."""
+    m = abs(A[0, j])
+    for i in range(1, A.shape[0]):
+        a = abs(A[i, j])
+        if np.isnan(a):
+            return a
+        if a > m:
+            m = a
+    return m
+
+
+@jit
+def solve(A, B):
+    """X (n, m) with A X = B for a square A (n, n): Gaussian elimination with partial pivoting, then
+    back substitution (the algorithm of LAPACK's ``gesv``, without numba's LAPACK wrapper and its
+    seconds of compile; an exactly singular A gives inf or NaN, not an error)."""
+    n = A.shape[0]
+    m = B.shape[1]
+    LU = A.copy()
+    X = B.copy()
+    for k in range(n):
+        p = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > big:
+                big = abs(LU[i, k])
+                p = i
+        if p != k:
+            for j in range(n):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+            for j in range(m):
+                X[k, j], X[p, j] = X[p, j], X[k, j]
+        piv = LU[k, k]
+        for i in range(k + 1, n):
+            f = LU[i, k] / piv
+            for j in range(k + 1, n):
+                LU[i, j] -= f * LU[k, j]
+            for j in range(m):
+                X[i, j] -= f * X[k, j]
+    for k in range(n - 1, -1, -1):
+        for j in range(m):
+            v = X[k, j]
+            for t in range(k + 1, n):
+                v -= LU[k, t] * X[t, j]
+            X[k, j] = v / LU[k, k]
+    return X
