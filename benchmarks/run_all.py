@@ -41,6 +41,8 @@ BENCHES: dict[str, tuple[str, list[str], int]] = {
                 ["benchmarks/heading_bench.py"], 4),
     "mission": ("gins pipeline on a 200-dive Seaglider mission (dr), against the basestation's linear DR",
                 ["benchmarks/mission_bench.py", "--dives", "200", "--jobs", "2"], 2),
+    "memory": ("peak memory of gins process against log length (Parquet and MCAP input, with and without the "
+               "smoother), against a one-minute log", ["benchmarks/memory_bench.py", "--hours", "1", "6"], 12),
 }
 
 

@@ -484,7 +484,8 @@ def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
     default-mems before the fix; 15.4 deg while a recovery inflated every state its sensor touches,
     0.28 deg since it inflates along what the measurement sees). With default-mems (its magnetometer
     noise a seventh of the real one: about half the heading updates gated) the heading recoveries
-    pulled pitch and roll 8.7 and 7.6 deg off through the inflated attitude; now 0.20 and 0.17."""
+    pulled pitch and roll 8.7 and 7.6 deg off through the inflated attitude; now 0.20 and 0.17 here
+    (0.19 and 0.12 in the README's pipeline run)."""
     from gins import profile
     from gins.align import align
     from gins.nav.filters import Options, run_filter
