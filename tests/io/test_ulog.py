@@ -484,8 +484,7 @@ def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
     default-mems before the fix; 15.4 deg while a recovery inflated every state its sensor touches,
     0.28 deg since it inflates along what the measurement sees). With default-mems (its magnetometer
     noise a seventh of the real one: about half the heading updates gated) the heading recoveries
-    pulled pitch and roll 8.7 and 7.6 deg off through the inflated attitude; now 0.20 and 0.17 here
-    (0.19 and 0.12 in the README's pipeline run)."""
+    pulled pitch and roll 8.7 and 7.6 deg off through the inflated attitude; now 0.19 and 0.12."""
     from gins import profile
     from gins.align import align
     from gins.nav.filters import Options, run_filter
@@ -512,7 +511,7 @@ def test_sample_ulg_ekf_rk4_follows_the_autopilot(sample):
     assert 2 * rms["pitch"] < bad["pitch"] < 0.6, bad      # measured 0.28 against 0.075
     dm = profile.load(Path(__file__).resolve().parents[2] / "calibration" / "default-mems.toml")
     mems = _attitude_rms(run_filter(al, dm, "ekf-rk4", opts).nav, al["ahrs"])
-    assert mems["pitch"] < 0.4 and mems["roll"] < 0.35 and mems["heading"] < 1.8, mems   # 0.20, 0.17, 0.91
+    assert mems["pitch"] < 0.4 and mems["roll"] < 0.25 and mems["heading"] < 1.8, mems   # 0.19, 0.12, 0.92
 
 
 def test_raw_imu_missing_says_what_is_missing(tmp_path, run):
