@@ -12,20 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.special import gammaincinv
 
+from gins.nav.chi2 import chi2_ppf as chi2_ppf  # where the filters and dead_reckoning take it
+from gins.nav.chi2 import chi2_sf
 from gins.nav.measurements import BY_CODE, REGISTRY
 
 DIVERGED_WINDOW_S = 60.0
 DIVERGED_REJECTED = 0.5   # fraction of a window's measurements rejected
 DIVERGED_WINDOWS = 3      # consecutive windows, lasting to the end of the log
 _DOF = np.array([BY_CODE[k].dof for k in range(len(BY_CODE))])
-
-
-def chi2_ppf(p, dof):
-    """The chi-square quantile: ``scipy.stats.chi2.ppf(p, dof)`` to the bit (which is this), without
-    importing scipy.stats (45 MB)."""
-    return 2.0 * gammaincinv(np.asarray(dof) / 2.0, p)
 
 
 def add_nis_columns(nav: pd.DataFrame, r0: int, row, kind, nis, acc) -> None:
@@ -108,8 +103,9 @@ class NisWindows:
         if self.cur >= 0:
             r, df = np.concatenate(self.vals), np.concatenate(self.dofs)
             if len(r) >= 5:
-                k = df.sum()
-                if r.mean() > chi2_ppf(0.999, k) / k:
+                k = int(df.sum())
+                # the mean above chi2_ppf(0.999, k) / k, as its tail (one evaluation, no quantile search)
+                if chi2_sf(r.mean() * k, k) < 0.001:
                     self.bad.append(self.cur)
         self.vals, self.dofs = [], []
 
