@@ -52,9 +52,15 @@ class StreamWriter:
         self._held: list[pa.Table] = []
 
     def write(self, df) -> None:
-        table = pa.table({c: pa.array(np.asarray(df[c].to_numpy())) for c in df.columns})
+        """Add a chunk of rows: a DataFrame, or a mapping of column name to 1-D array (written as
+        they are, with no table in between)."""
+        if isinstance(df, pd.DataFrame):
+            arrays = {c: np.asarray(df[c].to_numpy()) for c in df.columns}
+        else:
+            arrays = {c: np.asarray(v) for c, v in df.items()}
+        table = pa.table({c: pa.array(v) for c, v in arrays.items()})
         if self._w is None:
-            self.columns = list(df.columns)
+            self.columns = list(arrays)
             # without the Arrow schema in the file, its key-value metadata (added at close) is the
             # schema's metadata to readers; the column types are the Parquet ones (int64, double, int8)
             self._w = pq.ParquetWriter(self.path, table.schema, compression="zstd", use_dictionary=False,

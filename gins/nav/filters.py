@@ -608,9 +608,9 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     covs, last, n_rows = [], None, 0
     for ch in windows.forward(inp, win, model, state, record, bool(opts.keep_cov), window, max_epochs):
         states = ch.out if closed else engine.apply_corrections(ch.out, lay.nom, lay.err, ch.dx_out)
-        df = solution_table(ch.t_ns, states, ch.cov, lay,
-                            nis_columns(len(states), ch.r0, ch.m_row, ch.m_kind, ch.m_nis, ch.m_acc))
-        sink.write(FORWARD, df)
+        cols = solution_columns(ch.t_ns, states, ch.cov, lay,
+                                nis_columns(len(states), ch.r0, ch.m_row, ch.m_kind, ch.m_nis, ch.m_acc))
+        sink.write(FORWARD, cols)
         t_rows = (ch.t_ns - t0) / NS
         divg.feed_states(t_rows, states[:, lay.n("VEL")], np.isfinite(states).all(axis=1))
         counts.feed(ch.m_kind, ch.m_acc)
@@ -618,16 +618,17 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
         divg.feed(ch.m_t, ch.m_acc)
         _closures(dvs, closure, closed_dive, t0, ch)
         if flight is not None:
-            flight.feed(df)
+            flight.feed(pd.DataFrame(cols))
         if record:
             rec.add(ch.r0, t_rows, ch.out, ch.cov, ch.dx_out, ch.hist)
             met.append({"row": ch.m_row, "kind": ch.m_kind, "nis": ch.m_nis, "acc": ch.m_acc})
         if opts.keep_cov:
             covs.append(ch.covs[:, nine][:, :, nine])
-        last = df.iloc[-1]
-        n_rows += len(df)
+        last = cols
+        n_rows += len(states)
         if progress is not None:
             progress(min(1.0, (ch.t_ns[-1] - t0) / max(c.t_last - t0, 1)))
+    last = last_row(last) if last is not None else None
     if counts.total.sum() == 0:
         raise InputError(f"{view.source}: no usable aiding measurements (mag heading, tilt, DR speed, depth, GPS)")
     recov = state.recoveries
@@ -688,14 +689,15 @@ def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Sc
     for r0, t_ns, states, cov in smoothing.smoothed_rows(rec, sm, inp.imu, t0, rows):
         i0, i1 = met.search("row", r0, "left"), met.search("row", r0 + len(states) - 1, "right")
         m = met.read(i0, i1)
-        df = solution_table(t_ns, states, cov, lay, nis_columns(len(states), r0, m["row"], m["kind"], m["nis"],
-                                                                m["acc"]))
+        cols = solution_columns(t_ns, states, cov, lay, nis_columns(len(states), r0, m["row"], m["kind"], m["nis"],
+                                                                    m["acc"]))
         if widen is not None:
-            widen(df)
-        sink.write(NAV, df)
-        last = df.iloc[-1]
+            cols = pd.DataFrame(cols)
+            widen(cols)
+        sink.write(NAV, cols)
+        last = cols
         report(0.5 + 0.5 * (r0 + len(states)) / n_rows)
-    return sm, last
+    return sm, last_row(last) if last is not None else None
 
 
 def _consider(lay: StateLayout, prof: dict, opts: Options) -> Consider:
@@ -791,14 +793,28 @@ def _dive_table(lg, lay, dvs, closure, flight, smooth, last, cons: Consider, div
     return dives.table(dvs, dac, dac_std, dist, closure)
 
 
+def last_row(table) -> pd.Series:
+    """The last row of a solution chunk (a DataFrame or ``solution_columns``' arrays) as a Series."""
+    if isinstance(table, pd.DataFrame):
+        return table.iloc[-1]
+    return pd.DataFrame({c: v[-1:] for c, v in table.items()}).iloc[0]
+
+
 def solution_table(t_ns, states, cov, lay: StateLayout, extra: dict | None = None) -> pd.DataFrame:
-    """The solution's columns from the nominal states and the covariance summaries (engine.summarize),
-    then the columns ``extra`` (the NIS columns), made in one go."""
+    """``solution_columns`` as a DataFrame."""
+    return pd.DataFrame(solution_columns(t_ns, states, cov, lay, extra))
+
+
+def solution_columns(t_ns, states, cov, lay: StateLayout, extra: dict | None = None) -> dict[str, np.ndarray]:
+    """The solution's columns (name -> array, in the table's order) from the nominal states and the
+    covariance summaries (engine.summarize), then the columns ``extra`` (the NIS columns): what the
+    sinks write column by column, with no table in between."""
     n = lay.n_err
     q = states[:, lay.n("ATT")]
     pos = states[:, lay.n("POS")]
     vel = states[:, lay.n("VEL")]
-    h, p, r = frames.quat_to_euler(q)
+    C = frames.quat_to_dcm(q)
+    h, p, r = frames.dcm_to_euler(C)
     d = {"t": t_ns, "lat": np.degrees(pos[:, 0]), "lon": np.degrees(pos[:, 1]), "alt": pos[:, 2],
          "v_e": vel[:, 0], "v_n": vel[:, 1], "v_u": vel[:, 2],
          "heading": np.degrees(h), "pitch": np.degrees(p), "roll": np.degrees(r)}
@@ -807,9 +823,8 @@ def solution_table(t_ns, states, cov, lay: StateLayout, extra: dict | None = Non
     d.update({"lat_std": sp[:, 1], "lon_std": sp[:, 0], "alt_std": sp[:, 2],
               "v_e_std": sv[:, 0], "v_n_std": sv[:, 1], "v_u_std": sv[:, 2]})
     # Euler-angle std from the full phi covariance through the exact Jacobian
-    J = euler_jacobians(np.ascontiguousarray(frames.quat_to_dcm(q)))
-    P_att = cov[:, n:n + 9].reshape(-1, 3, 3)
-    var_e = np.einsum("nij,njk,nik->ni", J, P_att, J)
+    J = euler_jacobians(np.ascontiguousarray(C))
+    var_e = _diag_sandwich(J, cov[:, n:n + 9].reshape(-1, 3, 3))
     d.update({"heading_std": np.degrees(np.sqrt(np.maximum(var_e[:, 0], 0))),
               "pitch_std": np.degrees(np.sqrt(np.maximum(var_e[:, 1], 0))),
               "roll_std": np.degrees(np.sqrt(np.maximum(var_e[:, 2], 0)))})
@@ -834,4 +849,18 @@ def solution_table(t_ns, states, cov, lay: StateLayout, extra: dict | None = Non
         d["aoa"] = np.degrees(states[:, lay.n("AOA")][:, 0])
         d["aoa_std"] = np.degrees(sd[:, lay.e("AOA")][:, 0])
     d.update(extra or {})
-    return pd.DataFrame(d)
+    return d
+
+
+def _diag_sandwich(J: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The diagonals (n, 3) of ``J P J^T`` for (n, 3, 3) stacks: ``np.einsum("nij,njk,nik->ni", J,
+    P, J)`` to the bit (the same products, (J_ij P_jk) J_ik, summed in the same order) at half its cost."""
+    out = np.empty((len(J), 3))
+    for i in range(3):
+        acc = None
+        for j in range(3):
+            for k in range(3):
+                term = J[:, i, j] * P[:, j, k] * J[:, i, k]
+                acc = term if acc is None else acc + term
+        out[:, i] = acc
+    return out

@@ -21,19 +21,29 @@ from gins.io.streams import Log
 FORWARD, NAV = "forward-pass", "smoothed"
 
 
+def columns_of(table) -> dict[str, np.ndarray]:
+    """A chunk handed to a sink (a DataFrame, or a mapping of column name to 1-D array, as
+    ``gins.nav.filters.solution_columns`` makes it) as its columns' arrays, in order."""
+    if isinstance(table, pd.DataFrame):
+        return {c: table[c].to_numpy() for c in table.columns}
+    return {c: np.asarray(v) for c, v in table.items()}
+
+
 class MemorySink:
     """The solution's streams collected in memory: ``frames[name]``."""
 
     def __init__(self) -> None:
-        self._parts: dict[str, list[pd.DataFrame]] = {}
+        self._parts: dict[str, list[dict[str, np.ndarray]]] = {}
         self.frames: dict[str, pd.DataFrame] = {}
 
-    def write(self, key: str, df: pd.DataFrame) -> None:
-        self._parts.setdefault(key, []).append(df)
+    def write(self, key: str, df) -> None:
+        """Keep a chunk (a DataFrame or a mapping of column arrays) of stream ``key``."""
+        self._parts.setdefault(key, []).append(columns_of(df))
 
     def finish(self, key: str, name: str, meta: dict) -> None:
         parts = self._parts.pop(key, [])
-        self.frames[name] = pd.concat(parts, ignore_index=True) if len(parts) > 1 else parts[0].reset_index(drop=True)
+        cols = parts[0] if len(parts) == 1 else {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+        self.frames[name] = pd.DataFrame(cols)
 
     def table(self, name: str, df: pd.DataFrame, meta: dict) -> None:
         self.frames[name] = df
@@ -49,7 +59,8 @@ class ParquetSink:
         self.folder = Path(folder)
         self._open: dict = {}
 
-    def write(self, key: str, df: pd.DataFrame) -> None:
+    def write(self, key: str, df) -> None:
+        """Write a chunk (a DataFrame or a mapping of column arrays) of stream ``key``."""
         from gins.io.parquet import StreamWriter
 
         if key not in self._open:

@@ -45,7 +45,9 @@ class WindowAiding(AidingData):
         self._c = c
         self._heading_std = heading_std
         self._tilt_stamps = tilt_stamps
-        self._mag_rows = mag_rows   # (table, i0, i1): where the window's magnetometer rows are
+        # (table, i0, i1, blocks): where the window's magnetometer rows are, and the blocks of them
+        # calibrated so far ({first row: field}; ``Windows._field_blocks``)
+        self._mag_rows = mag_rows
 
     def field_body(self, mg) -> np.ndarray:
         """The window's rows calibrated in the blocks of ``FIELD_BLOCK`` rows of the whole log they
@@ -53,10 +55,13 @@ class WindowAiding(AidingData):
         kernel), so each row is always computed in the same product, whatever the window."""
         if self._mag_rows is None:
             return super().field_body(mg)
-        table, i0, i1 = self._mag_rows
+        table, i0, i1, blocks = self._mag_rows
         a0, a1 = (i0 // FIELD_BLOCK) * FIELD_BLOCK, min(-(-i1 // FIELD_BLOCK) * FIELD_BLOCK, table.n)
-        parts = [super(WindowAiding, self).field_body(pd.DataFrame(table.read(a, min(a + FIELD_BLOCK, a1))))
-                 for a in range(a0, a1, FIELD_BLOCK)]
+        parts = []
+        for a in range(a0, a1, FIELD_BLOCK):   # a block's rows: a .. min(a + FIELD_BLOCK, table.n) - 1
+            if a not in blocks:
+                blocks[a] = super().field_body(pd.DataFrame(table.read(a, min(a + FIELD_BLOCK, a1))))
+            parts.append(blocks[a])
         h = np.concatenate(parts)[i0 - a0:i1 - a0] if parts else np.zeros((0, 3))
         if len(h) != len(mg):
             raise AssertionError("magnetometer rows out of step")
@@ -134,6 +139,7 @@ class Windows:
         if any(m.code == GPS_CODE for m in self.models):   # a fix's R depends on its whole burst
             self._gps = next(m for m in self.models if m.code == GPS_CODE).prepare(self._aiding(Log(), None, None))
         self.fallback_tilt = c.mag_ok <= 1   # no magnetometer stamps: tilt once a second
+        self._field_blocks: dict[int, np.ndarray] = {}   # WindowAiding.field_body's calibrated blocks
 
     # ------------------------------------------------------------------ one window
     def _rows(self, name: str, lo, hi, before: bool = False) -> pd.DataFrame | None:
@@ -192,7 +198,11 @@ class Windows:
             else:
                 i0, i1 = mag_rows
             mg = self.inp.mag_frame(i0, i1)
-            where = (mag, i0, i1)
+            where = (mag, i0, i1, self._field_blocks)
+            # the windows go forward: a block before this window's first is not asked for again
+            # (the initial heading's rows, asked for before the first window, are the first blocks)
+            for a in [a for a in self._field_blocks if a + FIELD_BLOCK <= i0]:
+                del self._field_blocks[a]
             lg.add("mag", mg)
             if len(mg):   # heading at every row; tilt at the rows with a field, unless once a second
                 stamps.append(mg["t"].to_numpy())
