@@ -393,6 +393,8 @@ def scan(inp: FilterInput, prof: dict) -> LogConstants:
     mag_ok = _Diffs(lambda d: d)
     ok_rows, first_ok = 0, -1
     for refine in (False, True):
+        if refine and all(m.complete for d in (imu, sec, mag_all, mag_ok) for m in d.medians):
+            break   # every median known from the first pass (a log of up to median.HELD samples)
         prev = prev_s = None
         for b in _blocks(inp.imu, "t"):
             prev = imu.feed(b["t"], prev, refine)
