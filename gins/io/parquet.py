@@ -42,7 +42,11 @@ class StreamWriter:
     The file holds what ``write_stream`` writes (same columns, types and metadata, zstd), in row
     groups of ``ROW_GROUP_ROWS`` rows (the chunks are held until they make one: the writer keeps
     about 40 kB of metadata per row group of 47 columns until it closes, 850 bytes a column chunk,
-    so that small row groups would grow with the log); complete only once closed (not atomic)."""
+    so that small row groups would grow with the log); complete only once closed (not atomic).
+
+    A row group is encoded, compressed and written by a thread of its own while the caller makes
+    the next (pyarrow lets go of the GIL there, and the filter's kernel does too): one row group in
+    flight at a time, its error raised by the next ``write`` or by ``close``."""
 
     def __init__(self, path: str | os.PathLike, **meta: str):
         self.path = Path(path)
@@ -50,6 +54,8 @@ class StreamWriter:
         self.columns: list[str] | None = None
         self._w: pq.ParquetWriter | None = None
         self._held: list[pa.Table] = []
+        self._pool = None       # the writing thread (a ThreadPoolExecutor of one), made at the first row group
+        self._pending = None    # the row group being written (a Future)
 
     def write(self, df) -> None:
         """Add a chunk of rows: a DataFrame, or a mapping of column name to 1-D array (written as
@@ -72,15 +78,35 @@ class StreamWriter:
     def _flush(self) -> None:
         if self._held:
             rows = pa.concat_tables(self._held)   # the chunks as they are, one row group
-            self._w.write_table(rows, row_group_size=len(rows))
             self._held = []
+            self._wait()
+            if self._pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._pool = ThreadPoolExecutor(1, thread_name_prefix="gins-parquet")
+            self._pending = self._pool.submit(self._w.write_table, rows, row_group_size=len(rows))
+
+    def _wait(self) -> None:
+        """Wait for the row group in flight; its error, if any, raised here."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def _stop(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     def close(self, name: str, log_meta: dict | None = None) -> None:
         """Finish the file as stream ``name`` with the log's metadata ``log_meta``."""
         info = {"stream": name, "units": stream_units(name, self.columns or [], self.meta), "meta": self.meta,
                 "log": log_meta or {}}
         kv = {META_KEY.decode(): json.dumps(info)}
-        self._flush()
+        try:
+            self._flush()
+            self._wait()
+        finally:
+            self._stop()
         if hasattr(self._w, "add_key_value_metadata"):
             self._w.add_key_value_metadata(kv)
             self._w.close()
@@ -98,6 +124,12 @@ class StreamWriter:
 
     def abort(self) -> None:
         self._held = []
+        try:
+            self._wait()
+        except Exception:   # the file is thrown away: the error raised is the run's own
+            pass
+        finally:
+            self._stop()
         if self._w is not None:
             self._w.close()
         self.path.unlink(missing_ok=True)
