@@ -606,7 +606,10 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     flight = DiveFlight(dvs) if (dvs and lay.has("CURRENT")) else None
     nine = np.r_[lay.e("POS"), lay.e("VEL"), lay.e("ATT")]
     covs, last, n_rows = [], None, 0
-    for ch in windows.forward(inp, win, model, state, record, bool(opts.keep_cov), window, max_epochs):
+
+    def take(ch: windows.Chunk) -> None:
+        """A chunk's solution rows to the sink, its measurements to the tallies, its records kept."""
+        nonlocal last, n_rows
         states = ch.out if closed else engine.apply_corrections(ch.out, lay.nom, lay.err, ch.dx_out)
         cols = solution_columns(ch.t_ns, states, ch.cov, lay,
                                 nis_columns(len(states), ch.r0, ch.m_row, ch.m_kind, ch.m_nis, ch.m_acc))
@@ -626,8 +629,13 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
             covs.append(ch.covs[:, nine][:, :, nine])
         last = cols
         n_rows += len(states)
-        if progress is not None:
-            progress(min(1.0, (ch.t_ns[-1] - t0) / max(c.t_last - t0, 1)))
+
+    with _Behind() as behind:   # each chunk taken while the kernel runs the next
+        for ch in windows.forward(inp, win, model, state, record, bool(opts.keep_cov), window, max_epochs):
+            behind.submit(take, ch)
+            if progress is not None:
+                progress(min(1.0, (ch.t_ns[-1] - t0) / max(c.t_last - t0, 1)))
+        behind.join()
     last = last_row(last) if last is not None else None
     if counts.total.sum() == 0:
         raise InputError(f"{view.source}: no usable aiding measurements (mag heading, tilt, DR speed, depth, GPS)")
@@ -669,6 +677,37 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
         sink.table("dives", dives_df, meta)
     nav_cov = np.concatenate(covs) if opts.keep_cov else None
     return NavResult(None, cnt, warnings, nav_cov, meta, None, dives_df, n_rows, last)
+
+
+class _Behind:
+    """Work done one step behind the caller, in order, by a thread of its own: ``submit(f, *args)``
+    waits for the piece before, then starts this one; ``join`` waits for the last. The engine's
+    kernel lets go of the GIL, so that a chunk's solution table and tallies are made while the
+    kernel runs the next chunk (the same work in the same order: the same numbers). A piece's
+    error is raised by the next ``submit`` or ``join``; leaving the ``with`` block waits for the
+    piece in flight."""
+
+    def __init__(self) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="gins-chunks")
+        self._pending = None
+
+    def submit(self, f, *args) -> None:
+        self.join()
+        self._pending = self._pool.submit(f, *args)
+
+    def join(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def __enter__(self) -> _Behind:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._pool.shutdown(wait=True)
+        self._pending = None
 
 
 def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Scratch, sink, t0: int, rows: int,
