@@ -83,3 +83,27 @@ def test_every_command_has_examples_in_its_help():
             if "Examples:" not in (c.help or ""):
                 missing.append(full)
     assert not missing, f"no examples in the help of: {', '.join(missing)}"
+
+
+def test_process_on_a_parquet_folder_imports_only_what_it_runs(tmp_path):
+    """``gins process`` on an aligned Parquet folder: no simulator, plotting, scipy of gins' own
+    (the chi-square gates are ``gins.nav.chi2``'s; numba itself imports scipy.linalg for its BLAS
+    check) and no MCAP code."""
+    from pathlib import Path
+
+    from gins.align import align
+    from gins.io import write_log
+    from gins.sim import simulate
+
+    root = Path(__file__).resolve().parents[1]
+    lg = simulate("trolley-line", duration=30.0, imu_rate=50.0, aiding_rate=5.0, seed=0)
+    lg.streams.pop("truth", None)
+    write_log(align(lg).log, tmp_path / "al")
+    mods = _modules_after("-q", "process", str(tmp_path / "al"), "-p", str(root / "calibration" / "sim-truth.toml"),
+                          "-o", str(tmp_path / "nav"))
+    assert (tmp_path / "nav" / "nav.parquet").is_file()
+    assert "gins.nav.filters" in mods   # the filter ran in the probe
+    unwanted = ("matplotlib", "gins.sim", "gins.report", "gins.align", "scipy.special", "scipy.stats", "scipy.optimize",
+                "scipy.signal", "scipy.interpolate", "gins.io.mcap_file", "gins.io.mcap_log", "mcap")
+    loaded = sorted(m for m in mods if any(m == h or m.startswith(h + ".") for h in unwanted))
+    assert loaded == [], loaded

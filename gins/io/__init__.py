@@ -18,11 +18,10 @@ import numpy as np
 
 from gins.errors import InputError
 from gins.io.atomic import atomic_dir, atomic_file, check_not_input
-from gins.io.mcap_file import MAGIC
-from gins.io.mcap_log import read_mcap, read_mcap_columns, write_mcap
 from gins.io.streams import STREAMS, Log, StreamSpec
 
-# gins.io.parquet (pyarrow, pandas) is imported where a Parquet file is read or written
+# gins.io.parquet (pyarrow, pandas) and the MCAP modules (mcap) are imported where such a file is
+# read or written: a run on a Parquet folder imports no MCAP code
 
 __all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_columns", "read_log", "write_log"]
 
@@ -41,6 +40,8 @@ def detect_format(path: str | os.PathLike) -> str:
             head = fh.read(8)
     except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a device that cannot be read
         raise InputError(f"{path!r}: cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
+    from gins.io.mcap_format import MAGIC
+
     if head == MAGIC:
         return "mcap"
     if head[:4] == b"PAR1":
@@ -67,6 +68,8 @@ def read_log(path: str | os.PathLike, topics: dict[str, str] | None = None, warn
         ignore_crc = IGNORE_CRC
     fmt = detect_format(path)
     if fmt == "mcap":
+        from gins.io.mcap_log import read_mcap
+
         lg = read_mcap(path, topics, ignore_crc=ignore_crc, streams=streams)
     else:
         from gins.io.parquet import read_parquet_dir
@@ -87,6 +90,8 @@ def read_columns(path: str | os.PathLike, topics: dict[str, str] | None = None, 
     if detect_format(path) != "mcap":
         lg = read_log(path, topics, warn=warn, streams=streams)
         return lg, {name: {c: df[c].to_numpy() for c in df.columns} for name, df in lg.streams.items()}
+    from gins.io.mcap_log import read_mcap_columns
+
     lg, columns = read_mcap_columns(path, topics, ignore_crc=ignore_crc, streams=streams)
     if warn:
         warn_problems(lg, path)
@@ -147,6 +152,8 @@ def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
     fmt = fmt or ("mcap" if str(path).endswith(".mcap") else "parquet")
     try:
         if fmt == "mcap":
+            from gins.io.mcap_log import write_mcap
+
             with atomic_file(path) as fh:
                 write_mcap(lg, fh, topics, level=level)
         elif fmt == "parquet":
