@@ -285,42 +285,62 @@ def forward(inp: FilterInput, win: Windows, model: engine.EngineModel, state: en
         window = n
     mt = model.as_tuple()
     st = state.as_tuple()
+    bounds = []
     a = 0
     while a < n - 1:
-        b = min(a + window, n - 1)
+        bounds.append((a, min(a + window, n - 1)))
+        a = bounds[-1][1]
+
+    def prepare(a: int, b: int):
         tw = imu.read(a, b + 1, ["t"])["t"]
-        tf = (tw - t0) / NS
         lo = None if a == 0 else int(tw[0])
         hi = None if b == n - 1 else int(tw[-1])
-        m_ns, kind, z, R = win.measurements(lo, hi)
-        t_m = (m_ns - t0) / NS
-        before = np.flatnonzero(t_m <= tf[0]) if a == 0 else np.zeros(0, np.int64)
-        after = np.flatnonzero(t_m > tf[-1]) if b == n - 1 else np.zeros(0, np.int64)
-        p0, p1 = len(before), len(t_m) - len(after)   # the measurements the engine meets
-        k_m = a + np.searchsorted(tf, t_m[p0:p1], side="left") - 1
-        new_ep = np.ones(p1 - p0, dtype=bool)
-        new_ep[1:] = t_m[p0 + 1:p1] != t_m[p0:p1 - 1]
-        parts = _chunks_of(k_m[new_ep], a, b, max_epochs)
-        for i, (a2, b2) in enumerate(parts):
-            j0 = p0 + int(np.searchsorted(k_m, a2, side="left"))
-            j1 = p0 + int(np.searchsorted(k_m, b2, side="left"))
-            g0 = a2 - 1 if a2 > 0 else 0
-            blk = imu.read(g0, b2 + 1)
-            t = (blk["t"] - t0) / NS
-            res = engine.run_chunk(t, blk["gyro"], blk["accel"], g0, a2 - g0, t_m[j0:j1], kind[j0:j1], z[j0:j1],
-                                   R[j0:j1], mt, st, int(new_ep[j0 - p0:j1 - p0].sum()), record, keep_cov)
-            out, cov, nis, acc, innov, covs, hist, dx_out = res
-            r0 = 0 if a2 == 0 else a2 + 1
-            # the measurements before the first sample (first chunk) and after the last (last chunk)
-            m0 = 0 if (a == 0 and i == 0) else j0
-            m1 = len(t_m) if (b == n - 1 and i == len(parts) - 1) else j1
-            k = m1 - m0
-            m_nis, m_acc, m_innov = np.full(k, np.nan), np.full(k, -1, np.int8), np.full((k, 3), np.nan)
-            m_row = np.empty(k, np.int64)
-            m_row[:j0 - m0] = 0
-            m_row[j1 - m0:] = n - 1
-            m_row[j0 - m0:j1 - m0] = k_m[j0 - p0:j1 - p0] + 1
-            m_nis[j0 - m0:j1 - m0], m_acc[j0 - m0:j1 - m0], m_innov[j0 - m0:j1 - m0] = nis, acc, innov
-            yield Chunk(r0, b2 + 1, blk["t"][r0 - g0:], out, cov, dx_out, covs, hist, m_ns[m0:m1], t_m[m0:m1],
-                        kind[m0:m1], m_row, m_nis, m_acc, m_innov)
-        a = b
+        return tw, win.measurements(lo, hi)
+
+    # the next window's measurements are prepared by a thread of its own while the engine (which lets
+    # go of the GIL) runs this window's chunks: one window ahead, every window in order (``win``
+    # carries running sums and calibrated blocks from one to the next), the same numbers
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1, thread_name_prefix="gins-windows") as ahead:
+        nxt = ahead.submit(prepare, *bounds[0]) if bounds else None
+        for w, (a, b) in enumerate(bounds):
+            tw, (m_ns, kind, z, R) = nxt.result()
+            nxt = ahead.submit(prepare, *bounds[w + 1]) if w + 1 < len(bounds) else None
+            yield from _window_chunks(imu, n, t0, a, b, tw, m_ns, kind, z, R, mt, st, record, keep_cov, max_epochs)
+
+
+def _window_chunks(imu, n: int, t0: int, a: int, b: int, tw, m_ns, kind, z, R, mt, st, record: bool, keep_cov: bool,
+                   max_epochs: int) -> Iterator[Chunk]:
+    """The engine over the window of IMU intervals a..b-1 with its measurements, a chunk at a time."""
+    tf = (tw - t0) / NS
+    t_m = (m_ns - t0) / NS
+    before = np.flatnonzero(t_m <= tf[0]) if a == 0 else np.zeros(0, np.int64)
+    after = np.flatnonzero(t_m > tf[-1]) if b == n - 1 else np.zeros(0, np.int64)
+    p0, p1 = len(before), len(t_m) - len(after)   # the measurements the engine meets
+    k_m = a + np.searchsorted(tf, t_m[p0:p1], side="left") - 1
+    new_ep = np.ones(p1 - p0, dtype=bool)
+    new_ep[1:] = t_m[p0 + 1:p1] != t_m[p0:p1 - 1]
+    parts = _chunks_of(k_m[new_ep], a, b, max_epochs)
+    for i, (a2, b2) in enumerate(parts):
+        j0 = p0 + int(np.searchsorted(k_m, a2, side="left"))
+        j1 = p0 + int(np.searchsorted(k_m, b2, side="left"))
+        g0 = a2 - 1 if a2 > 0 else 0
+        blk = imu.read(g0, b2 + 1)
+        t = (blk["t"] - t0) / NS
+        res = engine.run_chunk(t, blk["gyro"], blk["accel"], g0, a2 - g0, t_m[j0:j1], kind[j0:j1], z[j0:j1],
+                               R[j0:j1], mt, st, int(new_ep[j0 - p0:j1 - p0].sum()), record, keep_cov)
+        out, cov, nis, acc, innov, covs, hist, dx_out = res
+        r0 = 0 if a2 == 0 else a2 + 1
+        # the measurements before the first sample (first chunk) and after the last (last chunk)
+        m0 = 0 if (a == 0 and i == 0) else j0
+        m1 = len(t_m) if (b == n - 1 and i == len(parts) - 1) else j1
+        k = m1 - m0
+        m_nis, m_acc, m_innov = np.full(k, np.nan), np.full(k, -1, np.int8), np.full((k, 3), np.nan)
+        m_row = np.empty(k, np.int64)
+        m_row[:j0 - m0] = 0
+        m_row[j1 - m0:] = n - 1
+        m_row[j0 - m0:j1 - m0] = k_m[j0 - p0:j1 - p0] + 1
+        m_nis[j0 - m0:j1 - m0], m_acc[j0 - m0:j1 - m0], m_innov[j0 - m0:j1 - m0] = nis, acc, innov
+        yield Chunk(r0, b2 + 1, blk["t"][r0 - g0:], out, cov, dx_out, covs, hist, m_ns[m0:m1], t_m[m0:m1],
+                    kind[m0:m1], m_row, m_nis, m_acc, m_innov)
