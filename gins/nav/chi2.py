@@ -81,13 +81,21 @@ def _quantile(p: float, dof: float) -> float:
 
 
 def chi2_ppf(p, dof):
-    """The chi-square quantile of probability ``p`` (0 < p < 1) at ``dof`` degrees of freedom
-    (a number: a float; an array: an array of them, element by element)."""
+    """The chi-square quantile of probability ``p`` at ``dof`` degrees of freedom (a number: a
+    float; an array: an array of them, element by element). As scipy's: 0 at p = 0, infinity at
+    p = 1 (a gate that rejects nothing), NaN outside [0, 1]."""
     import numpy as np
 
-    if not 0.0 < float(p) < 1.0:
-        raise ValueError(f"chi-square quantile: probability {p} is not in (0, 1)")
+    p = float(p)
     d = np.asarray(dof, dtype=float)
+
+    def one(k: float) -> float:
+        if p == 0.0:
+            return 0.0
+        if p == 1.0:
+            return math.inf
+        return _quantile(p, k) if 0.0 < p < 1.0 else math.nan
+
     if d.ndim == 0:
-        return _quantile(float(p), float(d))
-    return np.array([_quantile(float(p), float(k)) for k in d.ravel()]).reshape(d.shape)
+        return one(float(d))
+    return np.array([one(float(k)) for k in d.ravel()]).reshape(d.shape)

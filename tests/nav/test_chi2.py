@@ -45,7 +45,9 @@ def test_tail_inverts_the_quantile():
         assert chi2_sf(chi2_ppf(0.999, dof), dof) == pytest.approx(0.001, rel=1e-10)
 
 
-def test_probability_outside_the_open_interval_is_refused():
-    for p in (0.0, 1.0, 1.5):
-        with pytest.raises(ValueError):
-            chi2_ppf(p, 2)
+def test_the_ends_and_beyond_are_scipys():
+    """p = 1 is a gate that rejects nothing (--gate 1), as it was with scipy."""
+    for p in (0.0, 1.0, 1.5, -0.1):
+        want = scipy_stats.chi2.ppf(p, 2)
+        got = chi2_ppf(p, 2)
+        assert (np.isnan(got) and np.isnan(want)) or got == want, p
