@@ -107,3 +107,31 @@ def test_process_on_a_parquet_folder_imports_only_what_it_runs(tmp_path):
                 "scipy.signal", "scipy.interpolate", "gins.io.mcap_file", "gins.io.mcap_log", "mcap")
     loaded = sorted(m for m in mods if any(m == h or m.startswith(h + ".") for h in unwanted))
     assert loaded == [], loaded
+
+
+_LEAVE_PROBE = """
+import atexit, sys
+from gins.cli import main as m
+
+class Torn:
+    def __del__(self):
+        print("teardown ran", flush=True)
+
+torn = Torn()
+atexit.register(lambda: print("exit handlers ran", flush=True))
+sys.argv = ["gins", *sys.argv[1:]]
+m.main()
+"""
+
+
+def test_gins_leaves_without_the_interpreters_teardown():
+    """``gins`` exits by ``os._exit`` after the exit handlers and a flush: the output and the exit
+    code as before, without the teardown (0.3 s of CPU after a ``gins process``)."""
+    ok = subprocess.run([sys.executable, "-c", _LEAVE_PROBE, "--version"], capture_output=True, text=True)
+    assert ok.returncode == 0
+    assert ok.stdout.splitlines() == [f"gins, version {__import__('gins').__version__}", "exit handlers ran"]
+    bad = subprocess.run([sys.executable, "-c", _LEAVE_PROBE, "info", "/nonexistent/log"], capture_output=True,
+                         text=True)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().startswith("gins: error: /nonexistent/log")
+    assert "teardown ran" not in bad.stdout and "exit handlers ran" in bad.stdout

@@ -112,7 +112,37 @@ def cli(verbose: int, quiet: bool) -> None:
 
 
 def main() -> None:
-    cli()
+    """The ``gins`` command: the group, then a quick exit (``leave``)."""
+    try:
+        cli.main(prog_name="gins")
+    except SystemExit as exc:
+        leave(exc.code)
+    leave(0)
+
+
+def leave(code) -> None:
+    """Exit with ``code`` (``SystemExit``'s meaning: None is 0, a string is said on stderr and is 1)
+    without the interpreter's teardown, which frees numba's, LLVM's and pandas' objects one by one
+    after the command's work is done (0.25-0.35 s of CPU after a ``gins process``, measured): the
+    exit handlers run, the streams are flushed, then ``os._exit``. With a thread still running
+    (none of gins' own outlives its command) the usual ``sys.exit``."""
+    import atexit
+    import sys
+    import threading
+
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.exit(code)
+    if code is not None and not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    atexit._run_exitfuncs()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed pipe: nothing more can be said there
+            pass
+    os._exit(code or 0)
 
 
 if __name__ == "__main__":
