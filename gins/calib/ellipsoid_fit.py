@@ -7,6 +7,7 @@ symmetric positive definite, so that |h| equals the local field norm F.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import eig
 
 
 def li_griffiths(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -29,8 +30,6 @@ def li_griffiths(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     except np.linalg.LinAlgError:
         raise ValueError("degenerate data (singular scatter matrix)") from None
     T = S11 - S12 @ S22i @ S12.T
-    from scipy.linalg import eig  # here: not imported by every gins process that applies a calibration
-
     w, v = eig(T, C)
     w = np.real(w)
     v = np.real(v)
