@@ -10,7 +10,7 @@ import numba
 import numpy as np
 
 from gins.nav.measurements import innovation_of_estimate
-from gins.nav.small import quadratic, sandwich
+from gins.nav.small import all_finite_mat, all_finite_vec, column_max_abs, quadratic, sandwich
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
@@ -58,18 +58,23 @@ def inv_small(A):
     return out
 
 
-@jit
+@inline
 def usable_innovation_covariance(S) -> bool:
-    """Whether an innovation covariance S (d x d, d <= 3) can gate a measurement: finite, a positive
-    diagonal and a determinant of its correlation matrix of at least 1e-12. A singular or indefinite
-    S (a diverged covariance) fits nothing: the update and the recovery's NIS search both refuse it."""
-    if not np.isfinite(S).all():
+    """Whether an innovation covariance S (d x d, d <= 3) can gate a measurement: positive definite
+    and not nearly singular. Sylvester's criterion on its correlation matrix: the leading principal
+    minors positive (the diagonal, then S00 S11 - S01 S10), the last, the determinant, at least
+    1e-12. (A positive diagonal and determinant alone pass an indefinite 3x3 with two negative
+    eigenvalues: (10, -1, -1).) A singular or indefinite S (a diverged covariance) fits nothing:
+    the update and the recovery's NIS search both refuse it."""
+    if not all_finite_mat(S):
         return False
     diag = 1.0
     for a in range(S.shape[0]):
         if not S[a, a] > 0.0:
             return False
         diag *= S[a, a]
+    if S.shape[0] == 3 and not S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0] > 0.0:
+        return False
     return det_small(S) / diag >= 1e-12
 
 
@@ -95,7 +100,7 @@ def update(P, dx, y, H, dim, R, gate):
                 s += Hd[a, j] * PHt[j, b]
             S[a, b] = s + R[a, b]
     v = y[:dim]
-    if not (np.isfinite(v).all() and usable_innovation_covariance(S)):
+    if not (all_finite_vec(v) and usable_innovation_covariance(S)):
         return P, dx, np.inf, False
     Si = inv_small(S)
     nis = 0.0
@@ -118,7 +123,7 @@ def update(P, dx, y, H, dim, R, gate):
     return joseph(P, K, Hd, R, PHt), dx2, nis, True
 
 
-@jit
+@inline
 def joseph(P, K, Hd, R, PHt):
     """The Joseph form (I - K H) P (I - K H)^T + K R K^T, symmetrized, for a symmetric P (n, n),
     a gain K (n, d) of few columns d and PHt = P H^T: with M = (I - K H) P = P - K PHt^T, the
@@ -160,21 +165,69 @@ def joseph(P, K, Hd, R, PHt):
 
 @jit
 def inflate(P, touch, Hd, factor):
-    """Scale the covariance of the states the measurement sees (in ``touch``, the model's blocks, and
-    with a non-zero column of ``Hd``) by ``factor`` (rows and columns by its root): a depth recovery
-    widens the vertical, not the horizontal it has no evidence about."""
+    """Inflate the covariance along what the measurement sees, by ``factor``.
+
+    With h the rows of ``Hd`` restricted to the states in ``touch`` (the model's blocks) and
+    S = h P h^T, the touched block gets P + (factor - 1) P h^T S^-1 h P: the predicted measurement
+    covariance h P h^T becomes factor S, and only the directions of the state that the measurement
+    sees grow (a heading recovery widens the heading, and pitch and roll by no more than their
+    correlation with it; a depth recovery the vertical, not the horizontal it has no evidence
+    about). Scaling every touched state's rows and columns instead inflated all three attitude
+    angles for a heading rejection, and the next heading update pulled pitch and roll by degrees
+    (PX4 sample.ulg with the default-mems profile). When S is not usable, the touched states' rows
+    and columns are scaled by the root of ``factor``."""
     n = P.shape[0]
-    d = np.ones(n)
-    r = np.sqrt(factor)
+    d = Hd.shape[0]
+    V = np.zeros((n, d))       # P h^T on the touched rows
     for i in range(n):
-        if touch[i] and np.abs(Hd[:, i]).max() > 0:
-            d[i] = r
-    return P * np.outer(d, d)
+        if touch[i]:
+            for a in range(d):
+                s = 0.0
+                for j in range(n):
+                    if touch[j]:
+                        s += P[i, j] * Hd[a, j]
+                V[i, a] = s
+    S = np.zeros((d, d))
+    for a in range(d):
+        for b in range(d):
+            s = 0.0
+            for j in range(n):
+                if touch[j]:
+                    s += Hd[a, j] * V[j, b]
+            S[a, b] = s
+    out = P.copy()
+    if not usable_innovation_covariance(S):
+        r = np.sqrt(factor)
+        for i in range(n):
+            for j in range(n):
+                out[i, j] *= (r if (touch[i] and column_max_abs(Hd, i) > 0) else 1.0) * \
+                    (r if (touch[j] and column_max_abs(Hd, j) > 0) else 1.0)
+        return out
+    Si = inv_small(S)
+    W = np.zeros((n, d))       # V S^-1
+    for i in range(n):
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += V[i, b] * Si[b, a]
+            W[i, a] = s
+    for i in range(n):
+        if touch[i]:
+            for j in range(n):
+                if touch[j]:
+                    s = 0.0
+                    for a in range(d):
+                        s += W[i, a] * V[j, a]
+                    out[i, j] += (factor - 1.0) * s
+    return out
 
 
 @jit
 def _inflated_nis(P, touch, Hd, R, v, f):
-    S = sandwich(Hd, inflate(P, touch, Hd, f)) + R
+    S = sandwich(Hd, inflate(P, touch, Hd, f))
+    for a in range(S.shape[0]):
+        for b in range(S.shape[1]):
+            S[a, b] += R[a, b]
     if not usable_innovation_covariance(S):
         return np.inf
     return quadratic(v, inv_small(S))
@@ -210,15 +263,17 @@ def recovery_prior(P, touch, Hd, R, v):
     return inflate(P, touch, Hd, recovery_factor(P, touch, Hd, R, v))
 
 
-@inline
-def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after):
+@jit
+def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after, Pm_rec):
     """Gate and update with an innovation already made (y, H, R): the Kalman update when its NIS
     passes ``gate``. After ``recover_after`` rejections in a row of ``kind`` the filter may be
     over-confident: the covariance of the states the sensor sees (``touch``) is inflated until the
     innovation fits (``recovery_prior``) and the measurement gated again against the inflated
     covariance, with the same gate; it is used, with the inflation, only if it passes. One that fails even so (its own
     noise R cannot explain it, or it needs more than ``MAX_INFLATION``) is an outlier: rejected,
-    and the covariance left as it was (each further rejection in the run tries again).
+    and the covariance left as it was (each further rejection in the run tries again). A recovery's
+    inflation is added to ``Pm_rec`` (the epoch's recorded P-, ``record_recovery``; a caller that
+    records nothing passes scratch).
 
     Returns (P, dx, y, dim, nis, flag, recovered): flag 1 used, 0 gated, 2 used after a recovery;
     ``rejected_run`` (n_kinds,) is updated in place."""
@@ -234,17 +289,20 @@ def measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recove
     if not ok:
         return P, dx, y, dim, nis, 0, False
     rejected_run[kind] = 0
+    record_recovery(Pm_rec, P, Pi)
     return P2, dx2, y, dim, nis2, 2, True
 
 
-@jit
-def record_recovery(Pm_rec, P_prior, touch, Hd, R, v):
-    """Add a recovery's inflation of ``P_prior`` (the covariance the measurement was rejected
-    against) to the smoother's record ``Pm_rec`` of the epoch's P-, in place: the inflation is
-    process noise added at the epoch, and the record's P- must hold it for the RTS gain and
-    covariance to match the P+ the inflated update gave (without it the smoothed covariance came
-    out larger than the forward one before a recovery)."""
-    Pm_rec += recovery_prior(P_prior, touch, Hd, R, v) - P_prior
+@inline
+def record_recovery(Pm_rec, P_prior, Pi):
+    """Add a recovery's inflation ``Pi - P_prior`` (``recovery_prior`` of the covariance the
+    measurement was rejected against) to the smoother's record ``Pm_rec`` of the epoch's P-, in
+    place: the inflation is process noise added at the epoch, and the record's P- must hold it for
+    the RTS gain and covariance to match the P+ the inflated update gave (without it the smoothed
+    covariance came out larger than the forward one before a recovery)."""
+    for i in range(Pm_rec.shape[0]):
+        for j in range(Pm_rec.shape[1]):
+            Pm_rec[i, j] += Pi[i, j] - P_prior[i, j]
 
 
 @jit
@@ -257,8 +315,4 @@ def measure(P, dx, x, ln, le, kind, z, Rz, mp, gate, touch, rejected_run, recove
     ns = len(P)
     y, H, dim, Rfull = innovation_of_estimate(kind, x, dx, ln, le, ns, z, Rz, mp)
     Rj = np.ascontiguousarray(Rfull[:dim, :dim])
-    P1, dx1, y, dim, nis, flag, recovered = measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind,
-                                                           recover_after)
-    if recovered:
-        record_recovery(Pm_rec, P, touch, np.ascontiguousarray(H[:dim]), Rj, y[:dim])
-    return P1, dx1, y, dim, nis, flag, recovered
+    return measure_update(P, dx, y, H, dim, Rj, gate, touch, rejected_run, kind, recover_after, Pm_rec)

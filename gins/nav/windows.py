@@ -307,11 +307,12 @@ def forward(inp: FilterInput, win: Windows, model: engine.EngineModel, state: en
         for w, (a, b) in enumerate(bounds):
             tw, (m_ns, kind, z, R) = nxt.result()
             nxt = ahead.submit(prepare, *bounds[w + 1]) if w + 1 < len(bounds) else None
-            yield from _window_chunks(imu, n, t0, a, b, tw, m_ns, kind, z, R, mt, st, record, keep_cov, max_epochs)
+            yield from _window_chunks(imu, n, t0, a, b, tw, m_ns, kind, z, R, model, mt, st, record, keep_cov,
+                                      max_epochs)
 
 
-def _window_chunks(imu, n: int, t0: int, a: int, b: int, tw, m_ns, kind, z, R, mt, st, record: bool, keep_cov: bool,
-                   max_epochs: int) -> Iterator[Chunk]:
+def _window_chunks(imu, n: int, t0: int, a: int, b: int, tw, m_ns, kind, z, R, model: engine.EngineModel, mt, st,
+                   record: bool, keep_cov: bool, max_epochs: int) -> Iterator[Chunk]:
     """The engine over the window of IMU intervals a..b-1 with its measurements, a chunk at a time."""
     tf = (tw - t0) / NS
     t_m = (m_ns - t0) / NS
@@ -329,7 +330,8 @@ def _window_chunks(imu, n: int, t0: int, a: int, b: int, tw, m_ns, kind, z, R, m
         blk = imu.read(g0, b2 + 1)
         t = (blk["t"] - t0) / NS
         res = engine.run_chunk(t, blk["gyro"], blk["accel"], g0, a2 - g0, t_m[j0:j1], kind[j0:j1], z[j0:j1],
-                               R[j0:j1], mt, st, int(new_ep[j0 - p0:j1 - p0].sum()), record, keep_cov)
+                               R[j0:j1], mt, st, int(new_ep[j0 - p0:j1 - p0].sum()), record, keep_cov,
+                               engine.kernels(model.mode, kind[j0:j1]))
         out, cov, nis, acc, innov, covs, hist, dx_out = res
         r0 = 0 if a2 == 0 else a2 + 1
         # the measurements before the first sample (first chunk) and after the last (last chunk)

@@ -16,8 +16,9 @@ RECOVER_AFTER = 3
 TOUCH = np.array([True, True, False])       # the measurement's blocks: states 0 and 1
 
 
-def _run(P, y, R, n=RECOVER_AFTER):
-    """The same scalar measurement of state 0 ``n`` times in a row: the flags and the last result."""
+def _run(P, y, R, n=RECOVER_AFTER, Pm_rec=None):
+    """The same scalar measurement of state 0 ``n`` times in a row: the flags and the last result
+    (a recovery's inflation added to ``Pm_rec``, when given)."""
     H = np.zeros((3, 3))
     H[0, 0] = 1.0
     run = np.zeros(1, dtype=np.int64)
@@ -25,7 +26,8 @@ def _run(P, y, R, n=RECOVER_AFTER):
     flags = []
     for _ in range(n):
         P1, dx1, _, _, nis, flag, rec = measure_update(P, dx, np.array([y, 0.0, 0.0]), H, 1, np.array([[R]]), GATE,
-                                                      TOUCH, run, 0, RECOVER_AFTER)
+                                                      TOUCH, run, 0, RECOVER_AFTER,
+                                                      np.zeros((3, 3)) if Pm_rec is None else Pm_rec)
         flags.append(int(flag))
     return flags, P1, dx1, nis, rec
 
@@ -41,8 +43,11 @@ def test_an_over_confident_filter_is_recovered():
     covariance is inflated until the innovation's NIS is 1 (f P + R = y^2: f = 9999) and the
     measurement is used. (Before: f = 2 NIS = 10,000 whatever R, then used ungated.)"""
     P = _P(1e-4)
-    flags, P1, dx1, nis, rec = _run(P, 1.0, 1e-4)
+    Pm_rec = P.copy()   # the epoch's recorded P-: the smoother's, with the inflation added
+    flags, P1, dx1, nis, rec = _run(P, 1.0, 1e-4, Pm_rec=Pm_rec)
     assert flags == [0, 0, 2] and rec
+    Pi = recovery_prior(P, TOUCH, np.array([[1.0, 0.0, 0.0]]), np.array([[1e-4]]), np.array([1.0]))
+    assert np.allclose(Pm_rec, Pi, rtol=1e-15, atol=0) and Pm_rec[0, 0] > 1e3 * P[0, 0]
     assert nis == pytest.approx(1.0, rel=1e-9)            # the used NIS is the inflated one's
     f = (1.0 - 1e-4) / 1e-4
     assert dx1[0] == pytest.approx(f * 1e-4 / (f * 1e-4 + 1e-4), rel=1e-9)   # the inflated P's gain
@@ -60,6 +65,29 @@ def test_an_outlier_its_noise_cannot_explain_is_refused_after_the_run():
     assert nis > GATE
 
 
+def test_inflation_along_a_two_dimensional_measurement():
+    """h P_i h^T = f h P h^T; untouched states and their cross terms unchanged; P_i - P positive
+    semi-definite; directions the measurement does not see keep their variance (numpy checks)."""
+    from gins.nav.gating import inflate
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(6, 6))
+    P = A @ A.T + 0.1 * np.eye(6)
+    touch = np.array([True, True, True, True, False, False])
+    H = np.zeros((2, 6))
+    H[:, :3] = rng.normal(size=(2, 3))
+    Pi = inflate(P, touch, H, 7.0)
+    assert np.allclose(H @ Pi @ H.T, 7.0 * H @ P @ H.T, rtol=1e-10)
+    assert np.array_equal(Pi[4:, :], P[4:, :]) and np.array_equal(Pi[:, 4:], P[:, 4:])
+    assert np.linalg.eigvalsh(Pi - P).min() > -1e-10
+    # a direction of the touched block that the measurement does not see and P does not tie to it
+    Pd = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    Hd = np.zeros((1, 6))
+    Hd[0, 0] = 1.0
+    Pdi = inflate(Pd, touch, Hd, 9.0)
+    assert Pdi[0, 0] == pytest.approx(9.0) and np.array_equal(np.diag(Pdi)[1:], np.diag(Pd)[1:])
+
+
 def test_recovery_prior_inflates_only_what_the_measurement_sees():
     P = _P(1e-4)
     Hd = np.array([[1.0, 0.0, 0.0]])
@@ -67,10 +95,13 @@ def test_recovery_prior_inflates_only_what_the_measurement_sees():
     Pi = recovery_prior(P, TOUCH, Hd, R, v)
     f = (0.25 - 1e-4) / 1e-4                             # f P + R = v^2: the NIS is 1
     assert Pi[0, 0] == pytest.approx(f * P[0, 0], rel=1e-9)
-    assert Pi[1, 1] == P[1, 1] and Pi[0, 1] == pytest.approx(np.sqrt(f) * P[0, 1], rel=1e-9)  # H's zero column
-    assert Pi[2, 2] == P[2, 2]
+    # along what it sees: P + (f - 1) P h^T h P / (h P h^T) on the touched block (numpy, by hand)
+    t = TOUCH.astype(float)
+    u = P[:, 0] * t
+    assert np.allclose(Pi, P + (f - 1) * np.outer(u, u) / P[0, 0], rtol=1e-12, atol=1e-18)
+    assert Pi[2, 2] == P[2, 2] or not TOUCH[2]
     rec = P.copy()
-    record_recovery(rec, P, TOUCH, Hd, R, v)
+    record_recovery(rec, P, Pi)
     assert np.allclose(rec, Pi, rtol=0, atol=1e-15)
     assert recovery_prior(P, TOUCH, Hd, R, np.array([1e-3]))[0, 0] == pytest.approx(2.0 * P[0, 0])  # at least 2
     assert recovery_prior(P, TOUCH, Hd, R, np.array([1e5]))[0, 0] == pytest.approx(MAX_INFLATION * P[0, 0])
@@ -104,19 +135,37 @@ def test_smoothed_covariance_never_exceeds_the_forward_one_across_a_recovery():
 
 
 def test_one_rule_for_an_unusable_innovation_covariance():
-    """The update and the recovery's NIS search refuse the same S: not finite, a non-positive
-    diagonal, or a correlation matrix whose determinant is below 1e-12 (singular or indefinite),
-    checked against numpy's eigenvalues of the correlation matrix."""
+    """The update and the recovery's NIS search refuse the same S: not finite, not positive definite
+    (numpy: the smallest eigenvalue of the correlation matrix not positive), or nearly singular
+    (its determinant below 1e-12)."""
     from gins.nav.gating import _inflated_nis, update, usable_innovation_covariance
 
     rng = np.random.default_rng(3)
-    for _ in range(200):
+    n_indef_pos_det = 0
+    for k in range(2000):
         d = int(rng.integers(1, 4))
-        A = rng.normal(size=(d, d))
-        S = A @ A.T * 10 ** rng.uniform(-6, 6) + np.diag(rng.normal(scale=0.3, size=d))   # some indefinite
+        if k % 2:   # random eigenvalues of either sign in a random basis
+            Q = np.linalg.qr(rng.normal(size=(d, d)))[0]
+            S = Q @ np.diag(rng.choice([-1.0, 1.0], d, p=[0.3, 0.7]) * 10 ** rng.uniform(-3, 3, d)) @ Q.T
+        else:
+            A = rng.normal(size=(d, d))
+            S = A @ A.T * 10 ** rng.uniform(-6, 6) + np.diag(rng.normal(scale=0.3, size=d))
         dS = np.diag(S)
-        ok = bool(np.all(dS > 0)) and np.prod(np.linalg.eigvalsh(S / np.sqrt(np.outer(dS, dS)))) >= 1e-12
+        if not np.all(dS > 0):
+            assert not usable_innovation_covariance(S), S
+            continue
+        ev = np.linalg.eigvalsh(S / np.sqrt(np.outer(dS, dS)))
+        ok = ev.min() > 0 and np.prod(ev) >= 1e-12
+        n_indef_pos_det += ev.min() <= 0 and np.prod(ev) > 0
         assert usable_innovation_covariance(S) == ok, S
+    assert n_indef_pos_det > 0     # the case a determinant rule alone lets through was drawn
+    # two negative eigenvalues, a positive diagonal and determinant (review of issue 13: accepted
+    # with NIS -2.0 before)
+    S3 = np.full((3, 3), 11 / 3) - np.eye(3)       # 11 u u^T - I, u = (1, 1, 1)/sqrt(3): eigenvalues 10, -1, -1
+    assert np.all(np.diag(S3) > 0) and np.linalg.det(S3) > 0
+    assert not usable_innovation_covariance(S3)
+    _, _, nis3, acc3 = update(np.zeros((3, 3)), np.zeros(3), np.full(3, 0.1), np.eye(3), 3, S3, 100.0)
+    assert not acc3 and np.isinf(nis3)
     # an indefinite 2x2 (negative determinant): the update used to take |det| and accept it
     S = np.array([[1.0, 2.0], [2.0, 1.0]])
     P = np.zeros((2, 2))
