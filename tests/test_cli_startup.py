@@ -83,3 +83,55 @@ def test_every_command_has_examples_in_its_help():
             if "Examples:" not in (c.help or ""):
                 missing.append(full)
     assert not missing, f"no examples in the help of: {', '.join(missing)}"
+
+
+def test_process_on_a_parquet_folder_imports_only_what_it_runs(tmp_path):
+    """``gins process`` on an aligned Parquet folder: no simulator, plotting, scipy of gins' own
+    (the chi-square gates are ``gins.nav.chi2``'s; numba itself imports scipy.linalg for its BLAS
+    check) and no MCAP code."""
+    from pathlib import Path
+
+    from gins.align import align
+    from gins.io import write_log
+    from gins.sim import simulate
+
+    root = Path(__file__).resolve().parents[1]
+    lg = simulate("trolley-line", duration=30.0, imu_rate=50.0, aiding_rate=5.0, seed=0)
+    lg.streams.pop("truth", None)
+    write_log(align(lg).log, tmp_path / "al")
+    mods = _modules_after("-q", "process", str(tmp_path / "al"), "-p", str(root / "calibration" / "sim-truth.toml"),
+                          "-o", str(tmp_path / "nav"))
+    assert (tmp_path / "nav" / "nav.parquet").is_file()
+    assert "gins.nav.filters" in mods   # the filter ran in the probe
+    unwanted = ("matplotlib", "gins.sim", "gins.report", "gins.align", "scipy.special", "scipy.stats", "scipy.optimize",
+                "scipy.signal", "scipy.interpolate", "gins.io.mcap_file", "gins.io.mcap_log", "mcap")
+    loaded = sorted(m for m in mods if any(m == h or m.startswith(h + ".") for h in unwanted))
+    assert loaded == [], loaded
+
+
+_LEAVE_PROBE = """
+import atexit, sys
+from gins.cli import main as m
+
+class Torn:
+    def __del__(self):
+        print("teardown ran", flush=True)
+
+torn = Torn()
+atexit.register(lambda: print("exit handlers ran", flush=True))
+sys.argv = ["gins", *sys.argv[1:]]
+m.main()
+"""
+
+
+def test_gins_leaves_without_the_interpreters_teardown():
+    """``gins`` exits by ``os._exit`` after the exit handlers and a flush: the output and the exit
+    code as before, without the teardown (0.3 s of CPU after a ``gins process``)."""
+    ok = subprocess.run([sys.executable, "-c", _LEAVE_PROBE, "--version"], capture_output=True, text=True)
+    assert ok.returncode == 0
+    assert ok.stdout.splitlines() == [f"gins, version {__import__('gins').__version__}", "exit handlers ran"]
+    bad = subprocess.run([sys.executable, "-c", _LEAVE_PROBE, "info", "/nonexistent/log"], capture_output=True,
+                         text=True)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().startswith("gins: error: /nonexistent/log")
+    assert "teardown ran" not in bad.stdout and "exit handlers ran" in bad.stdout
