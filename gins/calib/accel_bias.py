@@ -4,7 +4,7 @@ At rest the accelerometer reads gravity's reaction, |f| = g, whatever the attitu
 bias b moves the centre of the sphere the samples lie on. Turned through many attitudes (a
 magnetometer calibration's tumble) the centre is determined to the noise over the square root of
 the samples; turned through few (a glider's pitch and roll) it is not, and a Gaussian prior on b
-(the profile's turn-on bias std) and on g (normal gravity varies by 0.05 m/s^2 from the equator
+(``BIAS_PRIOR_STD``, a MEMS part's turn-on bias) and on g (normal gravity varies by 0.05 m/s^2 from the equator
 to the poles) keeps the fit where the data say nothing. The dip constraint of the magnetometer
 fit (``gins.calib.mag``) takes the gravity direction from f - b: with f alone, a 4 mg bias tilts
 that direction by 0.4 mrad on every sample, and on a 300 s tumble at 5e-8 T noise it was the

@@ -304,9 +304,10 @@ def _calibrate(m, F, g, W_prior, source, tesla, bootstrap, g_bias_cov) -> MagCal
                           inlier_mask=mask, noise=float(sig_n * F))
 
 
-def _parameters(b, W, s, model: str, W_prior) -> np.ndarray:
-    """(b, W parameters, sin dip) as ``ellipsoid_fit.parameter_covariance`` orders them."""
-    w = ef.params_from_w(W, model) if model != "hard-iron" else [np.trace(W) / np.trace(W_prior)]
+def _parameters(b, W, s, model: str, W_ref) -> np.ndarray:
+    """(b, W parameters, sin dip) as ``ellipsoid_fit.parameter_covariance`` orders them: for the
+    hard-iron-only model W's scale relative to the fitted ``W_ref`` (its parameter is 1 there)."""
+    w = ef.params_from_w(W, model) if model != "hard-iron" else [np.trace(W) / np.trace(W_ref)]
     return np.concatenate([b, w, [s]])
 
 
@@ -316,7 +317,7 @@ def _gravity_bias_effect(m, g_raw, F, b, W, s, model, sig_n, sig_d, W_prior, C) 
     by +-sqrt(lambda) v along each eigenvector v of C, and the half-differences of the
     parameters are summed as outer products (linear propagation, exact to first order)."""
     lam, V = np.linalg.eigh((C + C.T) / 2)
-    p0 = _parameters(b, W, s, model, W_prior)
+    p0 = _parameters(b, W, s, model, W)
     out = np.zeros((len(p0), len(p0)))
     for lk, v in zip(lam, V.T, strict=True):
         if not lk > 0:
@@ -325,7 +326,7 @@ def _gravity_bias_effect(m, g_raw, F, b, W, s, model, sig_n, sig_d, W_prior, C) 
         ends = []
         for sign in (1.0, -1.0):
             bk, Wk, sk, _ = ef.refine(m, F, b, W, model, _gravity_dirs(g_raw + sign * d), sig_n, W_prior, sig_d)
-            ends.append(_parameters(bk, (Wk + Wk.T) / 2, sk, model, W_prior))
+            ends.append(_parameters(bk, (Wk + Wk.T) / 2, sk, model, W))
         col = (ends[0] - ends[1]) / 2
         out += np.outer(col, col)
     return out
