@@ -26,8 +26,9 @@ def stream_timing(t: np.ndarray, gap_factor: float = 3.0) -> dict:
            "gaps": [], "duplicates": 0, "non_monotonic": 0}
     if n < 2:
         return out
+    # compared, not subtracted: stamps far apart (a damaged or fuzzed file) overflow int64 intervals
+    out["non_monotonic"] = int(np.count_nonzero(t[1:] < t[:-1]))
     d = np.diff(t)
-    out["non_monotonic"] = int(np.count_nonzero(d < 0))
     if out["non_monotonic"]:
         ts = np.sort(t, kind="stable")
         ds = np.diff(ts)
@@ -40,7 +41,7 @@ def stream_timing(t: np.ndarray, gap_factor: float = 3.0) -> dict:
     med = float(np.median(pos))
     out["median_dt_s"] = med / NS
     out["rate_hz"] = NS / med
-    span = ts[-1] - ts[0]
+    span = int(ts[-1]) - int(ts[0])   # Python ints: no overflow
     out["mean_rate_hz"] = (n - 1) * NS / span if span > 0 else None
     is_gap = ds > gap_factor * med
     regular = pos[pos <= gap_factor * med]

@@ -172,3 +172,16 @@ def test_one_rule_for_an_unusable_innovation_covariance():
     _, _, nis, accepted = update(P, np.zeros(2), np.array([0.1, 0.1]), np.eye(2), 2, S, 100.0)
     assert not accepted and np.isinf(nis)
     assert np.isinf(_inflated_nis(P, np.ones(2, dtype=np.bool_), np.eye(2), S, np.array([0.1, 0.1]), 2.0))
+
+
+def test_inflation_falls_back_to_scaling_when_the_projection_is_singular():
+    """Two rows of H that see the same state make h P h^T singular: the projection cannot be formed,
+    and the touched states with a non-zero column of H have their rows and columns scaled by the
+    root of the factor instead (numpy: D P D)."""
+    from gins.nav.gating import inflate
+
+    P = np.array([[2.0, 0.3, 0.1], [0.3, 1.0, 0.2], [0.1, 0.2, 3.0]])
+    H = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    touch = np.array([True, True, False])
+    D = np.diag([np.sqrt(5.0), 1.0, 1.0])
+    assert np.allclose(inflate(P, touch, H, 5.0), D @ P @ D, rtol=1e-14, atol=0)
