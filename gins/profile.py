@@ -102,8 +102,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "speed_scale_std": Key("number", "-", "speed scale-factor prior std", "nonneg"),
         "speed_scale_rw": Key("number", "1/sqrt(s)", "speed scale-factor random walk", "nonneg"),
         "heading_bias_std_deg": Key("number", "deg", "heading bias (systematic) prior std, the whole of it "
-                                    "(INS default: from [mag] field_error_T, declination_std_deg, mount_yaw_std_deg; "
-                                    "dead reckoning: 1)",
+                                    "(default: from [mag] field_error_T, or 1 for dead reckoning, with "
+                                    "declination_std_deg and mount_yaw_std_deg)",
                                     "nonneg"),
         "declination_std_deg": Key("number", "deg", "the field model's declination error, in the heading bias's "
                                    "prior (default 0; a main-field model: a few tenths of a degree at mid latitudes)",

@@ -107,6 +107,17 @@ def _aid(prof: dict, key: str, default: float) -> float:
     return float(prof.get("aiding", {}).get(key, default))
 
 
+def heading_bias_std_deg(prof: dict) -> float:
+    """The compass's systematic error prior [deg]: ``[aiding] heading_bias_std_deg`` (the whole of
+    it); else ``HEADING_BIAS_STD_DEG`` (the deviation a calibration leaves) with, in quadrature, what
+    no calibration sees: ``[aiding] declination_std_deg`` and ``[mag] mount_yaw_std_deg`` (both 0 by
+    default), as the INS's prior has them (``gins.nav.aiding.heading_bias_std``)."""
+    if "heading_bias_std_deg" in prof.get("aiding", {}):
+        return _aid(prof, "heading_bias_std_deg", HEADING_BIAS_STD_DEG)
+    return float(np.sqrt(HEADING_BIAS_STD_DEG**2 + _aid(prof, "declination_std_deg", 0.0) ** 2
+                         + float(prof.get("mag", {}).get("mount_yaw_std_deg", 0.0)) ** 2))
+
+
 def _interp_angle(t, tr, rad):
     return frames.wrap_pi(np.interp(t, tr, np.unwrap(rad)))
 
@@ -295,7 +306,7 @@ def _prior_and_noise(lay: StateLayout, prof: dict, pos_std: float, depth_std: fl
         P0[e("SPEED_SCALE"), e("SPEED_SCALE")] = _aid(prof, "speed_scale_std", SPEED_SCALE_STD) ** 2
         q[e("SPEED_SCALE")] = _aid(prof, "speed_scale_rw", SPEED_SCALE_RW) ** 2
     if lay.has("HEADING_BIAS"):
-        P0[e("HEADING_BIAS"), e("HEADING_BIAS")] = (_aid(prof, "heading_bias_std_deg", HEADING_BIAS_STD_DEG) * DEG) ** 2
+        P0[e("HEADING_BIAS"), e("HEADING_BIAS")] = (heading_bias_std_deg(prof) * DEG) ** 2
         q[e("HEADING_BIAS")] = (_aid(prof, "heading_bias_rw_deg", HEADING_BIAS_RW_DEG) * DEG) ** 2
     if lay.has("SURFACE_DRIFT"):
         P0[e("SURFACE_DRIFT"), e("SURFACE_DRIFT")] = np.eye(2) * _aid(prof, "surface_drift_std", SURFACE_DRIFT_STD) ** 2

@@ -379,3 +379,15 @@ def test_a_seaglider_dive_without_magnetometer_uses_the_compass(realdata, tmp_pa
     res = run_dr(lg, {}, DrOptions(surface_drift="none"))
     assert res.meta["heading_source"] == "compass"
     assert abs(res.dives.iloc[0].dac_e - 0.0940) < 0.0075  # the basestation's, on its own compass
+
+
+def test_heading_bias_prior_takes_what_no_calibration_sees():
+    """The compass's prior: 1 deg, with the field model's declination error and the mount's yaw in
+    quadrature (hand-computed), the whole of it when given."""
+    from gins.nav.dead_reckoning import heading_bias_std_deg
+
+    assert heading_bias_std_deg({}) == 1.0
+    prof = {"aiding": {"declination_std_deg": 0.3}, "mag": {"mount_yaw_std_deg": 0.4}}
+    assert heading_bias_std_deg(prof) == pytest.approx(np.sqrt(1.0 + 0.09 + 0.16), rel=1e-12)
+    prof["aiding"]["heading_bias_std_deg"] = 2.0
+    assert heading_bias_std_deg(prof) == 2.0
