@@ -10,7 +10,7 @@ import numba
 import numpy as np
 
 from gins.nav.measurements import innovation_of_estimate
-from gins.nav.small import all_finite_mat, all_finite_vec, column_max_abs, quadratic, sandwich
+from gins.nav.small import all_finite_mat, all_finite_vec, column_max_abs, matmul, quadratic, sandwich
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
@@ -83,22 +83,13 @@ def update(P, dx, y, H, dim, R, gate):
     """Gate the innovation by its NIS; if accepted, the Kalman update (Joseph form).
 
     Returns (P, dx, nis, accepted)."""
-    Hd = H[:dim]
+    Hd = np.ascontiguousarray(H[:dim])
     n = P.shape[0]
-    PHt = np.empty((n, dim))   # P H^T: H P is its transpose (P symmetric)
-    for i in range(n):
-        for a in range(dim):
-            s = 0.0
-            for j in range(n):
-                s += P[i, j] * Hd[a, j]
-            PHt[i, a] = s
-    S = np.empty((dim, dim))
+    PHt = matmul(P, np.ascontiguousarray(Hd.T))   # P H^T: H P is its transpose (P symmetric)
+    S = matmul(Hd, PHt)
     for a in range(dim):
         for b in range(dim):
-            s = 0.0
-            for j in range(n):
-                s += Hd[a, j] * PHt[j, b]
-            S[a, b] = s + R[a, b]
+            S[a, b] += R[a, b]
     v = y[:dim]
     if not (all_finite_vec(v) and usable_innovation_covariance(S)):
         return P, dx, np.inf, False
@@ -109,13 +100,7 @@ def update(P, dx, y, H, dim, R, gate):
             nis += v[a] * Si[a, b] * v[b]
     if nis > gate:
         return P, dx, nis, False
-    K = np.zeros((n, dim))
-    for i in range(n):
-        for b in range(dim):
-            s = 0.0
-            for a in range(dim):
-                s += PHt[i, a] * Si[a, b]
-            K[i, b] = s
+    K = matmul(PHt, Si)
     dx2 = dx.copy()
     for i in range(n):
         for a in range(dim):
@@ -178,23 +163,17 @@ def inflate(P, touch, Hd, factor):
     and columns are scaled by the root of ``factor``."""
     n = P.shape[0]
     d = Hd.shape[0]
-    V = np.zeros((n, d))       # P h^T on the touched rows
-    for i in range(n):
-        if touch[i]:
-            for a in range(d):
-                s = 0.0
-                for j in range(n):
-                    if touch[j]:
-                        s += P[i, j] * Hd[a, j]
-                V[i, a] = s
-    S = np.zeros((d, d))
+    ht = np.zeros((d, n))      # h: the rows of Hd on the touched states
     for a in range(d):
-        for b in range(d):
-            s = 0.0
-            for j in range(n):
-                if touch[j]:
-                    s += Hd[a, j] * V[j, b]
-            S[a, b] = s
+        for j in range(n):
+            if touch[j]:
+                ht[a, j] = Hd[a, j]
+    V = matmul(P, np.ascontiguousarray(ht.T))   # P h^T, kept on the touched rows
+    for i in range(n):
+        if not touch[i]:
+            for a in range(d):
+                V[i, a] = 0.0
+    S = matmul(ht, V)
     out = P.copy()
     if not usable_innovation_covariance(S):
         r = np.sqrt(factor)
@@ -203,6 +182,11 @@ def inflate(P, touch, Hd, factor):
                 out[i, j] *= (r if (touch[i] and column_max_abs(Hd, i) > 0) else 1.0) * \
                     (r if (touch[j] and column_max_abs(Hd, j) > 0) else 1.0)
         return out
+    G = matmul(matmul(V, inv_small(S)), np.ascontiguousarray(V.T))   # zero off the touched block
+    for i in range(n):
+        for j in range(n):
+            out[i, j] += (factor - 1.0) * G[i, j]
+    return out
     Si = inv_small(S)
     W = np.zeros((n, d))       # V S^-1
     for i in range(n):
