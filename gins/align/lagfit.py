@@ -59,6 +59,9 @@ class LagFit:
     residual_rms: float
     iterations: int
     converged: bool
+    # why the fit cannot be used (e.g. its lag scan's best at the edge of the widest scan): the
+    # pipeline then applies no offset and warns with this text
+    refused: str | None = None
 
 
 def _finish(o, d, step: lsq.Step, n: int, it: int, converged: bool, drift: bool) -> LagFit:
@@ -492,15 +495,27 @@ def _banded_gls(de: np.ndarray, DJ: np.ndarray, dt: np.ndarray, sz2: float, q: f
 
 
 SCAN_S, SCAN_STEP_S = 3.0, 0.05   # the depth fit starts from the best lag within +-SCAN_S of the coarse one
+SCAN_WIDEN = 4   # a best lag at the scan's edge: the scan widened (x2) up to +-SCAN_WIDEN * SCAN_S, then refused
 
 
-def _depth_scan(vt: VerticalTrack, t, z, o0: float) -> float:
-    """The lag within ``o0 +- SCAN_S`` (steps of ``SCAN_STEP_S``) whose generalized least-squares
+def _depth_scan(vt: VerticalTrack, t, z, o0: float, half_width_s: float = SCAN_S) -> tuple[float, bool]:
+    """The lag within ``o0 +- half_width_s`` (steps of ``SCAN_STEP_S``) whose generalized least-squares
     fit of the speed scale and angle-of-attack term (linear once the lag is fixed) leaves the
     smallest cost, the noise model taken at ``o0``: a start inside the fit's basin (a dive's
-    inflection is a few tens of seconds wide, the rate cross-correlation can miss by seconds)."""
+    inflection is a few tens of seconds wide, the rate cross-correlation can miss by seconds).
+
+    Every lag is scored on the same samples, those whose stamps stay inside the track at every lag
+    scanned (costs over different samples are not comparable; a track the lag runs past would be
+    clamped at its end). Returns the best lag [s] and whether it is at the edge of the lags scanned
+    (then it is no minimum: the caller widens the scan or refuses); ``(o0, True)`` when too few
+    samples stay inside the track over the scan.
+    """
     from scipy.linalg import solveh_banded
 
+    inside = (t + o0 - half_width_s > vt.t[0]) & (t + o0 + half_width_s < vt.t[-1])
+    t, z = t[inside], z[inside]
+    if len(t) < 20:
+        return o0, True
     dts = np.diff(t)
 
     def design(o):
@@ -514,18 +529,35 @@ def _depth_scan(vt: VerticalTrack, t, z, o0: float) -> float:
     ab = np.zeros((2, len(dz)))
     ab[1] = 2 * sz2 + q * dts
     ab[0, 1:] = -sz2
-    best, best_o = np.inf, o0
-    for o in o0 + np.arange(-SCAN_S, SCAN_S + 1e-9, SCAN_STEP_S):
-        if t[0] + o <= vt.t[0] or t[-1] + o >= vt.t[-1]:
-            continue
+    lags = o0 + np.arange(-half_width_s, half_width_s + 1e-9, SCAN_STEP_S)
+    costs = np.empty(len(lags))
+    for i, o in enumerate(lags):
         dz, DZ = design(o)
         Si_DZ = solveh_banded(ab, DZ)
         x = np.linalg.solve(DZ.T @ Si_DZ, Si_DZ.T @ dz)
         r = dz - DZ @ x
-        cost = float(r @ solveh_banded(ab, r))
-        if cost < best:
-            best, best_o = cost, float(o)
-    return best_o
+        costs[i] = float(r @ solveh_banded(ab, r))
+    i = int(np.argmin(costs))
+    return float(lags[i]), i == 0 or i == len(lags) - 1
+
+
+def _depth_start(vt: VerticalTrack, t, z, o0: float) -> tuple[float, str | None]:
+    """``_depth_scan`` from +-SCAN_S, widened (x2) while its best lag sits at the edge, up to
+    +-SCAN_WIDEN * SCAN_S: the start [s], and None or, still at the edge, why it is refused. A best
+    found by a widened scan is scanned again over +-SCAN_S around it, the noise model taken there
+    (the one taken seconds from the lag is the misfit's, and its minimum lies off by up to a second)."""
+    w = SCAN_S
+    while True:
+        o, edge = _depth_scan(vt, t, z, o0, w)
+        if not edge:
+            if w > SCAN_S:
+                o2, edge2 = _depth_scan(vt, t, z, o, SCAN_S)
+                o = o if edge2 else o2
+            return o, None
+        if w >= SCAN_WIDEN * SCAN_S:
+            return o, (f"the depth fit's best lag {o:+.2f} s is at the edge of the lags scanned "
+                       f"({o0:+.2f} +- {w:g} s, widened from +-{SCAN_S:g} s)")
+        w *= 2
 
 
 def fit_depth(vt: VerticalTrack, t, depth, o0: float, drift: bool = False) -> LagFit:
@@ -536,17 +568,23 @@ def fit_depth(vt: VerticalTrack, t, depth, o0: float, drift: bool = False) -> La
     depth sensor's white noise plus the integrated speed noise (a random walk): the fit is made on
     consecutive differences (``d0`` drops out) by generalized least squares with that MA(1)-plus-
     white covariance, its two variances estimated from the differences themselves
-    (``_difference_noise``); the std is the model's, (J^T S^-1 J)^-1.
+    (``_difference_noise``); the std is the model's, (J^T S^-1 J)^-1. The fit starts from the best
+    lag of a scan around ``o0`` (``_depth_start``); a scan whose best stays at its edge, widened to
+    +-SCAN_WIDEN * SCAN_S, gives a fit with ``refused`` set (and no std).
 
     Parameters
     ----------
     vt : the track; t : (k,) depth stamps [s from the anchor]; depth : (k,) [m]
     o0 : starting offset [s]
     """
-    ok = np.isfinite(depth) & (t + o0 > vt.t[0]) & (t + o0 < vt.t[-1])
+    ok = np.isfinite(depth)
+    o, why = _depth_start(vt, t[ok], depth[ok], o0)
+    ok &= (t + o > vt.t[0]) & (t + o < vt.t[-1])
     t, z = t[ok], depth[ok]
     n = len(t)
-    o, d, a, b = _depth_scan(vt, t, z, o0), 0.0, 1.0, 0.0
+    if why is not None:
+        return LagFit(o, float("nan"), None, None, n, float("nan"), 0, False, refused=why)
+    d, a, b = 0.0, 1.0, 0.0
     dts = np.diff(t)
     converged = False
     sz2 = q = None

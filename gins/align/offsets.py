@@ -106,7 +106,8 @@ def estimate_offset(t_ref_ns: np.ndarray, x_ref: np.ndarray, t_ns: np.ndarray, x
     The signals are put on a uniform grid of ``step`` seconds; the lag of the peak
     (sub-sample by a parabola) is the delay of the stream's stamps, the offset its
     negative. The uncertainty is the spread of the lags of ``segments`` pieces
-    divided by sqrt(segments); with ``drift`` a line through the pieces' lags
+    divided by sqrt(segments) (pieces without motion, or whose peak is at the edge of the
+    searched lags, left out); with ``drift`` a line through the pieces' lags
     gives the drift in ppm and the offset at ``anchor_ns`` (default the reference's
     first stamp), the pair to apply together. ``at_edge`` when the peak is at the
     edge of the searched lags. None when the signals do not overlap enough.
@@ -129,8 +130,9 @@ def estimate_offset(t_ref_ns: np.ndarray, x_ref: np.ndarray, t_ns: np.ndarray, x
             # a piece without motion says nothing about the lag: leave it out
             if np.std(sa) < 0.3 * energy or np.std(sb) == 0:
                 continue
-            lg, pk, _ = _lag(sa - sa.mean(axis=0), sb - sb.mean(axis=0), step, max_lag_s)
-            if pk > 0.5:
+            lg, pk, at_edge = _lag(sa - sa.mean(axis=0), sb - sb.mean(axis=0), step, max_lag_s)
+            # a piece's peak at the edge of the searched lags is no peak: left out of the spread
+            if pk > 0.5 and not at_edge:
                 lags.append(lg)
                 mids.append(grid[(edges[i] + edges[i + 1]) // 2] / NS)
     lags = np.asarray(lags)

@@ -73,14 +73,24 @@ def _coarse(name: str, lg: Log, max_lag_s: float, search) -> off.OffsetEstimate 
         lag *= 2
 
 
-def _refine(name: str, lg: Log, coarse: off.OffsetEstimate, fit, drift: bool, method: str) -> off.OffsetEstimate:
-    """The least-squares fit from the coarse peak: without drift (the offset), and with drift."""
+def _refine(name: str, lg: Log, coarse: off.OffsetEstimate, fit, drift: bool,
+            method: str) -> off.OffsetEstimate | None:
+    """The least-squares fit from the coarse peak: without drift (the offset), and with drift.
+    None, with a warning, when the fit refuses (``LagFit.refused``: e.g. the depth fit's lag scan
+    never leaves its edge), as ``_coarse`` does for a coarse peak at the edge."""
     f = fit(coarse.offset_s, False)
+    if f.refused is not None:
+        log.warning("%s: no clock offset for %s: %s; give --offset %s=SECONDS", lg.source or "log", name,
+                    f.refused, name)
+        return None
     if not f.converged:
         log.warning("%s: the %s offset fit did not converge in %d iterations", lg.source or "log", name, f.iterations)
     est = off.OffsetEstimate(f.offset_s, f.std_s, None, method, f.n, coarse.peak_correlation)
     if drift:
         fd = fit(f.offset_s, True)
+        if fd.refused is not None:
+            log.warning("%s: no clock drift for %s: %s", lg.source or "log", name, fd.refused)
+            return est
         est.drift_ppm, est.drift_std_ppm = fd.drift_ppm, fd.drift_std_ppm
         est.anchored_offset_s, est.anchored_std_s = fd.offset_s, fd.std_s
     return est
@@ -203,9 +213,11 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
             t_ref, gyro, tm, w, _step(dt), L, method="ahrs"))
         if coarse is not None:
             C_a = frames.quat_to_dcm(qa)
-            out["ahrs"] = _refine("ahrs", lg, coarse,
-                                  lambda o0, d: lagfit.fit_ahrs(tr, gyro, _seconds(ta_ns, anchor), C_a, o0, d),
-                                  drift, f"attitude: ahrs orientation vs {reference} gyro integration (least squares)")
+            e = _refine("ahrs", lg, coarse,
+                        lambda o0, d: lagfit.fit_ahrs(tr, gyro, _seconds(ta_ns, anchor), C_a, o0, d),
+                        drift, f"attitude: ahrs orientation vs {reference} gyro integration (least squares)")
+            if e is not None:
+                out["ahrs"] = e
     tick(1)
     if "mag" not in given and "mag" in lg and len(lg["mag"]) >= 20:
         # coarse: the field turns in the body frame as dm/dt = -omega x m: the gyro predicts the
@@ -234,9 +246,11 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
 
         coarse = _coarse("mag", lg, max_lag_s, search)
         if coarse is not None:
-            out["mag"] = _refine("mag", lg, coarse,
-                                 lambda o0, d: lagfit.fit_mag(tr, gyro, _seconds(tmg, anchor), m, o0, d), drift,
-                                 f"field direction: mag vs {reference} gyro integration (least squares)")
+            e = _refine("mag", lg, coarse,
+                        lambda o0, d: lagfit.fit_mag(tr, gyro, _seconds(tmg, anchor), m, o0, d), drift,
+                        f"field direction: mag vs {reference} gyro integration (least squares)")
+            if e is not None:
+                out["mag"] = e
     tick(2)
     if "gps" not in given and "gps" in lg:
         e = _gps_offset(lg, t_ref, anchor, out, given, drift, max_lag_s, reference)
@@ -269,9 +283,11 @@ def estimate_offsets(lg: Log, reference: str = "imu", drift: bool = False, max_l
             method="depth"))
         if coarse is not None:
             vt = lagfit.VerticalTrack(tr, u, pitch)
-            out["depth"] = _refine("depth", lg, coarse, lambda o0, d: lagfit.fit_depth(
+            e = _refine("depth", lg, coarse, lambda o0, d: lagfit.fit_depth(
                 vt, _seconds(td, anchor), dp["depth"].to_numpy(dtype=float), o0, d), drift,
                 f"vertical motion: depth vs speed x {reference} pitch integrated (least squares)")
+            if e is not None:
+                out["depth"] = e
     tick(4)
     return out
 

@@ -305,3 +305,60 @@ def test_depth_offset_over_20_seeds():
     assert np.mean(np.abs(errs) < 2 * stds) >= 0.75
     assert np.mean(np.abs(errs) < 3 * stds) >= 0.9
     assert stds.max() < 0.1
+
+
+@pytest.mark.parametrize("miss_s", [8.0, 20.0])
+def test_depth_scan_at_its_edge_widened_or_refused(monkeypatch, caplog, miss_s):
+    """The depth fit's lag scan (+-3 s around the coarse peak) when the coarse peak misses by more:
+    8 s, the scan widened (+-6, +-12 s) and the lag found (measured -0.286 +- 0.053 s for a true
+    -0.25 s, as from a coarse peak on the lag); 20 s, beyond +-12 s, refused with a warning naming
+    the stream and the lag, no depth offset applied. Before: the scan scored no lag at all (every
+    shifted record ran past the track's ends), returned the coarse peak silently."""
+    import gins.align.offsets as off
+
+    coarse = off.estimate_offset
+
+    def missing(*args, **kw):
+        e = coarse(*args, **kw)
+        if e is not None and kw.get("method") == "depth":
+            e.offset_s += miss_s
+        return e
+
+    monkeypatch.setattr(off, "estimate_offset", missing)
+    lg = simulate("glider-sawtooth", duration=1200, imu_rate=5, aiding_rate=1, seed=1, dive_depth=30,
+                  clock_delays={"depth": 0.25})
+    with caplog.at_level("WARNING"):
+        e = estimate_offsets(lg, given={"ahrs": 0.0, "mag": 0.0, "gps": 0.0})
+    if miss_s < 12:
+        assert abs(e["depth"].offset_s + 0.25) < 3 * e["depth"].std_s and e["depth"].std_s < 0.1, e["depth"]
+        assert "edge" not in caplog.text
+    else:
+        assert "depth" not in e, e.get("depth")
+        assert "no clock offset for depth" in caplog.text and "edge of the lags scanned" in caplog.text, caplog.text
+        assert "+- 12 s, widened from +-3 s" in caplog.text, caplog.text
+
+
+def test_depth_scan_scores_every_lag_on_the_same_samples():
+    """The scan itself: the best lag of +-3 s around a start 5 s off is at the scan's edge (and so
+    said), widened it is within 0.2 s of the truth (measured -0.40 s for -0.25 s); before, every
+    lag of the scan ran the record past the track's ends and the start came back unscored."""
+    from gins import frames
+    from gins.align import lagfit
+    from gins.units import NS
+
+    lg = simulate("glider-sawtooth", duration=1200, imu_rate=5, aiding_rate=1, seed=1, dive_depth=30,
+                  clock_delays={"depth": 0.25})
+    imu = lg["imu"]
+    anchor = int(imu["t"].iloc[0])
+    tr = (imu["t"].to_numpy() - anchor) / NS
+    pitch, _ = frames.level_from_specific_force(imu[["accel_x", "accel_y", "accel_z"]].to_numpy())
+    u = np.interp(imu["t"].to_numpy(), lg["speed"]["t"].to_numpy(), lg["speed"]["speed"].to_numpy())
+    vt = lagfit.VerticalTrack(tr, u, pitch)
+    td = (lg["depth"]["t"].to_numpy() - anchor) / NS
+    z = lg["depth"]["depth"].to_numpy()
+    o, edge = lagfit._depth_scan(vt, td, z, -0.25 + 5.0)
+    assert edge and abs(o - (-0.25 + 2.0)) < 1e-9, (o, edge)
+    o, why = lagfit._depth_start(vt, td, z, -0.25 + 5.0)
+    assert why is None and abs(o + 0.25) < 0.2, (o, why)
+    o, edge = lagfit._depth_scan(vt, td, z, -0.25)
+    assert not edge and abs(o + 0.25) < 0.2, (o, edge)
