@@ -41,6 +41,34 @@ REWEIGHT = (3, 5)   # iterations at which the AR(1) coefficients and the robust 
 WINDOW_S = 900.0   # s: records of 2.5 of these or more are fitted by windows (``_by_windows``)
 
 
+class _LagSteps:
+    """The lag's Gauss-Newton steps, shortened where they overshoot.
+
+    Where a stream's stamps fall on the gyro's own samples (a simulator's, or one computer's clock
+    dividing both rates) the fitted lag sits on a kink of the gyro-integrated attitude: its rate is
+    linear between samples, with a slope that is the gyro noise's, so the cost's curvature in the
+    lag differs on the two sides of the minimum and Gauss-Newton, which does not see it, steps
+    across and back (a 10 Hz magnetometer on a 100 Hz gyro: each step -0.86 to -0.97 of the one
+    before, the record run out of iterations far from any convergence). Two consecutive proposed
+    steps ``s_(k-1)``, ``s_k`` of opposite signs, ``a_(k-1)`` the one applied, give the secant ratio
+    ``g = (s_(k-1) - s_k) / a_(k-1)`` of the step to the one that would land on the fixed point (1
+    for Newton); the step applied is ``s_k / g`` where ``g > 1``. The fixed point is unchanged.
+    """
+
+    def __init__(self):
+        self.prev_s: float | None = None
+        self.prev_a: float | None = None
+
+    def __call__(self, s: float) -> float:
+        a = s
+        if self.prev_s is not None and self.prev_a and s * self.prev_s < 0:
+            g = (self.prev_s - s) / self.prev_a
+            if g > 1.0:
+                a = s / min(g, 20.0)
+        self.prev_s, self.prev_a = s, a
+        return a
+
+
 def _small(x: np.ndarray, st: lsq.Step, drift: bool) -> bool:
     """The lag (and drift) steps are negligible against their uncertainty."""
     ok = abs(x[0]) < max(1e-7, 0.01 * st.std(0))
@@ -118,6 +146,7 @@ def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFi
     w8 = None
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
     converged = False
+    lag_step = _LagSteps()
     for it in range(1, MAX_ITER + 1):
         tq, dtd = _times(t, o, d)
         C, rate, intC = g.at(tq)
@@ -138,7 +167,9 @@ def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFi
                    np.full(3, np.inf)]
         cur = np.r_[np.zeros(k + 3), wn, b, np.zeros(3)]
         st = lsq.gauss_newton_step(eb, Jb, bins.t, rho, bins.width, weights=w8, prior_std=ps, current=cur)
-        x = st.delta
+        proposed = st.delta
+        x = proposed.copy()
+        x[0] = lag_step(x[0])
         o += x[0]
         if drift:
             d += x[1]
@@ -149,7 +180,7 @@ def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFi
         if np.any(db != 0):
             b = b + db
             g = GyroAttitude(t_imu, gyro, b)
-        if it > REWEIGHT[-1] and _small(x, st, drift):
+        if it > REWEIGHT[-1] and _small(proposed, st, drift):
             converged = True
             break
     return _finish(o, d, st, n, it, converged, drift)
@@ -315,6 +346,7 @@ def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
     w8 = None
     ones = np.ones((nb, 1))
     converged = False
+    lag_step = _LagSteps()
     for it in range(1, MAX_ITER + 1):
         tq, dtd = _times(t, o, d)
         C, rate, intC = g.at(tq)
@@ -352,7 +384,9 @@ def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
         ps = np.r_[np.full(k + 2, np.inf), np.full(3, FRAME_RATE_PRIOR), np.full(3, GYRO_BIAS_PRIOR)]
         cur = np.r_[np.zeros(k + 2), w0, b]
         st = lsq.gauss_newton_step(e, J, bins.t, np.zeros(3), bins.width, weights=w8, prior_std=ps, current=cur)
-        x = st.delta
+        proposed = st.delta
+        x = proposed.copy()
+        x[0] = lag_step(x[0])
         o += x[0]
         if drift:
             d += x[1]
@@ -363,7 +397,7 @@ def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
         if np.any(db != 0):
             b = b + db
             g = GyroAttitude(t_imu, gyro, b)
-        if it > REWEIGHT[-1] and _small(x, st, drift):
+        if it > REWEIGHT[-1] and _small(proposed, st, drift):
             converged = True
             break
     return _finish(o, d, st, n, it, converged, drift)
