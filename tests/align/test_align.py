@@ -386,3 +386,31 @@ def test_mag_fit_converges_on_stamps_at_gyro_samples(caplog, monkeypatch):
         estimate_offsets(lg, given=given)
     assert "the mag offset fit did not converge in 6 iterations" in caplog.text, caplog.text
 
+
+def test_mag_windowed_std_covers_the_error_over_seeds(monkeypatch):
+    """The magnetometer fitted by windows on a long record (mag-glider 2300 s: three windows of
+    767 s; IMU 5 Hz, magnetometer 1 Hz, the AHRS given), 10 seeds: |error| < 2 std in at least 8,
+    the RMS of error/std below 1.5 (a std too narrow fails) and above 0.2 (one five times too
+    wide fails). Measured: error RMS 0.44 ms, std 1.02-1.32 ms, 10 of 10 within 2 std, RMS of
+    error/std 0.40 (the windows' std is about 2.5 times the spread: conservative)."""
+    from gins.align import lagfit
+
+    combine = lagfit._combine_windows
+    windows = []
+
+    def counted(fits, tc, drift):
+        windows.append(len(fits))
+        return combine(fits, tc, drift)
+
+    monkeypatch.setattr(lagfit, "_combine_windows", counted)
+    z = []
+    for seed in range(10):
+        lg = simulate("mag-glider", duration=2300, seed=seed, imu_rate=5, aiding_rate=1, clean=False)
+        truth = json.loads(lg.meta["sim.true_offsets_s"])
+        windows.clear()
+        e = estimate_offsets(lg, given={"ahrs": truth["ahrs"]})["mag"]
+        assert windows == [3], windows           # fitted by its three windows, each converged
+        z.append((e.offset_s - truth["mag"]) / e.std_s)
+    z = np.abs(np.array(z))
+    assert np.count_nonzero(z < 2) >= 8, np.round(z, 2)
+    assert 0.2 < np.sqrt(np.mean(z**2)) < 1.5, np.round(z, 2)
