@@ -37,6 +37,12 @@ MAX_ITER = 30
 FRAME_RATE_PRIOR = 1e-4
 GYRO_BIAS_PRIOR = 1e-2
 BIN_S = 0.2        # s: residuals are compared as means over bins this long (or one sample)
+# s: the magnetometer's bins (``_fit_mag_span``). Its residual is the gyro integration's random walk
+# (AR(1) coefficient ~0.99 at 0.2 s) plus the sensor's white noise, which the AR(1) whitening, close
+# to a difference, amplifies: over 0.2 s bins that noise made the lag's spread (align_bench clean-10,
+# 20 seeds: RMS 6.0 ms, 2.2 ms with 0.5 s bins; 1 s bins: 1.9 ms over 8); the bin mean is the same
+# linear filter on the data and the model, so it loses only information above ~1 Hz
+MAG_BIN_S = 0.5
 REWEIGHT = (3, 5)   # iterations at which the AR(1) coefficients and the robust weights are re-estimated
 WINDOW_S = 900.0   # s: records of 2.5 of these or more are fitted by windows (``_by_windows``)
 
@@ -333,7 +339,7 @@ def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
     scale = float(np.median(np.linalg.norm(m, axis=1))) or 1.0
     m = m / scale
     n = len(t)
-    bins = lsq.Bins(t, max(BIN_S, 1.01 * float(np.median(np.diff(t)))))
+    bins = lsq.Bins(t, max(MAG_BIN_S, 1.01 * float(np.median(np.diff(t)))))
     mb = bins.mean(m)
     nb = len(bins.t)
     tm = float(np.mean(t))

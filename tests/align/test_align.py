@@ -366,20 +366,24 @@ def test_depth_scan_scores_every_lag_on_the_same_samples():
 
 def test_mag_fit_converges_on_stamps_at_gyro_samples(caplog, monkeypatch):
     """A 480 s trolley rectangle, magnetometer 10 Hz on a 100 Hz gyro, stamps on the gyro's samples
-    (align_bench clean-10, seed 4): the lag sat on a kink of the gyro-integrated attitude and the
-    Gauss-Newton steps alternated about it (each -0.86 of the one before), 30 iterations and the
-    warning (+5.33 ms, std 6.9 ms); the overshooting steps shortened, it converges (+5.43 ms). A
-    fit that cannot converge in its iterations (cut to 6 here) still warns."""
+    (align_bench clean-10, seed 4). With 0.2 s bins the lag sat on a kink of the gyro-integrated
+    attitude and the Gauss-Newton steps alternated about it (each -0.86 of the one before): 30
+    iterations and the warning (+5.33 ms, std 6.9 ms); the overshooting steps shortened, it
+    converges (+5.43 ms). With the magnetometer's 0.5 s bins (the default): +0.72 ms, std 3.4 ms,
+    converged. A fit that cannot converge in its iterations (cut to 6 here) still warns."""
     from gins.align import lagfit
 
     lg = simulate("trolley-rect", duration=480, seed=4, imu_rate=100, aiding_rate=10, ahrs_rms_deg=(0.01, 0.01),
                   clean=False)
     truth = json.loads(lg.meta["sim.true_offsets_s"])
     given = {"ahrs": truth["ahrs"], "gps": truth["gps"]}
-    with caplog.at_level("WARNING"):
-        e = estimate_offsets(lg, given=given)["mag"]
-    assert "did not converge" not in caplog.text, caplog.text
-    assert abs(e.offset_s - truth["mag"]) < 2 * e.std_s and e.std_s < 0.014, (e.offset_s, e.std_s)
+    for bins, std_max in ((lagfit.MAG_BIN_S, 0.007), (0.2, 0.014)):
+        monkeypatch.setattr(lagfit, "MAG_BIN_S", bins)
+        caplog.clear()
+        with caplog.at_level("WARNING"):
+            e = estimate_offsets(lg, given=given)["mag"]
+        assert "did not converge" not in caplog.text, (bins, caplog.text)
+        assert abs(e.offset_s - truth["mag"]) < 2 * e.std_s and e.std_s < std_max, (bins, e.offset_s, e.std_s)
     caplog.clear()
     monkeypatch.setattr(lagfit, "MAX_ITER", 6)
     with caplog.at_level("WARNING"):
