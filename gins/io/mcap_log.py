@@ -8,6 +8,7 @@ decode from its schema text, so that every stream round-trips bit-exactly.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -249,17 +250,22 @@ class TableCodec(Codec):
         return bool(re.search(rf"^bool {re.escape(c)}$", text, flags=re.M))
 
 
-def _depth_is_hydrostatic(df: pd.DataFrame | None) -> bool:
-    """Whether the depth column is what the reader recomputes from the pressure (to 1 mm)."""
-    if df is None or "depth" not in df.columns or "pressure" not in df.columns or not len(df):
+def _depth_is_hydrostatic(df) -> bool:
+    """Whether the depth column is what the reader recomputes from the pressure (to 1 mm); ``df``:
+    a DataFrame or a mapping of column to array. Holds for a whole stream iff it holds for each of
+    its pieces."""
+    if df is None or "depth" not in df or "pressure" not in df or not len(df[TIME] if TIME in df else df["depth"]):
         return True
-    d = df["depth"].to_numpy(dtype=float)
-    back = pressure_to_depth(df["pressure"].to_numpy(dtype=float))
+    d = np.asarray(df["depth"], dtype=float)
+    back = pressure_to_depth(np.asarray(df["pressure"], dtype=float))
     both = np.isfinite(d) & np.isfinite(back)
     return bool(np.array_equal(np.isfinite(d), np.isfinite(back)) and np.all(np.abs(d[both] - back[both]) < 1e-3))
 
 
-def codec_for_stream(stream: str, df: pd.DataFrame | None = None) -> Codec:
+def codec_for_stream(stream: str, df: pd.DataFrame | None = None, hydrostatic: bool | None = None) -> Codec:
+    """The codec of a stream: its standard message type, else a table message of its columns
+    (``df``: the stream, or a piece of it with its columns and types; ``hydrostatic``: whether a
+    depth stream's depth is the nominal hydrostatic one, if known without ``df``'s rows)."""
     if stream in ("imu", "imu_clean"):
         return ImuRatesCodec()
     if stream == "ahrs":
@@ -272,7 +278,7 @@ def codec_for_stream(stream: str, df: pd.DataFrame | None = None) -> Codec:
         return TableCodec(stream, cols)
     if stream == "speed":
         return SpeedCodec()
-    if stream == "depth" and not _depth_is_hydrostatic(df):
+    if stream == "depth" and not (_depth_is_hydrostatic(df) if hydrostatic is None else hydrostatic):
         # a depth not from the nominal hydrostatic law (a vendor's latitude- and density-corrected
         # depth): FluidPressure would lose it, so both columns go as a table message
         cols = {c: df[c].dtype for c in df.columns if c not in (TIME, "t_log")}
@@ -325,8 +331,12 @@ class _Decoder:
     rules: topics to streams, the codec of each message type, what is skipped and why); the
     decoded pieces go to ``keep(cid, stream, cols)``."""
 
-    def __init__(self, path: str, topics: dict[str, str], keep, streams=None):
+    def __init__(self, path: str, topics: dict[str, str], keep, streams=None, light: bool = False):
         self.path, self.topics, self.keep = path, topics, keep
+        # light: after a channel's first piece, only the stamps of its messages are decoded (and
+        # all of a depth stream, as whether its depth is hydrostatic needs them): a pre-pass's read
+        self.light = light
+        self.whole: set[int] = set()   # channels decoded whole in a chunk before (``stream_mcap_columns``)
         self.wanted = None if streams is None else set(streams)
         self.unwanted: set[int] = set()   # channels of streams not asked for
         self.codecs: dict[int, tuple[str, Codec | None]] = {}
@@ -368,11 +378,14 @@ class _Decoder:
             rec, lt, order, sizes = rec[ok], lt[ok], order[ok], None
             if len(rec) == 0:
                 return
+        light = self.light and ch.id in self.whole and stream != "depth"
         v, strs = cdr.decode(rec, MESSAGE_HEADER_SIZE, codec.fields,
-                             ["header.stamp.sec", "header.stamp.nanosec", *codec.fields_wanted], sizes=sizes)
+                             ["header.stamp.sec", "header.stamp.nanosec", *([] if light else codec.fields_wanted)],
+                             sizes=sizes)
         cols = {TIME: _stamp(v)}
-        with np.errstate(all="ignore"):  # values from a file may be anything (inf, NaN): data, not errors
-            cols.update(codec.decode(v))
+        if not light:
+            with np.errstate(all="ignore"):  # values from a file may be anything (inf, NaN): data, not errors
+                cols.update(codec.decode(v))
         cols["_log_time"] = lt
         cols["_order"] = order
         self.keep(ch.id, stream, cols)
@@ -551,13 +564,28 @@ def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None 
     0 unless the file is damaged)."""
     import pandas as pd
 
+    def on_piece(stream, cols):
+        cols.pop("_log_time")
+        on_rows(stream, pd.DataFrame(cols))
+
+    return stream_mcap_columns(path, on_piece, topics, ignore_crc)
+
+
+def stream_mcap_columns(path: str | os.PathLike, on_piece, topics: dict[str, str] | None = None,
+                        ignore_crc: bool = False, on_chunk=None, light: bool = False) -> Log:
+    """``stream_mcap`` with numpy columns: ``on_piece(stream, cols)`` gets each chunk's rows of
+    each stream as {column: array}, ``t``, the decoded columns and ``_log_time`` (the messages'
+    log times [int64 ns]); ``on_chunk()`` is called once all of a chunk's pieces are handed on (and
+    once at the end). ``light``: after each stream's first piece, only ``t`` and ``_log_time`` are
+    decoded (a depth stream's all), for a pre-pass that needs the stamps only. Returns what
+    ``stream_mcap`` returns."""
     path = os.fspath(path)
     reader = McapReader(path, ignore_crc=ignore_crc)
     held: dict[int, list[dict[str, np.ndarray]]] = defaultdict(list)
     owner: dict[str, int] = {}
     counts: dict[str, int] = {}
     dup: list[int] = []
-    dec = _Decoder(path, topics or {}, lambda cid, stream, cols: held[cid].append(cols))
+    dec = _Decoder(path, topics or {}, lambda cid, stream, cols: held[cid].append(cols), light=light)
 
     def chunk_done():
         for cid, parts in held.items():
@@ -567,10 +595,12 @@ def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None 
                     dup.append(cid)
                 continue
             cols = _ordered(parts)
-            cols.pop("_log_time")
             counts[stream] = counts.get(stream, 0) + len(cols[TIME])
-            on_rows(stream, pd.DataFrame(cols))
+            on_piece(stream, cols)
+        dec.whole.update(held)   # a channel's first chunk is decoded whole, even when light
         held.clear()
+        if on_chunk is not None:
+            on_chunk()
 
     try:
         report = reader.read(dec, chunk_done)
@@ -591,6 +621,68 @@ def stream_mcap(path: str | os.PathLike, on_rows, topics: dict[str, str] | None 
 
 
 # ---------------------------------------------------------------- writing
+class StreamEncoder:
+    """One stream as MCAP messages: its codec, its schema and channel, the CDR records of its rows
+    (all at once, or a piece at a time for a long log); errors name the source and the stream.
+
+    Parameters
+    ----------
+    stream : its name
+    df : the stream, or a piece of it with all its columns (their types choose the codec)
+    meta : the stream's metadata (topic, frame_id, units, ...)
+    src : the log's source, for errors
+    hydrostatic : whether a depth stream's depth is the nominal hydrostatic one over the whole
+        stream (None: judged from ``df``)
+    """
+
+    def __init__(self, stream: str, df: pd.DataFrame, meta: dict[str, str] | None = None, src: str = "log",
+                 hydrostatic: bool | None = None):
+        self.stream, self.meta, self.src = stream, dict(meta or {}), src
+        self.columns = list(df.columns)
+        with self._named():
+            self.codec = codec_for_stream(stream, df, hydrostatic)
+        frame_id = self.meta.get("frame_id") or ("map" if stream in ("gps", "truth", "nav", "nav_fix", "nav_odom")
+                                                 else "base_link")
+        self.strings = {"header.frame_id": frame_id, "child_frame_id": "base_link"}
+
+    @contextlib.contextmanager
+    def _named(self):
+        try:
+            yield
+        except InputError as exc:
+            raise InputError(f"{self.src}: stream {self.stream!r}: {exc}") from None
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise InputError(f"{self.src}: stream {self.stream!r} cannot be written to MCAP ({exc})") from None
+
+    def encode(self, df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+        """(records with ``MESSAGE_HEADER`` room, log times [int64 ns]) of rows of the stream."""
+        with self._named():
+            t = df[TIME].to_numpy(dtype=np.int64)
+            values = _stamp_fields(t)
+            values.update(self.codec.encode(df))
+            rec = cdr.encode(self.codec.fields, values, len(df), self.strings, prefix=MESSAGE_HEADER)
+            lt = df["t_log"].to_numpy(dtype=np.int64) if "t_log" in df.columns else t
+            if len(lt) and lt.min() < 0:
+                raise InputError("log times before 1970 do not fit MCAP")
+        return rec, lt
+
+    def open(self, w: McapWriter, topics: dict[str, str]) -> int:
+        """Write the stream's schema and channel; its channel id."""
+        sid = w.add_schema(self.codec.msg_type, "ros2msg", self.codec.schema().encode())
+        chan_meta = {"gins.stream": self.stream,
+                     "gins.units": json.dumps(stream_units(self.stream, self.columns, self.meta))}
+        chan_meta.update({f"gins.{k}": str(v) for k, v in self.meta.items()
+                          if k not in ("topic", "type", "frame_id", "units")})
+        return w.add_channel(topics.get(self.stream, self.meta.get("topic") or default_topic(self.stream)), sid,
+                             "cdr", chan_meta)
+
+
+def mcap_writer(f, compression: str = "zstd", level: int = 1, chunk_bytes: int = 1 << 20) -> McapWriter:
+    """The writer of a gins MCAP log (ROS 2 profile, this version of gins as its library)."""
+    return McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression, level=level,
+                      chunk_bytes=chunk_bytes)
+
+
 def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: str = "zstd",
                level: int = 1, chunk_bytes: int = 1 << 20) -> None:
     """Write a log's streams as ROS 2 CDR messages to an open binary file ``f``.
@@ -600,35 +692,12 @@ def write_mcap(log: Log, f, topics: dict[str, str] | None = None, compression: s
     with message indexes, statistics and the summary.
     """
     topics = topics or {}
-    w = McapWriter(f, profile="ros2", library=f"gins {__version__}", compression=compression, level=level,
-                   chunk_bytes=chunk_bytes)
+    w = mcap_writer(f, compression, level, chunk_bytes)
     src = log.source or "log"
     for stream, df in log.streams.items():
-        try:
-            codec = codec_for_stream(stream, df)
-            t = df[TIME].to_numpy(dtype=np.int64)
-            values = _stamp_fields(t)
-            values.update(codec.encode(df))
-            meta = log.stream_meta.get(stream, {})
-            frame_id = meta.get("frame_id") or ("map" if stream in ("gps", "truth", "nav", "nav_fix", "nav_odom")
-                                                else "base_link")
-            strings = {"header.frame_id": frame_id, "child_frame_id": "base_link"}
-            rec = cdr.encode(codec.fields, values, len(df), strings, prefix=MESSAGE_HEADER)
-            lt = df["t_log"].to_numpy(dtype=np.int64) if "t_log" in df.columns else t
-            if len(lt) and lt.min() < 0:
-                raise InputError("log times before 1970 do not fit MCAP")
-        except InputError as exc:
-            raise InputError(f"{src}: stream {stream!r}: {exc}") from None
-        except (ValueError, TypeError, OverflowError) as exc:
-            raise InputError(f"{src}: stream {stream!r} cannot be written to MCAP ({exc})") from None
-        sid = w.add_schema(codec.msg_type, "ros2msg", codec.schema().encode())
-        chan_meta = {"gins.stream": stream,
-                     "gins.units": json.dumps(stream_units(stream, df.columns, meta))}
-        chan_meta.update({f"gins.{k}": str(v) for k, v in meta.items()
-                          if k not in ("topic", "type", "frame_id", "units")})
-        cid = w.add_channel(topics.get(stream, meta.get("topic") or default_topic(stream)), sid,
-                            "cdr", chan_meta)
-        w.add_messages(cid, rec, lt)
+        enc = StreamEncoder(stream, df, log.stream_meta.get(stream, {}), src)
+        rec, lt = enc.encode(df)
+        w.add_messages(enc.open(w, topics), rec, lt)
     if log.meta:
         w.add_metadata("gins", {k: str(v) for k, v in log.meta.items()})
     w.finish()
