@@ -160,18 +160,13 @@ MessageSink = Callable[[Channel, Schema | None, np.ndarray, np.ndarray, np.ndarr
 
 
 def _rows(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
-    """Rows ``arr[s : s + length]`` for each start, as an (n, length) array; runs of
-    back-to-back records become strided views, so the copy costs one pass."""
+    """Rows ``arr[s : s + length]`` for each start, as an (n, length) array: a strided view when
+    the records are back to back, else one copy of the rows picked from a sliding window (records
+    of channels interleaved in a chunk make many short runs: a view per run cost 10 us each)."""
     if len(starts) == 1 or np.all(np.diff(starts) == length):
         return np.lib.stride_tricks.as_strided(arr[int(starts[0]):], shape=(len(starts), length),
                                                strides=(length, 1))
-    brk = np.flatnonzero(np.diff(starts) != length) + 1
-    parts = []
-    for a, b in zip(np.concatenate([[0], brk]).tolist(), np.concatenate([brk, [len(starts)]]).tolist(),
-                    strict=True):
-        parts.append(np.lib.stride_tricks.as_strided(arr[int(starts[a]):], shape=(b - a, length),
-                                                     strides=(length, 1)))
-    return np.concatenate(parts)
+    return np.lib.stride_tricks.sliding_window_view(arr, length)[np.asarray(starts, np.int64)]
 
 
 class _File:
