@@ -75,8 +75,12 @@ def json_option(fn):
 
 def log_summary(output, lg, **extra) -> dict:
     """What a command that writes a log reports: the output, its streams with their row counts."""
-    streams = {name: len(df) for name, df in lg.streams.items()}
-    return {"output": str(output), "streams": streams, "samples": sum(streams.values()), **extra}
+    return counts_summary(output, {name: len(df) for name, df in lg.streams.items()}, **extra)
+
+
+def counts_summary(output, counts: dict[str, int], **extra) -> dict:
+    """``log_summary`` of a log written a piece at a time: ``counts`` {stream: rows written}."""
+    return {"output": str(output), "streams": dict(counts), "samples": sum(counts.values()), **extra}
 
 
 def emit(summary: dict, text: str, as_json: bool) -> None:

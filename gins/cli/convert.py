@@ -6,8 +6,7 @@ import logging
 
 import click
 
-from gins.cli.common import emit, json_option, log_summary, parse_topics, run_command, topic_option
-from gins.io import read_log, write_log
+from gins.cli.common import counts_summary, emit, json_option, parse_topics, run_command, topic_option
 
 log = logging.getLogger(__name__)
 
@@ -27,23 +26,18 @@ def convert(src: str, dst: str, fmt: str | None, streams, zstd_level: int, as_js
     """Convert a log between MCAP and a Parquet folder (one <stream>.parquet per stream).
 
     The output is written atomically and never over the input. What a damaged
-    input lost is said on stderr; the output holds what could be read.
+    input lost is said on stderr; the output holds what could be read. The log is
+    read and written a piece at a time (Parquet batches, MCAP chunks): memory does
+    not grow with its length.
 
     \b
     Examples:
       gins convert sample_logs/glider-sawtooth.mcap glider/
       gins convert glider/ glider.mcap --zstd-level 19
     """
-    tmap = parse_topics(topics)
-    lg = read_log(src, tmap)
-    if streams:
-        missing = [s for s in streams if s not in lg.streams]
-        if missing:
-            lg.require(missing, "--stream")
-        for s in list(lg.streams):
-            if s not in streams:
-                del lg.streams[s]
-    write_log(lg, dst, fmt, tmap, inputs=[src], level=zstd_level)
-    n = sum(len(df) for df in lg.streams.values())
-    log.info("wrote %s: %d streams, %d samples", dst, len(lg.streams), n)
-    emit(log_summary(dst, lg, input=str(src)), f"{dst}: {len(lg.streams)} streams, {n} samples", as_json)
+    from gins.io.convert import convert_log
+
+    _, counts = convert_log(src, dst, fmt, parse_topics(topics), streams, level=zstd_level)
+    n = sum(counts.values())
+    log.info("wrote %s: %d streams, %d samples", dst, len(counts), n)
+    emit(counts_summary(dst, counts, input=str(src)), f"{dst}: {len(counts)} streams, {n} samples", as_json)

@@ -13,6 +13,7 @@ import logging
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -23,7 +24,8 @@ from gins.io.streams import STREAMS, Log, StreamSpec
 # gins.io.parquet (pyarrow, pandas) and the MCAP modules (mcap) are imported where such a file is
 # read or written: a run on a Parquet folder imports no MCAP code
 
-__all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_columns", "read_log", "write_log"]
+__all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "mcap_output", "parquet_output", "read_columns",
+           "read_log", "write_log"]
 
 log = logging.getLogger(__name__)
 
@@ -141,6 +143,21 @@ def parquet_output(path: str | os.PathLike, inputs=()) -> Iterator[Path]:
         raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
 
 
+@contextlib.contextmanager
+def mcap_output(path: str | os.PathLike, inputs=()) -> Iterator[BinaryIO]:
+    """An MCAP output file written as it comes: the temporary file to write, which takes the place
+    of ``path`` once complete (see ``atomic_file``); the checks and errors of ``write_log``.
+    ``inputs``: paths it must not overwrite."""
+    _check_output(path, inputs)
+    try:
+        with atomic_file(path) as fh:
+            yield fh
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
+        raise  # the CLI names the file
+    except OSError as exc:  # no space left, a name too long, a read-only file system, ...
+        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+
+
 def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
               topics: dict[str, str] | None = None, inputs=(), level: int = 1) -> None:
     """Write a log atomically as MCAP (``*.mcap``) or a Parquet folder (anything else).
@@ -148,23 +165,18 @@ def write_log(lg: Log, path: str | os.PathLike, fmt: str | None = None,
     ``inputs`` are paths the output must not overwrite; ``level`` (zstd) applies to MCAP.
     """
     sources = [s for s in (lg.source or "").split(",") if s]
-    out = _check_output(path, [*inputs, *sources])
+    inputs = [*inputs, *sources]
+    _check_output(path, inputs)
     fmt = fmt or ("mcap" if str(path).endswith(".mcap") else "parquet")
-    try:
-        if fmt == "mcap":
-            from gins.io.mcap_log import write_mcap
+    if fmt == "mcap":
+        from gins.io.mcap_log import write_mcap
 
-            with atomic_file(path) as fh:
-                write_mcap(lg, fh, topics, level=level)
-        elif fmt == "parquet":
-            from gins.io.parquet import write_parquet_dir
+        with mcap_output(path, inputs) as fh:
+            write_mcap(lg, fh, topics, level=level)
+    elif fmt == "parquet":
+        from gins.io.parquet import write_parquet_dir
 
-            _check_folder(out)
-            with atomic_dir(path) as tmp:
-                write_parquet_dir(lg, tmp)
-        else:
-            raise ValueError(f"unknown format {fmt!r}")
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
-        raise  # the CLI names the file
-    except OSError as exc:  # no space left, a name too long, a read-only file system, ...
-        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        with parquet_output(path, inputs) as tmp:
+            write_parquet_dir(lg, tmp)
+    else:
+        raise ValueError(f"unknown format {fmt!r}")

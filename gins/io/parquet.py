@@ -137,12 +137,17 @@ class StreamWriter:
 
 def write_parquet_dir(log: Log, folder: str | os.PathLike) -> None:
     """Write every stream of a log into ``folder`` (which must exist)."""
-    folder = Path(folder)
     for name, df in log.streams.items():
-        target = folder / f"{name}.parquet"
-        if target.resolve().parent != folder.resolve():  # names are checked by Log.add; never trust
-            raise InputError(f"stream name {name!r} would leave the output folder")
-        write_stream(target, name, df, log.stream_meta.get(name), log.meta)
+        write_stream(stream_file(folder, name), name, df, log.stream_meta.get(name), log.meta)
+
+
+def stream_file(folder: str | os.PathLike, name: str) -> Path:
+    """The file of stream ``name`` in an output folder: ``<name>.parquet``, never outside it."""
+    folder = Path(folder)
+    target = folder / f"{name}.parquet"
+    if target.resolve().parent != folder.resolve():  # names are checked by Log.add; never trust
+        raise InputError(f"stream name {name!r} would leave the output folder")
+    return target
 
 
 def _str_dict(d) -> dict[str, str]:
@@ -230,6 +235,7 @@ class StreamReader:
             with pq.ParquetFile(self.path) as f:
                 schema = f.schema_arrow
                 self.rows = int(f.metadata.num_rows)
+                self.nulls_known = _null_free(f, schema)
         except (pa.ArrowException, OSError, ValueError) as exc:
             raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
         self.name, info, self.problems = _stream_info(self.path, schema.metadata)
@@ -237,6 +243,11 @@ class StreamReader:
         _check_columns(self.path, self.columns)
         self.meta = _str_dict(info.get("meta", {}))
         self.log_meta = _str_dict(info.get("log", {}))
+        self.schema = schema
+
+    def sample(self) -> pd.DataFrame:
+        """The stream with no rows: its columns (in file order) and their types as read."""
+        return _frame(self.path, self.schema.empty_table())
 
     def batches(self, columns=None, rows: int | None = None):
         """DataFrames of ``rows`` rows (default ``BATCH_ROWS``; the last fewer) with ``t`` and the
@@ -253,6 +264,26 @@ class StreamReader:
         except (pa.ArrowException, OSError, ValueError) as exc:
             raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
         pa.default_memory_pool().release_unused()
+
+
+def _null_free(f: pq.ParquetFile, schema: pa.Schema) -> bool:
+    """Whether the row-group statistics show no missing value in the columns whose type as read
+    would depend on them (integers and booleans become floats and objects with one; ``t`` and
+    ``t_log`` refuse them): a file whose batches all read as the whole file does."""
+    cols = [i for i, fld in enumerate(schema) if fld.name in (TIME, "t_log") or pa.types.is_integer(fld.type)
+            or pa.types.is_boolean(fld.type)]
+    md = f.metadata
+    if md.num_columns != len(schema):
+        return False
+    for g in range(md.num_row_groups):
+        rg = md.row_group(g)
+        if not rg.num_rows:
+            continue
+        for i in cols:
+            st = rg.column(i).statistics
+            if st is None or not st.has_null_count or st.null_count:
+                return False
+    return True
 
 
 def stream_readers(folder: str | os.PathLike) -> tuple[dict[str, StreamReader], dict[str, str], list[str]]:

@@ -96,6 +96,14 @@ def stream_units(stream: str, columns, meta: dict | None = None) -> dict[str, st
     return units
 
 
+def missing_streams_error(source: str | None, missing, purpose: str, present) -> InputError:
+    """The error of a log (read from ``source``) that lacks the streams ``missing`` that ``purpose``
+    needs; ``present``: the names of its streams."""
+    have = ", ".join(sorted(present)) or "none"
+    return InputError(f"{source + ': ' if source else ''}{purpose} needs stream(s) "
+                      f"{', '.join(missing)}, not in the log (streams present: {have})")
+
+
 @dataclass
 class Log:
     """A navigation log: streams by name, with metadata.
@@ -141,9 +149,7 @@ class Log:
         """Raise a clear error naming the streams that ``purpose`` needs and the log lacks."""
         missing = [n for n in names if n not in self.streams or len(self.streams[n]) == 0]
         if missing:
-            have = ", ".join(sorted(self.streams)) or "none"
-            raise InputError(f"{self.source + ': ' if self.source else ''}{purpose} needs stream(s) "
-                             f"{', '.join(missing)}, not in the log (streams present: {have})")
+            raise missing_streams_error(self.source, missing, purpose, self.streams)
 
     def t0(self) -> int:
         """Earliest sample time over all streams [ns]."""
