@@ -4,9 +4,11 @@ and from an MCAP file, run with and without ``--smooth``; each run in its own pr
 resident set size read from ``wait4``. The peer is the same command on a one-minute log (what
 the interpreter, the libraries and the compiled kernels take before any data), and each peak is
 also given as a ratio to the 1 h one of the same input: bounded memory means a ratio near 1.
+``--command convert`` measures ``gins convert`` instead, both ways (the Parquet folder to MCAP,
+the MCAP file to a Parquet folder).
 
-    python benchmarks/memory_bench.py [--hours 1 6 24] [--input parquet mcap]
-        [--modes no-smooth smooth] [--cache /tmp/gins-membench]
+    python benchmarks/memory_bench.py [--command process|convert] [--hours 1 6 24]
+        [--input parquet mcap] [--modes no-smooth smooth] [--cache /tmp/gins-membench]
 
 The logs are simulated once (``gins simulate glider-sawtooth``, then ``gins align``), converted
 to MCAP (``gins convert``: the aligned log, zstd chunks of 1 MiB) and kept in the cache folder
@@ -74,8 +76,31 @@ def make_mcap(folder: Path) -> Path:
     return path
 
 
+def convert_rows(inputs: dict[str, dict[float, Path]], out: Path) -> None:
+    """Peak memory of ``gins convert``, each input to the other format, and the table."""
+    rows = []
+    for kind, paths in inputs.items():
+        for h, path in paths.items():
+            shutil.rmtree(out, ignore_errors=True)
+            target = out / ("log.mcap" if kind == "parquet" else "log")
+            out.mkdir(parents=True, exist_ok=True)
+            peak, wall, _ = measure(_gins("-q", "convert", str(path), str(target)))
+            rows.append((kind, h, peak, wall))
+            print(f"  {kind:8s} {h * 60:5.0f} min peak {peak:6.0f} MB in {wall:6.1f} s", flush=True)
+    shutil.rmtree(out, ignore_errors=True)
+    print("\ngins convert, glider log, 100 Hz IMU, mag 10 Hz, speed/depth/GPS 1 Hz, aligned, to the other format")
+    print(f"{'input':>8} {'output':>8} {'log':>8} {'IMU epochs':>11} {'peak RSS':>10} {'vs 1 h':>7} {'wall':>8}")
+    for kind, h, peak, wall in rows:
+        ref = next(p for k, hh, p, _ in rows if k == kind and hh == 1.0)
+        label = f"{h:g} h" if h >= 1 else "1 min"
+        print(f"{kind:>8} {'mcap' if kind == 'parquet' else 'parquet':>8} {label:>8} {int(h * 360000) + 1:>11,} "
+              f"{peak:>7.0f} MB {peak / ref:>7.2f} {wall:>6.1f} s")
+    print("(1 min: the peer, the interpreter and libraries before any data)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--command", choices=["process", "convert"], default="process")
     ap.add_argument("--hours", type=float, nargs="+", default=[1.0, 6.0])
     ap.add_argument("--input", nargs="+", choices=["parquet", "mcap"], default=["parquet", "mcap"])
     ap.add_argument("--modes", nargs="+", choices=["no-smooth", "smooth"], default=["no-smooth", "smooth"])
@@ -87,6 +112,9 @@ def main() -> None:
     inputs = {kind: {h: (folder if kind == "parquet" else make_mcap(folder)) for h, folder in logs.items()}
               for kind in args.input}
     out = Path(tempfile.mkdtemp(dir=cache, prefix="out-"))   # one per run: runs may share the cache
+    if args.command == "convert":
+        convert_rows(inputs, out)
+        return
     rows = []
     for kind, paths in inputs.items():
         for smooth in (f"--{m}" for m in args.modes):
