@@ -604,13 +604,9 @@ def test_fuzzed_chunk_length_keeps_later_chunks(tmp_path, linear_bases, name, k,
             assert np.array_equal(t[t > c.message_end_time], df["t"].to_numpy()[later])
 
 
-def test_channels_declared_in_a_lost_chunk_come_from_the_summary(tmp_path, linear_bases):
-    """A file written by mcap's writer declares its channels in the first chunk: with that chunk
-    lost (damaged length and payload) and the footer gone, the summary after the data end still
-    declares them, and every later message is read (in file order); a stream hands them on late,
-    and says so."""
-    from gins.io.mcap_log import stream_mcap
-
+def _first_chunk_lost(tmp_path, linear_bases):
+    """The foreign file with its first chunk (which declares the channels) lost and its footer gone:
+    (whole, data, chunks, the lost chunk, the damaged file's path)."""
     whole, data, chunks = linear_bases["foreign"]
     c = chunks[0]
     b = bytearray(data)
@@ -619,6 +615,30 @@ def test_channels_declared_in_a_lost_chunk_come_from_the_summary(tmp_path, linea
     b[-8:] = bytes(8)
     p = tmp_path / "damaged.mcap"
     p.write_bytes(bytes(b))
+    return whole, data, chunks, c, p
+
+
+def test_convert_of_late_channels_is_whole(tmp_path, linear_bases, caplog):
+    """The file above hands its messages on late (after later ones, in file order only once whole):
+    gins convert converts it whole, as before, and says so at information level."""
+    import gins.io.convert as conv
+
+    p = _first_chunk_lost(tmp_path, linear_bases)[-1]
+    with caplog.at_level("INFO", logger="gins.io.convert"):
+        _, counts = conv.convert_log(p, tmp_path / "a.mcap")
+    assert "converted whole" in caplog.text and sum(counts.values()) > 0
+    conv.convert_whole(p, tmp_path / "b.mcap")
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
+def test_channels_declared_in_a_lost_chunk_come_from_the_summary(tmp_path, linear_bases):
+    """A file written by mcap's writer declares its channels in the first chunk: with that chunk
+    lost (damaged length and payload) and the footer gone, the summary after the data end still
+    declares them, and every later message is read (in file order); a stream hands them on late,
+    and says so."""
+    from gins.io.mcap_log import stream_mcap
+
+    whole, data, chunks, c, p = _first_chunk_lost(tmp_path, linear_bases)
     got = _check_outcome(p, whole)
     lost = _messages_in_chunk(data, c)
     assert _n(got) == _n(whole) - lost and lost > 0
