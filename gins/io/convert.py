@@ -6,7 +6,9 @@ memory: the input is read a Parquet batch or an MCAP chunk at a time, each piece
 it comes (a Parquet row group, MCAP chunks), so memory does not grow with the log.
 
 - A Parquet folder is read a batch of ``rows`` rows of one stream at a time
-  (``StreamReader``). The row-group statistics must show that each batch reads as the whole
+  (``StreamReader``; pyarrow decodes a row group at a time, so a stream file's row groups bound
+  what its reading takes: gins writes at most 2^20 rows a row group, 2^16 when written as it
+  comes). The row-group statistics must show that each batch reads as the whole
   file would (no missing values in ``t``, ``t_log``, integer or boolean columns); otherwise, and
   for a damaged MCAP file whose channels are declared only by its summary (messages handed on
   late), the log is converted whole, as before (said at information level).
