@@ -35,8 +35,9 @@ def convert(src: str, dst: str, fmt: str | None, streams, zstd_level: int, as_js
       gins convert sample_logs/glider-sawtooth.mcap glider/
       gins convert glider/ glider.mcap --zstd-level 19
     """
-    from gins.io.convert import convert_log
+    from gins.io.convert import convert_log, returning_memory_pool
 
+    returning_memory_pool()
     _, counts = convert_log(src, dst, fmt, parse_topics(topics), streams, level=zstd_level)
     n = sum(counts.values())
     log.info("wrote %s: %d streams, %d samples", dst, len(counts), n)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -94,6 +95,24 @@ def convert_log(src: str | os.PathLike, dst: str | os.PathLike, fmt: str | None 
         with parquet_output(dst, inputs) as folder:
             _write_parquet(source, names, folder)
     return lg, {s: source.counts.get(s, 0) for s in names}
+
+
+def returning_memory_pool() -> None:
+    """Have pyarrow allocate from the system's allocator, which gives freed memory back: its
+    default, mimalloc, keeps it, so that a long conversion's peak crept up with the log (gins
+    convert of the 6 h benchmark log to Parquet: 192 MB peak with mimalloc, 167 MB with the
+    system pool, 1 h 138 MB; Parquet to MCAP 272 -> 229 MB). Set through
+    ``ARROW_DEFAULT_MEMORY_POOL`` before pyarrow is imported (choosing the pool afterwards,
+    ``set_memory_pool``, kept only part of the gain: 192 MB); a pool the user chose is kept.
+    Process-wide: for a command's process."""
+    if os.environ.get("ARROW_DEFAULT_MEMORY_POOL"):
+        return
+    if "pyarrow" not in sys.modules:
+        os.environ["ARROW_DEFAULT_MEMORY_POOL"] = "system"
+        return
+    import pyarrow as pa
+
+    pa.set_memory_pool(pa.system_memory_pool())
 
 
 def convert_whole(src, dst, fmt: str | None = None, topics: dict[str, str] | None = None, streams=None,
