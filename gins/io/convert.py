@@ -49,6 +49,7 @@ _NEG = int(np.iinfo(np.int64).min)   # no lower bound on a stream's log times st
 _POS = int(np.iinfo(np.int64).max)   # no message still to come
 ROWS = 1 << 14   # rows of a Parquet batch read (6 h at 100 Hz to MCAP: 265 MB peak with it, 381 MB with 1 << 16,
 #                  233 MB with 1 << 13 but 4% slower)
+JOIN_ROWS = 1 << 12   # rows of a stream joined before they go to a Parquet writer
 
 
 def convert_log(src: str | os.PathLike, dst: str | os.PathLike, fmt: str | None = None,
@@ -145,19 +146,30 @@ def _write_parquet(source, names: list[str], folder) -> None:
 
     lg = source.log
     writers: dict[str, StreamWriter] = {}
-    wanted = set(names)
+    pending: dict[str, list] = {s: [] for s in names}   # small pieces, joined before they are written
 
-    def put(stream: str, cols) -> None:
-        if stream not in wanted:
-            return
+    def write(stream: str) -> None:
+        parts = pending[stream]
+        pending[stream] = []
         w = writers.get(stream)
         if w is None:
             w = writers[stream] = StreamWriter(stream_file(folder, stream), **lg.stream_meta.get(stream, {}))
-        w.write(cols)
+        w.write(parts[0] if len(parts) == 1 else {c: np.concatenate([p[c] for p in parts]) for c in parts[0]})
+
+    def put(stream: str, cols) -> None:
+        if stream not in pending:
+            return
+        pending[stream].append(cols)
+        # an MCAP chunk holds a few rows of a 1 Hz stream: written as they come, each piece would
+        # be a table of its own held until a row group is full (kilobytes each, for 2^16 rows)
+        if sum(len(p[TIME]) for p in pending[stream]) >= JOIN_ROWS:
+            write(stream)
 
     try:
         source.run(put)
         for stream in names:
+            if pending[stream]:
+                write(stream)
             if stream in writers:
                 writers.pop(stream).close(stream, lg.meta)
             else:   # no rows: the file of its columns

@@ -101,7 +101,8 @@ class _Spy:
     """The largest piece encoded or written and the most messages the merge held at once."""
 
     def __init__(self, monkeypatch):
-        self.pieces: list[int] = []
+        self.pieces: list[int] = []   # rows encoded as MCAP at once
+        self.writes: list[int] = []   # rows given to a Parquet writer at once
         self.merges: list[conv._Merge] = []
         encode = conv_mcap_log().StreamEncoder.encode
         write = StreamWriter.write
@@ -113,7 +114,7 @@ class _Spy:
             return encode(self_, df)
 
         def wr(self_, df):
-            spy.pieces.append(len(df["t"]))
+            spy.writes.append(len(df["t"]))
             return write(self_, df)
 
         def mi(self_, *a, **k):
@@ -138,11 +139,14 @@ def test_read_and_written_in_pieces(tmp_path, logs, monkeypatch, src, to):
     written, and the merge never holds more than a few pieces: memory does not grow with the log
     (1200 rows of the IMU here, 8 000 rows in all)."""
     spy = _Spy(monkeypatch)
+    monkeypatch.setattr(conv, "JOIN_ROWS", 50)
     conv.convert_log(logs[src], tmp_path / ("o.mcap" if to == "mcap" else "o"), to, rows=ROWS, chunk_bytes=CHUNK)
-    assert spy.pieces, "nothing was written"
+    assert spy.pieces if to == "mcap" else spy.writes, "nothing was written"
     # a chunk of 16 kB holds at most 16384 / 31 messages (a record header each)
     cap = ROWS if src == "parquet" else CHUNK // 31
-    assert max(spy.pieces) <= cap
+    assert max(spy.pieces, default=0) <= cap
+    # pieces are joined until they make JOIN_ROWS rows
+    assert max(spy.writes, default=0) <= 50 - 1 + cap
     if to == "mcap":
         (merge,) = spy.merges
         # a batch of each of the 8 streams with rows at most; measured: 800 (Parquet), 79 (MCAP chunks of 16 kB)
