@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 
 _NEG = int(np.iinfo(np.int64).min)   # no lower bound on a stream's log times still to come
 _POS = int(np.iinfo(np.int64).max)   # no message still to come
-ROWS = 1 << 14   # rows of a Parquet batch read (6 h at 100 Hz to MCAP: 265 MB peak with it, 381 MB with 1 << 16,
+ROWS = 1 << 14   # rows of a Parquet batch read (6 h at 100 Hz to MCAP, mimalloc: 265 MB peak, 381 MB with 1 << 16,
 #                  233 MB with 1 << 13 but 4% slower)
 JOIN_ROWS = 1 << 12   # rows of a stream joined before they go to a Parquet writer
 
