@@ -39,11 +39,17 @@ def field_enu(lat_deg: float, lon_deg: float, h_m: float, date) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4096)
 def _field(lat_deg: float, lon_deg: float, h_m: float, day: dt.date) -> tuple[float, float, float]:
-    import ppigrf
+    from gins import igrf
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        be, bn, bu = ppigrf.igrf(lon_deg, lat_deg, h_m / 1000.0, dt.datetime(day.year, day.month, day.day))
+    date = dt.datetime(day.year, day.month, day.day)
+    field = igrf.field_nT(lon_deg, lat_deg, h_m / 1000.0, date)   # ppigrf's numbers without pandas
+    if field is None:
+        import ppigrf
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            field = ppigrf.igrf(lon_deg, lat_deg, h_m / 1000.0, date)
+    be, bn, bu = field
     return float(np.ravel(be)[0]) * 1e-9, float(np.ravel(bn)[0]) * 1e-9, float(np.ravel(bu)[0]) * 1e-9
 
 

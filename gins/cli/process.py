@@ -171,7 +171,16 @@ def _summary(res, sub: Path, seconds: float) -> dict:
             "heading_aiding": res.meta.get("heading_aiding"), "declination_deg": res.meta.get("declination_deg"),
             "initial": res.meta["initial"], "diverged_at_s": res.meta["diverged_at_s"],
             "smoothed": res.meta["smoothed"], "gps": res.meta["gps"],
-            "dives": [] if res.dives is None else res.dives.to_dict("records")}
+            "dives": [] if res.dives is None else _records(res.dives)}
+
+
+def _records(table) -> list[dict]:
+    """The rows of a table (a DataFrame or a ``gins.io.frame.Frame``) as dicts of Python values, as
+    ``DataFrame.to_dict("records")`` gives them."""
+    if hasattr(table, "to_dict"):
+        return table.to_dict("records")
+    cols = {c: table[c].to_numpy().tolist() for c in table.columns}
+    return [{c: v[i] for c, v in cols.items()} for i in range(len(table))]
 
 
 def check_profile(prof: dict, profile_path: str, filters) -> None:

@@ -9,23 +9,66 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from gins.errors import InputError
+from gins.io.frame import Frame
 from gins.io.streams import TIME, Log, safe_stream_name, stream_units
 
+if TYPE_CHECKING:   # pandas is imported where a DataFrame is made: ``column_batches`` reads without it
+    import pandas as pd
+
 META_KEY = b"gins"
+
+# pyarrow's conversions to and from numpy (``pa.array``, ``Array.to_numpy``) import pandas when it is
+# installed (some 0.3 s); fixed-width numbers go through their buffers instead (the same values)
+_NUMERIC = {pa.int8(): np.int8, pa.int16(): np.int16, pa.int32(): np.int32, pa.int64(): np.int64,
+            pa.uint8(): np.uint8, pa.uint16(): np.uint16, pa.uint32(): np.uint32, pa.uint64(): np.uint64,
+            pa.float32(): np.float32, pa.float64(): np.float64}
+
+
+def to_arrow(values) -> pa.Array:
+    """A 1-D numpy array as an Arrow array: ``pa.array(values)``'s (NaN a value, not a null),
+    without pyarrow's conversion for fixed-width numbers (see ``_NUMERIC``)."""
+    a = np.asarray(values)
+    if a.ndim == 1 and a.dtype.kind in "iuf" and a.dtype.isnative and a.dtype.itemsize in (1, 2, 4, 8):
+        a = np.ascontiguousarray(a)
+        return pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), len(a), [None, pa.py_buffer(a)])
+    return pa.array(a)
+
+
+def to_numpy(column: pa.ChunkedArray) -> np.ndarray | None:
+    """A fixed-width numeric Arrow column as numpy, as ``to_pandas`` makes it (a null of a float
+    column NaN), read from its buffers (read-only when not copied); None for any other type and for
+    an integer column with nulls (pandas makes it float)."""
+    dt = _NUMERIC.get(column.type)
+    if dt is None:
+        return None
+    parts = []
+    for ch in column.chunks:
+        validity, data = ch.buffers()[:2]
+        a = np.frombuffer(data, dtype=dt, count=len(ch), offset=ch.offset * np.dtype(dt).itemsize) if len(ch) \
+            else np.zeros(0, dt)
+        if ch.null_count:
+            if np.dtype(dt).kind != "f":
+                return None
+            bits = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")
+            a = a.copy()
+            a[~bits[ch.offset:ch.offset + len(ch)].astype(bool)] = np.nan
+        parts.append(a)
+    if not parts:
+        return np.zeros(0, dt)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 def write_stream(path: str | os.PathLike, name: str, df, meta: dict | None = None,
                  log_meta: dict | None = None) -> None:
     """Write one stream table to a Parquet file (not atomic by itself)."""
-    arrays = {c: pa.array(np.asarray(df[c].to_numpy())) for c in df.columns}
-    table = pa.table(arrays)
+    table = pa.Table.from_arrays([to_arrow(df[c].to_numpy()) for c in df.columns], names=list(df.columns))
     info = {"stream": name, "units": stream_units(name, df.columns, meta), "meta": meta or {},
             "log": log_meta or {}}
     table = table.replace_schema_metadata({META_KEY: json.dumps(info).encode()})
@@ -60,11 +103,11 @@ class StreamWriter:
     def write(self, df) -> None:
         """Add a chunk of rows: a DataFrame, or a mapping of column name to 1-D array (written as
         they are, with no table in between)."""
-        if isinstance(df, pd.DataFrame):
-            arrays = {c: np.asarray(df[c].to_numpy()) for c in df.columns}
-        else:
+        if isinstance(df, dict):
             arrays = {c: np.asarray(v) for c, v in df.items()}
-        table = pa.table({c: pa.array(v) for c, v in arrays.items()})
+        else:   # a DataFrame or a Frame
+            arrays = {c: np.asarray(df[c].to_numpy()) for c in df.columns}
+        table = pa.Table.from_arrays([to_arrow(v) for v in arrays.values()], names=list(arrays))
         if self._w is None:
             self.columns = list(arrays)
             # without the Arrow schema in the file, its key-value metadata (added at close) is the
@@ -178,11 +221,17 @@ def _check_columns(path: Path, names: list[str]) -> None:
         raise InputError(f"{path}: column names repeat")
 
 
-def _frame(path: Path, table: pa.Table) -> pd.DataFrame:
-    """The table as a DataFrame with int64 ns times; an error for nulls or other types there."""
+def _check_times(path: Path, table: pa.Table) -> None:
     for col in (TIME, "t_log"):
         if col in table.column_names and table.column(col).null_count:
             raise InputError(f"{path}: column {col!r} has {table.column(col).null_count} missing values")
+
+
+def _frame(path: Path, table: pa.Table) -> pd.DataFrame:
+    """The table as a DataFrame with int64 ns times; an error for nulls or other types there."""
+    import pandas as pd
+
+    _check_times(path, table)
     try:
         df = table.to_pandas()
     except (pa.ArrowException, ValueError, TypeError) as exc:
@@ -253,6 +302,34 @@ class StreamReader:
         except (pa.ArrowException, OSError, ValueError) as exc:
             raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
         pa.default_memory_pool().release_unused()
+
+    def column_batches(self, columns=None, rows: int | None = None):
+        """``batches`` as ``Frame``s of numpy columns, without pandas: the same values (numeric
+        columns as ``to_pandas`` makes them: nulls NaN; a table with any other type, or times
+        not int64, goes through ``batches``' DataFrame)."""
+        rows = rows or BATCH_ROWS
+        want = [TIME] + [c for c in (self.columns if columns is None else columns) if c != TIME and c in self.columns]
+        read = want + (["t_log"] if "t_log" in self.columns and "t_log" not in want else [])
+        try:
+            with pq.ParquetFile(self.path, pre_buffer=False) as f:
+                for batch in f.iter_batches(batch_size=rows, columns=read, use_threads=False):
+                    table = pa.Table.from_batches([batch])
+                    yield _columns(self.path, table, want)
+        except (pa.ArrowException, OSError, ValueError) as exc:
+            raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
+        pa.default_memory_pool().release_unused()
+
+
+def _columns(path: Path, table: pa.Table, want: list[str]) -> Frame:
+    """The columns ``want`` of an Arrow table as a ``Frame`` (``_frame``'s checks and values)."""
+    _check_times(path, table)
+    times = [c for c in (TIME, "t_log") if c in table.column_names]
+    if all(table.schema.field(c).type == pa.int64() for c in times):
+        cols = {c: to_numpy(table.column(c)) for c in want}
+        if all(v is not None for v in cols.values()):
+            return Frame(cols, len_hint=table.num_rows)
+    df = _frame(path, table)
+    return Frame({c: df[c].to_numpy() for c in want}, len_hint=len(df))
 
 
 def stream_readers(folder: str | os.PathLike) -> tuple[dict[str, StreamReader], dict[str, str], list[str]]:

@@ -124,10 +124,16 @@ class Log:
         return self.streams[name]
 
     def add(self, name: str, table: pd.DataFrame | dict, **meta: str) -> None:
-        """Add (or replace) a stream; ``t`` must be int64 nanoseconds."""
-        import pandas as pd
+        """Add (or replace) a stream (a DataFrame, a ``gins.io.frame.Frame`` as it is, or a mapping
+        of columns made a DataFrame); ``t`` must be int64 nanoseconds."""
+        from gins.io.frame import Frame
 
-        df = table if isinstance(table, pd.DataFrame) else pd.DataFrame(table)
+        if isinstance(table, Frame):
+            df = table
+        else:
+            import pandas as pd
+
+            df = table if isinstance(table, pd.DataFrame) else pd.DataFrame(table)
         if not isinstance(name, str) or not _NAME.fullmatch(name):
             raise ValueError(f"stream name {name!r}: use letters, digits and _ (see safe_stream_name)")
         if TIME not in df.columns:

@@ -24,9 +24,12 @@ them into stds added in quadrature to the current's (the DAC table, and the smoo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 GAMMA_MIN_DEG = 10.0
 GAMMA_MAX_DEG = 60.0
@@ -86,19 +89,20 @@ class DiveFlight:
             if self._pending[i]:
                 self._add(i, np.zeros((0, 9)), final=True)
 
-    def feed(self, df: pd.DataFrame) -> None:
-        tn = df["t"].to_numpy()
+    def feed(self, df: pd.DataFrame | dict[str, np.ndarray]) -> None:
+        """A chunk of the forward solution (a DataFrame, or ``solution_columns``' arrays)."""
+        tn = _col(df, "t")
         for i, d in enumerate(self.dvs):
             sel = (tn >= d.t_down) & (tn <= d.t_up)
             if sel.any():   # NaN skipped, as pandas' mean does
-                cur = df.loc[sel, list(CURRENT_COLS)].to_numpy()
-                w = df.loc[sel, ["v_e", "v_n"]].to_numpy() - cur[:, :2]
-                sec2, f_aoa, tan_g = glide_sensitivities(w, df.loc[sel, "v_u"].to_numpy())
+                cur = _rows(df, CURRENT_COLS, sel)
+                w = _rows(df, ("v_e", "v_n"), sel) - cur[:, :2]
+                sec2, f_aoa, tan_g = glide_sensitivities(w, _col(df, "v_u")[sel])
                 self._add(i, np.column_stack([cur, w * sec2[:, None], w * f_aoa[:, None], tan_g]))
             if np.isnan(self.after[i, 0]):
                 at = np.flatnonzero(tn >= d.t_end)
                 if len(at) and d.t_end > d.t_up:
-                    self.after[i] = df.loc[df.index[at[0]], list(CURRENT_COLS)].to_numpy(dtype=float)
+                    self.after[i] = np.array([_col(df, c)[at[0]] for c in CURRENT_COLS], dtype=float)
 
     def _mean(self, cols: slice) -> np.ndarray:
         return np.where(self.n[:, cols] > 0, self.sum[:, cols] / np.maximum(self.n[:, cols], 1), np.nan)
@@ -133,19 +137,31 @@ class Consider:
         tan_g = fl._mean(slice(8, 9))[:, 0]
         return float(np.nanmax(tan_g, initial=0.0)) * self.scale_std
 
-    def widen(self, df: pd.DataFrame, fl: DiveFlight) -> None:
+    def widen(self, df: pd.DataFrame | dict[str, np.ndarray], fl: DiveFlight) -> None:
         """Add the consider stds to a solution chunk's ``current_*_std`` (each row by the dive it is
         in; rows outside the dives by the largest of them) and ``aoa_std`` [deg], in place."""
         if not (self.scale_std or self.aoa_std) or not len(fl.dvs):
             return
         per_dive = self.current_std(fl)
-        rows = np.tile(per_dive.max(axis=0), (len(df), 1))
-        tn = df["t"].to_numpy()
+        tn = _col(df, "t")
+        rows = np.tile(per_dive.max(axis=0), (len(tn), 1))
         for i, d in enumerate(fl.dvs):
             sel = (tn >= d.t_down) & (tn <= d.t_up)
             rows[sel] = per_dive[i]
         for j, c in enumerate(("current_e_std", "current_n_std")):
             if c in df:
-                df[c] = np.hypot(df[c].to_numpy(), rows[:, j])
+                df[c] = np.hypot(np.ascontiguousarray(_col(df, c)), rows[:, j])
         if "aoa_std" in df:
-            df["aoa_std"] = np.hypot(df["aoa_std"].to_numpy(), np.degrees(self.aoa_std_gain(fl)))
+            df["aoa_std"] = np.hypot(np.ascontiguousarray(_col(df, "aoa_std")), np.degrees(self.aoa_std_gain(fl)))
+
+
+def _col(df, name: str) -> np.ndarray:
+    """A column of a DataFrame or of a mapping of column arrays, as a numpy array."""
+    return np.asarray(df[name])
+
+
+def _rows(df, names, sel) -> np.ndarray:
+    """(k, len(names)) the rows ``sel`` of the columns ``names``, laid out as a DataFrame's
+    ``df.loc[sel, names].to_numpy()`` is (Fortran order): ``np.hypot`` of a contiguous column
+    takes numpy's SIMD loop, whose last bit can differ from the strided loop's."""
+    return np.stack([_col(df, c)[sel] for c in names], axis=0).T

@@ -10,12 +10,16 @@ makes (they do not depend on where the arange stops).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 from gins.nav.chi2 import chi2_ppf as chi2_ppf  # where the filters and dead_reckoning take it
 from gins.nav.chi2 import chi2_sf
 from gins.nav.measurements import BY_CODE, REGISTRY
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 DIVERGED_WINDOW_S = 60.0
 DIVERGED_REJECTED = 0.5   # fraction of a window's measurements rejected

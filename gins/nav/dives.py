@@ -8,11 +8,14 @@ first fix after it is back at the surface; its underwater part from going under 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from gins.units import NS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 UNDER_M = 2.0        # m: deeper than this is underwater
 MERGE_S = 60.0       # s: shallower spells shorter than this do not end a dive
@@ -78,7 +81,15 @@ def through_water_distance(t_speed: np.ndarray, speed: np.ndarray, a: int, b: in
 def table(dives: list[Dive], dac: np.ndarray, dac_std: np.ndarray, distance: np.ndarray,
           closure: np.ndarray) -> pd.DataFrame:
     """The per-dive table (one row per dive); dac, dac_std, closure (k, 2) [m/s, m/s, m]."""
-    return pd.DataFrame({
+    import pandas as pd
+
+    return pd.DataFrame(table_columns(dives, dac, dac_std, distance, closure))
+
+
+def table_columns(dives: list[Dive], dac: np.ndarray, dac_std: np.ndarray, distance: np.ndarray,
+                  closure: np.ndarray) -> dict[str, np.ndarray]:
+    """``table``'s columns (name -> array), without a DataFrame."""
+    return {
         "dive": np.array([d.number for d in dives], dtype=np.int64),
         "t_start": np.array([d.t_start for d in dives], dtype=np.int64),
         "t_end": np.array([d.t_end for d in dives], dtype=np.int64),
@@ -88,4 +99,4 @@ def table(dives: list[Dive], dac: np.ndarray, dac_std: np.ndarray, distance: np.
         "max_depth": np.array([d.max_depth for d in dives]),
         "distance_through_water_m": distance,
         "closure_e_m": closure[:, 0], "closure_n_m": closure[:, 1],
-    })
+    }

@@ -19,12 +19,13 @@ import logging
 import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from gins import frames, geomag
 from gins.errors import InputError
+from gins.io.frame import Frame
 from gins.io.spill import Scratch
 from gins.io.streams import Log
 from gins.nav import dives, engine, heading_aiding, inputs, smoothing, windows
@@ -41,6 +42,9 @@ from gins.nav.output import FORWARD, NAV, MemorySink
 from gins.nav.state import StateLayout, ins_layout
 from gins.profile import axis_values
 from gins.units import DEG, NS
+
+if TYPE_CHECKING:   # pandas is imported where a DataFrame is made: a run on a Parquet folder needs none
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +92,8 @@ class Options:
 @dataclass
 class NavResult:
     """A filter's solution. ``nav`` is the smoothed solution when smoothing, ``forward`` the filter's;
-    ``dives`` the per-dive table (empty without dives). A run that wrote its streams to a sink
+    ``dives`` the per-dive table (None without dives; a ``gins.io.frame.Frame`` from ``run``, a
+    DataFrame from ``run_filter``). A run that wrote its streams to a sink
     (``run``) has ``nav`` None; ``rows`` is the solution's length and ``last`` its last row."""
 
     nav: pd.DataFrame | None
@@ -97,9 +102,9 @@ class NavResult:
     covariances: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
     forward: pd.DataFrame | None = None
-    dives: pd.DataFrame | None = None
+    dives: pd.DataFrame | Frame | None = None
     rows: int = 0
-    last: pd.Series | None = None
+    last: pd.Series | dict | None = None
 
 
 MIN_GM_T_S = 1.0   # s: a Gauss-Markov bias faster than this is white noise to the filter
@@ -554,6 +559,7 @@ def run_filter(lg: Log, prof: dict, filt: str = "ekf-rk4", opts: Options | None 
         res = run(inp, prof, filt, opts, sink, scratch)
     res.nav = sink.frames["nav"]
     res.forward = sink.frames.get("forward")
+    res.dives = sink.frames.get("dives")   # a DataFrame (``run``'s is a ``Frame``)
     return res
 
 
@@ -626,7 +632,7 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
         divg.feed(ch.m_t, ch.m_acc)
         _closures(dvs, closure, closed_dive, t0, ch)
         if flight is not None:
-            flight.feed(pd.DataFrame(cols))
+            flight.feed(cols)
         if record:
             rec.add(ch.r0, t_rows, ch.out, ch.cov, ch.dx_out, ch.hist)
             met.append({"row": ch.m_row, "kind": ch.m_kind, "nis": ch.m_nis, "acc": ch.m_acc})
@@ -736,7 +742,6 @@ def _smooth(inp, lay: StateLayout, rec: smoothing.Records, met, dvs, scratch: Sc
         cols = solution_columns(t_ns, states, cov, lay, nis_columns(len(states), r0, m["row"], m["kind"], m["nis"],
                                                                     m["acc"]))
         if widen is not None:
-            cols = pd.DataFrame(cols)
             widen(cols)
         sink.write(NAV, cols)
         last = cols
@@ -806,7 +811,7 @@ def _segment_dives(lg: Log, su: _Setup) -> list:
     return dives.segment(dp["t"].to_numpy(), dp["depth"].to_numpy(dtype=float), fx)
 
 
-def _dive_table(lg, lay, dvs, closure, flight, smooth, last, cons: Consider, diverged_t_ns: int | None) -> pd.DataFrame:
+def _dive_table(lg, lay, dvs, closure, flight, smooth, last, cons: Consider, diverged_t_ns: int | None) -> Frame:
     """The per-dive table: DAC (the mean smoothed current over the underwater part, its std from
     the smoothed cross-covariances; without the smoother the forward current once the surfacing
     fix is in), widened by the flight constants the state leaves out (``gins.nav.consider``);
@@ -834,18 +839,21 @@ def _dive_table(lg, lay, dvs, closure, flight, smooth, last, cons: Consider, div
             scale = 1.0 + float(last["speed_scale"])
         dist = np.array([dives.through_water_distance(sp["t"].to_numpy(), sp["speed"].to_numpy(dtype=float) * scale,
                                                 d.t_down, d.t_up) for d in dvs])
-    return dives.table(dvs, dac, dac_std, dist, closure)
+    return Frame(dives.table_columns(dvs, dac, dac_std, dist, closure))
 
 
-def last_row(table) -> pd.Series:
-    """The last row of a solution chunk (a DataFrame or ``solution_columns``' arrays) as a Series."""
-    if isinstance(table, pd.DataFrame):
-        return table.iloc[-1]
-    return pd.DataFrame({c: v[-1:] for c, v in table.items()}).iloc[0]
+def last_row(table) -> pd.Series | dict:
+    """The last row of a solution chunk: a DataFrame's as a Series, ``solution_columns``' arrays'
+    as a dict (column -> value)."""
+    if isinstance(table, dict):
+        return {c: v[-1] for c, v in table.items()}
+    return table.iloc[-1]
 
 
 def solution_table(t_ns, states, cov, lay: StateLayout, extra: dict | None = None) -> pd.DataFrame:
     """``solution_columns`` as a DataFrame."""
+    import pandas as pd
+
     return pd.DataFrame(solution_columns(t_ns, states, cov, lay, extra))
 
 

@@ -7,10 +7,14 @@ as a reference, so that the paper's Tables 3-4 remain its experiment (GPS only s
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 from gins.units import NS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 GPS_MODES = ("auto", "aid", "reference")
 BURST_GAP_S = 60.0  # s: gaps longer than this between fixes make them surface bursts

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from gins.errors import InputError
+from gins.io.frame import Frame
 from gins.io.parquet import stream_readers
 from gins.io.spill import MemoryTable, Scratch, SpillTable
 from gins.io.streams import Log
@@ -25,6 +26,9 @@ from gins.nav.aiding import field_body
 from gins.nav.measurements.ahrs_heading import thin_rows
 from gins.nav.median import StreamMedian
 from gins.units import NS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 IMU_COLUMNS = ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"]
 IMU_SPEC = {"t": np.int64, "gyro": (np.float64, (3,)), "accel": (np.float64, (3,))}
@@ -69,7 +73,7 @@ class LogView(Log):
     """The log as the filter's setup sees it: the small streams whole; the IMU and the
     magnetometer (read through ``FilterInput``) and any other stream by name and row count."""
 
-    def __init__(self, small: dict[str, pd.DataFrame], counts: dict[str, int], meta: dict, stream_meta: dict,
+    def __init__(self, small: dict[str, pd.DataFrame | Frame], counts: dict[str, int], meta: dict, stream_meta: dict,
                  source: str | None, t0: int | None):
         super().__init__(meta=dict(meta), stream_meta={k: dict(v) for k, v in stream_meta.items()}, source=source)
         for name, df in small.items():
@@ -114,10 +118,9 @@ class FilterInput:
         if self.mag is not None:
             self.mag.close()
 
-    def mag_frame(self, i0: int, i1: int) -> pd.DataFrame:
+    def mag_frame(self, i0: int, i1: int) -> Frame:
         """Magnetometer rows i0..i1-1 as the stream's columns."""
-        d = self.mag.read(i0, i1)
-        return pd.DataFrame(d)
+        return Frame(self.mag.read(i0, i1))
 
 
 class MountedImu:
@@ -163,7 +166,7 @@ def _sorted(t: np.ndarray) -> bool:
     return bool(len(t) < 2 or (np.diff(t) >= 0).all())
 
 
-def imu_values(source: str, df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+def imu_values(source: str, df: pd.DataFrame | Frame) -> tuple[np.ndarray, np.ndarray]:
     """(t [ns], values (k, 6): gyro then accel) of an imu block; an error naming what is missing."""
     miss = [c for c in IMU_COLUMNS if c not in df.columns]
     if miss:
@@ -225,11 +228,11 @@ def from_parquet(folder, scratch: Scratch) -> FilterInput:
     firsts: list[int] = []
     imu = scratch.table("imu", IMU_SPEC, index=("t",))
     dropped, mag, windowed = 0, None, True
-    small: dict[str, pd.DataFrame] = {}
-    for name, r in readers.items():
+    small: dict[str, Frame] = {}
+    for name, r in readers.items():   # numpy columns (``column_batches``): no DataFrame on this path
         if name == "imu" and r.rows:
             cl = ImuCleaner()
-            for df in r.batches(IMU_COLUMNS):
+            for df in r.column_batches(IMU_COLUMNS):
                 t, x = imu_values(source, df)
                 keep = cl.keep(t, x)
                 imu.append({"t": t[keep], "gyro": x[keep, :3], "accel": x[keep, 3:]})
@@ -240,7 +243,7 @@ def from_parquet(folder, scratch: Scratch) -> FilterInput:
                 mag_columns(source, r.columns)
             mag = scratch.table("mag", {"t": np.int64, **{c: np.float64 for c in MAG_COLUMNS}}, index=("t",))
             prev = None
-            for df in r.batches(MAG_COLUMNS):
+            for df in r.column_batches(MAG_COLUMNS):
                 t = df["t"].to_numpy()
                 windowed &= _sorted(t) and (prev is None or t[0] >= prev)   # else the whole log is one window
                 prev = t[-1]
@@ -248,22 +251,21 @@ def from_parquet(folder, scratch: Scratch) -> FilterInput:
                 mag.append({c: df[c].to_numpy(dtype=np.int64 if c == "t" else np.float64) for c in mag.spec})
         elif name in SMALL_STREAMS:
             cols = SMALL_STREAMS[name]
-            parts = list(r.batches(cols))
-            df = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame({"t": np.zeros(0, np.int64)})
+            df = Frame.concat(list(r.column_batches(cols)))
             small[name] = df
             windowed &= _sorted(df["t"].to_numpy())
             if len(df):
                 firsts.append(int(df["t"].min()))
         elif name == AHRS:
             parts, last = [], None
-            for df in r.batches([c for c in ("heading",) if c in r.columns]):
+            for df in r.column_batches([c for c in ("heading",) if c in r.columns]):
                 firsts.append(int(df["t"].min()))
                 windowed &= _sorted(df["t"].to_numpy())
                 kept, last = thin_rows(df, last)
                 parts.append(kept)
-            small[name] = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame({"t": np.zeros(0, np.int64)})
+            small[name] = Frame.concat(parts)
         else:
-            for df in r.batches([]):
+            for df in r.column_batches([]):
                 firsts.append(int(df["t"].min()))
     view = LogView(small, counts, meta, {name: r.meta for name, r in readers.items()}, source,
                    min(firsts) if firsts else None)
@@ -281,7 +283,7 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
     imu = scratch.table("imu", IMU_SPEC, index=("t",))
     mag = scratch.table("mag", {"t": np.int64, **{c: np.float64 for c in MAG_COLUMNS}}, index=("t",))
     cl = ImuCleaner()
-    small: dict[str, list[pd.DataFrame]] = {}
+    small: dict[str, list[Frame]] = {}
     firsts: list[int] = []
     state = {"windowed": True, "mag_last": None, "ahrs_last": None}
 
@@ -301,11 +303,11 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
         elif stream in SMALL_STREAMS:
             cols = SMALL_STREAMS[stream]
             keep_cols = list(df.columns) if cols is None else ["t"] + [c for c in cols if c in df.columns]
-            small.setdefault(stream, []).append(df[keep_cols])
+            small.setdefault(stream, []).append(Frame({c: df[c].to_numpy() for c in keep_cols}))
         elif stream == AHRS:
             state["windowed"] &= _sorted(t)
             kept, state["ahrs_last"] = thin_rows(df, state["ahrs_last"])
-            small.setdefault(stream, []).append(kept)
+            small.setdefault(stream, []).append(Frame({c: kept[c].to_numpy() for c in kept.columns}))
 
     import gins.io
     from gins.io.mcap_log import stream_mcap
@@ -319,7 +321,7 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
         log.warning(p)
     for topic, sk in lg.skipped.items():
         log.info("%s: topic %s skipped: %s", path, topic, sk["reason"])
-    frames = {name: pd.concat(parts, ignore_index=True) for name, parts in small.items()}
+    frames = {name: Frame.concat(parts) for name, parts in small.items()}
     windowed = state["windowed"] and all(_sorted(df["t"].to_numpy()) for df in frames.values())
     view = LogView(frames, lg.counts, lg.meta, lg.stream_meta, source, min(firsts) if firsts else None)
     return FilterInput(view, imu, cl.dropped, mag if "mag" in lg.counts else None, windowed)
@@ -406,7 +408,7 @@ def scan(inp: FilterInput, prof: dict) -> LogConstants:
         for b in _blocks(inp.mag):
             t = b["t"]
             prev_a = mag_all.feed(t, prev_a, refine)
-            ok = np.isfinite(field_body(pd.DataFrame(b), inp.view.stream_meta.get("mag"), prof)).all(axis=1)
+            ok = np.isfinite(field_body(Frame(b), inp.view.stream_meta.get("mag"), prof)).all(axis=1)
             prev_o = mag_ok.feed(t[ok], prev_o, refine)
             if not refine:
                 if first_ok < 0 and ok.any():

@@ -11,12 +11,16 @@ chunk)`` for each chunk of rows of the forward (``FORWARD``) or smoothed (``NAV`
 from __future__ import annotations
 
 import json
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from gins import earth, frames
+from gins.io.frame import Frame
 from gins.io.streams import Log
+
+if TYPE_CHECKING:   # pandas is imported where a DataFrame is made
+    import pandas as pd
 
 FORWARD, NAV = "forward-pass", "smoothed"
 
@@ -24,9 +28,9 @@ FORWARD, NAV = "forward-pass", "smoothed"
 def columns_of(table) -> dict[str, np.ndarray]:
     """A chunk handed to a sink (a DataFrame, or a mapping of column name to 1-D array, as
     ``gins.nav.filters.solution_columns`` makes it) as its columns' arrays, in order."""
-    if isinstance(table, pd.DataFrame):
-        return {c: table[c].to_numpy() for c in table.columns}
-    return {c: np.asarray(v) for c, v in table.items()}
+    if isinstance(table, dict):
+        return {c: np.asarray(v) for c, v in table.items()}
+    return {c: table[c].to_numpy() for c in table.columns}
 
 
 class MemorySink:
@@ -41,12 +45,14 @@ class MemorySink:
         self._parts.setdefault(key, []).append(columns_of(df))
 
     def finish(self, key: str, name: str, meta: dict) -> None:
+        import pandas as pd
+
         parts = self._parts.pop(key, [])
         cols = parts[0] if len(parts) == 1 else {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
         self.frames[name] = pd.DataFrame(cols)
 
-    def table(self, name: str, df: pd.DataFrame, meta: dict) -> None:
-        self.frames[name] = df
+    def table(self, name: str, df: pd.DataFrame | Frame, meta: dict) -> None:
+        self.frames[name] = df.to_pandas() if isinstance(df, Frame) else df
 
 
 class ParquetSink:
@@ -72,11 +78,11 @@ class ParquetSink:
         w.close(name, {"nav": json.dumps(meta, default=float)})
         w.path.rename(self.folder / f"{name}.parquet")
 
-    def table(self, name: str, df: pd.DataFrame, meta: dict) -> None:
+    def table(self, name: str, df: pd.DataFrame | Frame, meta: dict) -> None:
         from gins.io.parquet import write_stream
 
-        if name == "dives":
-            df = pd.concat([pd.DataFrame({"t": df["t_start"].to_numpy()}), df], axis=1)
+        if name == "dives":   # stamped at each dive's start
+            df = Frame({"t": df["t_start"].to_numpy(), **{c: df[c].to_numpy() for c in df.columns}})
         write_stream(self.folder / f"{name}.parquet", name, df, {}, {"nav": json.dumps(meta, default=float)})
 
     def close(self) -> None:
@@ -90,6 +96,8 @@ def solution_log(nav: pd.DataFrame, meta: dict, ros_views: bool = False, forward
     """A Log holding the solution (``nav``; the filter's own ``forward`` beside a smoothed one; the
     per-dive table ``dives``, stamped at each dive's start); with ``ros_views`` also /nav/fix and
     /nav/odom."""
+    import pandas as pd
+
     lg = Log()
     lg.add("nav", nav, frame_id="map")
     if forward is not None:

@@ -16,10 +16,11 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
+from gins.io.frame import Frame
 from gins.io.streams import Log
 from gins.nav import engine
 from gins.nav.aiding import AidingData
@@ -27,6 +28,9 @@ from gins.nav.inputs import FilterInput, LogConstants
 from gins.nav.measurements import REGISTRY, Measurements
 from gins.nav.measurements.gps import CODE as GPS_CODE
 from gins.units import NS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 WINDOW = 1 << 14        # IMU intervals per window
 MAX_EPOCHS = 1024       # aiding epochs per engine chunk
@@ -60,7 +64,7 @@ class WindowAiding(AidingData):
         parts = []
         for a in range(a0, a1, FIELD_BLOCK):   # a block's rows: a .. min(a + FIELD_BLOCK, table.n) - 1
             if a not in blocks:
-                blocks[a] = super().field_body(pd.DataFrame(table.read(a, min(a + FIELD_BLOCK, a1))))
+                blocks[a] = super().field_body(Frame(table.read(a, min(a + FIELD_BLOCK, a1))))
             parts.append(blocks[a])
         h = np.concatenate(parts)[i0 - a0:i1 - a0] if parts else np.zeros((0, 3))
         if len(h) != len(mg):
@@ -123,7 +127,7 @@ class Setting:
     lat0: float
     lon0: float
     accel_white: np.ndarray
-    fixes_aid: pd.DataFrame | None
+    fixes_aid: pd.DataFrame | Frame | None
     heading_std: float
 
 
@@ -142,7 +146,7 @@ class Windows:
         self._field_blocks: dict[int, np.ndarray] = {}   # WindowAiding.field_body's calibrated blocks
 
     # ------------------------------------------------------------------ one window
-    def _rows(self, name: str, lo, hi, before: bool = False) -> pd.DataFrame | None:
+    def _rows(self, name: str, lo, hi, before: bool = False) -> pd.DataFrame | Frame | None:
         """A small stream's rows stamped in (lo, hi] (and the one before, for a nearest-earlier lookup)."""
         if name not in self.view.streams:
             return None

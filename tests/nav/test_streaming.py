@@ -219,8 +219,8 @@ def test_parquet_input_read_in_batches_equals_log(glider, tmp_path):
                     np.testing.assert_array_equal(ta.read(0, ta.n)[c], tb.read(0, tb.n)[c])
             assert a.view.counts == b.view.counts and a.view.t0() == b.view.t0() and a.view.meta == b.view.meta
             assert a.imu_dropped == b.imu_dropped and a.windowed and b.windowed
-            for name in ("gps", "speed", "depth"):
-                pd.testing.assert_frame_equal(a.view[name], b.view[name])
+            for name in ("gps", "speed", "depth"):   # read without pandas: numpy columns (gins.io.frame)
+                pd.testing.assert_frame_equal(a.view[name], b.view[name].to_pandas())
             prof = profile.load(ROOT / "calibration" / "estimated.toml")
             fa, fb = MemorySink(), MemorySink()
             with Scratch() as s1, Scratch() as s2:
@@ -392,3 +392,24 @@ def test_mcap_metadata_by_the_index(glider, tmp_path):
     data = (tmp_path / "al.mcap").read_bytes()
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
     assert mcap_metadata(tmp_path / "cut.mcap") is None
+
+
+def test_cli_process_on_parquet_imports_no_pandas(glider, tmp_path):
+    """gins process --smooth on an aligned Parquet folder (a glider log: dives, the current, the
+    smoother) reads, filters and writes without pandas (some 0.3 s of its start-up): numpy columns
+    (gins.io.frame), IGRF without ppigrf's pandas (gins.igrf)."""
+    import os
+    import subprocess
+    import sys
+
+    write_log(glider, tmp_path / "al")
+    prof = ROOT / "calibration" / "estimated.toml"
+    code = ("import sys; from gins.cli.main import cli\n"
+            "try:\n    cli.main(sys.argv[1:], standalone_mode=False)\nexcept SystemExit:\n    pass\n"
+            "print('pandas loaded' if 'pandas' in sys.modules else 'no pandas')")
+    r = subprocess.run([sys.executable, "-c", code, "-q", "process", str(tmp_path / "al"), "-p", str(prof), "-o",
+                        str(tmp_path / "nav"), "--smooth"], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "no pandas"
+    assert sorted(p.name for p in (tmp_path / "nav").iterdir()) == ["dives.parquet", "forward.parquet", "nav.parquet"]

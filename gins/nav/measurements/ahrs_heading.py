@@ -17,15 +17,19 @@ ahrs_heading_std_deg``, else ``AHRS_HEADING_STD_DEG``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numba
 import numpy as np
-import pandas as pd
 
 from gins.nav.attitude import euler_jacobian, euler_of
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import quat_to_dcm
 from gins.nav.state import ATT
 from gins.units import DEG, NS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
