@@ -34,7 +34,8 @@ IMU_COLUMNS = ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"]
 IMU_SPEC = {"t": np.int64, "gyro": (np.float64, (3,)), "accel": (np.float64, (3,))}
 MAG_COLUMNS = ["mag_x", "mag_y", "mag_z"]
 #: the small streams held whole, with the columns the filter reads (None: all)
-SMALL_STREAMS: dict[str, list[str] | None] = {"gps": None, "speed": ["speed"], "depth": ["depth"]}
+SMALL_STREAMS: dict[str, list[str] | None] = {"gps": ["lat", "lon", "alt", "fix", "h_std", "v_std"],
+                                              "speed": ["speed"], "depth": ["depth"]}
 #: the AHRS heading, held at one row a second (what its measurement reads: ``ahrs_heading.thin_rows``)
 AHRS = "ahrs"
 BLOCK = 1 << 18   # rows per block of a scan

@@ -35,6 +35,8 @@ def _run(lg, prof, filt, opts, scratch=None, **cuts):
     sink = MemorySink()
     with Scratch(scratch) as sc:
         res = run(inputs.from_log(lg), prof, filt, opts, sink, sc, **cuts)
+    if res.dives is not None:   # run's per-dive table is numpy columns (gins.io.frame.Frame)
+        res.dives = res.dives.to_pandas()
     return res, sink.frames
 
 
@@ -277,6 +279,11 @@ def test_memory_table_is_a_copy():
     assert t.read(0, 5)["x"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
 
 
+def _pandas(table) -> pd.DataFrame:
+    """A small stream of a FilterInput as a DataFrame (a streamed input holds numpy columns)."""
+    return table.to_pandas() if hasattr(table, "to_pandas") else table
+
+
 def _same_input(a, b, stream_meta: bool = True) -> None:
     """Two FilterInputs hold the same data, to the bit (and, with ``stream_meta``, the same
     streams' metadata and columns)."""
@@ -293,7 +300,7 @@ def _same_input(a, b, stream_meta: bool = True) -> None:
     assert a.imu_dropped == b.imu_dropped and a.windowed == b.windowed
     assert set(a.view.streams) == set(b.view.streams)
     for name in a.view.streams:
-        x, y = a.view[name], b.view[name]
+        x, y = (_pandas(t) for t in (a.view[name], b.view[name]))
         if not stream_meta:   # align's "epoch" tag of event streams has no field in an MCAP message
             assert set(y.columns) <= set(x.columns) and set(x.columns) - set(y.columns) <= {"epoch"}
             x = x[list(y.columns)]
