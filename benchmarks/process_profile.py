@@ -102,7 +102,7 @@ def main() -> None:
         command = time.process_time() - c
     ru = resource.getrusage(resource.RUSAGE_SELF)
     total, wall = ru.ru_utime + ru.ru_stime, time.perf_counter() - W_START
-    rows = [("interpreter start-up", T_START), ("imports (click, numpy, pyarrow, numba, pandas, gins)", imports)]
+    rows = [("interpreter start-up", T_START), ("imports (click, numpy, pyarrow, numba, scipy, gins)", imports)]
     rows += [(label, CPU[label]) for label in dict.fromkeys(label for _, _, label in PARTS)]
     parts = sum(v for k, v in rows[2:])
     print(f"gins process {args.aligned}: CPU seconds per part (each on its own thread's clock)")

@@ -20,8 +20,8 @@ from gins.errors import InputError
 from gins.io.atomic import atomic_dir, atomic_file, check_not_input
 from gins.io.streams import STREAMS, Log, StreamSpec
 
-# gins.io.parquet (pyarrow, pandas) and the MCAP modules (mcap) are imported where such a file is
-# read or written: a run on a Parquet folder imports no MCAP code
+# gins.io.parquet (pyarrow; pandas only where a DataFrame is made) and the MCAP modules (mcap) are
+# imported where such a file is read or written: a run on a Parquet folder imports no MCAP code
 
 __all__ = ["STREAMS", "Log", "StreamSpec", "detect_format", "parquet_output", "read_columns", "read_log", "write_log"]
 
