@@ -6,6 +6,11 @@ the path, so the same script measures a branch before and after a change:
 
     python benchmarks/align_bench.py              # all cases, seeds 1-5
     python benchmarks/align_bench.py --seeds 10 --case clean-50
+    python benchmarks/align_bench.py --readme     # the README's table (the cases of ``ROWS``)
+
+``--readme`` writes the table between ``<!-- begin:align -->`` and ``<!-- end:align -->`` in
+README.md: per case and stream the RMS error [ms] over the seeds and how many seeds' error is
+within 2 reported std (whether the std is honest).
 
 For the AHRS it also prints the Cramer-Rao bound of the lag from the heading alone, the other
 unknowns known (``heading_crlb_ms``): the AHRS heading error is a first-order Gauss-Markov
@@ -19,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -41,6 +47,19 @@ CASES = {
     "mag-glider": dict(scenario="mag-glider", duration=600),
 }
 
+ROOT = Path(__file__).resolve().parents[1]
+#: the README table's rows: (case, what it is); the trolley's truth AHRS -0.35 s, mag +0.12 s, GPS -0.2 s
+ROWS = [
+    ("clean-50", "480 s, IMU 100 Hz, AHRS/mag 50 Hz, AHRS noise 0.01°"),
+    ("clean-10", "480 s, IMU 100 Hz, 10 Hz, AHRS noise 0.01°"),
+    ("paper-10", "600 s, IMU 100 Hz, 10 Hz, the paper's AHRS errors (0.7°/0.4°)"),
+    ("heading0.3-10", "600 s, IMU 100 Hz, 10 Hz, AHRS 0.3°"),
+    ("paper-50", "480 s, IMU 100 Hz, 50 Hz, the paper's AHRS errors"),
+    ("trolley-1hz", "330 s, every sensor 1 Hz (the bundled trolley)"),
+    ("mag-glider", "mag-glider 600 s, IMU/mag/AHRS 10 Hz"),
+]
+STREAMS = (("ahrs", "AHRS"), ("mag", "mag"), ("gps", "GPS"))
+
 
 def heading_crlb_ms(lg) -> float | None:
     """Cramer-Rao bound [ms] of the AHRS lag from its heading alone (level, mount, bias known):
@@ -57,35 +76,92 @@ def heading_crlb_ms(lg) -> float | None:
     return float(1e3 / np.sqrt((J[0] / sig) ** 2 + Jw @ Jw))
 
 
+def measure(name: str, seeds: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[float], float]:
+    """One case over seeds 1..``seeds``: per stream the errors and reported stds [ms], the
+    heading CRLBs [ms] (AHRS cases) and the time per log [s]."""
+    errs: dict[str, list] = {}
+    stds: dict[str, list] = {}
+    crlb: list[float] = []
+    t0 = time.perf_counter()
+    for seed in range(1, seeds + 1):
+        lg = simulate(seed=seed, **CASES[name])
+        truth = json.loads(lg.meta["sim.true_offsets_s"])
+        s = align(lg, estimate=True).summary
+        if (c := heading_crlb_ms(lg)) is not None:
+            crlb.append(c)
+        for k, v in s["offsets_s"].items():
+            if k in truth:
+                errs.setdefault(k, []).append(1e3 * (v - truth[k]))
+                stds.setdefault(k, []).append(1e3 * s["offset_std_s"][k])
+    dt = (time.perf_counter() - t0) / seeds
+    return ({k: np.array(v) for k, v in errs.items()}, {k: np.array(v) for k, v in stds.items()}, crlb, dt)
+
+
+def report(name: str, errs: dict[str, np.ndarray], stds: dict[str, np.ndarray], crlb: list[float],
+           dt: float) -> None:
+    """Print one case's line per stream: errors, RMS and mean std [ms], |error| < 2 std, the RMS of
+    error/std (1 for an honest std), s per log."""
+    for k in sorted(errs):
+        e, sd = errs[k], stds[k]
+        cover = np.mean(np.abs(e) < 2 * sd)
+        rms, z = np.sqrt(np.mean(e**2)), np.sqrt(np.mean((e / sd) ** 2))
+        print(f"{name:<14} {k:<5} errors [ms] {' '.join(f'{x:+7.1f}' for x in e)}   rms {rms:6.1f}"
+              f"   mean std {sd.mean():6.1f}   |err|<2std {cover:4.0%}   rms err/std {z:4.2f}"
+              f"   ({dt:.1f} s/log)"
+              + (f"   heading CRLB {np.mean(crlb):5.1f}" if k == "ahrs" and crlb else ""), flush=True)
+
+
+def cell(e: np.ndarray | None, sd: np.ndarray | None) -> str:
+    """A table cell: the RMS error [ms] over the seeds, then the seeds with |error| < 2 std."""
+    if e is None or sd is None or not len(e):
+        return "–"
+    rms = float(np.sqrt(np.mean(e**2)))
+    inside = int(np.sum(np.abs(e) < 2 * sd))
+    return f"{rms:.1f} ({inside}/{len(e)})" if rms < 10 else f"{rms:.0f} ({inside}/{len(e)})"
+
+
+def readme_block(seeds: int) -> str:
+    """Run the README's cases and return its marked block: the sentence and the table."""
+    rows = ["| case | " + " | ".join(title for _, title in STREAMS) + " |",
+           "| --- " * (1 + len(STREAMS)) + "|"]
+    for name, what in ROWS:
+        errs, stds, crlb, dt = measure(name, seeds)
+        report(name, errs, stds, crlb, dt)
+        rows.append(f"| {what} | " + " | ".join(cell(errs.get(k), stds.get(k)) for k, _ in STREAMS) + " |")
+    cmd = "python benchmarks/align_bench.py --readme" + (f" --seeds {seeds}" if seeds != 5 else "")
+    return "\n".join([
+        "<!-- written by benchmarks/align_bench.py --readme: do not edit by hand -->",
+        f"Written by `{cmd}` (simulated trolley rectangle unless noted,",
+        f"truth AHRS −0.35 s, mag +0.12 s, GPS −0.2 s; error = estimate − truth over seeds 1-{seeds}): per",
+        "stream the RMS error [ms], then in brackets how many seeds' error is within 2 reported std",
+        "(whether the std is honest); – no such stream.",
+        "",
+        *rows,
+    ])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--case", action="append", choices=sorted(CASES))
+    ap.add_argument("--readme", action="store_true", help="run the README's cases and write its table")
     args = ap.parse_args()
-    for name in args.case or list(CASES):
-        kw = CASES[name]
-        errs: dict[str, list] = {}
-        stds: dict[str, list] = {}
-        crlb: list[float] = []
+    if args.seeds < 1:
+        ap.error("--seeds must be at least 1")
+    if args.readme:
+        if args.case:
+            ap.error("--readme runs the README's cases; --case does not go with it")
+        from readme_tables import replace  # the README's marked blocks: one writer
+
         t0 = time.perf_counter()
-        for seed in range(1, args.seeds + 1):
-            lg = simulate(seed=seed, **kw)
-            truth = json.loads(lg.meta["sim.true_offsets_s"])
-            s = align(lg, estimate=True).summary
-            if (c := heading_crlb_ms(lg)) is not None:
-                crlb.append(c)
-            for k, v in s["offsets_s"].items():
-                if k in truth:
-                    errs.setdefault(k, []).append(1e3 * (v - truth[k]))
-                    stds.setdefault(k, []).append(1e3 * s["offset_std_s"][k])
-        dt = (time.perf_counter() - t0) / args.seeds
-        for k in sorted(errs):
-            e, sd = np.array(errs[k]), np.array(stds[k])
-            cover = np.mean(np.abs(e) < 2 * sd)
-            rms = np.sqrt(np.mean(e**2))
-            print(f"{name:<14} {k:<5} errors [ms] {' '.join(f'{x:+7.1f}' for x in e)}   rms {rms:6.1f}"
-                  f"   mean std {sd.mean():6.1f}   |err|<2std {cover:4.0%}   ({dt:.1f} s/log)"
-                  + (f"   heading CRLB {np.mean(crlb):5.1f}" if k == "ahrs" and crlb else ""))
+        block = readme_block(args.seeds)
+        print(block)
+        path = ROOT / "README.md"
+        path.write_text(replace(path.read_text(), "align", block))
+        print(f"written: {path} (ran {time.perf_counter() - t0:.0f} s)")
+        return
+    for name in args.case or list(CASES):
+        report(name, *measure(name, args.seeds))
 
 
 if __name__ == "__main__":
