@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 
 
 @jit

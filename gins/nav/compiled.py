@@ -13,10 +13,19 @@ against the microseconds each piece runs.
 compiled (or loaded from numba's cache) on first use only, so that a command compiles only the
 pieces it calls; ``values`` packs them for a loop's argument. The type names below are the pieces'
 argument types (C-contiguous arrays).
+
+Wrappers (issue 14): numba makes two for every compiled function, a CPython one (Python calls it)
+and a cfunc one (a function value is called through it), each generated, optimized and emitted.
+The kernels' decorators drop the cfunc wrapper (``no_cfunc_wrapper=True``: no kernel is used as a
+function value but through ``value``), and ``value`` compiles its copy with the cfunc wrapper and
+without the CPython one (never called from Python). numba keys the implementations of numpy's
+functions (``np.empty``, ``np.zeros``) by the caller's options too, so each further set of options
+compiles them again: keep to these two.
 """
 
 from __future__ import annotations
 
+import types as types_
 import warnings
 
 import numba
@@ -49,10 +58,25 @@ def value(kernel, sig):
     key = (kernel.py_func, sig)
     d = _VALUES.get(key)
     if d is None:
-        opts = {k: v for k, v in kernel.targetoptions.items() if k in ("fastmath", "nogil", "error_model")}
-        d = numba.njit(sig, cache=True, **opts)(kernel.py_func)
+        opts = {k: v for k, v in kernel.targetoptions.items()
+                if k in ("fastmath", "nogil", "error_model")}
+        d = numba.njit(sig, cache=True, no_cpython_wrapper=True, **opts)(_twin(kernel.py_func))
         _VALUES[key] = d
     return d
+
+
+def _twin(func):
+    """A copy of the Python function ``func`` under the qualified name ``<name>__value``: the function
+    value compiles it without the CPython wrapper (never called from Python), and numba's cache keys
+    a compiled function by its qualified name and signature, not by its options: under its own name
+    the wrapper-less compile cannot be loaded for the kernel's Python-callable dispatcher, or the
+    other way round."""
+    twin = types_.FunctionType(func.__code__, func.__globals__, func.__name__, func.__defaults__, func.__closure__)
+    twin.__qualname__ = func.__qualname__ + "__value"
+    twin.__module__ = func.__module__
+    twin.__doc__ = func.__doc__
+    twin.__kwdefaults__ = func.__kwdefaults__
+    return twin
 
 
 class Values(tuple):

@@ -15,7 +15,7 @@ import numpy as np
 from gins.nav.gating import measure
 from gins.nav.process import dr
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 
 
 @jit

@@ -54,10 +54,10 @@ from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
 MODE_EKF_RK4, MODE_EKF, MODE_KF_RK4 = 0, 1, 2
 SUMMARY_EXTRA = 15   # covariance summary per epoch: the diagonal, then the ATT block (9), bias sums (6)
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 @dataclass(frozen=True)
@@ -186,7 +186,7 @@ def predict(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi):
     return P, dx, Phi
 
 
-@inline
+@jit
 def predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
     """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt [s], in
     place in (P, dx, Phi); (fw, cols, cnt) the scratch of ``predict_work``.
@@ -297,19 +297,6 @@ def predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
     sparse_vec(F1, cols[S_F1], cnt[S_F1], dt_, d4)
     for i in range(n):
         dx[i] = dx[i] + dt / 6.0 * (d1[i] + 2 * d2[i] + 2 * d3[i] + d4[i])
-
-
-@jit
-def predict_rk4_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
-    """``predict_into`` for the RK4 modes (``mode`` is not read): the function value of ekf-rk4
-    and kf-rk4 (``kernels``), compiled without the first-order step."""
-    predict_into(P, dx, F0, F1, Q0, Q1, dt, MODE_EKF_RK4, want_phi, Phi, fw, cols, cnt)
-
-
-@jit
-def predict_euler_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
-    """``predict_into`` for ``MODE_EKF`` (``mode`` is not read), compiled without the RK4 step."""
-    predict_into(P, dx, F0, F1, Q0, Q1, dt, MODE_EKF, want_phi, Phi, fw, cols, cnt)
 
 
 UNIFORM_RATIO = 1.5   # neighbouring IMU intervals further apart than this: no curvature estimate
@@ -579,20 +566,20 @@ _KERNELS: dict = {}
 def kernels(mode: int, kinds) -> tuple:
     """``run_chunk``'s pieces as function values for the filter ``mode`` and a chunk whose
     measurements are of ``kinds`` (codes): each compiled (or loaded from numba's cache) the first
-    time a run needs it: the steps of ``mode`` only (RK4 or first-order), the measurement models of
-    the kinds in ``kinds`` only (``innovation_values``). Each piece is in a 1-tuple
-    (``compiled.values``)."""
+    time a run needs it, the measurement models of the kinds in ``kinds`` only
+    (``innovation_values``). The propagation and the covariance step are one piece for every mode
+    (``run_chunk`` passes the mode): per-mode copies (RK4 / first-order, each with the common
+    step inlined) cost the pipeline, which runs the three filters, a second compile of each
+    (issue 14). Each piece is in a 1-tuple (``compiled.values``)."""
     codes = frozenset(int(k) for k in np.unique(np.asarray(kinds)))
     key = (int(mode), codes)
     kern = _KERNELS.get(key)
     if kern is None:
-        euler = mode == MODE_EKF
-        propagate = ins.propagate_euler_into if euler else ins.propagate_rk4_into
-        predict = predict_euler_into if euler else predict_rk4_into
         v = compiled.value
-        kern = compiled.values(((v(propagate, PROPAGATE_SIG),), (v(ins.system, SYSTEM_SIG),),
-                                (v(ins.noise_into, NOISE_SIG),), (v(predict, PREDICT_SIG),), innovation_values(codes),
-                                (v(measure_update, UPDATE_SIG),), (v(ins.inject, INJECT_SIG),)))
+        kern = compiled.values(((v(ins.propagate_into, PROPAGATE_SIG),), (v(ins.system, SYSTEM_SIG),),
+                                (v(ins.noise_into, NOISE_SIG),), (v(predict_into, PREDICT_SIG),),
+                                innovation_values(codes), (v(measure_update, UPDATE_SIG),),
+                                (v(ins.inject, INJECT_SIG),)))
         _KERNELS[key] = kern
     return kern
 

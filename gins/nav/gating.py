@@ -12,10 +12,10 @@ import numpy as np
 from gins.nav.measurements import innovation_of_estimate
 from gins.nav.small import all_finite_mat, all_finite_vec, column_max_abs, matmul, quadratic, sandwich
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 MAX_INFLATION = 1e6  # one recovery scales a covariance by at most this
 

@@ -30,7 +30,7 @@ ROWS = 1 << 14  # output rows per chunk of the smoothed solution
 HIST = ("t", "k", "Pm", "Pp", "Phi", "x", "dxm", "dxp", "jump")   # engine.run_chunk's records
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cfunc_wrapper=True)
 def _summaries(P, le, out):
     for i in range(len(P)):
         engine.summarize(P[i], le, out[i])

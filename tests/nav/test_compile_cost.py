@@ -81,8 +81,31 @@ def test_the_loop_calls_its_pieces_through_function_values(mode):
     absent = compiled.value(meas.absent, meas.INNOVATION_SIG)
     assert [inn[c] is absent for c in range(meas.N_KINDS)] == [c not in (heading.CODE, tilt.CODE)
                                                                for c in range(meas.N_KINDS)]
-    step = kern[0][0].py_func
-    assert step is (ins.propagate_euler_into if mode == engine.MODE_EKF else ins.propagate_rk4_into).py_func
+    # one step for every mode (the mode a run-time argument): ekf's pipeline compiles no second copy
+    assert kern[0][0].py_func.__code__ is ins.propagate_into.py_func.__code__
+    assert kern[3][0].py_func.__code__ is engine.predict_into.py_func.__code__
+
+
+def test_function_values_have_no_cpython_wrapper_and_a_cache_name_of_their_own():
+    """A function value is only called through its pointer (the cfunc wrapper): it is compiled
+    without the CPython wrapper, under ``<name>__value``, so that numba's cache (keyed by name and
+    signature, not by options) never hands the wrapper-less compile to the kernel's own dispatcher,
+    which Python calls (a call through a missing wrapper crashes the interpreter)."""
+    kern = engine.kernels(engine.MODE_EKF_RK4, [heading.CODE])
+    for d in _leaves_of(kern):
+        assert d.targetoptions.get("no_cpython_wrapper") is True, d
+        assert d.py_func.__qualname__.endswith("__value"), d.py_func.__qualname__
+        assert not d.targetoptions.get("no_cfunc_wrapper"), d
+    assert ins.system.py_func.__qualname__ == "system"
+    assert not ins.system.targetoptions.get("no_cpython_wrapper")
+
+
+def _leaves_of(v):
+    if isinstance(v, tuple):
+        for t in v:
+            yield from _leaves_of(t)
+    else:
+        yield v
 
 
 ROOT = Path(__file__).resolve().parents[2]

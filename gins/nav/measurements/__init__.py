@@ -29,10 +29,10 @@ assert sorted(BY_CODE) == list(range(len(REGISTRY))), "measurement codes must be
 N_KINDS = len(REGISTRY)
 DOF = {m.name: m.dof for m in REGISTRY}
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 @inline

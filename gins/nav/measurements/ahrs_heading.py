@@ -27,10 +27,10 @@ from gins.nav.mechanization import quat_to_dcm
 from gins.nav.state import ATT
 from gins.units import DEG, NS
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 5
 AHRS_HEADING_STD_DEG = 2.0   # a MEMS AHRS's datasheet heading accuracy (1-3 deg)
 

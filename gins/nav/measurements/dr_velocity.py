@@ -33,10 +33,10 @@ from gins.nav.mechanization import quat_to_dcm
 from gins.nav.small import matvec, outer
 from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 2
 R_FLOOR = 1e-8  # (m/s)^2: keeps R positive definite at rest
 

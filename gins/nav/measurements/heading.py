@@ -19,10 +19,10 @@ from gins.nav.measurements.base import MP_DECLINATION, MeasurementModel, Measure
 from gins.nav.mechanization import quat_to_dcm
 from gins.nav.state import ATT, HEADING_BIAS
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 0
 
 

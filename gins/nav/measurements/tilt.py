@@ -18,10 +18,10 @@ from gins.nav.mechanization import gravity, quat_to_dcm
 from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, POS
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 1
 MAX_RATE_DEG_S = 30.0   # default [aiding] tilt_max_rate_deg_s
 HOLD_S = 0.5            # default [aiding] tilt_hold_s

@@ -29,10 +29,10 @@ from gins.nav.mechanization import (
 from gins.nav.process.position import correct_position
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, ERR_DIM, POS, VEL
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
 # caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 @inline
@@ -75,7 +75,7 @@ def _plain(ln) -> bool:
         and ln[BG] == C_BG
 
 
-@inline
+@jit
 def propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
     """The nominal state x advanced in place over dt [s], the IMU going linearly from (g0, a0) to
     (g1, a1); ``work`` from ``workspace``. As ``propagate``, without making an array."""
@@ -96,19 +96,6 @@ def propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
             x[ln[VEL] + i] = xc[C_V + i]
             x[ln[POS] + i] = xc[C_P + i]
     decay_biases(x, ln, T_a, T_g, dt)
-
-
-@jit
-def propagate_rk4_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
-    """``propagate_into`` with RK4 (``use_rk4`` is not read): the INS loop's function value for the
-    RK4 filters (``gins.nav.engine.kernels``), compiled without the Euler step."""
-    propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, True, T_a, T_g, work)
-
-
-@jit
-def propagate_euler_into(x, ln, g0, a0, g1, a1, dt, n_sub, use_rk4, T_a, T_g, work):
-    """``propagate_into`` with the first-order step (``use_rk4`` is not read), for ekf."""
-    propagate_into(x, ln, g0, a0, g1, a1, dt, n_sub, False, T_a, T_g, work)
 
 
 @jit
