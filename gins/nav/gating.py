@@ -238,12 +238,14 @@ def recovery_factor(P, touch, Hd, R, v):
     return np.exp(hi)
 
 
-@jit
+@inline
 def recovery_prior(P, touch, Hd, R, v):
     """The covariance a recovery gives the measurement ``v`` (innovation, H ``Hd``, noise ``R``)
     from ``P`` (the covariance it was rejected against): the states it sees inflated by
     ``recovery_factor``. The smoother takes the difference to ``P`` as process noise added at the
-    epoch, so that its P- and P+ belong together."""
+    epoch, so that its P- and P+ belong together. Compiled into its one caller, ``measure_update``:
+    a library of its own re-optimized the recovery's whole call tree once more (0.9 s of a first
+    run, issue 14)."""
     return inflate(P, touch, Hd, recovery_factor(P, touch, Hd, R, v))
 
 
