@@ -93,7 +93,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "heading_std_deg": Key("number", "deg", "magnetic heading measurement noise", "positive"),
         "speed_std": Key("number", "m/s", "speed-through-water measurement noise", "positive"),
         "depth_std": Key("number", "m", "depth measurement noise", "positive"),
-        "tilt_dynamic_std": Key("number", "m/s^2", "specific force beyond gravity in the tilt update", "positive"),
+        "tilt_dynamic_std": Key("number", "m/s^2", "specific force beyond gravity in the tilt update where the speed "
+                                "log does not compensate the vehicle's acceleration (and everywhere, when given)",
+                                "positive"),
+        "tilt_model_std": Key("number", "m/s^2", "the tilt update's allowance where the speed log compensates the "
+                              "vehicle's acceleration (default per filter kind)", "positive"),
         "tilt_max_rate_deg_s": Key("number", "deg/s", "no tilt update while rotating faster (default 30)", "positive"),
         "tilt_hold_s": Key("number", "s", "nor this long before and after (default 0.5)", "nonneg"),
         "gps_std": Key("number", "m", "GPS horizontal position noise", "positive"),
@@ -145,7 +149,7 @@ UPPER = {
             "declination_deg": 180.0, "lsb_T": 1e-3, "norm_residual_pct": 100.0,
             "field_error_T": 1e-3, "mount_yaw_std_deg": 45.0},
     "aiding": {"heading_std_deg": 180.0, "speed_std": 10.0, "depth_std": 1e3, "tilt_dynamic_std": 100.0,
-               "tilt_max_rate_deg_s": 1e5, "tilt_hold_s": 3600.0,
+               "tilt_model_std": 100.0, "tilt_max_rate_deg_s": 1e5, "tilt_hold_s": 3600.0,
                "gps_std": 1e5, "current_rw": 1.0, "current_std": 10.0, "speed_scale_std": 1.0, "speed_scale_rw": 1.0,
                "heading_bias_std_deg": 180.0, "declination_std_deg": 45.0,
                "pitch_std_deg": 90.0, "roll_std_deg": 90.0, "surface_drift_std": 10.0,

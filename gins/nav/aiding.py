@@ -18,6 +18,9 @@ from gins.units import DEG, NS
 
 log = logging.getLogger(__name__)
 
+TILT_DYNAMIC_STD = 0.03  # m/s^2: default [aiding] tilt_dynamic_std
+SPEED_FIT_HALF_S = 1.5   # s: half the span of the speed log's fit (``AidingData.speed_fit``)
+
 
 @dataclass
 class MagHeading:
@@ -49,6 +52,15 @@ def window_mean(t_imu, x, t, width_ns):
     lo, hi = _window(t_imu, t, width_ns)
     n = (hi - lo)[:, None]
     return (c[hi] - c[lo]) / np.maximum(n, 1)
+
+
+def window_lead_ns(t_imu, t, width_ns) -> np.ndarray:
+    """How far [ns] (k,) each stamp t lies after the middle of the IMU samples its window mean
+    takes (the midpoint of their first and last stamps: their mean time for even sampling), in
+    exact integers: the window mean is the specific force at that middle, not at t."""
+    lo, hi = _window(t_imu, t, width_ns)
+    a, b = t_imu[lo], t_imu[hi - 1]
+    return (t - a) - (b - a) // 2
 
 
 def window_count(t_imu, t, width_ns) -> np.ndarray:
@@ -111,7 +123,17 @@ class AidingData:
 
     @property
     def tilt_dynamic_std(self) -> float:
-        return self._level(self.opts.tilt_dynamic_std, "tilt_dynamic_std", 0.03)
+        """The tilt's allowance [m/s^2] for the vehicle's accelerations where the speed log does not
+        compensate them (``tilt.body_acceleration``)."""
+        return self._level(self.opts.tilt_dynamic_std, "tilt_dynamic_std", TILT_DYNAMIC_STD)
+
+    @property
+    def tilt_model_std(self) -> float:
+        """The tilt's allowance [m/s^2] where the speed log compensates the vehicle's acceleration:
+        the filter's own model error (``filters.TILT_MODEL_STD``, set per filter kind by the run);
+        ``tilt_dynamic_std`` when the run has not set it."""
+        v = getattr(self.opts, "tilt_model_std", None)
+        return float(v) if v is not None else self.tilt_dynamic_std
 
     # --- derived series
     @functools.cache  # noqa: B019 - one AidingData per run
@@ -166,6 +188,65 @@ class AidingData:
         """Mean gyro or accel over the tilt window centred on each stamp t [ns]."""
         x = self.accel if which == "accel" else self.gyro
         return window_mean(self.t_imu, x, t, self.tilt_window_ns)
+
+    def imu_window_lead_ns(self, t) -> np.ndarray:
+        """``window_lead_ns`` of the tilt windows at the stamps t [ns]."""
+        return window_lead_ns(self.t_imu, np.asarray(t, dtype=np.int64), self.tilt_window_ns)
+
+    def speed_fit(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The speed record's least-squares parabola (a line through two samples) over the samples
+        within ``speed_fit_half_ns`` of each stamp t [ns] (finite samples of magnitude <= 10 m/s;
+        negative ones kept, so that the noise about 0 at rest averages out): (speed [m/s], its rate
+        [m/s^2] at t, and their variances for the run's white speed noise ``speed_std``). The
+        parabola's curvature keeps a start's or a stop's speed ramp out of the rate (a line over
+        +-2.5 s put 0.02 m/s^2 into it on the trolley's 10 s ramps); at the middle of a symmetric
+        span the rate's variance is a line's, sigma^2 / sum tau^2. Where fewer than two samples (or
+        all at one stamp) fall inside: the nearest earlier speed, a rate of 0 and infinite
+        variances (no compensation: the caller's allowance is all there is)."""
+        t = np.asarray(t, dtype=np.int64)
+        k = len(t)
+        s0 = self.speed_at(t)
+        none = np.full(k, np.inf)
+        lg = self.log
+        if "speed" not in lg or len(lg["speed"]) == 0 or not k:
+            return s0, np.zeros(k), none, none
+        sp = lg["speed"]
+        ts = sp["t"].to_numpy()
+        sv = sp["speed"].to_numpy(dtype=float)
+        ok = np.isfinite(sv) & (np.abs(sv) <= 10)
+        ts, sv = ts[ok], sv[ok]
+        half = self.speed_fit_half_ns(t)
+        lo = np.searchsorted(ts, t - half, side="left")
+        hi = np.searchsorted(ts, t + half, side="right")
+        m = int(np.max(hi - lo, initial=0))
+        if m < 2:
+            return s0, np.zeros(k), none, none
+        idx = lo[:, None] + np.arange(m)[None, :]
+        inside = idx < hi[:, None]
+        idx = np.minimum(idx, len(ts) - 1)
+        w = inside.astype(float)
+        tau = np.where(inside, (ts[idx] - t[:, None]) / NS, 0.0)   # s from each stamp
+        y = np.where(inside, sv[idx], 0.0)
+        n = w.sum(axis=1)
+        quad = (n >= 3).astype(float)   # a parabola from three samples, else a line
+        X = np.stack([w, tau * w, tau * tau * w * quad[:, None]], axis=-1)   # (k, m, 3)
+        A = np.einsum("kmi,kmj->kij", X, X)
+        A[:, 2, 2] += 1.0 - quad          # a line: the curvature's row made the identity's
+        det = np.linalg.det(A)
+        good = (n >= 2) & (np.abs(det) > 1e-12)
+        A[~good] = np.eye(3)
+        Ainv = np.linalg.inv(A)
+        c = np.einsum("kij,kj->ki", Ainv, np.einsum("kmi,km->ki", X, y))
+        s2 = self.speed_std ** 2
+        speed = np.where(good, c[:, 0], s0)
+        rate = np.where(good, c[:, 1], 0.0)
+        var_speed = np.where(good, s2 * Ainv[:, 0, 0], np.inf)
+        var_rate = np.where(good, s2 * Ainv[:, 1, 1], np.inf)
+        return speed, rate, var_speed, var_rate
+
+    def speed_fit_half_ns(self, t) -> float:
+        """Half the span [ns] of ``speed_fit``: ``SPEED_FIT_HALF_S``, or half the tilt window if wider."""
+        return max(SPEED_FIT_HALF_S * NS, self.tilt_window_ns / 2)
 
     def speed_at(self, t) -> np.ndarray:
         """Speed [m/s] at times t from the speed stream (nearest earlier sample), 0 without one."""

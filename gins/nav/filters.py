@@ -59,7 +59,9 @@ class Options:
     tilt_band_g: float = 0.05           # specific force within this fraction of g: tilt measured
     heading_std_deg: float | None = None
     heading_aiding: str = "auto"        # mag | ahrs | none | auto (gins.nav.heading_aiding)
-    tilt_dynamic_std: float | None = None   # m/s^2 allowance for vehicle accelerations
+    tilt_dynamic_std: float | None = None   # m/s^2 allowance for vehicle accelerations (every tilt epoch)
+    tilt_model_std: float | None = None     # m/s^2 allowance where the speed log compensates them; None: per
+                                            # filter kind (TILT_MODEL_STD), unless tilt_dynamic_std is given
     speed_std: float | None = None
     depth_std: float | None = None
     init_lat: float | None = None
@@ -515,6 +517,28 @@ def _run_aiding(inp: inputs.FilterInput, prof: dict, opts: Options, su: _Setup) 
                       su.nz["a"][3], su.fixes_aid)
 
 
+# m/s^2: the tilt's allowance where the speed log compensates the vehicle's acceleration, per
+# filter kind: what the filter's own model leaves out (docs/navigation.md, tilt). ekf-rk4: measured
+# on tests/nav/test_consistency_estimated.py's runs (the measurement's own error over its R is 3.23
+# for 3 dof with none: the rest is the filter's attitude covariance, over-confident by a little);
+# ekf and kf-rk4 keep the 0.03 that absorbs their first-order step's and open loop's errors at 1 Hz
+TILT_MODEL_STD = {"ekf-rk4": 6e-4, "ekf": 0.03, "kf-rk4": 0.03}
+
+
+def _with_tilt_model(opts: Options, filt: str, aid: dict) -> Options:
+    """``opts`` with ``tilt_model_std`` set: as given; else ``tilt_dynamic_std`` when the option or
+    the profile's ``[aiding]`` gives it (one allowance everywhere); else ``TILT_MODEL_STD[filt]``."""
+    if opts.tilt_model_std is not None:
+        return opts
+    if opts.tilt_dynamic_std is not None:
+        return replace(opts, tilt_model_std=float(opts.tilt_dynamic_std))
+    if "tilt_model_std" in aid:
+        return replace(opts, tilt_model_std=float(aid["tilt_model_std"]))
+    if "tilt_dynamic_std" in aid:
+        return replace(opts, tilt_model_std=float(aid["tilt_dynamic_std"]))
+    return replace(opts, tilt_model_std=TILT_MODEL_STD[filt])
+
+
 def _with_log_noise(opts: Options, lg: Log, aid: dict) -> tuple[Options, dict]:
     """``opts`` with the speed log's and the depth's white noise, when neither the option nor the
     profile gives it, estimated from the log's own records (``gins.calib.aiding_noise``: second
@@ -582,6 +606,7 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     su = _setup(inp, prof, filt, opts)
     lay, c, view = su.lay, su.consts, inp.view
     opts, noise_from = _with_log_noise(opts, view, prof.get("aiding", {}))
+    opts = _with_tilt_model(opts, filt, prof.get("aiding", {}))
     run_aid = _run_aiding(inp, prof, opts, su)
     heading_std = run_aid.heading_std
     win = windows.Windows(inp, c, windows.Setting(prof, opts, su.decl, su.lat0, su.lon0, su.nz["a"][3],
@@ -665,6 +690,7 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
             "aoa_deg": float(mp[MP_AOA] / DEG),
             "noise": {"heading_std_deg": heading_std / DEG, "speed_std": run_aid.speed_std,
                       "depth_std": run_aid.depth_std, "tilt_dynamic_std": run_aid.tilt_dynamic_std,
+                      "tilt_model_std": run_aid.tilt_model_std,
                       "from": noise_from,
                       **({"heading_bias_std_deg": su.heading_bias_std / DEG}
                          if lay.has("HEADING_BIAS") else {})}}

@@ -22,7 +22,7 @@ import pandas as pd
 
 from gins.io.streams import Log
 from gins.nav import engine
-from gins.nav.aiding import AidingData
+from gins.nav.aiding import SPEED_FIT_HALF_S, AidingData
 from gins.nav.inputs import FilterInput, LogConstants
 from gins.nav.measurements import REGISTRY, Measurements
 from gins.nav.measurements.gps import CODE as GPS_CODE
@@ -142,14 +142,15 @@ class Windows:
         self._field_blocks: dict[int, np.ndarray] = {}   # WindowAiding.field_body's calibrated blocks
 
     # ------------------------------------------------------------------ one window
-    def _rows(self, name: str, lo, hi, before: bool = False) -> pd.DataFrame | None:
-        """A small stream's rows stamped in (lo, hi] (and the one before, for a nearest-earlier lookup)."""
+    def _rows(self, name: str, lo, hi, before: bool = False, margin_ns: float = 0.0) -> pd.DataFrame | None:
+        """A small stream's rows stamped in (lo - margin, hi + margin] (and the one before, for a
+        nearest-earlier lookup)."""
         if name not in self.view.streams:
             return None
         df = self.view[name]
         t = df["t"].to_numpy()
-        i0 = 0 if lo is None else int(np.searchsorted(t, lo, side="right"))
-        i1 = len(t) if hi is None else int(np.searchsorted(t, hi, side="right"))
+        i0 = 0 if lo is None else int(np.searchsorted(t, lo - margin_ns, side="right"))
+        i1 = len(t) if hi is None else int(np.searchsorted(t, hi + margin_ns, side="right"))
         if before:
             i0 = max(i0 - 1, 0)
         return df.iloc[i0:i1]
@@ -212,8 +213,11 @@ class Windows:
             stamps.append(tilt)
             width = max(width, self.c.tilt_window_ns)
         if mag_rows is None:
-            for name, before in (("speed", True), ("depth", False), ("ahrs", False)):
-                df = self._rows(name, lo, hi, before)
+            # the speed rows the tilt's speed fits reach (``AidingData.speed_fit``) on both sides: the
+            # models' measurements are those in (lo, hi] (``measurements``)
+            fit = max(SPEED_FIT_HALF_S * NS, self.c.tilt_window_ns / 2)
+            for name, before, margin in (("speed", True, fit), ("depth", False, 0.0), ("ahrs", False, 0.0)):
+                df = self._rows(name, lo, hi, before, margin)
                 if df is not None:
                     lg.add(name, df)
         imu = self._imu_around(np.concatenate(stamps), width) if stamps and self.inp.imu.n else None

@@ -17,6 +17,7 @@ from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import gravity, quat_to_dcm
 from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, POS
+from gins.units import NS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
@@ -73,6 +74,28 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     return y, H, 3, Rz
 
 
+def body_acceleration(aiding, t: np.ndarray, w_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The vehicle's own acceleration in the body frame over the tilt windows at t [ns], (k, 3)
+    [m/s^2], and its variance (k, 3) [(m/s^2)^2], for a vehicle moving along its body x at the
+    logged speed s: a_b = d(v_b)/dt + w x v_b = (ds/dt, w_z s, -w_y s) with v_b = (s, 0, 0)
+    and w the window's mean rate ``w_mean`` (k, 3) [rad/s]. s and ds/dt from the speed log's line
+    fit about each stamp (``AidingData.speed_fit``), their variances from the speed noise. Where
+    the log has no speed fit there (no speed stream, fewer than two samples): no compensation, and
+    the centripetal term w x (s, 0, 0) with the nearest earlier speed (0 without one) is counted as
+    noise instead. Returns (a_b, its variance, the mask (k,) of the epochs compensated)."""
+    s, ds, var_s, var_ds = aiding.speed_fit(t)
+    fit = np.isfinite(var_ds)
+    a = np.zeros((len(t), 3))
+    var = np.zeros((len(t), 3))
+    a[:, 0] = np.where(fit, ds, 0.0)
+    a[:, 1] = np.where(fit, w_mean[:, 2] * s, 0.0)
+    a[:, 2] = np.where(fit, -w_mean[:, 1] * s, 0.0)
+    var[:, 0] = np.where(fit, var_ds, 0.0)
+    var[:, 1] = np.where(fit, w_mean[:, 2] ** 2 * var_s, (w_mean[:, 2] * s) ** 2)
+    var[:, 2] = np.where(fit, w_mean[:, 1] ** 2 * var_s, (w_mean[:, 1] * s) ** 2)
+    return a, var, fit
+
+
 class Tilt(MeasurementModel):
     name, dof, blocks, code = "tilt", 3, ("ATT", "BA", "BA_RW"), CODE
 
@@ -80,16 +103,17 @@ class Tilt(MeasurementModel):
         t = aiding.tilt_epochs()
         f_mean = aiding.imu_window_mean(t, "accel")
         w_mean = aiding.imu_window_mean(t, "gyro")
-        spd = aiding.speed_at(t)
         aid = aiding.aid
         rate = np.degrees(np.linalg.norm(w_mean, axis=1))
         ok = (np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < aiding.opts.tilt_band_g) \
             & still(t, rate, float(aid.get("tilt_max_rate_deg_s", MAX_RATE_DEG_S)),
                     float(aid.get("tilt_hold_s", HOLD_S)) * 1e9)
-        # the turn's centripetal acceleration w x (s, 0, 0) per body axis (moving along x at s)
-        v_b = np.zeros_like(w_mean)
-        v_b[:, 0] = spd
-        var = (aiding.accel_white_var(t) + aiding.tilt_dynamic_std**2 + np.cross(w_mean, v_b) ** 2)
+        # the mean is the specific force at the middle of its samples: turned to the stamp with the
+        # window's rate (f(t) = f(t_c) - (t - t_c) w x f), as the filter's attitude is taken at t
+        f_mean = f_mean - np.cross(w_mean, f_mean) * (aiding.imu_window_lead_ns(t) / NS)[:, None]
+        a_b, var_a, fit = body_acceleration(aiding, t, w_mean)
+        allow = np.where(fit, aiding.tilt_model_std, aiding.tilt_dynamic_std)
+        var = aiding.accel_white_var(t) + (allow**2)[:, None] + var_a
         if not ok.any():
             return None
-        return Measurements.of(t[ok], f_mean[ok], diag_R(var[ok]))
+        return Measurements.of(t[ok], f_mean[ok] - a_b[ok], diag_R(var[ok]))
