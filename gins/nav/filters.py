@@ -518,11 +518,11 @@ def _run_aiding(inp: inputs.FilterInput, prof: dict, opts: Options, su: _Setup) 
 
 
 # m/s^2: the tilt's allowance where the speed log compensates the vehicle's acceleration, per
-# filter kind: what the filter's own model leaves out (docs/navigation.md, tilt). ekf-rk4: measured
-# on tests/nav/test_consistency_estimated.py's runs (the measurement's own error over its R is 3.23
-# for 3 dof with none: the rest is the filter's attitude covariance, over-confident by a little);
-# ekf and kf-rk4 keep the 0.03 that absorbs their first-order step's and open loop's errors at 1 Hz
-TILT_MODEL_STD = {"ekf-rk4": 6e-4, "ekf": 0.03, "kf-rk4": 0.03}
+# filter kind: what the filter's own model leaves out (docs/navigation.md, tilt). ekf and kf-rk4
+# need the 0.03 that absorbs their first-order step's and open loop's errors at 1 Hz; ekf-rk4's
+# measurement is consistent with 6e-4 (tests/nav/test_consistency_estimated.py: tilt NIS 2.987 in
+# its band), which costs accuracy elsewhere (the docs' list): 0.03 until that is resolved
+TILT_MODEL_STD = {"ekf-rk4": 0.03, "ekf": 0.03, "kf-rk4": 0.03}
 
 
 def _with_tilt_model(opts: Options, filt: str, aid: dict) -> Options:

@@ -15,7 +15,7 @@ from gins.nav.process import ins
 from gins.nav.state import ins_layout
 
 LAY = ins_layout(15, ("CURRENT", "SPEED_SCALE", "AOA", "HEADING_BIAS"))
-Z = {"heading": [2e-5, -1e-5, -4e-5, 0.0], "tilt": [1.0, -0.5, 9.7, 0.0], "dr_velocity": [0.3, 0.0, 0.0, 0.0],
+Z = {"heading": [2e-5, -1e-5, -4e-5, 0.0], "tilt": [1.0, -0.5, 9.7, 0.4], "dr_velocity": [0.3, 0.0, 0.0, 0.0],
      "depth": [-48.0, 0.0, 0.0, 0.0], "gps": [0.3 + 2e-6, 1.5 - 3e-6, 0.0, 0.0],
      "ahrs_heading": [np.radians(37.0), 0.0, 0.0, 0.0]}
 
@@ -26,6 +26,7 @@ def _state(pitch_deg: float) -> np.ndarray:
     x[LAY.n("POS")] = 0.3, 1.5, -50.0
     x[LAY.n("VEL")] = 0.2, 0.1, -0.1
     x[LAY.n("BA")] = 0.01, -0.02, 0.005
+    x[LAY.n("BG")] = 2e-4, -3e-4, 1e-4
     x[LAY.n("CURRENT")] = 0.05, -0.02
     x[LAY.n("SPEED_SCALE")] = 0.03
     x[LAY.n("AOA")] = np.radians(3)

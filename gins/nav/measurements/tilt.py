@@ -1,10 +1,13 @@
 """Tilt: the mean specific force over an aiding interval as the direction of gravity in the body frame.
 
-The bias-corrected specific force at rest is ``C^T g_up + b_a``, so z = f - b_a_est - C_est^T g_up
-= C^T [g_up x] phi - d b_a. Used only while |f| is close to g and the vehicle is not rotating fast
-(``still``); the centripetal acceleration of a turn (w x (s, 0, 0) in the body frame, per axis),
-and the allowance for the vehicle's other accelerations (``tilt_dynamic_std``, every axis) widen
-the noise.
+The bias-corrected specific force at rest is ``C^T g_up + b_a``; a vehicle moving along its body x
+at the logged speed adds its own acceleration (``body_acceleration``: the speed's rate along x,
+the turn's w x v across), which is taken out of z, with the gyro bias that the turn's raw rate
+brought in (z[3] = s): y = z - b_a_est - C_est^T g_up + b_g_est x (s, 0, 0). Used only while |f|
+is close to g and the vehicle is not rotating fast (``still``). R: the accelerometer white noise
+over the window, the compensation's variance from the speed noise, and an allowance:
+``tilt_model_std`` (per filter kind: what its own model leaves out) where the acceleration is
+compensated, ``tilt_dynamic_std`` where it is not (docs/navigation.md, tilt).
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from gins.nav.error_model import skew
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import gravity, quat_to_dcm
 from gins.nav.small import matmul, matvec
-from gins.nav.state import ATT, BA, BA_RW, POS
+from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS
 from gins.units import NS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -61,6 +64,14 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         b += x[ln[BA_RW]:ln[BA_RW] + 3]
     Ct = np.ascontiguousarray(C.T)
     y = z[0:3] - b - matvec(Ct, g_up)
+    # the turn's compensation w x (s, 0, 0) took the raw rate: its gyro bias b_g x (s, 0, 0) is
+    # in z (s = z[3], 0 where nothing was compensated)
+    s = z[3]
+    bg = x[ln[BG]:ln[BG] + 3].copy()
+    if ln[BG_RW] >= 0:
+        bg += x[ln[BG_RW]:ln[BG_RW] + 3]
+    y[1] += bg[2] * s
+    y[2] -= bg[1] * s
     H = np.zeros((3, n))
     a = le[ATT]
     Ha = matmul(Ct, skew(g_up))
@@ -71,18 +82,30 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         H[i, le[BA] + i] = -1.0
         if le[BA_RW] >= 0:
             H[i, le[BA_RW] + i] = -1.0
+    H[1, le[BG] + 2] = s
+    H[2, le[BG] + 1] = -s
+    if le[BG_RW] >= 0:
+        H[1, le[BG_RW] + 2] = s
+        H[2, le[BG_RW] + 1] = -s
     return y, H, 3, Rz
 
 
-def body_acceleration(aiding, t: np.ndarray, w_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The vehicle's own acceleration in the body frame over the tilt windows at t [ns], (k, 3)
-    [m/s^2], and its variance (k, 3) [(m/s^2)^2], for a vehicle moving along its body x at the
-    logged speed s: a_b = d(v_b)/dt + w x v_b = (ds/dt, w_z s, -w_y s) with v_b = (s, 0, 0)
-    and w the window's mean rate ``w_mean`` (k, 3) [rad/s]. s and ds/dt from the speed log's line
-    fit about each stamp (``AidingData.speed_fit``), their variances from the speed noise. Where
-    the log has no speed fit there (no speed stream, fewer than two samples): no compensation, and
-    the centripetal term w x (s, 0, 0) with the nearest earlier speed (0 without one) is counted as
-    noise instead. Returns (a_b, its variance, the mask (k,) of the epochs compensated)."""
+def body_acceleration(aiding, t: np.ndarray, w_mean: np.ndarray):
+    """The vehicle's own acceleration in the body frame over the tilt windows at t [ns].
+
+    For a vehicle moving along its body x at the logged speed s, a_b = d(v_b)/dt + w x v_b =
+    (ds/dt, w_z s, -w_y s) with v_b = (s, 0, 0) and w the window's mean (raw) rate ``w_mean``
+    (k, 3) [rad/s]; s and ds/dt from the speed log's fit about each stamp
+    (``AidingData.speed_fit``), their variances from the speed noise. Where the log has no speed
+    fit there (no speed stream, fewer than two samples): no compensation, and the centripetal term
+    w x (s, 0, 0) with the nearest earlier speed (0 without one) is counted as noise instead.
+
+    Returns
+    -------
+    a_b, var : (k, 3) [m/s^2], [(m/s^2)^2]
+    fit : (k,) bool, the epochs compensated
+    s : (k,) [m/s], the speed used
+    """
     s, ds, var_s, var_ds = aiding.speed_fit(t)
     fit = np.isfinite(var_ds)
     a = np.zeros((len(t), 3))
@@ -93,10 +116,11 @@ def body_acceleration(aiding, t: np.ndarray, w_mean: np.ndarray) -> tuple[np.nda
     var[:, 0] = np.where(fit, var_ds, 0.0)
     var[:, 1] = np.where(fit, w_mean[:, 2] ** 2 * var_s, (w_mean[:, 2] * s) ** 2)
     var[:, 2] = np.where(fit, w_mean[:, 1] ** 2 * var_s, (w_mean[:, 1] * s) ** 2)
-    return a, var, fit
+    return a, var, fit, s
 
 
 class Tilt(MeasurementModel):
+    # blocks: those a gating recovery inflates; the small gyro-bias column (the turn's compensation) is not one
     name, dof, blocks, code = "tilt", 3, ("ATT", "BA", "BA_RW"), CODE
 
     def prepare(self, aiding) -> Measurements | None:
@@ -111,9 +135,10 @@ class Tilt(MeasurementModel):
         # the mean is the specific force at the middle of its samples: turned to the stamp with the
         # window's rate (f(t) = f(t_c) - (t - t_c) w x f), as the filter's attitude is taken at t
         f_mean = f_mean - np.cross(w_mean, f_mean) * (aiding.imu_window_lead_ns(t) / NS)[:, None]
-        a_b, var_a, fit = body_acceleration(aiding, t, w_mean)
+        a_b, var_a, fit, speed = body_acceleration(aiding, t, w_mean)
         allow = np.where(fit, aiding.tilt_model_std, aiding.tilt_dynamic_std)
         var = aiding.accel_white_var(t) + (allow**2)[:, None] + var_a
         if not ok.any():
             return None
-        return Measurements.of(t[ok], f_mean[ok] - a_b[ok], diag_R(var[ok]))
+        z = np.column_stack([f_mean - a_b, np.where(fit, speed, 0.0)])
+        return Measurements.of(t[ok], z[ok], diag_R(var[ok]))
