@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 
 RE = 6371.2              # km, geomagnetic reference radius (ppigrf)
+# ppigrf's own literals, not gins.earth's A and E2 = F (2 - F) (0.0066943799901413165): the bits of
+# ppigrf's geodetic conversion need its rounding (tests/test_igrf.py ties them to gins.earth)
 WGS84_E2 = 0.00669437999014
 WGS84_A = 6378.137       # km
 _EPOCH = dt.datetime(1970, 1, 1)

@@ -46,3 +46,11 @@ def test_declination_without_pandas():
             "print(sorted(m for m in ('pandas', 'ppigrf') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_constants_are_wgs84():
+    """ppigrf's literals (kept for its bits) are gins.earth's WGS84 to their printed digits."""
+    from gins import earth, igrf
+
+    assert igrf.WGS84_A * 1000.0 == earth.A
+    assert abs(igrf.WGS84_E2 - earth.E2) < 5e-15   # half the last of its 14 printed decimals

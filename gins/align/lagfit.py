@@ -547,7 +547,7 @@ def _depth_scan(vt: VerticalTrack, t, z, o0: float, half_width_s: float = SCAN_S
     Every lag is scored on the same samples, those whose stamps stay inside the track at every lag
     scanned (costs over different samples are not comparable; a track the lag runs past would be
     clamped at its end). Returns the best lag [s] and whether it is at the edge of the lags scanned
-    (then it is no minimum: the caller widens the scan or refuses); ``(o0, True)`` when too few
+    (then it is no minimum: the caller widens the scan or refuses); ``(nan, True)`` when too few
     samples stay inside the track over the scan.
     """
     from scipy.linalg import solveh_banded
@@ -555,7 +555,7 @@ def _depth_scan(vt: VerticalTrack, t, z, o0: float, half_width_s: float = SCAN_S
     inside = (t + o0 - half_width_s > vt.t[0]) & (t + o0 + half_width_s < vt.t[-1])
     t, z = t[inside], z[inside]
     if len(t) < 20:
-        return o0, True
+        return float("nan"), True
     dts = np.diff(t)
 
     def design(o):
@@ -589,6 +589,9 @@ def _depth_start(vt: VerticalTrack, t, z, o0: float) -> tuple[float, str | None]
     w = SCAN_S
     while True:
         o, edge = _depth_scan(vt, t, z, o0, w)
+        if np.isnan(o):
+            return o0, (f"fewer than 20 depth samples stay inside the IMU record over the lags scanned "
+                        f"({o0:+.2f} +- {w:g} s)")
         if not edge:
             if w > SCAN_S:
                 o2, edge2 = _depth_scan(vt, t, z, o, SCAN_S)

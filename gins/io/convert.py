@@ -166,12 +166,13 @@ def _write_parquet(source, names: list[str], folder) -> None:
             write(stream)
 
     try:
-        source.run(put)
+        source.run(put, names=names)
         for stream in names:
             if pending[stream]:
                 write(stream)
             if stream in writers:
-                writers.pop(stream).close(stream, lg.meta)
+                writers[stream].close(stream, lg.meta)   # still in writers: a failed close is aborted below
+                del writers[stream]
             else:   # no rows: the file of its columns
                 write_stream(stream_file(folder, stream), stream, source.sample(stream), lg.stream_meta.get(stream),
                              lg.meta)
@@ -331,7 +332,7 @@ class _ParquetSource:
         """Every stream's batches to ``put(stream, df)``; for a merge (``names``: its streams, in
         order), the stream whose messages end earliest is read next."""
         if merge is None:
-            for stream in self.names:
+            for stream in names or self.names:   # only the streams written (--stream)
                 for df in self._batches(stream):
                     put(stream, df)
             return
@@ -351,6 +352,15 @@ class _ParquetSource:
         while any(f is not None for f in floors):
             load(merge.bounds(floors)[0][1])
             merge.emit(floors)
+
+
+class _WriteFailed(Exception):
+    """An error of the output raised while the input is read (the writes happen in the reader's
+    callbacks): told apart from the reader's own."""
+
+    def __init__(self, error: OSError):
+        super().__init__(str(error))
+        self.error = error
 
 
 class _McapSource:
@@ -417,14 +427,27 @@ class _McapSource:
             lt = cols.pop("_log_time")
             if self.t_log.get(stream):
                 cols["t_log"] = lt
-            put(stream, cols)
+            try:
+                put(stream, cols)
+            except OSError as exc:
+                raise _WriteFailed(exc) from exc
 
         def on_chunk() -> None:
             if merge is not None:
                 at = min(j[0], self._n - 1)
-                merge.emit([None if (f := int(self._floor[s][at])) == _POS else f for s in names])
+                try:
+                    merge.emit([None if (f := int(self._floor[s][at])) == _POS else f for s in names])
+                except OSError as exc:
+                    raise _WriteFailed(exc) from exc
             j[0] += 1
 
-        second = stream_mcap_columns(self.path, on_piece, self.topics, gins.io.IGNORE_CRC, on_chunk)
+        try:
+            second = stream_mcap_columns(self.path, on_piece, self.topics, gins.io.IGNORE_CRC, on_chunk)
+        except _WriteFailed as failed:   # the output's own error: its block says "cannot write"
+            raise failed.error from None
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
+            raise   # the CLI names the file
+        except OSError as exc:   # read inside the output's block: say it is the input, not "cannot write"
+            raise InputError(f"{self.path}: cannot read ({exc.strerror or exc})") from None
         if second.counts != self.counts or j[0] != self._n:
             raise InputError(f"{self.path}: the file changed while it was read")

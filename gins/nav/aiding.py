@@ -14,7 +14,7 @@ from gins import frames, geomag
 from gins.calib import mag as magcal
 from gins.errors import InputError
 from gins.io.streams import Log, stream_units
-from gins.units import DEG, NS
+from gins.units import DEG, G0, NS
 
 log = logging.getLogger(__name__)
 
@@ -149,7 +149,7 @@ class AidingData:
         g = np.linalg.norm(f, axis=1)
         pitch, roll = frames.level_from_specific_force(f)
         psi = frames.tilt_compensated_heading(h_body, pitch, roll, self.declination)
-        psi = np.where(np.abs(g / 9.80665 - 1) < self.opts.tilt_band_g, psi, np.nan)
+        psi = np.where(np.abs(g / G0 - 1) < self.opts.tilt_band_g, psi, np.nan)
         ok = np.isfinite(h_body).all(axis=1)
         return MagHeading(t[ok], psi[ok], h_body[ok])
 

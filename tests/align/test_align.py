@@ -417,4 +417,6 @@ def test_mag_windowed_std_covers_the_error_over_seeds(monkeypatch):
         z.append((e.offset_s - truth["mag"]) / e.std_s)
     z = np.abs(np.array(z))
     assert np.count_nonzero(z < 2) >= 8, np.round(z, 2)
-    assert 0.2 < np.sqrt(np.mean(z**2)) < 1.5, np.round(z, 2)
+    # measured RMS of error/std 0.40 (the windowed std is conservative, ~2.5x the spread): the
+    # band fails a std too narrow and one much wider than that
+    assert 0.2 < np.sqrt(np.mean(z**2)) < 0.8, np.round(z, 2)

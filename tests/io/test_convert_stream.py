@@ -166,3 +166,35 @@ def test_fallback_when_batches_would_read_otherwise(tmp_path, caplog):
     assert "converted whole" in caplog.text
     conv.convert_whole(folder, tmp_path / "w.mcap")
     assert (tmp_path / "o.mcap").read_bytes() == (tmp_path / "w.mcap").read_bytes()
+
+
+@pytest.mark.parametrize("to", ["mcap", "parquet"])
+def test_read_error_named_as_the_input(tmp_path, logs, monkeypatch, to):
+    """An I/O error reading the MCAP input in the second pass (inside the output's block) names the
+    input and says "cannot read"; one of the output says "cannot write"; neither leaves an output."""
+    import errno
+
+    from gins.errors import InputError
+    from gins.io import mcap_log
+
+    real = mcap_log.stream_mcap_columns
+    calls = []
+
+    def failing_read(*args, **kw):
+        calls.append(1)
+        if len(calls) == 2:                       # the second pass: the output is open
+            raise OSError(errno.EIO, "Input/output error")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(mcap_log, "stream_mcap_columns", failing_read)
+    out = tmp_path / ("out.mcap" if to == "mcap" else "out")
+    with pytest.raises(InputError, match=r"in\.mcap: cannot read \(Input/output error\)"):
+        conv.convert_log(logs["mcap"], out, to, rows=ROWS, chunk_bytes=CHUNK)
+    assert not out.exists()
+
+    monkeypatch.setattr(mcap_log, "stream_mcap_columns", real)
+    monkeypatch.setattr(conv._Merge if to == "mcap" else StreamWriter, "emit" if to == "mcap" else "write",
+                        lambda *a, **k: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left on device")))
+    with pytest.raises(InputError, match=r"out(\.mcap)?: cannot write \(No space left on device\)"):
+        conv.convert_log(logs["mcap"], out, to, rows=ROWS, chunk_bytes=CHUNK)
+    assert not out.exists()

@@ -57,5 +57,8 @@ def test_numeric_columns_read_as_pandas_reads_them(tmp_path):
     sliced = table.column("x").slice(12_345, 1000)   # an offset into a chunk with a validity bitmap
     np.testing.assert_array_equal(to_numpy(sliced), sliced.to_numpy())
     for v in (x, np.arange(5, dtype=np.int8), np.array([1.0, np.nan]), x[::7]):
-        assert to_arrow(v).equals(pa.array(v)) or np.isnan(v).any()
+        a = to_arrow(v)
+        assert a.null_count == 0              # a NaN stays a value, not a null
+        if not np.isnan(v).any():             # Arrow's equals: NaN != NaN
+            assert a.equals(pa.array(v))
         np.testing.assert_array_equal(to_arrow(v).to_numpy(), pa.array(v).to_numpy())

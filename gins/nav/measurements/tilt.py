@@ -20,7 +20,7 @@ from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import gravity, quat_to_dcm
 from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS
-from gins.units import NS
+from gins.units import G0, NS
 
 jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # compiled into its one caller (numba IR inlining): not a library of its own that every
@@ -129,7 +129,7 @@ class Tilt(MeasurementModel):
         w_mean = aiding.imu_window_mean(t, "gyro")
         aid = aiding.aid
         rate = np.degrees(np.linalg.norm(w_mean, axis=1))
-        ok = (np.abs(np.linalg.norm(f_mean, axis=1) / 9.80665 - 1) < aiding.opts.tilt_band_g) \
+        ok = (np.abs(np.linalg.norm(f_mean, axis=1) / G0 - 1) < aiding.opts.tilt_band_g) \
             & still(t, rate, float(aid.get("tilt_max_rate_deg_s", MAX_RATE_DEG_S)),
                     float(aid.get("tilt_hold_s", HOLD_S)) * 1e9)
         # the mean is the specific force at the middle of its samples: turned to the stamp with the
