@@ -133,14 +133,10 @@ def parquet_output(path: str | os.PathLike, inputs=()) -> Iterator[Path]:
     write ``<stream>.parquet`` files into, which takes the place of ``path`` once complete (see
     ``atomic_dir``); the checks and errors of ``write_log``. ``inputs``: paths it must not overwrite."""
     out = _check_output(path, inputs)
-    try:
+    with _write_errors(path):
         _check_folder(out)
         with atomic_dir(path) as tmp:
             yield tmp
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
-        raise  # the CLI names the file
-    except OSError as exc:  # no space left, a name too long, a read-only file system, ...
-        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
 
 
 @contextlib.contextmanager
@@ -149,11 +145,19 @@ def mcap_output(path: str | os.PathLike, inputs=()) -> Iterator[BinaryIO]:
     of ``path`` once complete (see ``atomic_file``); the checks and errors of ``write_log``.
     ``inputs``: paths it must not overwrite."""
     _check_output(path, inputs)
-    try:
+    with _write_errors(path):
         with atomic_file(path) as fh:
             yield fh
+
+
+@contextlib.contextmanager
+def _write_errors(path: str | os.PathLike) -> Iterator[None]:
+    """An output's OSError as one line naming it ("cannot write"); a missing or forbidden path is
+    left to the CLI, which names the file."""
+    try:
+        yield
     except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
-        raise  # the CLI names the file
+        raise
     except OSError as exc:  # no space left, a name too long, a read-only file system, ...
         raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
 

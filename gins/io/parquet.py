@@ -301,6 +301,22 @@ class StreamReader:
     def batches(self, columns=None, rows: int | None = None):
         """DataFrames of ``rows`` rows (default ``BATCH_ROWS``; the last fewer) with ``t`` and the
         ``columns`` present (all: None)."""
+        for table, want in self._tables(columns, rows):
+            df = _frame(self.path, table)
+            yield df[want] if table.num_columns > len(want) else df
+        pa.default_memory_pool().release_unused()
+
+    def column_batches(self, columns=None, rows: int | None = None):
+        """``batches`` as ``Frame``s of numpy columns, without pandas: the same values (numeric
+        columns as ``to_pandas`` makes them: nulls NaN; a table with any other type, or times
+        not int64, goes through ``batches``' DataFrame)."""
+        for table, want in self._tables(columns, rows):
+            yield _columns(self.path, table, want)
+
+    def _tables(self, columns, rows: int | None):
+        """Arrow tables of ``rows`` rows (default ``BATCH_ROWS``) of ``t``, the ``columns``
+        present (all: None) and ``t_log`` when the file has it (the stamp's check needs it), each
+        with the names asked for (``want``)."""
         rows = rows or BATCH_ROWS
         want = [TIME] + [c for c in (self.columns if columns is None else columns) if c != TIME and c in self.columns]
         read = want + (["t_log"] if "t_log" in self.columns and "t_log" not in want else [])
@@ -308,24 +324,7 @@ class StreamReader:
             # not pre-buffered: a pre-buffering reader keeps every row group's bytes it has read
             with pq.ParquetFile(self.path, pre_buffer=False) as f:
                 for batch in f.iter_batches(batch_size=rows, columns=read, use_threads=False):
-                    df = _frame(self.path, pa.Table.from_batches([batch]))
-                    yield df[want] if len(read) > len(want) else df
-        except (pa.ArrowException, OSError, ValueError) as exc:
-            raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
-        pa.default_memory_pool().release_unused()
-
-    def column_batches(self, columns=None, rows: int | None = None):
-        """``batches`` as ``Frame``s of numpy columns, without pandas: the same values (numeric
-        columns as ``to_pandas`` makes them: nulls NaN; a table with any other type, or times
-        not int64, goes through ``batches``' DataFrame)."""
-        rows = rows or BATCH_ROWS
-        want = [TIME] + [c for c in (self.columns if columns is None else columns) if c != TIME and c in self.columns]
-        read = want + (["t_log"] if "t_log" in self.columns and "t_log" not in want else [])
-        try:
-            with pq.ParquetFile(self.path, pre_buffer=False) as f:
-                for batch in f.iter_batches(batch_size=rows, columns=read, use_threads=False):
-                    table = pa.Table.from_batches([batch])
-                    yield _columns(self.path, table, want)
+                    yield pa.Table.from_batches([batch]), want
         except (pa.ArrowException, OSError, ValueError) as exc:
             raise InputError(f"{self.path}: not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
         pa.default_memory_pool().release_unused()
