@@ -4,8 +4,8 @@ The driver (this module) finds the inputs, hashes them, decides from the manifes
 hands the rest to an executor (``gins.batch.executors``) and, as each input comes back, publishes
 its staged files into the dataset and records its row. Order of writes, so that a kill at any
 point leaves a manifest that is true: an input's files are published, then its glider's
-dives.parquet is rewritten, then the manifest (every ``FLUSH_S`` seconds and at the end). The next
-run removes whatever a killed run published without recording it (and re-runs that input).
+dives.parquet is rewritten, then the manifest (after the first input, every ``FLUSH_S`` seconds
+and at the end). The next run removes whatever a killed run published without recording it (and re-runs that input).
 
 Two inputs that give the same glider's same dive (a copied dive file, two logs numbered alike)
 both fail, each naming the other, and keep their claim on the dive: which of them finished first
@@ -405,7 +405,8 @@ def _run_locked(src, out, prof, profile_sha, settings, ex, retry_failed, report,
             counts["done" if ok else "failed"] += 1
             if progress is not None:
                 progress({**counts, "total": len(inputs), "input": inp.rel, "error": run.rows[inp.rel]["error"]})
-            if time.perf_counter() - last_flush >= FLUSH_S:
+            # the first result at once (the manifest shows the run under way), then every FLUSH_S
+            if len(result.processed) == 1 or time.perf_counter() - last_flush >= FLUSH_S:
                 flush()
                 last_flush = time.perf_counter()
     finally:
