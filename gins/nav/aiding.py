@@ -63,6 +63,12 @@ def window_lead_ns(t_imu, t, width_ns) -> np.ndarray:
     return (t - a) - (b - a) // 2
 
 
+def speed_fit_half_ns(tilt_window_ns: float) -> float:
+    """Half the span [ns] of ``AidingData.speed_fit``: ``SPEED_FIT_HALF_S``, or half the tilt
+    window [ns] if wider."""
+    return max(SPEED_FIT_HALF_S * NS, tilt_window_ns / 2)
+
+
 def window_count(t_imu, t, width_ns) -> np.ndarray:
     """The number of IMU samples (k,) each ``window_mean`` averages."""
     lo, hi = _window(t_imu, t, width_ns)
@@ -132,7 +138,7 @@ class AidingData:
         """The tilt's allowance [m/s^2] where the speed log compensates the vehicle's acceleration:
         the filter's own model error (``filters.TILT_MODEL_STD``, set per filter kind by the run);
         ``tilt_dynamic_std`` when the run has not set it."""
-        v = getattr(self.opts, "tilt_model_std", None)
+        v = self.opts.tilt_model_std
         return float(v) if v is not None else self.tilt_dynamic_std
 
     # --- derived series
@@ -215,7 +221,7 @@ class AidingData:
         sv = sp["speed"].to_numpy(dtype=float)
         ok = np.isfinite(sv) & (np.abs(sv) <= 10)
         ts, sv = ts[ok], sv[ok]
-        half = self.speed_fit_half_ns(t)
+        half = speed_fit_half_ns(self.tilt_window_ns)
         lo = np.searchsorted(ts, t - half, side="left")
         hi = np.searchsorted(ts, t + half, side="right")
         m = int(np.max(hi - lo, initial=0))
@@ -244,9 +250,6 @@ class AidingData:
         var_rate = np.where(good, s2 * Ainv[:, 1, 1], np.inf)
         return speed, rate, var_speed, var_rate
 
-    def speed_fit_half_ns(self, t) -> float:
-        """Half the span [ns] of ``speed_fit``: ``SPEED_FIT_HALF_S``, or half the tilt window if wider."""
-        return max(SPEED_FIT_HALF_S * NS, self.tilt_window_ns / 2)
 
     def speed_at(self, t) -> np.ndarray:
         """Speed [m/s] at times t from the speed stream (nearest earlier sample), 0 without one."""

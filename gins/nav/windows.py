@@ -23,7 +23,7 @@ import numpy as np
 from gins.io.frame import Frame
 from gins.io.streams import Log
 from gins.nav import engine
-from gins.nav.aiding import SPEED_FIT_HALF_S, AidingData
+from gins.nav.aiding import AidingData, speed_fit_half_ns
 from gins.nav.inputs import FilterInput, LogConstants
 from gins.nav.measurements import REGISTRY, Measurements
 from gins.nav.measurements.gps import CODE as GPS_CODE
@@ -219,7 +219,7 @@ class Windows:
         if mag_rows is None:
             # the speed rows the tilt's speed fits reach (``AidingData.speed_fit``) on both sides: the
             # models' measurements are those in (lo, hi] (``measurements``)
-            fit = max(SPEED_FIT_HALF_S * NS, self.c.tilt_window_ns / 2)
+            fit = speed_fit_half_ns(self.c.tilt_window_ns)
             for name, before, margin in (("speed", True, fit), ("depth", False, 0.0), ("ahrs", False, 0.0)):
                 df = self._rows(name, lo, hi, before, margin)
                 if df is not None:
