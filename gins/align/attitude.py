@@ -10,14 +10,17 @@ interval is neglected (second order in the rate change, well below the fits' noi
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-from gins import frames
+from gins import frames, kernels
+
+# gyro samples below which the integration runs as Python before its compile is cached: some
+# 10 us a sample interpreted, against some 2 s of compile
+INTERPRET_MAX_SAMPLES = 100_000
 
 
-@numba.njit(cache=True)
-def _integrate(t, w, b):  # pragma: no cover - compiled
+@kernels.jit
+def _integrate(t, w, b):
     n = len(t)
     q = np.empty((n, 4))
     q[0, 0], q[0, 1], q[0, 2], q[0, 3] = 1.0, 0.0, 0.0, 0.0
@@ -77,7 +80,8 @@ class GyroAttitude:
         self.t = np.ascontiguousarray(t, dtype=np.float64)
         self.w = np.ascontiguousarray(w, dtype=np.float64)
         self.b = np.zeros(3) if b is None else np.asarray(b, dtype=np.float64)
-        self.q = _integrate(self.t, self.w, self.b)
+        with kernels.kernels_for(len(self.t), _integrate, INTERPRET_MAX_SAMPLES):
+            self.q = _integrate(self.t, self.w, self.b)
         C = frames.quat_to_dcm(self.q)
         # the running integral of C(t) dt [s], for the first-order effect of a bias change
         h = np.diff(self.t)[:, None, None]

@@ -9,10 +9,9 @@ bias-corrected specific force at rest is ``C^T g_up + b_a``, so
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
+from gins.kernels import jit
 
 
 @jit

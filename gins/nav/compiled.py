@@ -33,6 +33,8 @@ from numba import types
 from numba.core.errors import NumbaExperimentalFeatureWarning
 from numba.extending import typeof_impl
 
+from gins import kernels
+
 # numba types a tuple of function values "experimental" at every call: the feature is what this
 # module is for, and the warning would repeat for each chunk of a log
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
@@ -54,7 +56,10 @@ _VALUES: dict = {}
 def value(kernel, sig):
     """``kernel`` (a ``numba.njit`` dispatcher) as a function value of the one signature ``sig``:
     a dispatcher of its Python function compiled for ``sig`` only (its compile disabled after, which
-    is what lets numba type it as a ``FunctionType``), made once per process."""
+    is what lets numba type it as a ``FunctionType``), made once per process; ``jit.python`` of it
+    when the kernels run as Python."""
+    if kernels.interpreting():
+        return kernels.python(kernel)
     key = (kernel.py_func, sig)
     d = _VALUES.get(key)
     if d is None:
@@ -94,6 +99,8 @@ def values(items) -> Values:
     dispatcher alone as itself (a direct call, linked into the caller): a single piece goes in a
     1-tuple."""
     v = Values(items)
+    if kernels.interpreting():
+        return v
     v.numba_type = numba.typeof(tuple(items))
     return v
 

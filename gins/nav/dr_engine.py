@@ -9,13 +9,11 @@ fed back into the nominal state), and Phi = I + F dt is exact for this model
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import jit
 from gins.nav.gating import measure
 from gins.nav.process import dr
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 
 
 @jit

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from gins.kernels import inline, interpreted_as, interpreting, jit
 from gins.nav import compiled
 from gins.nav.compiled import B1, BVEC, F8, I8, IMAT, IMAT3, IVEC, MAT, MAT3, VEC
 from gins.nav.gating import measure_update
@@ -53,11 +54,6 @@ from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
 
 MODE_EKF_RK4, MODE_EKF, MODE_KF_RK4 = 0, 1, 2
 SUMMARY_EXTRA = 15   # covariance summary per epoch: the diagonal, then the ATT block (9), bias sums (6)
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 @dataclass(frozen=True)
@@ -125,6 +121,30 @@ def predict_work(n):
     return np.zeros((N_WORK, n, n)), np.zeros((3, n, n), dtype=np.int64), np.zeros((3, n), dtype=np.int64)
 
 
+def _sparsity_np(F, cols, cnt) -> None:
+    nz = F != 0.0
+    cnt[:] = nz.sum(axis=1)
+    for i in range(F.shape[0]):
+        cols[i, :cnt[i]] = np.flatnonzero(nz[i])
+
+
+def _sparse_mul_np(F, cols, cnt, M, out) -> None:
+    np.matmul(F, M, out=out)
+
+
+def _sparse_vec_np(F, cols, cnt, v, out) -> None:
+    np.matmul(F, v, out=out)
+
+
+def _riccati_np(P, F, cols, cnt, Qc, A, out) -> None:
+    np.matmul(F, P, out=A)
+    np.add(A, A.T, out=out)
+    out += Qc
+
+
+# numpy twins (``gins.kernels.interpreted_as``): the same products by BLAS when the kernels run as
+# Python (a small job before the compile cache is warm)
+@interpreted_as(_sparsity_np)
 @jit
 def sparsity(F, cols, cnt):
     """The non-zero columns of each row of F: cols[i, :cnt[i]] (F's blocks are few: ``error_model``)."""
@@ -138,6 +158,7 @@ def sparsity(F, cols, cnt):
         cnt[i] = c
 
 
+@interpreted_as(_sparse_mul_np)
 @jit
 def sparse_mul(F, cols, cnt, M, out):
     """out = F M for F with the sparsity (cols, cnt), M (n, m) dense."""
@@ -152,6 +173,7 @@ def sparse_mul(F, cols, cnt, M, out):
                 out[i, c] += f * M[j, c]
 
 
+@interpreted_as(_sparse_vec_np)
 @jit
 def sparse_vec(F, cols, cnt, v, out):
     """out = F v for F with the sparsity (cols, cnt)."""
@@ -163,6 +185,7 @@ def sparse_vec(F, cols, cnt, v, out):
         out[i] = s
 
 
+@interpreted_as(_riccati_np)
 @jit
 def riccati_into(P, F, cols, cnt, Qc, A, out):
     """out = F P + P F^T + Qc for a symmetric P, as A + A^T + Qc with A = F P (exactly symmetric
@@ -186,6 +209,44 @@ def predict(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi):
     return P, dx, Phi
 
 
+def _predict_into_np(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt) -> None:
+    """``predict_into`` in numpy (its twin when the kernels run as Python; the scratch unused)."""
+    eye = np.eye(P.shape[0])
+    if mode == MODE_EKF:
+        B = P + dt * (F0 @ P)
+        A = B + dt * (B @ F0.T) + Q0 * dt
+        P[...] = 0.5 * (A + A.T)
+        dx += dt * (F0 @ dx)
+        Phi[...] = eye + F0 * dt
+        return
+    Fm, Qm = 0.5 * (F0 + F1), 0.5 * (Q0 + Q1)
+
+    def riccati(X, F, Q):
+        FX = F @ X
+        return FX + FX.T + Q
+
+    k1 = riccati(P, F0, Q0)
+    k2 = riccati(P + 0.5 * dt * k1, Fm, Qm)
+    k3 = riccati(P + 0.5 * dt * k2, Fm, Qm)
+    k4 = riccati(P + dt * k3, F1, Q1)
+    Pt = P + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    P[...] = 0.5 * (Pt + Pt.T)
+    if want_phi:
+        c2 = Fm @ (eye + 0.5 * dt * F0)
+        c3 = Fm @ (eye + 0.5 * dt * c2)
+        c4 = F1 @ (eye + dt * c3)
+        Phi[...] = eye + dt / 6.0 * (F0 + 2 * c2 + 2 * c3 + c4)
+        dx[...] = Phi @ dx
+        return
+    Phi[...] = eye
+    d1 = F0 @ dx
+    d2 = Fm @ (dx + 0.5 * dt * d1)
+    d3 = Fm @ (dx + 0.5 * dt * d2)
+    d4 = F1 @ (dx + dt * d3)
+    dx += dt / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4)
+
+
+@interpreted_as(_predict_into_np)
 @jit
 def predict_into(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt):
     """Covariance, error-mean and (if ``want_phi``) transition-matrix prediction over dt [s], in
@@ -572,7 +633,7 @@ def kernels(mode: int, kinds) -> tuple:
     step inlined) cost the pipeline, which runs the three filters, a second compile of each
     (issue 14). Each piece is in a 1-tuple (``compiled.values``)."""
     codes = frozenset(int(k) for k in np.unique(np.asarray(kinds)))
-    key = (int(mode), codes)
+    key = (int(mode), codes, interpreting())
     kern = _KERNELS.get(key)
     if kern is None:
         v = compiled.value

@@ -15,17 +15,12 @@ Blocks are placed by the error layout ``le`` (``gins.nav.state``).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline, jit
 from gins.nav.mechanization import C_BA, C_P, C_Q, C_V, OMEGA, gravity, quat_to_dcm, radii, rates
 from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS, VEL
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 @jit

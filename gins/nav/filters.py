@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gins import frames, geomag
+from gins import frames, geomag, kernels
 from gins.errors import InputError
 from gins.io.frame import Frame
 from gins.io.spill import Scratch
@@ -602,6 +602,16 @@ def run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, si
     ``smoother_progress(fraction)`` as the smoother's backward pass (the first half) and its
     smoothed rows (the second) are made.
     """
+    # a small log before the compile cache is warm: the kernels as Python (gins.kernels)
+    with kernels.kernels_for(inp.imu.n, engine.run_chunk):
+        return _run(inp, prof, filt, opts, sink, scratch, window, max_epochs, rows, block, progress,
+                    smoother_progress)
+
+
+def _run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, sink, scratch: Scratch,
+         window: int | None, max_epochs: int | None, rows: int | None, block: int | None, progress,
+         smoother_progress) -> NavResult:
+    """``run``'s work."""
     opts = opts or Options()
     window = window or windows.WINDOW
     max_epochs = max_epochs or windows.MAX_EPOCHS

@@ -6,16 +6,11 @@ dead-reckoning loop (``gins.nav.dr_engine``)."""
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline, interpreted_as, jit
 from gins.nav.measurements import innovation_of_estimate
 from gins.nav.small import all_finite_mat, all_finite_vec, column_max_abs, matmul, quadratic, sandwich
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 MAX_INFLATION = 1e6  # one recovery scales a covariance by at most this
 
@@ -108,6 +103,14 @@ def update(P, dx, y, H, dim, R, gate):
     return joseph(P, K, Hd, R, PHt), dx2, nis, True
 
 
+def _joseph_np(P, K, Hd, R, PHt):
+    """``joseph`` in numpy (its twin when the kernels run as Python)."""
+    M = P - K @ PHt.T
+    out = M + (K @ R - M @ Hd.T) @ K.T
+    return 0.5 * (out + out.T)
+
+
+@interpreted_as(_joseph_np)
 @inline
 def joseph(P, K, Hd, R, PHt):
     """The Joseph form (I - K H) P (I - K H)^T + K R K^T, symmetrized, for a symmetric P (n, n),

@@ -11,17 +11,13 @@ interval they are interpolated linearly. ``rk4_step`` integrates over N sub-step
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from gins import earth
+from gins.kernels import inline, jit
 
 OMEGA = earth.OMEGA_IE
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 radii = jit(earth.radii)

@@ -5,19 +5,35 @@ cache, scipy's BLAS), and a slice or row assignment from an array into a shape c
 formatted error message: seconds of first-run compile time in each kernel that holds one, for
 3x3 to 21x21 matrices whose products cost microseconds. These loops compile in a fraction of that;
 the sums run in index order (``sum_k A[i, k] B[k, j]``).
+
+Each has a numpy twin (``gins.kernels.interpreted_as``) that runs in its place when the kernels run as
+Python (a small job before the compile cache is warm): the same operation, summed in numpy's order.
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
+from gins.kernels import inline, interpreted_as, jit
 
 
+def _copy(dst, src) -> None:
+    dst[...] = src
+
+
+def _all_finite(a) -> bool:
+    return bool(np.isfinite(a).all())
+
+
+def _solve(A, B):
+    """``solve`` by LAPACK: inf where A is exactly singular, as the loops give (not an error)."""
+    try:
+        return np.linalg.solve(A, B)
+    except np.linalg.LinAlgError:
+        return np.full(B.shape, np.inf)
+
+
+@interpreted_as(lambda A, B: A @ B)
 @jit
 def matmul(A, B):
     """A (m, k) B (k, n)."""
@@ -33,6 +49,7 @@ def matmul(A, B):
     return out
 
 
+@interpreted_as(lambda A, v: A @ v)
 @jit
 def matvec(A, v):
     """A (m, k) v (k,)."""
@@ -46,6 +63,7 @@ def matvec(A, v):
     return out
 
 
+@interpreted_as(np.outer)
 @jit
 def outer(u, v):
     """``np.outer(u, v)`` (m, n) by element (numba's ``np.outer`` costs two seconds of compile)."""
@@ -62,6 +80,7 @@ def sandwich(H, P):
     return matmul(matmul(H, P), np.ascontiguousarray(H.T))
 
 
+@interpreted_as(lambda v, M: float(v @ M @ v))
 @jit
 def quadratic(v, M):
     """v^T M v for v (d,), M (d, d), summed as (v^T M) v."""
@@ -75,6 +94,7 @@ def quadratic(v, M):
     return r
 
 
+@interpreted_as(_copy)
 @jit
 def copy_vec(dst, src):
     """dst[:] = src by element."""
@@ -82,6 +102,7 @@ def copy_vec(dst, src):
         dst[i] = src[i]
 
 
+@interpreted_as(_copy)
 @jit
 def copy_mat(dst, src):
     """dst[:, :] = src by element."""
@@ -90,6 +111,7 @@ def copy_mat(dst, src):
             dst[i, j] = src[i, j]
 
 
+@interpreted_as(_all_finite)
 @inline
 def all_finite_vec(v) -> bool:
     """``np.isfinite(v).all()`` by element."""
@@ -99,6 +121,7 @@ def all_finite_vec(v) -> bool:
     return True
 
 
+@interpreted_as(_all_finite)
 @inline
 def all_finite_mat(A) -> bool:
     """``np.isfinite(A).all()`` by element."""
@@ -109,6 +132,7 @@ def all_finite_mat(A) -> bool:
     return True
 
 
+@interpreted_as(lambda A, j: np.abs(A[:, j]).max())
 @inline
 def column_max_abs(A, j):
     """``np.abs(A[:, j]).max()`` by element: NaN if the column holds one (as numpy's max)."""
@@ -122,6 +146,7 @@ def column_max_abs(A, j):
     return m
 
 
+@interpreted_as(_solve)
 @jit
 def solve(A, B):
     """X (n, m) with A X = B for a square A (n, n): Gaussian elimination with partial pivoting, then

@@ -19,12 +19,11 @@ backward recursion M_j = Ps_j + A_j M_(j+1) over the selected columns.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import jit
 from gins.nav.small import all_finite_mat, copy_mat, copy_vec, matmul, matvec, solve
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 # products, solve and copies by element (gins.nav.small), not numba's BLAS/LAPACK wrappers, slice
 # assignments and fancy indexing: each costs seconds of first-run compile time (issue 14)
 

@@ -16,9 +16,9 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from gins import kernels
 from gins.io.spill import Scratch
 from gins.nav import engine
 from gins.nav.smoother import interpolate, rts_block
@@ -30,7 +30,7 @@ ROWS = 1 << 14  # output rows per chunk of the smoothed solution
 HIST = ("t", "k", "Pm", "Pp", "Phi", "x", "dxm", "dxp", "jump")   # engine.run_chunk's records
 
 
-@numba.njit(cache=True, nogil=True, no_cfunc_wrapper=True)
+@kernels.jit
 def _summaries(P, le, out):
     for i in range(len(P)):
         engine.summarize(P[i], le, out[i])

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from gins.kernels import inline, jit
 from gins.nav import compiled
 from gins.nav.compiled import IVEC, MAT, VEC
 from gins.nav.measurements import ahrs_heading, depth, dr_velocity, gps, heading, tilt
@@ -28,11 +29,6 @@ BY_CODE = {m.code: m for m in REGISTRY}
 assert sorted(BY_CODE) == list(range(len(REGISTRY))), "measurement codes must be 0..n-1"
 N_KINDS = len(REGISTRY)
 DOF = {m.name: m.dof for m in REGISTRY}
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 @inline

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import numba
 import numpy as np
 
+from gins.kernels import inline
 from gins.nav.attitude import euler_jacobian, euler_of
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import quat_to_dcm
@@ -31,10 +31,6 @@ from gins.units import DEG, NS
 if TYPE_CHECKING:
     import pandas as pd
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 5
 AHRS_HEADING_STD_DEG = 2.0   # a MEMS AHRS's datasheet heading accuracy (1-3 deg)
 

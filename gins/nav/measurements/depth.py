@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.state import POS
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 3
 
 

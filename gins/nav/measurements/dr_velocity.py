@@ -23,9 +23,9 @@ R: the speed noise along the path, the direction noise (sideslip, angle-of-attac
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline
 from gins.nav.attitude import euler_jacobian
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DIRECTION_STD, MeasurementModel, Measurements
@@ -33,10 +33,6 @@ from gins.nav.mechanization import quat_to_dcm
 from gins.nav.small import matvec, outer
 from gins.nav.state import AOA, ATT, CURRENT, SPEED_SCALE, VEL
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 2
 R_FLOOR = 1e-8  # (m/s)^2: keeps R positive definite at rest
 

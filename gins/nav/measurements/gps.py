@@ -12,17 +12,13 @@ gives, instead of sigma^2 / (L / dt), and a short burst's mean that of one fix.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import radii
 from gins.nav.state import POS
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 4
 DEFAULT_STD = 5.0  # m per axis, a consumer receiver in the open
 DEFAULT_CORRELATION_S = 60.0

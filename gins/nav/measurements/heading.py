@@ -11,18 +11,14 @@ and +1 on HEADING_BIAS. R: the field noise across the horizontal field (``aiding
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline, jit
 from gins.nav.attitude import euler_jacobian, euler_of
 from gins.nav.measurements.base import MP_DECLINATION, MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import quat_to_dcm
 from gins.nav.state import ATT, HEADING_BIAS
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 0
 
 

@@ -12,9 +12,9 @@ compensated, ``tilt_dynamic_std`` where it is not (docs/navigation.md, tilt).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
 from gins.nav.mechanization import gravity, quat_to_dcm
@@ -22,10 +22,6 @@ from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS
 from gins.units import G0, NS
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 CODE = 1
 MAX_RATE_DEG_S = 30.0   # default [aiding] tilt_max_rate_deg_s
 HOLD_S = 0.5            # default [aiding] tilt_hold_s

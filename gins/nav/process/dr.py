@@ -22,14 +22,12 @@ N (dt G sigma)^2, as a white per-sample error does.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import jit
 from gins.nav.mechanization import radii
 from gins.nav.process.position import correct_position
 from gins.nav.state import CURRENT, ERR_DIM, HEADING_BIAS, POS, SPEED_SCALE, SURFACE_DRIFT
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
 
 # the input columns, one row per input sample
 U_HEADING = 0      # measured true heading [rad]

@@ -9,9 +9,9 @@ other block is held constant and its error is a random walk (``q_psd``).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from gins.kernels import inline, jit
 from gins.nav.error_model import system_matrix
 from gins.nav.mechanization import (
     C_BA,
@@ -28,11 +28,6 @@ from gins.nav.mechanization import (
 )
 from gins.nav.process.position import correct_position
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, ERR_DIM, POS, VEL
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)
-# compiled into its one caller (numba IR inlining): not a library of its own that every
-# caller up the chain re-optimizes and re-emits (first-run compile time)
-inline = numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True, inline="always")
 
 
 @inline
