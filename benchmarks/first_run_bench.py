@@ -1,14 +1,15 @@
-"""First run after ``pip install``: ``gins process`` and ``gins pipeline`` with an empty numba cache
-(every kernel compiled), against the same commands with the cache they left (kernels loaded), in the
-same run.
+"""First run after ``pip install``: ``gins process`` and ``gins pipeline`` with an empty numba cache,
+as a user gets it (``GINS_JIT`` unset: a small job runs its kernels as Python, ``gins.kernels``), with
+the compile forced (``GINS_JIT=on``: every kernel compiled, what a first job too big for Python pays),
+and with the cache that compile left (kernels loaded), in the same run.
 
     python benchmarks/first_run_bench.py [--log sample_logs/trolley-rect.mcap]
 
 The log is aligned first (``gins align``, with a cache of its own), so that the ``process`` figure is
 the filter's kernels alone; ``pipeline`` then starts from the MCAP file with a fresh cache again
 (align, the three INS filters, the smoother, the report). Prints wall and CPU seconds (user + system
-of the command); the machine has two shared cores, so the CPU time and the first/warm ratio are the
-figures to compare. Goal: the first command <= 10 s.
+of the command); the machine has two shared cores, so the CPU time and the ratios are the figures to
+compare. Goal: the first command <= 10 s.
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PROFILE = ROOT / "calibration" / "estimated.toml"
 
 
-def timed(args: list[str], cache: Path) -> tuple[float, float]:
-    """(wall, CPU) seconds of ``python -m gins.cli.main ARGS`` with ``NUMBA_CACHE_DIR=cache``."""
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT))
+def timed(args: list[str], cache: Path, jit: str = "auto") -> tuple[float, float]:
+    """(wall, CPU) seconds of ``python -m gins.cli.main ARGS`` with ``NUMBA_CACHE_DIR=cache`` and
+    ``GINS_JIT=jit``."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT), GINS_JIT=jit)
     t0, c0 = time.perf_counter(), os.times()
     r = subprocess.run([sys.executable, "-m", "gins.cli.main", "-q", *args], cwd=ROOT, env=env, capture_output=True,
                        text=True)
@@ -47,14 +49,15 @@ def main() -> None:
         res = {}
         for name, cmd in (("process", ["process", str(d / "aligned"), "-p", str(PROFILE), "-o", str(d / "nav")]),
                           ("pipeline", ["pipeline", args.log, "-o", str(d / "out")])):
-            cache = d / f"cache-{name}"
-            first = timed(cmd, cache)
-            warm = timed(cmd, cache)
-            res[name] = first, warm
+            first = timed(cmd, d / f"cache-{name}-auto")
+            compiled = timed(cmd, d / f"cache-{name}", "on")
+            warm = timed(cmd, d / f"cache-{name}")
+            res[name] = first, compiled, warm
     log = Path(args.log).name
-    for name, ((fw, fc), (ww, wc)) in res.items():
-        print(f"gins {name} on {log}: first run (empty numba cache) {fw:.1f} s wall, {fc:.1f} s CPU; "
-              f"cache warm {ww:.1f} s wall, {wc:.1f} s CPU ({fc / wc:.0f}x; goal: first <= 10 s)")
+    for name, ((fw, fc), (cw, cc), (ww, wc)) in res.items():
+        print(f"gins {name} on {log}: first run (empty numba cache) {fw:.1f} s wall, {fc:.1f} s CPU "
+              f"(goal <= 10 s); the same with the compile forced (GINS_JIT=on) {cw:.1f} s wall, {cc:.1f} s CPU; "
+              f"cache warm {ww:.1f} s wall, {wc:.1f} s CPU (first/warm {fc / wc:.1f}x, compiled/warm {cc / wc:.0f}x)")
 
 
 if __name__ == "__main__":

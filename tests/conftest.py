@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,10 @@ import pytest
 from click.testing import CliRunner
 from hypothesis import settings
 
+# the tests exercise the compiled kernels (tests/test_kernels.py the Python mode a small first run
+# takes, gins.kernels): set before any gins command runs, inherited by the commands' subprocesses
+os.environ.setdefault("GINS_JIT", "on")
+
 from gins.cli.main import cli
 from gins.io import Log
 
@@ -17,7 +22,7 @@ from gins.io import Log
 # tests/io/corpus keeps what broke before); run with HYPOTHESIS_PROFILE=explore for new examples
 settings.register_profile("ci", derandomize=True, deadline=None)
 settings.register_profile("explore", deadline=None)
-settings.load_profile(__import__("os").environ.get("HYPOTHESIS_PROFILE", "ci"))
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 T0 = 1_700_000_000 * 10**9
