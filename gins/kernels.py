@@ -53,17 +53,16 @@ def interpreted_as(twin):
     """Decorator of a kernel: ``twin`` (a plain numpy function of the same arguments and result)
     runs in its place in the Python mode, where the kernel's element loops would be slow."""
     def register(kernel):
-        _TWINS[kernel.py_func] = twin
+        _TWINS[getattr(kernel, "py_func", kernel)] = twin   # NUMBA_DISABLE_JIT: a plain function
         return kernel
     return register
 
 
 def python(kernel):
     """The Python callable that stands for ``kernel`` in the Python mode: its numpy twin, else its
-    Python function (``kernel`` itself when it is not a numba dispatcher)."""
-    if not isinstance(kernel, Dispatcher):
-        return kernel
-    return _TWINS.get(kernel.py_func, kernel.py_func)
+    Python function (``kernel`` itself when it is not a numba dispatcher and has no twin)."""
+    func = kernel.py_func if isinstance(kernel, Dispatcher) else kernel
+    return _TWINS.get(func, func)
 
 
 def interpreting() -> bool:
@@ -72,7 +71,10 @@ def interpreting() -> bool:
 
 
 def setting() -> str:
-    """``GINS_JIT`` as one of ``auto``, ``on``, ``off`` (anything else: ``auto``)."""
+    """``GINS_JIT`` as one of ``auto``, ``on``, ``off`` (anything else: ``auto``); ``off`` under
+    numba's own ``NUMBA_DISABLE_JIT=1`` (no kernel is compiled then)."""
+    if numba.config.DISABLE_JIT:
+        return "off"
     v = os.environ.get(ENV, "auto").strip().lower()
     return {"1": "on", "on": "on", "yes": "on", "true": "on",
             "0": "off", "off": "off", "no": "off", "false": "off"}.get(v, "auto")

@@ -44,8 +44,9 @@ def _has_slice(node: ast.AST) -> bool:
 
 @pytest.mark.parametrize("name,func", list(_kernels()), ids=lambda v: v if isinstance(v, str) else "")
 def test_kernel_has_no_matmul_or_array_slice_assignment(name, func):
-    tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
-    for node in ast.walk(tree):
+    fn = ast.parse(textwrap.dedent(inspect.getsource(func))).body[0]
+    # the body only: a decorator (a numpy twin, gins.kernels.interpreted_as) is not compiled
+    for node in (n for stmt in fn.body for n in ast.walk(stmt)):
         assert not (isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult)), \
             f"{name} line {node.lineno}: '@' compiles numba's BLAS wrapper: use gins.nav.small"
         targets = node.targets if isinstance(node, ast.Assign) else [node.target] \
