@@ -29,8 +29,9 @@ README = ROOT / "README.md"
 BENCHES: dict[str, tuple[str, list[str], int]] = {
     "startup": ("start-up: gins --help, gins info", ["benchmarks/startup_bench.py"], 1),
     "io": ("MCAP and Parquet read/write of 10^6 Imu messages, against mcap_ros2", ["benchmarks/io_bench.py"], 6),
-    "first_run": ("first run after pip install: gins process and gins pipeline with an empty numba cache, "
-                  "against the warm cache", ["benchmarks/first_run_bench.py"], 2),
+    "first_run": ("first run after pip install: gins process and gins pipeline with an empty numba cache (a "
+                  "small job's kernels as Python), with the compile forced, against the warm cache",
+                  ["benchmarks/first_run_bench.py"], 2),
     "filter": ("gins process: ekf-rk4 over 1 h of 100 Hz IMU, core and end to end, against the kernel before "
                "its rebuild", ["benchmarks/filter_bench.py"], 3),
     "allan": ("gins calibrate allan end to end, 12 h at 100 Hz x 6 axes, against allantools",
