@@ -4,30 +4,33 @@ Every kernel of gins is a ``numba.njit`` function made by ``jit`` or ``inline`` 
 their options). numba compiles a kernel on its first call and caches the machine code on disk
 (``NUMBA_CACHE_DIR`` when set, else beside the package or in the user's cache directory), so the
 first command after an install pays the compile: some 30 s of CPU for the filter's call tree
-(issue 14), where a small log then runs in milliseconds. A small job runs faster as Python: the
-same functions, interpreted, with numpy in place of the element loops of the few small linear
-algebra primitives (``interpreted_as``); 331 epochs of the trolley in some 1 s against 30 s of
-compile.
+(issue 14), where a small log then runs in a fraction of a second. A small job runs faster as
+Python: the same functions, interpreted, with numpy in place of the element loops of the few
+small linear algebra primitives (``interpreted_as``).
 
 ``kernels_for(work, kernel)`` is the choice, made by the code that knows how big a job is (the
-filter's drivers, the gyro integration of ``gins align``): within it every kernel of the loaded
-``gins`` modules is its Python function (numpy twin where it has one) if the compile cache of
-``kernel`` is cold and the job is small (``work`` epochs, with those this process already ran as
-Python, at most ``INTERPRET_MAX_WORK``), else the compiled kernel as always.
-``GINS_JIT`` sets it for a process: ``auto`` (the default: the rule above), ``1``/``on`` (always
-compile), ``0``/``off`` (always interpret). Both ways give the same numbers to rounding (the sums
-of numpy's products run in another order): tests/test_kernels.py.
+filter's and the dead reckoning's drivers, the gyro integration of ``gins align``, the pipeline
+for its filters together): within the block the thread runs the kernels as Python if the compile
+cache of ``kernel`` is cold and the job is small (``work`` epochs, with those this process already
+ran as Python, at most ``INTERPRET_MAX_WORK``), else compiled as always. ``GINS_JIT`` sets it for a
+process: ``auto`` (the default: the rule above), ``1``/``on`` (always compile), ``0``/``off``
+(always interpret). Both ways give the same numbers to rounding (numpy's sums run in another
+order; a diverging filter parts them): tests/test_kernels.py.
 
-The Python mode replaces the kernels in the modules' namespaces for the duration of the block
-(a Python function finds its callees there at each call): a kernel module imported for the first
-time inside the block is compiled as usual, and a thread running kernels beside it sees the
-switch. gins' own commands run one job at a time per process.
+The Python mode is the thread's own (another thread, compiling or running kernels beside it, does
+not see it) and changes no module: the code that calls a kernel from Python calls ``impl(kernel)``,
+the kernel itself or, in the Python mode, its stand-in (``python``): the numpy twin, else a copy of
+the kernel's Python function whose globals name the stand-ins of the kernels it calls (and of the
+gins modules it reaches them through). Work handed to another thread carries the mode with it
+(``carried``).
 """
 
 from __future__ import annotations
 
+import logging
 import os
-import sys
+import threading
+import types
 from contextlib import contextmanager
 
 import numba
@@ -40,44 +43,130 @@ jit = numba.njit(**OPTIONS)
 inline = numba.njit(**OPTIONS, inline="always")
 
 ENV = "GINS_JIT"
-# interpreted, the filter runs some 1-3 ms per epoch (15-21 states); compiled, its first call
-# costs some 30 s: below this the Python mode finishes in less than a compile
-INTERPRET_MAX_WORK = 5000
+# interpreted, the INS filter runs some 0.7-2.4 ms per epoch (15-21 states, an update every epoch
+# at the most); compiled, its first call costs some 30 s: below this a first job stays under a few
+# seconds of Python
+INTERPRET_MAX_WORK = 3000
 
 _TWINS: dict = {}       # a kernel's Python function -> its numpy twin
-_ACTIVE = [0]           # depth of Python-mode blocks
+_STANDINS: dict = {}    # a kernel's Python function -> its copy on the stand-ins' globals
+_SHADOWS: dict = {}     # id of a module's globals -> the same with the kernels' stand-ins
+_HOLDS: dict = {}       # a module's name -> whether it binds kernels
 _SPENT: dict = {}       # a central kernel's Python function -> the work run as Python in this process
+_LOCAL = threading.local()
+log = logging.getLogger(__name__)
 
 
 def interpreted_as(twin):
-    """Decorator of a kernel: ``twin`` (a plain numpy function of the same arguments and result)
-    runs in its place in the Python mode, where the kernel's element loops would be slow."""
+    """Decorator of a kernel: ``twin`` (a plain numpy function of the same arguments, result and
+    effect on them) runs in its place in the Python mode, where the kernel's element loops would
+    be slow."""
     def register(kernel):
         _TWINS[getattr(kernel, "py_func", kernel)] = twin   # NUMBA_DISABLE_JIT: a plain function
         return kernel
     return register
 
 
-def python(kernel):
-    """The Python callable that stands for ``kernel`` in the Python mode: its numpy twin, else its
-    Python function (``kernel`` itself when it is not a numba dispatcher and has no twin)."""
+def python(kernel, twin: bool = True):
+    """The Python callable that stands for ``kernel`` (a numba dispatcher, or its plain function
+    under ``NUMBA_DISABLE_JIT``) in the Python mode: its numpy twin (unless ``twin`` is False),
+    else a copy of its Python function on globals whose kernels are stand-ins too (``_shadow``),
+    so that nothing it calls is compiled."""
     func = kernel.py_func if isinstance(kernel, Dispatcher) else kernel
-    return _TWINS.get(func, func)
+    if twin and func in _TWINS:
+        return _TWINS[func]
+    standin = _STANDINS.get(func)
+    if standin is None:
+        standin = types.FunctionType(func.__code__, _shadow(func.__globals__), func.__name__, func.__defaults__,
+                                     func.__closure__)
+        standin.__kwdefaults__ = func.__kwdefaults__
+        standin.__qualname__, standin.__doc__ = func.__qualname__, func.__doc__
+        _STANDINS[func] = standin
+    return standin
+
+
+def _standin_value(value):
+    if isinstance(value, Dispatcher):
+        return python(value)
+    if isinstance(value, types.ModuleType) and _holds_kernels(value):
+        return _ShadowModule(value)
+    return value
+
+
+def _holds_kernels(module: types.ModuleType) -> bool:
+    """True for a module that binds a numba dispatcher (gins' kernel modules; not numpy)."""
+    held = _HOLDS.get(module.__name__)
+    if held is None:
+        held = _HOLDS[module.__name__] = any(isinstance(v, Dispatcher) for v in vars(module).values())
+    return held
+
+
+def _shadow(namespace: dict) -> dict:
+    """A copy of a module's globals with each kernel replaced by its stand-in and each module that
+    binds kernels by a ``_ShadowModule`` (made once per module; registered before it is filled, so that kernels
+    calling each other across modules resolve)."""
+    shadow = _SHADOWS.get(id(namespace))
+    if shadow is None:
+        shadow = dict(namespace)
+        _SHADOWS[id(namespace)] = shadow
+        for name, value in namespace.items():
+            shadow[name] = _standin_value(value)
+    return shadow
+
+
+class _ShadowModule:
+    """A module of kernels seen from a stand-in: its kernels' stand-ins for its kernels (``ins.inject``
+    in a kernel that reaches the INS step's pieces through their module)."""
+
+    def __init__(self, module: types.ModuleType):
+        self._module = module
+
+    def __getattr__(self, name: str):
+        value = _standin_value(getattr(self._module, name))
+        setattr(self, name, value)
+        return value
 
 
 def interpreting() -> bool:
-    """True inside a Python-mode block (``kernels_for`` chose Python)."""
-    return _ACTIVE[0] > 0
+    """True inside a Python-mode block of this thread (``kernels_for`` chose Python)."""
+    return getattr(_LOCAL, "depth", 0) > 0
+
+
+def _decided() -> bool:
+    return getattr(_LOCAL, "decided", 0) > 0
+
+
+def impl(kernel):
+    """What a call of ``kernel`` from Python runs: ``kernel`` itself, or in the Python mode its
+    stand-in (``python``)."""
+    return python(kernel) if interpreting() else kernel
+
+
+def carried(func):
+    """``func`` to be run by another thread in this thread's mode (the work of one job handed to a
+    helper thread: the Python mode is a thread's own)."""
+    if not interpreting():
+        return func
+
+    def run(*args, **kwargs):
+        with _python_mode():
+            return func(*args, **kwargs)
+    return run
+
+
+_SETTINGS = {"auto": "auto", "": "auto", "1": "on", "on": "on", "yes": "on", "true": "on",
+             "0": "off", "off": "off", "no": "off", "false": "off"}
 
 
 def setting() -> str:
-    """``GINS_JIT`` as one of ``auto``, ``on``, ``off`` (anything else: ``auto``); ``off`` under
-    numba's own ``NUMBA_DISABLE_JIT=1`` (no kernel is compiled then)."""
+    """``GINS_JIT`` as one of ``auto``, ``on``, ``off`` (anything else: ``auto``, with a warning);
+    ``off`` under numba's own ``NUMBA_DISABLE_JIT=1`` (no kernel is compiled then)."""
     if numba.config.DISABLE_JIT:
         return "off"
     v = os.environ.get(ENV, "auto").strip().lower()
-    return {"1": "on", "on": "on", "yes": "on", "true": "on",
-            "0": "off", "off": "off", "no": "off", "false": "off"}.get(v, "auto")
+    if v not in _SETTINGS:
+        log.warning("%s=%s is not one of auto, on, off: auto", ENV, v)
+    return _SETTINGS.get(v, "auto")
 
 
 def is_cached(kernel) -> bool:
@@ -85,10 +174,9 @@ def is_cached(kernel) -> bool:
     read from the cache's index as numba reads it (a stale index, of another source, is empty).
     True when it cannot tell (no cache, an unreadable index): then compile, as numba would."""
     try:
-        cache = kernel._cache
-        index = cache._cache_file._load_index()
+        index = kernel._cache._cache_file._load_index()
         magic = kernel.targetctx.codegen().magic_tuple()
-    except Exception:
+    except Exception:   # numba's internals moved, or no cache: numba's own behaviour
         return True
     return any(key[1] == magic for key in index)
 
@@ -111,33 +199,31 @@ def choose(work: int, kernel, max_work: int = INTERPRET_MAX_WORK) -> bool:
 
 
 @contextmanager
-def kernels_for(work: int, kernel, max_work: int = INTERPRET_MAX_WORK):
-    """Within the block, the kernels run as ``choose(work, kernel, max_work)`` says (a nested block
-    keeps the outer choice of Python). ``max_work``: the job size (in the caller's steps: epochs,
-    samples) whose Python run costs about what compiling ``kernel``'s call tree does."""
-    if interpreting() or not choose(work, kernel, max_work):
-        yield
-        return
-    swapped = _swap_in()
-    _ACTIVE[0] += 1
+def _python_mode():
+    _LOCAL.depth = getattr(_LOCAL, "depth", 0) + 1
     try:
         yield
     finally:
-        _ACTIVE[0] -= 1
-        for namespace, name, value in swapped:
-            namespace[name] = value
+        _LOCAL.depth -= 1
 
 
-def _swap_in() -> list[tuple[dict, str, object]]:
-    """Every numba dispatcher bound in a loaded ``gins`` module replaced by ``python`` of it; the
-    (namespace, name, dispatcher) to put back."""
-    swapped = []
-    for mod_name, module in list(sys.modules.items()):
-        if module is None or not (mod_name == "gins" or mod_name.startswith("gins.")):
-            continue
-        namespace = vars(module)
-        for name, value in list(namespace.items()):
-            if isinstance(value, Dispatcher):
-                namespace[name] = python(value)
-                swapped.append((namespace, name, value))
-    return swapped
+@contextmanager
+def kernels_for(work: int, kernel, max_work: int = INTERPRET_MAX_WORK):
+    """Within the block this thread runs the kernels as ``choose(work, kernel, max_work)`` says; a
+    nested block keeps the outer block's choice, either way (the pipeline decides for its three
+    filters together: two of them as Python and the third compiled would pay for both).
+    ``max_work``: the job size (in the caller's steps: epochs, samples) whose Python run costs
+    about what compiling ``kernel``'s call tree does."""
+    if _decided():
+        yield
+        return
+    as_python = choose(work, kernel, max_work)
+    _LOCAL.decided = 1
+    try:
+        if as_python:
+            with _python_mode():
+                yield
+        else:
+            yield
+    finally:
+        _LOCAL.decided = 0

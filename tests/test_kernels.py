@@ -9,6 +9,7 @@ import importlib
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -38,20 +39,40 @@ def _sparse(rng, n, density=0.3):
 @settings(max_examples=25)
 @given(n=st.integers(2, 21), d=st.integers(1, 3), seed=st.integers(0, 2**31 - 1))
 def test_small_primitives_twins_equal_the_loops(n, d, seed):
+    """Measured over these examples: products 5e-15, solve 3.4e-12 relative, the quadratic form
+    6e-16 relative; the bounds are about twice that."""
     rng = np.random.default_rng(seed)
     A, B, v = rng.standard_normal((n, n)), rng.standard_normal((n, d)), rng.standard_normal(n)
     P = _spd(rng, n)
-    np.testing.assert_allclose(kernels.python(small.matmul)(A, B), small.matmul(A, B), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(kernels.python(small.matvec)(A, v), small.matvec(A, v), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(kernels.python(small.solve)(P, B), small.solve(P, B), rtol=1e-9, atol=1e-12)
-    assert kernels.python(small.quadratic)(v, P) == pytest.approx(small.quadratic(v, P), rel=1e-12)
-    np.testing.assert_array_equal(kernels.python(small.outer)(v, v[:d]), small.outer(v, v[:d]))
-    A[rng.integers(n), rng.integers(n)] = np.nan
-    assert kernels.python(small.all_finite_mat)(A) is False
-    assert kernels.python(small.all_finite_mat)(P) is True
-    dst = np.empty_like(P)
-    kernels.python(small.copy_mat)(dst, P)
-    np.testing.assert_array_equal(dst, P)
+    py = kernels.python
+    np.testing.assert_allclose(py(small.matmul)(A, B), small.matmul(A, B), rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(py(small.matvec)(A, v), small.matvec(A, v), rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(py(small.solve)(P, B), small.solve(P, B), rtol=1e-11, atol=1e-14)
+    assert py(small.quadratic)(v, P) == pytest.approx(small.quadratic(v, P), rel=2e-15)
+    np.testing.assert_array_equal(py(small.outer)(v, v[:d]), small.outer(v, v[:d]))
+    assert py(small.column_max_abs)(A, d - 1) == small.column_max_abs(A, d - 1)
+    A[rng.integers(n), d - 1] = np.nan
+    assert np.isnan(py(small.column_max_abs)(A, d - 1)) and np.isnan(small.column_max_abs(A, d - 1))
+    assert py(small.all_finite_mat)(A) is False and small.all_finite_mat(A) is False
+    assert py(small.all_finite_mat)(P) is True and small.all_finite_mat(P) is True
+    v[d - 1] = np.inf
+    assert py(small.all_finite_vec)(v) is False and small.all_finite_vec(v) is False
+    for dst_shape, src in (((n + 2, n), P), ((n, n), P)):
+        loops, twin = np.zeros(dst_shape), np.zeros(dst_shape)
+        small.copy_mat(loops, src)
+        py(small.copy_mat)(twin, src)
+        np.testing.assert_array_equal(twin, loops)
+    loops, twin = np.zeros(n + 3), np.zeros(n + 3)
+    small.copy_vec(loops, B[:, 0])
+    py(small.copy_vec)(twin, B[:, 0])
+    np.testing.assert_array_equal(twin, loops)
+
+
+def test_an_exactly_singular_solve_raises_both_ways():
+    A, B = np.zeros((3, 3)), np.ones((3, 1))
+    for solve in (small.solve, kernels.python(small.solve)):
+        with pytest.raises(ZeroDivisionError):
+            solve(A, B)
 
 
 @pytest.mark.parametrize("mode", [engine.MODE_EKF_RK4, engine.MODE_EKF, engine.MODE_KF_RK4])
@@ -69,8 +90,28 @@ def test_predict_twin_equals_the_sparse_loops(mode, want_phi, seed):
         fw, cols, cnt = engine.predict_work(n)
         f(Pc, dxc, F0, F1, Q0, Q1, 0.05, mode, want_phi, Phi, fw, cols, cnt)
         outs.append((Pc, dxc, Phi))
-    for a, b in zip(*outs, strict=True):
-        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+    for a, b in zip(*outs, strict=True):   # measured 1.4e-14
+        np.testing.assert_allclose(b, a, rtol=3e-14, atol=3e-14)
+
+
+@pytest.mark.parametrize("mode", [engine.MODE_EKF_RK4, engine.MODE_EKF])
+def test_predict_twin_keeps_a_nan_where_the_loops_do(mode):
+    """The loops skip F's zeros; a dense product would spread a NaN state to every state (0 * NaN):
+    on a non-finite P the twin runs the loops' own Python."""
+    rng = np.random.default_rng(4)
+    n = 15
+    P, F0 = _spd(rng, n), _sparse(rng, n)
+    F0[:, 3] = 0.0
+    P[3, :] = P[:, 3] = np.nan
+    outs = []
+    for f in (engine.predict_into, kernels.python(engine.predict_into)):
+        Pc, dxc, Phi = P.copy(), np.zeros(n), np.eye(n)
+        f(Pc, dxc, F0, F0, np.eye(n), np.eye(n), 0.05, mode, True, Phi, *engine.predict_work(n))
+        outs.append(Pc)
+    np.testing.assert_array_equal(np.isfinite(outs[1]), np.isfinite(outs[0]))
+    assert np.isfinite(outs[0]).sum() > 0
+    ok = np.isfinite(outs[0])
+    np.testing.assert_allclose(outs[1][ok], outs[0][ok], rtol=1e-12)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -81,22 +122,60 @@ def test_joseph_twin_equals_the_loops(seed):
     PHt = P @ H.T
     K = PHt @ np.linalg.inv(H @ P @ H.T + R)
     np.testing.assert_allclose(kernels.python(gating.joseph)(P, K, H, R, PHt), gating.joseph(P, K, H, R, PHt),
-                               rtol=1e-11, atol=1e-11)
+                               rtol=1e-14, atol=1e-14)   # measured 3.6e-15
 
 
-def test_python_mode_swaps_the_kernels_and_puts_them_back(monkeypatch):
+def test_the_python_mode_is_the_threads_own_and_changes_no_module(monkeypatch):
     monkeypatch.setenv(kernels.ENV, "off")
+    seen = {}
     with pytest.raises(RuntimeError, match="inside"):
         with kernels.kernels_for(10, engine.run_chunk):
             assert kernels.interpreting()
-            assert not isinstance(engine.run_chunk, Dispatcher)
-            assert small.matmul is kernels.python(small.matmul)   # the twin, in every module
-            assert gating.joseph is gating._joseph_np
+            assert not isinstance(kernels.impl(engine.run_chunk), Dispatcher)
+            assert kernels.impl(small.matmul) is kernels.python(small.matmul)   # the twin
+            assert isinstance(engine.run_chunk, Dispatcher) and isinstance(gating.matmul, Dispatcher)
+            other = threading.Thread(target=lambda: seen.update(plain=kernels.impl(engine.run_chunk),
+                                                                 mode=kernels.interpreting()))
+            other.start()
+            other.join()
+            carried = threading.Thread(target=kernels.carried(lambda: seen.update(carried=kernels.interpreting())))
+            carried.start()
+            carried.join()
             raise RuntimeError("inside")
+    assert seen == {"plain": engine.run_chunk, "mode": False, "carried": True}
     assert not kernels.interpreting()
-    assert isinstance(engine.run_chunk, Dispatcher)
-    assert isinstance(small.matmul, Dispatcher)
-    assert isinstance(gating.matmul, Dispatcher)
+    assert kernels.impl(engine.run_chunk) is engine.run_chunk
+
+
+def test_a_nested_block_keeps_the_outer_choice(monkeypatch):
+    monkeypatch.setattr(kernels, "_SPENT", {})
+    monkeypatch.setenv(kernels.ENV, "auto")
+    monkeypatch.setattr(kernels, "is_cached", lambda k: False)
+    with kernels.kernels_for(5000, engine.run_chunk, 3000):     # too big: compiled
+        with kernels.kernels_for(10, engine.run_chunk, 3000):   # small, but the outer decided
+            assert not kernels.interpreting()
+    with kernels.kernels_for(10, engine.run_chunk, 3000):
+        with kernels.kernels_for(10**6, engine.run_chunk, 3000):
+            assert kernels.interpreting()
+
+
+def test_a_standin_compiles_nothing(tmp_path, monkeypatch):
+    """A kernel's stand-in calls the stand-ins of the kernels it calls, through a module too: none
+    of them is compiled (a compiled callee would cost its compile, the thing the mode avoids)."""
+    (tmp_path / "standin_pkg_a.py").write_text(
+        "from gins.kernels import jit\n\n@jit\ndef inner(x):\n    return x + 1.0\n")
+    (tmp_path / "standin_pkg_b.py").write_text(
+        "import standin_pkg_a\nfrom standin_pkg_a import inner\nfrom gins.kernels import jit\n\n"
+        "@jit\ndef outer(x):\n    return inner(x) * standin_pkg_a.inner(x)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    a, b = importlib.import_module("standin_pkg_a"), importlib.import_module("standin_pkg_b")
+    try:
+        assert kernels.python(b.outer)(2.0) == 9.0
+        assert a.inner.signatures == [] and b.outer.signatures == []
+        assert isinstance(b.inner, Dispatcher)          # the module itself unchanged
+    finally:
+        sys.modules.pop("standin_pkg_a", None)
+        sys.modules.pop("standin_pkg_b", None)
 
 
 def test_the_choice(monkeypatch):
@@ -136,8 +215,9 @@ def trolley():
 
 @pytest.mark.parametrize("filt", ["ekf-rk4", "ekf", "kf-rk4"])
 def test_a_run_as_python_equals_the_compiled_one(trolley, filt, monkeypatch):
-    """The whole filter and smoother, compiled and as Python: the same solution to rounding (measured
-    here: at most some 1e-8 relative, the sums of numpy's products in another order)."""
+    """The whole filter and smoother, compiled and as Python: the same solution to rounding, each
+    column within 3e-9 of its largest value (measured here: at most 1.5e-9, ba_x of the ekf; 1.2e-10
+    absolute, a NIS), numpy's sums running in another order."""
     opts = Options(smooth=True)
     monkeypatch.setenv(kernels.ENV, "on")
     ref = run_filter(trolley, SIM_TRUTH, filt, opts).nav
@@ -149,7 +229,9 @@ def test_a_run_as_python_equals_the_compiled_one(trolley, filt, monkeypatch):
         if a.dtype.kind == "f":
             np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b), err_msg=c)
             ok = np.isfinite(a)
-            np.testing.assert_allclose(b[ok], a[ok], rtol=2e-6, atol=1e-9, err_msg=c)
+            if ok.any():
+                scale = np.abs(a[ok]).max()
+                assert np.abs(b[ok] - a[ok]).max() <= 3e-9 * scale, c
         else:
             np.testing.assert_array_equal(b, a, err_msg=c)
 

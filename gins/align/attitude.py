@@ -81,7 +81,7 @@ class GyroAttitude:
         self.w = np.ascontiguousarray(w, dtype=np.float64)
         self.b = np.zeros(3) if b is None else np.asarray(b, dtype=np.float64)
         with kernels.kernels_for(len(self.t), _integrate, INTERPRET_MAX_SAMPLES):
-            self.q = _integrate(self.t, self.w, self.b)
+            self.q = kernels.impl(_integrate)(self.t, self.w, self.b)
         C = frames.quat_to_dcm(self.q)
         # the running integral of C(t) dt [s], for the first-order effect of a bias change
         h = np.diff(self.t)[:, None, None]

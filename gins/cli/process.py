@@ -87,7 +87,25 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs,
         with scratch_dir(out_dir) as tmp:
             return run_filters(lg, prof, filters, opts, out_dir, mcap, inputs, always_sub, str(tmp), surface_drift,
                                progress)
+    from gins import kernels
+    from gins.nav import engine
+
+    ins = [f for f in filters if f != "dr"]
     inp = None
+    if ins:
+        inp = lg if isinstance(lg, nav_inputs.FilterInput) else nav_inputs.from_log(lg)
+    # the INS filters decide together whether their kernels run as Python (a small log, the compile
+    # cache cold) or compiled: gins.kernels
+    with kernels.kernels_for(inp.imu.n * len(ins) if ins else 0, engine.run_chunk):
+        return _run_each(lg, prof, filters, opts, out_dir, mcap, inputs, always_sub, scratch, surface_drift,
+                         progress, inp)
+
+
+def _run_each(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs, always_sub: bool, scratch: str,
+              surface_drift: str, progress, inp) -> dict:
+    """``run_filters``' loop over the filters."""
+    from gins.nav import inputs as nav_inputs
+
     summary = {}
     for f in filters:
         t0 = time.perf_counter()
@@ -97,8 +115,6 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs,
                 raise ValueError("the dr filter runs on a log in memory, not a FilterInput")
             res = _write_dr(lg, prof, opts, surface_drift, sub, inputs)
         else:
-            if inp is None:
-                inp = lg if isinstance(lg, nav_inputs.FilterInput) else nav_inputs.from_log(lg)
             fwd = smo = None
             if progress is not None:
                 progress.step(f"{f}: forward pass", 100)

@@ -56,7 +56,7 @@ _VALUES: dict = {}
 def value(kernel, sig):
     """``kernel`` (a ``numba.njit`` dispatcher) as a function value of the one signature ``sig``:
     a dispatcher of its Python function compiled for ``sig`` only (its compile disabled after, which
-    is what lets numba type it as a ``FunctionType``), made once per process; ``jit.python`` of it
+    is what lets numba type it as a ``FunctionType``), made once per process; ``kernels.python`` of it
     when the kernels run as Python."""
     if kernels.interpreting():
         return kernels.python(kernel)

@@ -380,7 +380,7 @@ def run_dr(lg: Log, prof: dict, opts: DrOptions | None = None) -> NavResult:
     P0, q = _prior_and_noise(lay, prof, INIT_POS_STD, depth_std)
     gates = np.array([chi2_ppf(opts.gate_probability, m.dof) for m in REGISTRY])
     with kernels.kernels_for(len(t), dr_engine.run):   # a small dive before the cache is warm: Python
-        out, nis, acc, innov, recov, hist = dr_engine.run(
+        out, nis, acc, innov, recov, hist = kernels.impl(dr_engine.run)(
             t, inp.u, t_m, kind_m, ms.z, ms.R, x0, P0, q, lay.nom, lay.err, gates, _touch_matrix(lay),
             int(opts.recover_after), np.zeros(MP_SIZE))
         h_t, h_Pm, h_Pp, h_Phi, h_dxm, h_dxp, h_jump = hist
@@ -389,8 +389,8 @@ def run_dr(lg: Log, prof: dict, opts: DrOptions | None = None) -> NavResult:
         groups = dive_table.epoch_groups(inp.t_ns, dvs)
         if opts.smooth:
             cols = np.arange(lay.n_err)[lay.e("CURRENT")]
-            s, gsum, gcount = rts_backward(h_Pm, h_Pp, h_Phi, h_dxm, h_dxp, h_jump, groups, cols)
-            states = dr_engine.apply_corrections(out, lay.nom, lay.err, s)
+            s, gsum, gcount = kernels.impl(rts_backward)(h_Pm, h_Pp, h_Phi, h_dxm, h_dxp, h_jump, groups, cols)
+            states = kernels.impl(dr_engine.apply_corrections)(out, lay.nom, lay.err, s)
             nav = solution_table(inp, states, np.diagonal(h_Pp, axis1=1, axis2=2).copy(), lay, depth_std)
             smoothed = (gsum, gcount)
     counts = {"gps": {"used": int((acc >= 1).sum()), "rejected": int((acc == 0).sum()), "total": len(acc),

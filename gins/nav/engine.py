@@ -44,6 +44,7 @@ import numba
 import numpy as np
 
 from gins.kernels import inline, interpreted_as, interpreting, jit
+from gins.kernels import python as standin
 from gins.nav import compiled
 from gins.nav.compiled import B1, BVEC, F8, I8, IMAT, IMAT3, IVEC, MAT, MAT3, VEC
 from gins.nav.gating import measure_update
@@ -121,30 +122,6 @@ def predict_work(n):
     return np.zeros((N_WORK, n, n)), np.zeros((3, n, n), dtype=np.int64), np.zeros((3, n), dtype=np.int64)
 
 
-def _sparsity_np(F, cols, cnt) -> None:
-    nz = F != 0.0
-    cnt[:] = nz.sum(axis=1)
-    for i in range(F.shape[0]):
-        cols[i, :cnt[i]] = np.flatnonzero(nz[i])
-
-
-def _sparse_mul_np(F, cols, cnt, M, out) -> None:
-    np.matmul(F, M, out=out)
-
-
-def _sparse_vec_np(F, cols, cnt, v, out) -> None:
-    np.matmul(F, v, out=out)
-
-
-def _riccati_np(P, F, cols, cnt, Qc, A, out) -> None:
-    np.matmul(F, P, out=A)
-    np.add(A, A.T, out=out)
-    out += Qc
-
-
-# numpy twins (``gins.kernels.interpreted_as``): the same products by BLAS when the kernels run as
-# Python (a small job before the compile cache is warm)
-@interpreted_as(_sparsity_np)
 @jit
 def sparsity(F, cols, cnt):
     """The non-zero columns of each row of F: cols[i, :cnt[i]] (F's blocks are few: ``error_model``)."""
@@ -158,7 +135,6 @@ def sparsity(F, cols, cnt):
         cnt[i] = c
 
 
-@interpreted_as(_sparse_mul_np)
 @jit
 def sparse_mul(F, cols, cnt, M, out):
     """out = F M for F with the sparsity (cols, cnt), M (n, m) dense."""
@@ -173,7 +149,6 @@ def sparse_mul(F, cols, cnt, M, out):
                 out[i, c] += f * M[j, c]
 
 
-@interpreted_as(_sparse_vec_np)
 @jit
 def sparse_vec(F, cols, cnt, v, out):
     """out = F v for F with the sparsity (cols, cnt)."""
@@ -185,7 +160,6 @@ def sparse_vec(F, cols, cnt, v, out):
         out[i] = s
 
 
-@interpreted_as(_riccati_np)
 @jit
 def riccati_into(P, F, cols, cnt, Qc, A, out):
     """out = F P + P F^T + Qc for a symmetric P, as A + A^T + Qc with A = F P (exactly symmetric
@@ -210,7 +184,12 @@ def predict(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi):
 
 
 def _predict_into_np(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt) -> None:
-    """``predict_into`` in numpy (its twin when the kernels run as Python; the scratch unused)."""
+    """``predict_into`` in numpy (its twin when the kernels run as Python; the scratch unused).
+    Dense products do not skip F's zeros as the loops do: with a non-finite P or dx (a diverged
+    filter) the loops' own Python run, so that a zero times NaN stays out as there."""
+    if not (np.isfinite(P).all() and np.isfinite(dx).all()):
+        standin(predict_into, twin=False)(P, dx, F0, F1, Q0, Q1, dt, mode, want_phi, Phi, fw, cols, cnt)
+        return
     eye = np.eye(P.shape[0])
     if mode == MODE_EKF:
         B = P + dt * (F0 @ P)

@@ -343,7 +343,7 @@ def _prior_and_noise(lay: StateLayout, nz: dict, opts: Options, aid: dict, pos_s
     P0[e("VEL"), e("VEL")] = np.eye(3) * opts.init_vel_std**2
     # attitude prior in Euler terms, mapped to phi through the inverse Jacobian
     # euler_jacobians, the kernel the solution table loads anyway (one compiled kernel fewer to load)
-    Jinv = np.linalg.inv(euler_jacobians(np.ascontiguousarray(C0, dtype=np.float64)[None])[0])
+    Jinv = np.linalg.inv(kernels.impl(euler_jacobians)(np.ascontiguousarray(C0, dtype=np.float64)[None])[0])
     Pe = np.diag([(opts.init_heading_std_deg * DEG) ** 2, (opts.init_tilt_std_deg * DEG) ** 2,
                   (opts.init_tilt_std_deg * DEG) ** 2])
     P0[e("ATT"), e("ATT")] = Jinv @ Pe @ Jinv.T
@@ -656,7 +656,7 @@ def _run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, s
     def take(ch: windows.Chunk) -> None:
         """A chunk's solution rows to the sink, its measurements to the tallies, its records kept."""
         nonlocal last, n_rows
-        states = ch.out if closed else engine.apply_corrections(ch.out, lay.nom, lay.err, ch.dx_out)
+        states = ch.out if closed else kernels.impl(engine.apply_corrections)(ch.out, lay.nom, lay.err, ch.dx_out)
         cols = solution_columns(ch.t_ns, states, ch.cov, lay,
                                 nis_columns(len(states), ch.r0, ch.m_row, ch.m_kind, ch.m_nis, ch.m_acc))
         sink.write(FORWARD, cols)
@@ -678,7 +678,7 @@ def _run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, s
 
     with _Behind() as behind:   # each chunk taken while the kernel runs the next
         for ch in windows.forward(inp, win, model, state, record, bool(opts.keep_cov), window, max_epochs):
-            behind.submit(take, ch)
+            behind.submit(kernels.carried(take), ch)
             if progress is not None:
                 progress(min(1.0, (ch.t_ns[-1] - t0) / max(c.t_last - t0, 1)))
         behind.join()
@@ -911,7 +911,7 @@ def solution_columns(t_ns, states, cov, lay: StateLayout, extra: dict | None = N
     d.update({"lat_std": sp[:, 1], "lon_std": sp[:, 0], "alt_std": sp[:, 2],
               "v_e_std": sv[:, 0], "v_n_std": sv[:, 1], "v_u_std": sv[:, 2]})
     # Euler-angle std from the full phi covariance through the exact Jacobian
-    J = euler_jacobians(np.ascontiguousarray(C))
+    J = kernels.impl(euler_jacobians)(np.ascontiguousarray(C))
     var_e = _diag_sandwich(J, cov[:, n:n + 9].reshape(-1, 3, 3))
     d.update({"heading_std": np.degrees(np.sqrt(np.maximum(var_e[:, 0], 0))),
               "pitch_std": np.degrees(np.sqrt(np.maximum(var_e[:, 1], 0))),

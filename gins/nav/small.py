@@ -17,8 +17,12 @@ import numpy as np
 from gins.kernels import inline, interpreted_as, jit
 
 
-def _copy(dst, src) -> None:
-    dst[...] = src
+def _copy_vec(dst, src) -> None:
+    dst[:len(src)] = src
+
+
+def _copy_mat(dst, src) -> None:
+    dst[:src.shape[0], :src.shape[1]] = src
 
 
 def _all_finite(a) -> bool:
@@ -26,11 +30,11 @@ def _all_finite(a) -> bool:
 
 
 def _solve(A, B):
-    """``solve`` by LAPACK: inf where A is exactly singular, as the loops give (not an error)."""
+    """``solve`` by LAPACK; an exactly singular A raises ZeroDivisionError, as the loops' zero pivot."""
     try:
         return np.linalg.solve(A, B)
-    except np.linalg.LinAlgError:
-        return np.full(B.shape, np.inf)
+    except np.linalg.LinAlgError as exc:
+        raise ZeroDivisionError("solve: singular matrix") from exc
 
 
 @interpreted_as(lambda A, B: A @ B)
@@ -94,7 +98,7 @@ def quadratic(v, M):
     return r
 
 
-@interpreted_as(_copy)
+@interpreted_as(_copy_vec)
 @jit
 def copy_vec(dst, src):
     """dst[:] = src by element."""
@@ -102,7 +106,7 @@ def copy_vec(dst, src):
         dst[i] = src[i]
 
 
-@interpreted_as(_copy)
+@interpreted_as(_copy_mat)
 @jit
 def copy_mat(dst, src):
     """dst[:, :] = src by element."""
@@ -151,7 +155,7 @@ def column_max_abs(A, j):
 def solve(A, B):
     """X (n, m) with A X = B for a square A (n, n): Gaussian elimination with partial pivoting, then
     back substitution (the algorithm of LAPACK's ``gesv``, without numba's LAPACK wrapper and its
-    seconds of compile; an exactly singular A gives inf or NaN, not an error)."""
+    seconds of compile; an exactly singular A meets a zero pivot: ZeroDivisionError)."""
     n = A.shape[0]
     m = B.shape[1]
     LU = A.copy()

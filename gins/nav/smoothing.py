@@ -116,10 +116,11 @@ def backward(rec: Records, scratch: Scratch, group_of: Callable[[np.ndarray], np
             r["Pp"][L - 1] = Ps_next
             s[L - 1] = s_next
         group = group_of(r["t"]) if group_of is not None else np.full(L, -1, dtype=np.int64)
-        rts_block(r["Pm"], r["Pp"], r["Phi"], r["dxm"], r["dxp"], r["jump"], group, cols, s, M, gsum, gcount, last)
+        kernels.impl(rts_block)(r["Pm"], r["Pp"], r["Phi"], r["dxm"], r["dxp"], r["jump"], group, cols, s, M, gsum,
+                                gcount, last)
         k = i1 - i0
         rows = np.empty((k, n + engine.SUMMARY_EXTRA))
-        _summaries(r["Pp"][:k], lay.err, rows)
+        kernels.impl(_summaries)(r["Pp"][:k], lay.err, rows)
         g = group[:k]
         mean = r["x"][:k][:, nom_cols] - s[:k][:, cols] if len(nom_cols) else np.zeros((k, 0))
         for gi in np.unique(g[g >= 0]).tolist():
@@ -166,8 +167,8 @@ def smoothed_rows(rec: Records, sm: Smoothed, imu, t0: int, rows: int = ROWS) ->
             fallback = np.zeros((r1 - r0, n))
             if tail_rows is not None:
                 fallback[tail] = tail_rows["dx"]
-        corr = interpolate(t, ep["t"], ep["s"], ep["jump"], fallback)
-        states = engine.apply_corrections(out, lay.nom, lay.err, corr)
+        corr = kernels.impl(interpolate)(t, ep["t"], ep["s"], ep["jump"], fallback)
+        states = kernels.impl(engine.apply_corrections)(out, lay.nom, lay.err, corr)
         cov = np.empty((r1 - r0, n + engine.SUMMARY_EXTRA))
         inside = (t >= sm.t_first) & (t <= sm.t_last)
         if not (inside | tail).all():

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gins import kernels
 from gins.io.frame import Frame
 from gins.io.streams import Log
 from gins.nav import engine
@@ -311,6 +312,7 @@ def forward(inp: FilterInput, win: Windows, model: engine.EngineModel, state: en
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(1, thread_name_prefix="gins-windows") as ahead:
+        prepare = kernels.carried(prepare)   # the job's mode (gins.kernels) in the helper thread
         nxt = ahead.submit(prepare, *bounds[0]) if bounds else None
         for w, (a, b) in enumerate(bounds):
             tw, (m_ns, kind, z, R) = nxt.result()
@@ -337,9 +339,9 @@ def _window_chunks(imu, n: int, t0: int, a: int, b: int, tw, m_ns, kind, z, R, m
         g0 = a2 - 1 if a2 > 0 else 0
         blk = imu.read(g0, b2 + 1)
         t = (blk["t"] - t0) / NS
-        res = engine.run_chunk(t, blk["gyro"], blk["accel"], g0, a2 - g0, t_m[j0:j1], kind[j0:j1], z[j0:j1],
-                               R[j0:j1], mt, st, int(new_ep[j0 - p0:j1 - p0].sum()), record, keep_cov,
-                               engine.kernels(model.mode, kind[j0:j1]))
+        res = kernels.impl(engine.run_chunk)(t, blk["gyro"], blk["accel"], g0, a2 - g0, t_m[j0:j1], kind[j0:j1],
+                                             z[j0:j1], R[j0:j1], mt, st, int(new_ep[j0 - p0:j1 - p0].sum()), record,
+                                             keep_cov, engine.kernels(model.mode, kind[j0:j1]))
         out, cov, nis, acc, innov, covs, hist, dx_out = res
         r0 = 0 if a2 == 0 else a2 + 1
         # the measurements before the first sample (first chunk) and after the last (last chunk)
