@@ -80,6 +80,43 @@ def test_heading_innovation_wrapped_after_the_error_estimate():
     assert abs(y[0] - expected) < 1e-9
 
 
+@pytest.mark.parametrize("heading_deg", [90.0, 0.0, 225.0])
+def test_tilt_innovation_of_a_vehicle_moving_along_its_body_x_is_zero(heading_deg):
+    """A level vehicle at 0.5 m/s along its body x, no bias: the simulator's specific force
+    f = C^T ((2 w_ie + w_en) x v + g_up) and the raw rate C^T (w_ie + w_en), the tilt compensated
+    with the rate's w x v (``tilt.body_acceleration``) leaves the Earth's rate's other w_ie x v in
+    z, which the innovation takes out (without it: 2.6e-5 m/s^2 at 45.78 deg heading east, about
+    1/20 of a 5e-4 m/s^2 allowance, and the same sign at every epoch of a leg)."""
+    from gins import earth
+    from gins.nav.measurements.tilt import CODE, body_acceleration
+
+    lay = ins_layout(15)
+    lat, h, s = np.radians(45.78), 150.0, 0.5
+    x = np.zeros(lay.n_nom)
+    x[lay.n("ATT")] = frames.euler_to_quat(np.radians(heading_deg), 0.0, 0.0)
+    x[lay.n("POS")] = lat, np.radians(126.68), h
+    C = frames.euler_to_dcm(np.radians(heading_deg), 0.0, 0.0)
+    v = C @ np.array([s, 0.0, 0.0])
+    x[lay.n("VEL")] = v
+    w_ie, w_en = earth.earth_rate_n(lat), earth.transport_rate_n(lat, h, v)
+    f = C.T @ (np.cross(2 * w_ie + w_en, v) + np.array([0.0, 0.0, earth.gravity(lat, h)]))
+    w = C.T @ (w_ie + w_en)
+
+    class Speed:   # the speed log's fit: constant speed, known exactly
+        @staticmethod
+        def speed_fit(t):
+            return np.full(len(t), s), np.zeros(len(t)), np.zeros(len(t)), np.zeros(len(t))
+
+    a_b, _, fit, speed = body_acceleration(Speed, np.zeros(1), w[None])
+    assert fit.all()
+    z = np.r_[f - a_b[0], speed[0]]
+    n = lay.n_err
+    y = innovation(CODE, x, np.zeros(n), lay.nom, lay.err, n, z, np.eye(3), np.zeros(MP_SIZE))[0]
+    assert np.abs(y[:3]).max() < 1e-9
+    # what the old compensation left: (C^T w_ie) x (s, 0, 0)
+    assert np.abs(np.cross(C.T @ w_ie, [s, 0.0, 0.0])).max() > 1e-5
+
+
 def test_tilt_still_known_case():
     """Epochs within the hold of a fast one are out, on both sides, and an epoch exactly at the hold's
     distance too (the hold is inclusive); no fast epoch: every epoch in."""

@@ -3,7 +3,9 @@
 The bias-corrected specific force at rest is ``C^T g_up + b_a``; a vehicle moving along its body x
 at the logged speed adds its own acceleration (``body_acceleration``: the speed's rate along x,
 the turn's w x v across), which is taken out of z, with the gyro bias that the turn's raw rate
-brought in (z[3] = s): y = z - b_a_est - C_est^T g_up + b_g_est x (s, 0, 0). Used only while |f|
+brought in (z[3] = s), and the Earth's rate that the raw rate holds once where the Coriolis
+acceleration holds it twice: y = z - b_a_est - C_est^T g_up + b_g_est x (s, 0, 0)
+- (C_est^T w_ie) x (s, 0, 0). Used only while |f|
 is close to g and the vehicle is not rotating fast (``still``). R: the accelerometer white noise
 over the window, the compensation's variance from the speed noise, and an allowance:
 ``tilt_model_std`` (per filter kind: what its own model leaves out) where the acceleration is
@@ -17,7 +19,7 @@ import numpy as np
 
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
-from gins.nav.mechanization import gravity, quat_to_dcm
+from gins.nav.mechanization import OMEGA, gravity, quat_to_dcm
 from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS
 from gins.units import G0, NS
@@ -72,6 +74,11 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         bg += x[ln[BG_RW]:ln[BG_RW] + 3]
     y[1] += bg[2] * s
     y[2] -= bg[1] * s
+    # the raw rate holds the Earth's rate once, the Coriolis acceleration 2 w_ie x v twice: the
+    # other (C^T w_ie) x (s, 0, 0) out of y too (w_ie^n = OMEGA (0, cos L, sin L), ENU)
+    w_ie = matvec(Ct, np.array([0.0, OMEGA * np.cos(x[p]), OMEGA * np.sin(x[p])]))
+    y[1] -= w_ie[2] * s
+    y[2] += w_ie[1] * s
     H = np.zeros((3, n))
     a = le[ATT]
     Ha = matmul(Ct, skew(g_up))
