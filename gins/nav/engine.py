@@ -47,6 +47,7 @@ from gins.nav import compiled
 from gins.nav.compiled import B1, BVEC, F8, I8, IMAT, IMAT3, IVEC, MAT, MAT3, VEC
 from gins.nav.gating import measure_update
 from gins.nav.measurements import innovation_values, of_estimate
+from gins.nav.mechanization import quat_to_dcm
 from gins.nav.process import ins
 from gins.nav.small import copy_mat, copy_vec, matmul
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, VEL
@@ -303,13 +304,15 @@ UNIFORM_RATIO = 1.5   # neighbouring IMU intervals further apart than this: no c
 
 
 @inline
-def interpolation_noise(P, le, gyro, accel, t, k):
+def interpolation_noise(P, le, gyro, accel, t, k, C):
     """The IMU is interpolated linearly between samples: the curvature it misses enters the
     covariance as model noise, for the interval k (t[k] .. t[k+1]). The curvature f'' is the
     second divided difference of samples k-1, k, k+1, ``2 ((f[k+1]-f[k])/h2 - (f[k]-f[k-1])/h1)
     / (h1 + h2)`` (intervals h1, h2: exact for a parabola, any spacing); the straight line
-    misses the interval's integral by f'' h2^3 / 12, its norm spread over the three axes as
-    variance (attitude from the gyro, velocity from the accelerometer). It matters at the paper's
+    misses the interval's integral by f'' h2^3 / 12, each body axis's miss squared as variance on
+    that axis, turned to the navigation frame by the body-to-navigation rotation ``C`` at the
+    interval's start, C diag(miss^2) C^T (attitude from the gyro, velocity from the
+    accelerometer: a turn's yaw curvature is heading variance, not roll and pitch). It matters at the paper's
     1 s sample time in turns and vanishes at 100 Hz. Where the intervals differ by more than
     ``UNIFORM_RATIO`` (a gap, or the interval after one) three samples cannot tell a gap's
     curvature from its neighbour's noise: nothing is added (the gap's process noise, Q dt,
@@ -319,19 +322,24 @@ def interpolation_noise(P, le, gyro, accel, t, k):
     if h1 <= 0.0 or h2 <= 0.0 or max(h1, h2) > UNIFORM_RATIO * min(h1, h2):
         return
     w = 2.0 / (h1 + h2) * h2**3 / 12.0   # the integral's miss per unit of the rate difference change
-    sg = 0.0
-    sa = 0.0
+    eg = np.empty(3)
+    ea = np.empty(3)
     for i in range(3):
         d2g = (gyro[k + 1, i] - gyro[k, i]) / h2 - (gyro[k, i] - gyro[k - 1, i]) / h1
         d2a = (accel[k + 1, i] - accel[k, i]) / h2 - (accel[k, i] - accel[k - 1, i]) / h1
-        sg += d2g**2
-        sa += d2a**2
-    eg = sg * w**2 / 3.0
-    ea = sa * w**2 / 3.0
+        eg[i] = (d2g * w) ** 2
+        ea[i] = (d2a * w) ** 2
+    # each body axis's miss on that axis, turned to the navigation frame: C diag(e) C^T
     a, v = le[ATT], le[VEL]
     for i in range(3):
-        P[a + i, a + i] += eg
-        P[v + i, v + i] += ea
+        for j in range(3):
+            sg = 0.0
+            sa = 0.0
+            for m in range(3):
+                sg += C[i, m] * eg[m] * C[j, m]
+                sa += C[i, m] * ea[m] * C[j, m]
+            P[a + i, a + j] += sg
+            P[v + i, v + j] += sa
 
 
 @jit
@@ -452,7 +460,7 @@ def run_chunk(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, state, 
             copy_vec(h_x[0], x)
     for k in range(k_start, n - 1):
         if curvature and g0 + k > 0:
-            interpolation_noise(P, le, gyro, accel, t, k)
+            interpolation_noise(P, le, gyro, accel, t, k, quat_to_dcm(x[ln[ATT]:ln[ATT] + 4]))
         ta = t[k]
         for i in range(3):
             ga[i] = gyro[k, i]

@@ -48,14 +48,17 @@ def test_nominal_bias_and_its_error_decay_alike(states):
 
 
 # RMS over three seeds of the estimate minus the truth over the second half of a 1200 s
-# rectangle (15 states), twice what was measured: ba 0.85e-3, 1.04e-3, 0.21e-3 m/s^2,
-# bg 2.5e-5, 2.8e-5, 6.1e-5 rad/s (with the turn-on bias in a decaying Gauss-Markov state,
-# before: 1.88e-3, 1.54e-3, 0.21e-3; 2.6e-5, 2.9e-5, 6.0e-5)
+# rectangle (15 states), about twice what was measured: ba 0.84e-3, 1.19e-3, 0.21e-3 m/s^2,
+# bg 2.5e-5, 2.6e-5, 5.9e-5 rad/s (the curvature noise on its own body axis; spread over the
+# three axes, before: ba 1.10e-3, 1.08e-3, 0.21e-3, and over ten seeds ba_x 1.51e-3 -> 0.71e-3,
+# ba_y 1.38e-3 -> 1.03e-3; with the turn-on bias in a decaying Gauss-Markov state, before that:
+# 1.88e-3, 1.54e-3, 0.21e-3; 2.6e-5, 2.9e-5, 6.0e-5)
 BOUND = dict(zip(COLS, [1.7e-3, 2.1e-3, 4.3e-4, 5.1e-5, 5.5e-5, 1.2e-4], strict=True))
 # mean of (error / std)^2 per column: each run's error is nearly constant over the half, so
 # three runs are about three samples of one degree of freedom: chi2(3)/3 at 97.5% is 3.1
-# (measured 0.07-0.89; before 13.2 and 8.0 for ba_x, ba_y: the decaying state's std shrank
-# to the Gauss-Markov part's while the turn-on bias stayed)
+# (measured 0.43-0.98; 0.11-0.99 with the curvature noise spread over the three axes; before
+# that 13.2 and 8.0 for ba_x, ba_y: the decaying state's std shrank to the Gauss-Markov part's
+# while the turn-on bias stayed)
 NEES_BOUND = 3.1
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from gins import frames
 from gins.align import align
 from gins.nav import engine
 from gins.nav.filters import Options, run_filter
@@ -77,10 +78,14 @@ def test_relinearized_step_follows_a_changing_F():
 LAY = ins_layout(15)
 
 
-def _added(t, gyro, accel, k=1):
+def _added(t, gyro, accel, k=1, C=None, blocks=False):
+    """The traces of the ATT and VEL variances added (or, ``blocks``, the 3x3 blocks), for the
+    body-to-navigation rotation C (default: the identity)."""
     P = np.zeros((LAY.n_err, LAY.n_err))
-    engine.interpolation_noise(P, LAY.err, gyro, accel, np.asarray(t, dtype=float), k)
-    return P[LAY.e("ATT"), LAY.e("ATT")].trace(), P[LAY.e("VEL"), LAY.e("VEL")].trace()
+    C = np.eye(3) if C is None else np.ascontiguousarray(C, dtype=float)
+    engine.interpolation_noise(P, LAY.err, gyro, accel, np.asarray(t, dtype=float), k, C)
+    att, vel = P[LAY.e("ATT"), LAY.e("ATT")], P[LAY.e("VEL"), LAY.e("VEL")]
+    return (att, vel) if blocks else (att.trace(), vel.trace())
 
 
 def test_curvature_noise_on_even_stamps_is_the_second_difference():
@@ -109,6 +114,31 @@ def test_curvature_noise_of_a_straight_line_on_uneven_stamps_is_zero():
     att, _ = _added(t, g2, a)
     h2 = t[2] - t[1]
     assert att == pytest.approx((2 * c) @ (2 * c) * (h2**3 / 12) ** 2, rel=1e-10)
+
+
+def test_curvature_noise_stays_on_its_own_body_axis():
+    """Each body axis's miss goes on that axis, turned to the navigation frame (C diag C^T): a
+    turn's yaw-rate curvature adds heading variance only, not roll and pitch. Spread over the three
+    axes as before (issue 13), a 1 Hz turn's yaw curvature went on the level axes too, against a
+    tilt that measures them closely: the accelerometer's x bias, told from the pitch only by the
+    turns, lost its observability (1200 s trolley rectangle, IMU without noise, tilt allowance
+    6e-4 m/s^2: second-half error +1.47e-3 m/s^2 at a std of 2.36e-3; kept apart +0.27e-3 at
+    1.20e-3)."""
+    t = [0.0, 1.0, 2.0]
+    g = np.zeros((3, 3))
+    g[:, 2] = [0.0, 0.05, 0.20]          # yaw rate gathering: curvature on body z only
+    a = np.tile([0.0, 0.0, 9.8], (3, 1))
+    a[:, 0] = [0.0, 0.1, 0.1]            # along-track acceleration stopping: curvature on body x only
+    att, vel = _added(t, g, a, blocks=True)
+    w = (1.0 / 12) ** 2
+    assert np.allclose(att, np.diag([0.0, 0.0, 0.1**2 * w]), rtol=0, atol=1e-18)
+    assert np.allclose(vel, np.diag([0.1**2 * w, 0.0, 0.0]), rtol=0, atol=1e-18)
+    # a vehicle headed east and pitched 30 deg: the body axes' misses turned into ENU
+    C = frames.euler_to_dcm(np.radians(90.0), np.radians(30.0), 0.0)
+    att_r, vel_r = _added(t, g, a, C=C, blocks=True)
+    assert np.allclose(att_r, C @ att @ C.T, rtol=0, atol=1e-18)
+    assert np.allclose(vel_r, C @ vel @ C.T, rtol=0, atol=1e-18)
+    assert np.trace(att_r) == pytest.approx(np.trace(att), rel=1e-12)
 
 
 def test_no_curvature_noise_across_a_gap():

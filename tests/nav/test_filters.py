@@ -93,7 +93,7 @@ def test_nees_consistency_over_20_seeds():
     lo, hi = chi2.ppf([0.025, 0.975], 9 * n) / n
     avg, avg_off = float(np.mean(means[True])), float(np.mean(means[False]))
     print(f"NEES {avg:.2f}, without the curvature noise {avg_off:.2f}, band [{lo:.2f}, {hi:.2f}]")
-    # measured 8.66 and 12.28 (attitude alone 3.45 and 6.75 for 3 dof); band [7.24, 10.95]
+    # measured 8.42 and 14.29 (attitude alone 3.20 and 8.76 for 3 dof); band [7.24, 10.95]
     assert lo <= avg <= hi, f"time-averaged NEES {avg:.2f} outside [{lo:.2f}, {hi:.2f}]"
     assert avg_off > hi
 
