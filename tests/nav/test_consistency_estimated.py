@@ -19,7 +19,7 @@ inside their bands (tilt 2.938 [2.892, 3.109], NEES 8.668 [8.539, 9.473], headin
 (ten rectangles: RMS 0.75e-3 m/s^2 at 6e-4, 0.71e-3 at 0.03; it was 2.19e-3 and 1.51e-3), but
 it is not the default: without fixes it lets the INS velocity tell the glider's current
 (docs/navigation.md, tilt), and a real vehicle's tilt errors are not white (Husky: tilt NIS
-8.4 at 0.03). With the curvature noise spread over the three axes the default gave NEES 8.21,
+8.1 at 0.03). With the curvature noise spread over the three axes the default gave NEES 8.21,
 heading 1.015, tilt 0.105, DR velocity 1.033.
 
 The DR velocity's shortfall is across the path (``benchmarks/consistency_terms.py``, the legs at
