@@ -269,9 +269,11 @@ def test_naive_dead_reckoning_known_track():
 #: east, north [m] against the SBAS fixes, and ahrs_heading updates gated of 396 (0550fb4: 56.59, 6.768,
 #: 61 and 48.35, 7.346, 9; dba88ec, after the heading-bias state and tilt noise of issue 13: 56.61, 6.847,
 #: 54 and 47.95, 7.417, 9; then the gating recovery made to inflate the covariance along what the
-#: measurement sees, not every state it touches: these)
-EAST_2, NORTH_2, GATED_2 = 48.52, 7.456, 92
-EAST_10, NORTH_10, GATED_10 = 37.89, 7.363, 5
+#: measurement sees, not every state it touches: 48.52, 7.456, 92 and 37.89, 7.363, 5; then the
+#: curvature noise kept on its own body axis and the tilt's second w_ie x v (issue 13, session 9):
+#: these, benchmarks/husky_bench.py)
+EAST_2, NORTH_2, GATED_2 = 48.90, 7.520, 88
+EAST_10, NORTH_10, GATED_10 = 38.00, 7.481, 9
 
 
 @pytest.fixture(scope="module")
