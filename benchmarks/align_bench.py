@@ -12,11 +12,16 @@ the path, so the same script measures a branch before and after a change:
 README.md: per case and stream the RMS error [ms] over the seeds and how many seeds' error is
 within 2 reported std (whether the std is honest).
 
-For the AHRS it also prints the Cramer-Rao bound of the lag from the heading alone, the other
-unknowns known (``heading_crlb_ms``): the AHRS heading error is a first-order Gauss-Markov
-process (the simulator's 10 s), so the information is the yaw rate whitened by its AR(1), summed.
-No estimator does better on average; the paper's errors over the 480 s rectangle give 11.2 ms
-(600 s: 9.7 ms), at which the least-squares fit's reported std sits.
+For the AHRS it also prints the Cramer-Rao bound of its lag (``gins.sim.bounds.ahrs_lag_crb_s``): the
+simulator's AHRS errors are a first-order Gauss-Markov process per Euler angle (10 s), so the
+information is each angle's rate whitened by that AR(1), summed over the samples and the three
+angles, the fit's other unknowns (level, mount, frame rotation, gyro bias) estimated with it and the
+gyro taken as perfect. No unbiased estimator does better on average. It is nearly all the heading's,
+in the turns: on the trolley rectangle about 27 ms / sqrt(number of 90 deg turns) for the paper's
+errors, whatever the AHRS rate: 11.05 ms over 480 s (6 turns), 10.24 ms over 560 s (7), 9.58 ms
+over 600 s (8 turns: the shortest such record within 10 ms); the pitch and roll undulations alone
+would give 94 and 78 ms over 480 s. The least-squares fit's error follows the exact GLS of the lag
+(on the truth, with this noise model) within ~1 ms RMS (paper-50 and paper-10, 12 seeds).
 """
 
 from __future__ import annotations
@@ -30,8 +35,7 @@ import numpy as np
 
 from gins.align import align
 from gins.sim import simulate
-from gins.sim.simulate import AHRS_CORRELATION_S
-from gins.units import NS
+from gins.sim.bounds import ahrs_lag_crb_s, ahrs_lag_gls_error_s
 
 CASES = {
     # a 480 s rectangle, IMU 100 Hz, nearly noiseless AHRS (0.01 deg) at 50 and 10 Hz
@@ -61,24 +65,10 @@ ROWS = [
 STREAMS = (("ahrs", "AHRS"), ("mag", "mag"), ("gps", "GPS"))
 
 
-def heading_crlb_ms(lg) -> float | None:
-    """Cramer-Rao bound [ms] of the AHRS lag from its heading alone (level, mount, bias known):
-    J = the true yaw rate at the AHRS stamps, whitened by the Gauss-Markov error's AR(1)."""
-    if "ahrs" not in lg or "truth" not in lg:
-        return None
-    t = lg["ahrs"]["t"].to_numpy() / NS
-    tr = lg["truth"]
-    tt = tr["t"].to_numpy() / NS
-    J = np.interp(t, tt, np.gradient(np.unwrap(np.radians(tr["heading"].to_numpy())), tt))
-    sig = np.radians(json.loads(lg.meta["sim.ahrs_rms_deg"])[0])
-    phi = np.exp(-np.diff(t) / AHRS_CORRELATION_S)
-    Jw = (J[1:] - phi * J[:-1]) / np.sqrt(1 - phi**2) / sig
-    return float(1e3 / np.sqrt((J[0] / sig) ** 2 + Jw @ Jw))
-
-
-def measure(name: str, seeds: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[float], float]:
-    """One case over seeds 1..``seeds``: per stream the errors and reported stds [ms], the
-    heading CRLBs [ms] (AHRS cases) and the time per log [s]."""
+def measure(name: str, seeds: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list, float]:
+    """One case over seeds 1..``seeds``: per stream the errors and reported stds [ms], per seed the
+    AHRS lag's Cramer-Rao bound and the efficient estimate's error [ms] (AHRS cases, ``gins.sim.bounds``)
+    and the time per log [s]."""
     errs: dict[str, list] = {}
     stds: dict[str, list] = {}
     crlb: list[float] = []
@@ -87,8 +77,8 @@ def measure(name: str, seeds: int) -> tuple[dict[str, np.ndarray], dict[str, np.
         lg = simulate(seed=seed, **CASES[name])
         truth = json.loads(lg.meta["sim.true_offsets_s"])
         s = align(lg, estimate=True).summary
-        if (c := heading_crlb_ms(lg)) is not None:
-            crlb.append(c)
+        if (c := ahrs_lag_crb_s(lg)) is not None:
+            crlb.append((1e3 * c, 1e3 * ahrs_lag_gls_error_s(lg)))
         for k, v in s["offsets_s"].items():
             if k in truth:
                 errs.setdefault(k, []).append(1e3 * (v - truth[k]))
@@ -97,10 +87,12 @@ def measure(name: str, seeds: int) -> tuple[dict[str, np.ndarray], dict[str, np.
     return ({k: np.array(v) for k, v in errs.items()}, {k: np.array(v) for k, v in stds.items()}, crlb, dt)
 
 
-def report(name: str, errs: dict[str, np.ndarray], stds: dict[str, np.ndarray], crlb: list[float],
+def report(name: str, errs: dict[str, np.ndarray], stds: dict[str, np.ndarray], crlb: list,
            dt: float) -> None:
     """Print one case's line per stream: errors, RMS and mean std [ms], |error| < 2 std, the RMS of
-    error/std (1 for an honest std), s per log."""
+    error/std (1 for an honest std), s per log; for the AHRS the lag's Cramer-Rao bound [ms], the RMS
+    of the efficient estimate's errors [ms] on the same seeds, and the RMS of the fit's error less
+    that one [ms] (what the fit loses)."""
     for k in sorted(errs):
         e, sd = errs[k], stds[k]
         cover = np.mean(np.abs(e) < 2 * sd)
@@ -108,7 +100,14 @@ def report(name: str, errs: dict[str, np.ndarray], stds: dict[str, np.ndarray], 
         print(f"{name:<14} {k:<5} errors [ms] {' '.join(f'{x:+7.1f}' for x in e)}   rms {rms:6.1f}"
               f"   mean std {sd.mean():6.1f}   |err|<2std {cover:4.0%}   rms err/std {z:4.2f}"
               f"   ({dt:.1f} s/log)"
-              + (f"   heading CRLB {np.mean(crlb):5.1f}" if k == "ahrs" and crlb else ""), flush=True)
+              + (bound(e, crlb) if k == "ahrs" and crlb else ""), flush=True)
+
+
+def bound(e: np.ndarray, crlb: list) -> str:
+    """The AHRS lag's bound, the efficient estimate's RMS and the fit's RMS from it [ms], as text."""
+    c, g = np.array(crlb).T
+    return (f"   lag CRB {c.mean():5.2f}   efficient GLS rms {np.sqrt(np.mean(g**2)):5.2f}"
+            f"   fit - GLS rms {np.sqrt(np.mean((e - g) ** 2)):5.2f}")
 
 
 def cell(e: np.ndarray | None, sd: np.ndarray | None) -> str:

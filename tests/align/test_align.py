@@ -420,3 +420,22 @@ def test_mag_windowed_std_covers_the_error_over_seeds(monkeypatch):
     # measured RMS of error/std 0.40 (the windowed std is conservative, ~2.5x the spread): the
     # band fails a std too narrow and one much wider than that
     assert 0.2 < np.sqrt(np.mean(z**2)) < 0.8, np.round(z, 2)
+
+
+def test_ahrs_lag_bound_is_the_efficient_estimates_spread():
+    """``gins.sim.bounds``: over 40 seeds of a 250 s trolley rectangle (paper's AHRS errors, 10 Hz)
+    the errors of the exact GLS of the lag on the simulator's noise model have the spread the bound
+    gives (the bound's noise model is the simulator's): measured RMS error / bound 0.81 (bound
+    18.9 ms; the same noise generator over 3000 seeds: 0.9996, batches of 200 0.85-1.12, seeds 0-199
+    the lowest), band 0.65-1.35 (a bound 1.5 times too wide or narrow fails). The lag alone, all else
+    known: within 1 % of it (0.998)."""
+    from gins.sim.bounds import ahrs_lag_crb_s, ahrs_lag_gls_error_s
+
+    err, crb = [], []
+    for seed in range(40):
+        lg = simulate("trolley-rect", duration=250, seed=seed, imu_rate=10, aiding_rate=10, clean=False)
+        err.append(ahrs_lag_gls_error_s(lg))
+        crb.append(ahrs_lag_crb_s(lg))
+    ratio = np.sqrt(np.mean(np.square(err))) / np.mean(crb)
+    assert 0.65 < ratio < 1.35, ratio
+    assert 0.99 < ahrs_lag_crb_s(lg, nuisances=False) / crb[-1] <= 1.0
