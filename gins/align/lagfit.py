@@ -36,13 +36,16 @@ MAX_ITER = 30
 # transport rate, ~7e-5) and a gyro bias (a MEMS part's turn-on bias, ~1e-3)
 FRAME_RATE_PRIOR = 1e-4
 GYRO_BIAS_PRIOR = 1e-2
-BIN_S = 0.2        # s: residuals are compared as means over bins this long (or one sample)
-# s: the magnetometer's bins (``_fit_mag_span``). Its residual is the gyro integration's random walk
-# (AR(1) coefficient ~0.99 at 0.2 s) plus the sensor's white noise, which the AR(1) whitening, close
-# to a difference, amplifies: over 0.2 s bins that noise made the lag's spread (align_bench clean-10,
-# 20 seeds: RMS 6.0 ms, 2.2 ms with 0.5 s bins; 1 s bins: 1.9 ms over 8); the bin mean is the same
-# linear filter on the data and the model, so it loses only information above ~1 Hz
-MAG_BIN_S = 0.5
+# s: residuals are compared as means over bins this long (or one sample). The magnetometer's residual
+# is the gyro integration's random walk (AR(1) coefficient ~0.99 at 0.2 s) plus the sensor's white
+# noise, which the AR(1) whitening, close to a difference, amplifies: over 0.2 s bins that noise made
+# the lag's spread (align_bench clean-10, 20 seeds: RMS 6.0 ms, 2.2 ms with 0.5 s bins; 1 s bins:
+# 1.9 ms over 8). The AHRS's, over 0.2 s bins, left the estimate off the efficient one (the exact
+# GLS of the lag on the simulator's own noise model, benchmarks/align_bench.py's bound): RMS of the
+# difference 2.2 ms on paper-50 and 4.6 ms on paper-10 over 12 seeds, 0.9 ms with 0.5 s bins (0.7
+# with 1 s). The bin mean is the same linear filter on the data and the model, so it loses only
+# information above ~1 Hz
+BIN_S = 0.5
 REWEIGHT = (3, 5)   # iterations at which the AR(1) coefficients and the robust weights are re-estimated
 WINDOW_S = 900.0   # s: records of 2.5 of these or more are fitted by windows (``_by_windows``)
 
@@ -149,7 +152,7 @@ def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFi
     U, _, Vt = np.linalg.svd(np.einsum("kij,klj->il", C_a, C))
     C_n0 = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
     rho = np.zeros(3)
-    w8 = None
+    w8 = scale = None
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
     converged = False
     lag_step = _LagSteps()
@@ -168,11 +171,13 @@ def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFi
         if it in REWEIGHT:
             rho = lsq.ar1(eb, bins.t, bins.width)
             w8 = _robust_weights(eb, bins.t, rho, bins.width)
+            scale = lsq.component_scale(eb, bins.t, rho, bins.width, w8)
         k = 2 if drift else 1
         ps = np.r_[np.full(k + 3, np.inf), np.full(3, FRAME_RATE_PRIOR), np.full(3, GYRO_BIAS_PRIOR),
                    np.full(3, np.inf)]
         cur = np.r_[np.zeros(k + 3), wn, b, np.zeros(3)]
-        st = lsq.gauss_newton_step(eb, Jb, bins.t, rho, bins.width, weights=w8, prior_std=ps, current=cur)
+        st = lsq.gauss_newton_step(eb, Jb, bins.t, rho, bins.width, weights=w8, prior_std=ps, current=cur,
+                                   scale=scale)
         proposed = st.delta
         x = proposed.copy()
         x[0] = lag_step(x[0])
@@ -339,7 +344,7 @@ def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
     scale = float(np.median(np.linalg.norm(m, axis=1))) or 1.0
     m = m / scale
     n = len(t)
-    bins = lsq.Bins(t, max(MAG_BIN_S, 1.01 * float(np.median(np.diff(t)))))
+    bins = lsq.Bins(t, max(BIN_S, 1.01 * float(np.median(np.diff(t)))))
     mb = bins.mean(m)
     nb = len(bins.t)
     tm = float(np.mean(t))

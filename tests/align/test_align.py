@@ -59,8 +59,10 @@ def test_offsets_clean_fast_aiding():
 def test_offset_std_covers_the_error(rates):
     """Over 20 seeds (paper-level AHRS errors), AHRS and magnetometer at 10 Hz and at 50 Hz:
     |error| < 2 std in at least 18, and the normalized errors' RMS between 0.5 and 1.5 (a std too
-    wide fails as well as one too narrow). Measured at 50 Hz over 200 s: AHRS RMS 5.6 ms (std
-    7.1 ms), magnetometer 2.4 ms (std 3.0 ms), 20 of 20 inside 2 std."""
+    wide fails as well as one too narrow). Measured: at 10 Hz over 200 s, AHRS RMS 6.8 ms (mean std
+    6.5 ms, the lag's Cramer-Rao bound 6.15 ms), 19 of 20, RMS of error/std 1.09; magnetometer 2.2 ms
+    (std 2.0 ms), 19 of 20, 1.00; at 50 Hz over 120 s, AHRS 9.1 ms (std 8.0 ms, bound 8.0 ms), 19 of
+    20, 1.13; magnetometer 1.1 ms (std 1.9 ms), 20 of 20, 0.58."""
     z: dict[str, list] = {}
     for seed in range(20):
         lg = simulate(COVERAGE_SCENARIO, seed=seed, clean=False, **{**COVERAGE_KW, **rates})
@@ -72,6 +74,30 @@ def test_offset_std_covers_the_error(rates):
         v = np.abs(np.array(v))
         assert np.count_nonzero(v < 2) >= 18, (name, np.round(v, 2))
         assert 0.5 < np.sqrt(np.mean(v**2)) < 1.5, (name, np.round(v, 2))
+
+
+def test_ahrs_std_honest_against_the_lag_bound():
+    """The paper's AHRS errors at 50 Hz on a 250 s trolley rectangle (two turns), 10 seeds, the AHRS
+    alone estimated: every reported std at least 0.8 of the lag's Cramer-Rao bound (an honest std is
+    not below it: ``gins.sim.bounds``), their mean at most 1.5 of it (one too wide fails), |error| <
+    2 std in at least 9 and the RMS of error/std within 0.6-1.25. Measured: std/bound 0.93-1.35
+    (mean 1.04), RMS of error/std 0.86, 10 of 10. Before (the whitened heading and tilt residuals
+    pooled into one variance, the bin means' lag-1 correlation left out): std/bound 0.61-3.33, 7 of 10
+    below 0.7, RMS of error/std 1.34, 8 of 10."""
+    from gins.sim.bounds import ahrs_lag_crb_s
+
+    ratio, z = [], []
+    for seed in range(10):
+        lg = simulate("trolley-rect", duration=250, seed=seed, imu_rate=100, aiding_rate=50, clean=False)
+        truth = json.loads(lg.meta["sim.true_offsets_s"])
+        e = estimate_offsets(lg, given={"mag": truth["mag"], "gps": truth["gps"]})["ahrs"]
+        ratio.append(e.std_s / ahrs_lag_crb_s(lg))
+        z.append((e.offset_s - truth["ahrs"]) / e.std_s)
+    ratio, z = np.array(ratio), np.abs(np.array(z))
+    assert ratio.min() > 0.8, np.round(ratio, 2)
+    assert ratio.mean() < 1.5, np.round(ratio, 2)
+    assert np.count_nonzero(z < 2) >= 9, np.round(z, 2)
+    assert 0.6 < np.sqrt(np.mean(z**2)) < 1.25, np.round(z, 2)
 
 
 def test_drift_and_offset_consistent():
@@ -377,8 +403,8 @@ def test_mag_fit_converges_on_stamps_at_gyro_samples(caplog, monkeypatch):
                   clean=False)
     truth = json.loads(lg.meta["sim.true_offsets_s"])
     given = {"ahrs": truth["ahrs"], "gps": truth["gps"]}
-    for bins, std_max in ((lagfit.MAG_BIN_S, 0.007), (0.2, 0.014)):
-        monkeypatch.setattr(lagfit, "MAG_BIN_S", bins)
+    for bins, std_max in ((lagfit.BIN_S, 0.007), (0.2, 0.014)):
+        monkeypatch.setattr(lagfit, "BIN_S", bins)
         caplog.clear()
         with caplog.at_level("WARNING"):
             e = estimate_offsets(lg, given=given)["mag"]
