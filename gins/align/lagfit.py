@@ -79,7 +79,9 @@ class _LagSteps:
 
 
 def _small(x: np.ndarray, st: lsq.Step, drift: bool) -> bool:
-    """The lag (and drift) steps are negligible against their uncertainty."""
+    """The lag (and drift) steps are negligible against their uncertainty. A fit has converged after two
+    such steps in a row: one alone can come while the other unknowns still move the lag (paper-10, seed
+    5: a lag step of 0.032 ms, 0.008 std, then -2.2 ms and +1.1 ms as the gyro bias settled)."""
     ok = abs(x[0]) < max(1e-7, 0.01 * st.std(0))
     return ok and (not drift or abs(x[1]) < max(1e-11, 0.01 * st.std(1)))
 
@@ -154,7 +156,7 @@ def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFi
     rho = np.zeros(3)
     w8 = scale = None
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
-    converged = False
+    converged = small = False
     lag_step = _LagSteps()
     for it in range(1, MAX_ITER + 1):
         tq, dtd = _times(t, o, d)
@@ -191,7 +193,8 @@ def _fit_ahrs_span(t_imu, gyro, t, C_a, o0: float, drift: bool = False) -> LagFi
         if np.any(db != 0):
             b = b + db
             g = GyroAttitude(t_imu, gyro, b)
-        if it > REWEIGHT[-1] and _small(proposed, st, drift):
+        small, was_small = _small(proposed, st, drift), small
+        if it > REWEIGHT[-1] and small and was_small:
             converged = True
             break
     return _finish(o, d, st, n, it, converged, drift)
@@ -356,7 +359,7 @@ def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
     rho = np.zeros(3)
     w8 = None
     ones = np.ones((nb, 1))
-    converged = False
+    converged = small = False
     lag_step = _LagSteps()
     for it in range(1, MAX_ITER + 1):
         tq, dtd = _times(t, o, d)
@@ -408,7 +411,8 @@ def _fit_mag_span(t_imu, gyro, t, m, o0: float, drift: bool = False) -> LagFit:
         if np.any(db != 0):
             b = b + db
             g = GyroAttitude(t_imu, gyro, b)
-        if it > REWEIGHT[-1] and _small(proposed, st, drift):
+        small, was_small = _small(proposed, st, drift), small
+        if it > REWEIGHT[-1] and small and was_small:
             converged = True
             break
     return _finish(o, d, st, n, it, converged, drift)
@@ -453,7 +457,7 @@ def fit_gps(dr: DeadReckoning, t, p, o0: float, drift: bool = False) -> LagFit:
     rho = np.zeros(2)
     w8 = None
     I2 = np.broadcast_to(np.eye(2), (n, 2, 2))
-    converged = False
+    converged = small = False
     for it in range(1, MAX_ITER + 1):
         tq, dtd = _times(t, o, d)
         P, v = dr.at(tq)
@@ -480,7 +484,8 @@ def fit_gps(dr: DeadReckoning, t, p, o0: float, drift: bool = False) -> LagFit:
         a += x[k + 2]
         bb += x[k + 3]
         c = c + x[k + 4:k + 6]
-        if it > REWEIGHT[-1] and _small(x, st, drift):
+        small, was_small = _small(x, st, drift), small
+        if it > REWEIGHT[-1] and small and was_small:
             converged = True
             break
     return _finish(o, d, st, n, it, converged, drift)

@@ -465,3 +465,14 @@ def test_ahrs_lag_bound_is_the_efficient_estimates_spread():
     ratio = np.sqrt(np.mean(np.square(err))) / np.mean(crb)
     assert 0.65 < ratio < 1.35, ratio
     assert 0.99 < ahrs_lag_crb_s(lg, nuisances=False) / crb[-1] <= 1.0
+
+
+def test_lag_fit_converged_only_after_two_small_steps():
+    """Trolley rectangle 600 s, the paper's errors, magnetometer 10 Hz (align_bench paper-10, seed 5): a
+    lag step of 0.032 ms (0.008 std) at the 6th iteration was taken for convergence while the gyro
+    bias still moved the lag by -2.2 and +1.1 ms: error +2.78 ms. With two small steps in a row
+    required: +0.93 ms after 13 iterations. Tolerance 1.9 ms."""
+    lg = simulate("trolley-rect", duration=600, seed=5, imu_rate=100, aiding_rate=10, clean=False)
+    truth = json.loads(lg.meta["sim.true_offsets_s"])
+    e = estimate_offsets(lg, given={"ahrs": truth["ahrs"], "gps": truth["gps"]})["mag"]
+    assert abs(e.offset_s - truth["mag"]) < 0.0019, (e.offset_s - truth["mag"], e.std_s)
