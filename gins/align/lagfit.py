@@ -41,7 +41,7 @@ GYRO_BIAS_PRIOR = 1e-2
 # noise, which the AR(1) whitening, close to a difference, amplifies: over 0.2 s bins that noise made
 # the lag's spread (align_bench clean-10, 20 seeds: RMS 6.0 ms, 2.2 ms with 0.5 s bins; 1 s bins:
 # 1.9 ms over 8). The AHRS's, over 0.2 s bins, left the estimate off the efficient one (the exact
-# GLS of the lag on the simulator's own noise model, benchmarks/align_bench.py's bound): RMS of the
+# GLS of the lag on the simulator's own noise model, gins.sim.bounds): RMS of the
 # difference 2.2 ms on paper-50 and 4.6 ms on paper-10 over 12 seeds, 0.9 ms with 0.5 s bins (0.7
 # with 1 s). The bin mean is the same linear filter on the data and the model, so it loses only
 # information above ~1 Hz
