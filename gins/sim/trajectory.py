@@ -54,14 +54,30 @@ class Channel:
         return float(self(np.atleast_1d(np.asarray(t, float)))[0][0])
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Value and first derivative at times t [s]."""
+        """Value and first derivative at times t [s].
+
+        A step is evaluated only over the times it is under way: before it its term is 0, after it
+        ``change`` (smoothstep7 is exactly 0 and 1 there), added in the same order as over the
+        whole array, so the sums are the same bit for bit; a day-long glider mission's hundreds of
+        steps over millions of samples no longer cost steps x samples (issue 14). Times that are
+        not sorted take the whole array for each step."""
         t = np.asarray(t, dtype=float)
         v = np.full_like(t, self.base) + self.rate * t
         d = np.full_like(t, self.rate)
+        ordered = t.ndim == 1 and bool(np.all(t[1:] >= t[:-1]))
         for t0, dur, change in self.steps:
-            s, ds = smoothstep7((t - t0) / dur)
-            v += change * s
-            d += change * ds / dur
+            if not ordered:
+                s, ds = smoothstep7((t - t0) / dur)
+                v += change * s
+                d += change * ds / dur
+                continue
+            # t > t0 from a; from b on, t >= t0 + 2 dur: (t - t0) / dur clips to 1 whatever its rounding
+            a = int(np.searchsorted(t, t0, side="right"))
+            b = max(int(np.searchsorted(t, t0 + 2.0 * dur, side="left")), a)
+            s, ds = smoothstep7((t[a:b] - t0) / dur)
+            v[a:b] += change * s
+            v[b:] += change
+            d[a:b] += change * ds / dur
         for a, f, ph in self.sines:
             w = 2 * np.pi * f
             v += a * np.sin(w * t + ph)
