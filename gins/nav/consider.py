@@ -52,7 +52,9 @@ class DiveFlight:
     """Over each dive's underwater rows of the forward solution: the mean current and its std, the
     mean of w / cos^2 gamma and of w / (sin gamma cos gamma) (east, north) and of tan gamma; and the
     forward current at the first row at or after the dive's last fix (``t_end``: the filter has then
-    seen the surfacing fix)."""
+    seen the surfacing fix). The chunks come in time order: a dive's rows not yet summed (fewer than
+    ``BLOCK``) are held until the first chunk past its end, so that what is held does not grow with
+    the number of dives."""
 
     BLOCK = 4096   # rows: sums are made a fixed block of a dive's rows at a time, so that they do not
     # depend on how the solution is cut into chunks (to the bit)
@@ -72,7 +74,9 @@ class DiveFlight:
             blk = rows[a:min(a + self.BLOCK, cut)]
             self._sum[i] += np.nansum(blk, axis=0)
             self._n[i] += (~np.isnan(blk)).sum(axis=0)
-        self._pending[i] = [rows[cut:]] if cut < len(rows) else []
+        # a copy (in the layout of the view: the sums take the same loops, to the bit): a view would
+        # keep the chunk it came from alive, a chunk for every dive of the log
+        self._pending[i] = [rows[cut:].copy(order="K")] if cut < len(rows) else []
 
     @property
     def sum(self) -> np.ndarray:
@@ -99,6 +103,10 @@ class DiveFlight:
                 w = _rows(df, ("v_e", "v_n"), sel) - cur[:, :2]
                 sec2, f_aoa, tan_g = glide_sensitivities(w, _col(df, "v_u")[sel])
                 self._add(i, np.column_stack([cur, w * sec2[:, None], w * f_aoa[:, None], tan_g]))
+            if self._pending[i] and len(tn) and tn[-1] > d.t_up:
+                # past the dive (the chunks come in time order): its last rows summed now, as the
+                # flush at the end would sum them, so that nothing is held for a finished dive
+                self._add(i, np.zeros((0, 9)), final=True)
             if np.isnan(self.after[i, 0]):
                 at = np.flatnonzero(tn >= d.t_end)
                 if len(at) and d.t_end > d.t_up:

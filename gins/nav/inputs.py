@@ -274,9 +274,10 @@ def from_parquet(folder, scratch: Scratch) -> FilterInput:
 
 
 def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> FilterInput | None:
-    """The filter's input from an MCAP file, read a chunk at a time (``gins.io.mcap_log.stream_mcap``):
-    the IMU and the magnetometer go into ``scratch``'s tables, the small streams are kept whole
-    (their columns the filter reads), any other stream only for its first stamp.
+    """The filter's input from an MCAP file, read a chunk at a time (``gins.io.mcap_log.stream_mcap_columns``:
+    numpy columns, each chunk's rows of a stream as a ``Frame``, no pandas): the IMU and the
+    magnetometer go into ``scratch``'s tables, the small streams are kept whole (their columns the
+    filter reads), any other stream only for its first stamp.
 
     None for a damaged file whose messages did not come in file order (a chunk that declared
     their channel was lost, the summary declared it): read it whole instead (``from_log``)."""
@@ -288,7 +289,9 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
     firsts: list[int] = []
     state = {"windowed": True, "mag_last": None, "ahrs_last": None}
 
-    def on_rows(stream: str, df: pd.DataFrame) -> None:
+    def on_piece(stream: str, cols: dict[str, np.ndarray]) -> None:
+        cols.pop("_log_time")
+        df = Frame(cols)
         t = df["t"].to_numpy()
         firsts.append(int(t.min()))
         if stream == "imu":
@@ -311,9 +314,9 @@ def from_mcap(path, scratch: Scratch, topics: dict[str, str] | None = None) -> F
             small.setdefault(stream, []).append(Frame({c: kept[c].to_numpy() for c in kept.columns}))
 
     import gins.io
-    from gins.io.mcap_log import stream_mcap
+    from gins.io.mcap_log import stream_mcap_columns
 
-    lg = stream_mcap(path, on_rows, topics, ignore_crc=gins.io.IGNORE_CRC)   # as read_log: --ignore-crc
+    lg = stream_mcap_columns(path, on_piece, topics, ignore_crc=gins.io.IGNORE_CRC)   # as read_log: --ignore-crc
     if lg.late:
         imu.close()
         mag.close()

@@ -272,6 +272,35 @@ def test_window_aiding_is_not_kept_alive(glider):
     assert ref() is None
 
 
+def test_dive_flight_holds_nothing_for_finished_dives():
+    """DiveFlight's sums over each dive's rows come a fixed block at a time; the rows of a dive not
+    yet summed are copies (a view would keep its whole chunk of the solution alive) and are summed
+    once a chunk passes the dive's end: what is held does not grow with the number of dives (a day
+    of dives held a chunk each), and the sums are those of one chunk (to 1e-12: a block's sum may
+    take another loop when the rows are cut elsewhere; the same cuts give the same bits as the
+    sums made at the end, checked against the code before)."""
+    from gins.nav.consider import DiveFlight
+    from gins.nav.dives import Dive
+
+    rng = np.random.default_rng(3)
+    n = 60_000
+    t = np.arange(n, dtype=np.int64) * 10_000_000   # 100 Hz
+    dvs = [Dive(i + 1, int(t[a]), int(t[b]) + 1, int(t[a]), int(t[b]), 100.0)
+           for i, (a, b) in enumerate([(1_000, 15_321), (20_000, 31_007), (40_000, 51_999)])]
+    cols = {"t": t, **{c: rng.standard_normal(n) for c in ("current_e", "current_n", "current_e_std",
+                                                           "current_n_std", "v_e", "v_n", "v_u")}}
+    whole = DiveFlight(dvs)
+    whole.feed(cols)
+    pieces = DiveFlight(dvs)
+    for a in range(0, n, 7_777):
+        pieces.feed({c: v[a:a + 7_777].copy() for c, v in cols.items()})
+        done = [i for i, d in enumerate(dvs) if t[min(a + 7_777, n) - 1] > d.t_up]
+        assert all(pieces._pending[i] == [] for i in done)
+        assert all(p.base is None for held in pieces._pending for p in held)
+    np.testing.assert_allclose(pieces.sum, whole.sum, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(pieces.n, whole.n)
+
+
 def test_memory_table_is_a_copy():
     t = MemoryTable({"x": np.float64}, {"x": np.arange(5.0)})
     a = t.read(0, 5)["x"]
@@ -330,10 +359,10 @@ def test_mcap_input_streamed_equals_log(glider, tmp_path, chunk_bytes, monkeypat
     if chunk_bytes == 2048:
         assert len(chans) > 500 and sum(len(c) >= 3 for c in chans) > len(chans) // 2
     pieces = []
-    real = mcap_log.stream_mcap
-    monkeypatch.setattr(mcap_log, "stream_mcap",
-                        lambda path, on_rows, topics=None, **kw:
-                        real(path, lambda s, df: (pieces.append(s), on_rows(s, df)), topics, **kw))
+    real = mcap_log.stream_mcap_columns
+    monkeypatch.setattr(mcap_log, "stream_mcap_columns",
+                        lambda path, on_piece, topics=None, **kw:
+                        real(path, lambda s, cols: (pieces.append(s), on_piece(s, cols)), topics, **kw))
     a = inputs.from_log(read_log(p))
     with Scratch(tmp_path / "sc") as sc:
         b = inputs.from_mcap(p, sc)
@@ -401,20 +430,22 @@ def test_mcap_metadata_by_the_index(glider, tmp_path):
     assert mcap_metadata(tmp_path / "cut.mcap") is None
 
 
-def test_cli_process_on_parquet_imports_no_pandas(glider, tmp_path):
-    """gins process --smooth on an aligned Parquet folder (a glider log: dives, the current, the
-    smoother) reads, filters and writes without pandas (some 0.3 s of its start-up): numpy columns
-    (gins.io.frame), IGRF without ppigrf's pandas (gins.igrf)."""
+@pytest.mark.parametrize("aligned", ["al", "al.mcap"])
+def test_cli_process_on_parquet_imports_no_pandas(glider, tmp_path, aligned):
+    """gins process --smooth on an aligned Parquet folder or MCAP file (a glider log: dives, the
+    current, the smoother) reads, filters and writes without pandas (some 0.3 s of its start-up, and
+    on MCAP some 40 MB of its peak memory): numpy columns (gins.io.frame), IGRF without ppigrf's
+    pandas (gins.igrf)."""
     import os
     import subprocess
     import sys
 
-    write_log(glider, tmp_path / "al")
+    write_log(glider, tmp_path / aligned)
     prof = ROOT / "calibration" / "estimated.toml"
     code = ("import sys; from gins.cli.main import cli\n"
             "try:\n    cli.main(sys.argv[1:], standalone_mode=False)\nexcept SystemExit:\n    pass\n"
             "print('pandas loaded' if 'pandas' in sys.modules else 'no pandas')")
-    r = subprocess.run([sys.executable, "-c", code, "-q", "process", str(tmp_path / "al"), "-p", str(prof), "-o",
+    r = subprocess.run([sys.executable, "-c", code, "-q", "process", str(tmp_path / aligned), "-p", str(prof), "-o",
                         str(tmp_path / "nav"), "--smooth"], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert r.returncode == 0, r.stderr
