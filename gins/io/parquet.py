@@ -127,7 +127,16 @@ class StreamWriter:
                 from concurrent.futures import ThreadPoolExecutor
 
                 self._pool = ThreadPoolExecutor(1, thread_name_prefix="gins-parquet")
-            self._pending = self._pool.submit(self._w.write_table, rows, row_group_size=len(rows))
+            self._pending = self._pool.submit(self._write_group, rows)
+
+    def _write_group(self, rows: pa.Table) -> None:
+        """One row group into the file (the writing thread), then the memory its making freed given
+        back (``gins.io.memory``: a long run's resident set does not creep)."""
+        from gins.io.memory import release_free_memory
+
+        self._w.write_table(rows, row_group_size=len(rows))
+        del rows
+        release_free_memory()
 
     def _wait(self) -> None:
         """Wait for the row group in flight; its error, if any, raised here."""

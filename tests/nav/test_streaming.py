@@ -301,6 +301,32 @@ def test_dive_flight_holds_nothing_for_finished_dives():
     np.testing.assert_array_equal(pieces.n, whole.n)
 
 
+def test_parquet_writer_gives_freed_memory_back(tmp_path, monkeypatch):
+    """The solution's writer hands the allocators' free pages back after each row group (glibc's
+    malloc_trim, pyarrow's pool): without it the holes left by a long run's chunks made the peak
+    resident set of a 24 h log 12-15 % above a 1 h one's (benchmarks/memory_bench.py)."""
+    from gins.io import memory
+    from gins.io import parquet as pqio
+
+    calls = []
+    monkeypatch.setattr(memory, "release_free_memory", lambda: calls.append(1))
+    monkeypatch.setattr(pqio, "ROW_GROUP_ROWS", 1000)
+    w = pqio.StreamWriter(tmp_path / "x.parquet")
+    for a in range(0, 5500, 500):
+        w.write({"t": np.arange(a, a + 500, dtype=np.int64), "x": np.arange(a, a + 500) * 0.5})
+    w.close("x")
+    assert len(calls) == 6   # five row groups of 1,000 rows, and the last 500
+    assert pq_rows(tmp_path / "x.parquet") == 5500
+    monkeypatch.undo()
+    memory.release_free_memory()   # the real one: callable here, whatever the C library
+
+
+def pq_rows(path) -> int:
+    import pyarrow.parquet as pq
+
+    return pq.ParquetFile(path).metadata.num_rows
+
+
 def test_memory_table_is_a_copy():
     t = MemoryTable({"x": np.float64}, {"x": np.arange(5.0)})
     a = t.read(0, 5)["x"]
