@@ -11,9 +11,12 @@ the MCAP file to a Parquet folder).
         [--input parquet mcap] [--modes no-smooth smooth] [--cache /tmp/gins-membench]
 
 The logs are simulated once (``gins simulate glider-sawtooth``, then ``gins align``), converted
-to MCAP (``gins convert``: the aligned log, zstd chunks of 1 MiB) and kept in the cache folder
-(24 h: some 180 MB of Parquet, 1.4 GB of MCAP; simulating it takes some 5 GB of memory for a
-few minutes). Target (issue 14): at most 500 MB for any length, smoother included.
+to MCAP (``gins convert``: the aligned log, zstd chunks of 1 MiB) and kept in the cache folder.
+24 h (measured, load 6 on the two cores): 182 MB of Parquet, 471 MB of MCAP; the simulator makes
+it whole in memory, 34-38 s of CPU and a 4.9-5.4 GB peak (its trajectory's smooth steps are
+evaluated only where they change, else the quadrature over a day's 75 pitch steps alone took
+minutes); ``gins align`` 17 s of CPU and 1.1 GB, ``gins convert`` 19 s and 0.3 GB.
+Target (issue 14): at most 500 MB for any length, smoother included.
 """
 
 from __future__ import annotations
