@@ -320,3 +320,21 @@ def test_glider_noimu_cli(tmp_path, run):
         assert code == 2 and word in err and not (tmp_path / "y.mcap").exists()
     code, _, err = run("simulate", "trolley-line", "-o", tmp_path / "z.mcap", "--aoa", 2)
     assert code == 2 and "glider" in err
+
+
+def test_channel_steps_only_where_under_way():
+    """A channel evaluates each smooth step only over the sorted times it is under way (a day-long
+    glider mission has hundreds of steps over millions of samples): the same values and
+    derivatives, bit for bit, as every step over every time (the order the unsorted times take)."""
+    from gins.sim.trajectory import Channel
+
+    rng = np.random.default_rng(7)
+    ch = Channel(0.3, rate=1e-4).sine(0.01, 1 / 97)
+    for t0 in np.sort(rng.uniform(0, 5000, 60)):
+        ch.step(t0, float(rng.uniform(0.5, 90)), float(rng.normal()))
+    t = np.concatenate([[0.0, 0.0], np.sort(rng.uniform(-10, 5100, 20_000)), [5100.0]])
+    order = rng.permutation(len(t))
+    v, d = ch(t)
+    v_all, d_all = ch(t[order])   # not sorted: every step over every time
+    np.testing.assert_array_equal(v[order], v_all)
+    np.testing.assert_array_equal(d[order], d_all)
