@@ -43,7 +43,7 @@ BENCHES: dict[str, tuple[str, list[str], int]] = {
     "mission": ("gins pipeline on a 200-dive Seaglider mission (dr), against the basestation's linear DR",
                 ["benchmarks/mission_bench.py", "--dives", "200", "--jobs", "2"], 2),
     "memory": ("peak memory of gins process against log length (Parquet and MCAP input, with and without the "
-               "smoother), against a one-minute log", ["benchmarks/memory_bench.py", "--hours", "1", "6"], 12),
+               "smoother), against a one-minute log", ["benchmarks/memory_bench.py", "--hours", "1", "6", "24"], 17),
     "memory_convert": ("peak memory of gins convert against log length (Parquet folder to MCAP, MCAP to Parquet), "
                        "against a one-minute log",
                        ["benchmarks/memory_bench.py", "--command", "convert", "--hours", "1", "6"], 8),

@@ -271,9 +271,10 @@ def test_naive_dead_reckoning_known_track():
 #: 54 and 47.95, 7.417, 9; then the gating recovery made to inflate the covariance along what the
 #: measurement sees, not every state it touches: 48.52, 7.456, 92 and 37.89, 7.363, 5; then the
 #: curvature noise kept on its own body axis and the tilt's second w_ie x v (issue 13, session 9):
-#: these, benchmarks/husky_bench.py)
-EAST_2, NORTH_2, GATED_2 = 48.90, 7.520, 88
-EAST_10, NORTH_10, GATED_10 = 38.00, 7.481, 9
+#: 48.90, 7.520, 88 and 38.00, 7.481, 9; then the AHRS clock-offset fit's 0.5 s bins and
+#: per-component weights (the aligned bag's offsets move): these, benchmarks/husky_bench.py)
+EAST_2, NORTH_2, GATED_2 = 48.70, 7.731, 86
+EAST_10, NORTH_10, GATED_10 = 38.10, 7.481, 9
 
 
 @pytest.fixture(scope="module")
