@@ -325,15 +325,20 @@ def test_glider_noimu_cli(tmp_path, run):
 def test_channel_steps_only_where_under_way():
     """A channel evaluates each smooth step only over the sorted times it is under way (a day-long
     glider mission has hundreds of steps over millions of samples): the same values and
-    derivatives, bit for bit, as every step over every time (the order the unsorted times take)."""
+    derivatives, bit for bit, as every step over every time (the order the unsorted times take).
+    Steps start before the first time and end after the last, and a time falls exactly on a step's
+    start and on its end."""
     from gins.sim.trajectory import Channel
 
     rng = np.random.default_rng(7)
     ch = Channel(0.3, rate=1e-4).sine(0.01, 1 / 97)
-    for t0 in np.sort(rng.uniform(0, 5000, 60)):
+    for t0 in np.sort(rng.uniform(-200, 5200, 60)):
         ch.step(t0, float(rng.uniform(0.5, 90)), float(rng.normal()))
-    t = np.concatenate([[0.0, 0.0], np.sort(rng.uniform(-10, 5100, 20_000)), [5100.0]])
+    t0, dur, _ = ch.steps[30]
+    t = np.sort(np.concatenate([[0.0, 0.0, t0, t0 + dur], rng.uniform(-10, 5100, 20_000), [5100.0]]))
+    assert np.all(np.diff(t) >= 0)   # sorted: the path under test (unsorted times take every step)
     order = rng.permutation(len(t))
+    assert not np.all(np.diff(t[order]) >= 0)
     v, d = ch(t)
     v_all, d_all = ch(t[order])   # not sorted: every step over every time
     np.testing.assert_array_equal(v[order], v_all)
