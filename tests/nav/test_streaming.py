@@ -321,6 +321,38 @@ def test_parquet_writer_gives_freed_memory_back(tmp_path, monkeypatch):
     memory.release_free_memory()   # the real one: callable here, whatever the C library
 
 
+@pytest.mark.parametrize("case", ["darwin", "win32", "no libc", "musl"])
+def test_release_free_memory_elsewhere_does_nothing(monkeypatch, case):
+    """Without glibc's malloc_trim (macOS, Windows, a C library that cannot be loaded, musl: no
+    such symbol) the call does nothing and raises nothing."""
+    import ctypes
+    import sys
+
+    from gins.io import memory
+
+    class NoTrim:   # a C library without malloc_trim (musl)
+        def __init__(self, *a, **k):
+            pass
+
+        def __getattr__(self, name):
+            raise AttributeError(name)
+
+    def no_libc(*a, **k):
+        raise OSError("cannot load")
+
+    if case in ("darwin", "win32"):
+        monkeypatch.setattr(sys, "platform", case)
+    else:
+        monkeypatch.setattr(sys, "platform", "linux")
+        monkeypatch.setattr(ctypes, "CDLL", no_libc if case == "no libc" else NoTrim)
+    memory._malloc_trim.cache_clear()
+    try:
+        assert memory._malloc_trim() is None
+        memory.release_free_memory()
+    finally:
+        memory._malloc_trim.cache_clear()
+
+
 def pq_rows(path) -> int:
     import pyarrow.parquet as pq
 
