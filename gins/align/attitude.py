@@ -15,7 +15,7 @@ import numpy as np
 from gins import frames, kernels
 
 # gyro samples below which the integration runs as Python before its compile is cached: some
-# 10 us a sample interpreted, against some 2 s of compile
+# 6 us a sample interpreted, against some 1 s of compile (measured)
 INTERPRET_MAX_SAMPLES = 100_000
 
 

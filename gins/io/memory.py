@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import logging
 import sys
 from functools import cache
+
+log = logging.getLogger(__name__)
 
 
 @cache
@@ -36,9 +39,12 @@ def _malloc_trim():
 def release_free_memory() -> None:
     """Give the allocators' free pages back to the system (glibc malloc, pyarrow's pool when
     pyarrow is loaded); nothing where there is no such call. Costs about a millisecond."""
-    pa = sys.modules.get("pyarrow")
-    if pa is not None:
-        pa.default_memory_pool().release_unused()
-    trim = _malloc_trim()
-    if trim is not None:
-        trim(0)
+    try:   # a hint: nothing it meets may fail the output it follows
+        pa = sys.modules.get("pyarrow")
+        if pa is not None:
+            pa.default_memory_pool().release_unused()
+        trim = _malloc_trim()
+        if trim is not None:
+            trim(0)
+    except Exception:
+        log.debug("release_free_memory failed", exc_info=True)

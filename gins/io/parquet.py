@@ -127,13 +127,17 @@ class StreamWriter:
                 from concurrent.futures import ThreadPoolExecutor
 
                 self._pool = ThreadPoolExecutor(1, thread_name_prefix="gins-parquet")
-            self._pending = self._pool.submit(self._write_group, rows)
+            # in a list the writing thread empties: the executor keeps a task's arguments until it
+            # returns, and the table must be gone before its memory is given back
+            self._pending = self._pool.submit(self._write_group, [rows])
+            del rows
 
-    def _write_group(self, rows: pa.Table) -> None:
-        """One row group into the file (the writing thread), then the memory its making freed given
-        back (``gins.io.memory``: a long run's resident set does not creep)."""
+    def _write_group(self, box: list) -> None:
+        """One row group (``box``'s one table) into the file (the writing thread), then the memory
+        its making freed given back (``gins.io.memory``: a long run's resident set does not creep)."""
         from gins.io.memory import release_free_memory
 
+        rows = box.pop()
         self._w.write_table(rows, row_group_size=len(rows))
         del rows
         release_free_memory()

@@ -57,7 +57,7 @@ class DiveFlight:
     the number of dives."""
 
     BLOCK = 4096   # rows: sums are made a fixed block of a dive's rows at a time, so that they do not
-    # depend on how the solution is cut into chunks (to the bit)
+    # depend much on how the solution is cut into chunks (1.6e-14 relative at 1-row chunks)
 
     def __init__(self, dvs):
         self.dvs = dvs

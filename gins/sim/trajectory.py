@@ -43,6 +43,8 @@ class Channel:
     sines: list[tuple[float, float, float]] = field(default_factory=list)
 
     def step(self, start: float, duration: float, change: float) -> Channel:
+        if not duration > 0:
+            raise ValueError(f"a step's duration must be positive, not {duration}")
         self.steps.append((float(start), float(duration), float(change)))
         return self
 
