@@ -250,3 +250,24 @@ def test_a_first_small_command_compiles_nothing(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "auto" / "nav.parquet").is_file()
     assert not list(cache.rglob("*.nbi"))
+
+
+def test_a_dead_reckoning_run_decides_for_itself(monkeypatch, tmp_path):
+    """``run_filters`` with the dr filter alone makes no decision for it (the INS filters' decision,
+    made on the INS kernel's cache with no work, bound the dead reckoning to Python whatever its
+    size): ``run_dr`` is entered undecided."""
+    from gins.cli import process
+
+    seen = {}
+
+    def fake_dr(lg, prof, opts, surface_drift):
+        seen.update(decided=kernels._decided(), python=kernels.interpreting())
+        raise RuntimeError("stop")
+
+    monkeypatch.setenv(kernels.ENV, "auto")
+    monkeypatch.setattr(kernels, "is_cached", lambda k: False)
+    monkeypatch.setattr(process, "run_dead_reckoning", fake_dr)
+    with pytest.raises(RuntimeError, match="stop"):
+        process.run_filters(object(), {}, ["dr"], None, str(tmp_path / "out"), None, None,
+                            scratch=str(tmp_path / "scratch"))
+    assert seen == {"decided": False, "python": False}

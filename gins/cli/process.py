@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import replace
@@ -95,8 +96,9 @@ def run_filters(lg, prof, filters, opts, out_dir: str, mcap: str | None, inputs,
     if ins:
         inp = lg if isinstance(lg, nav_inputs.FilterInput) else nav_inputs.from_log(lg)
     # the INS filters decide together whether their kernels run as Python (a small log, the compile
-    # cache cold) or compiled: gins.kernels
-    with kernels.kernels_for(inp.imu.n * len(ins) if ins else 0, engine.run_chunk):
+    # cache cold) or compiled: gins.kernels; the dead reckoning decides for itself (run_dr)
+    decide = kernels.kernels_for(inp.imu.n * len(ins), engine.run_chunk) if ins else contextlib.nullcontext()
+    with decide:
         return _run_each(lg, prof, filters, opts, out_dir, mcap, inputs, always_sub, scratch, surface_drift,
                          progress, inp)
 
