@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from gins.kernels import inline, jit
-from gins.nav.mechanization import C_BA, C_P, C_Q, C_V, OMEGA, gravity, quat_to_dcm, radii, rates
+from gins.nav.mechanization import C_BA, C_P, C_Q, C_V, OMEGA, coriolis_rate, gravity, quat_to_dcm, radii, rates
 from gins.nav.small import matmul, matvec
 from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS, VEL
 
@@ -99,11 +99,10 @@ def system_matrix(xc, accel, T_a, T_g, le, n):
     rn, _ = radii(lat)
     wie, wen = rates(lat, h, v)
     f_b = np.empty(3)
-    w2 = np.empty(3)   # 2 w_ie + w_en
+    w2 = coriolis_rate(lat, h, v)   # 2 w_ie + w_en
     w1 = np.empty(3)   # w_ie + w_en
     for i in range(3):   # by element, as ``lin3``
         f_b[i] = accel[i] - xc[C_BA + i]
-        w2[i] = 2.0 * wie[i] + wen[i]
         w1[i] = wie[i] + wen[i]
     f_n = matvec(C, f_b)
     Fpp, dwie_dp, dwen_dp, dwen_dv = position_jacobians(lat, h, v)

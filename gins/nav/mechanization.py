@@ -65,6 +65,27 @@ def rates(lat, h, v):
     return wie, wen
 
 
+@jit
+def coriolis_rate(lat, h, v):
+    """2 omega_ie^n + omega_en^n [rad/s] in ENU at (lat [rad], h [m]) for the velocity v (3,) over the
+    ground [m/s]: the rate whose cross product with v is the Coriolis and transport-rate
+    acceleration of the velocity ODE (``derivative_into`` writes the same in scalars, the hot
+    loop's), the home of the formula for every other use (the error model, the tilt)."""
+    wie, wen = rates(lat, h, v)
+    k = np.empty(3)
+    for i in range(3):   # by element (error_model.lin3)
+        k[i] = 2.0 * wie[i] + wen[i]
+    return k
+
+
+@jit
+def coriolis(lat, h, v):
+    """(2 omega_ie^n + omega_en^n) x v [m/s^2] in ENU: the Coriolis and transport-rate acceleration of
+    the velocity v (3,) over the ground [m/s] at (lat [rad], h [m])."""
+    k = coriolis_rate(lat, h, v)
+    return np.array([k[1] * v[2] - k[2] * v[1], k[2] * v[0] - k[0] * v[2], k[0] * v[1] - k[1] * v[0]])
+
+
 @inline
 def derivative_into(x, gx, gy, gz, ax, ay, az, out):
     """d(nominal)/dt into ``out`` (16,) for nominal x (16,) and raw IMU rate (gx, gy, gz) [rad/s]

@@ -27,6 +27,7 @@ from gins.nav import engine
 from gins.nav.aiding import AidingData, speed_fit_half_ns
 from gins.nav.inputs import FilterInput, LogConstants
 from gins.nav.measurements import REGISTRY, Measurements
+from gins.nav.measurements.base import Z_WIDTH
 from gins.nav.measurements.gps import CODE as GPS_CODE
 from gins.units import NS
 
@@ -245,7 +246,7 @@ class Windows:
             if sel.any():
                 blocks.append((model.code, Measurements(ms.t[sel], ms.z[sel], ms.R[sel])))
         if not blocks:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 3, 3))
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, Z_WIDTH)), np.zeros((0, 3, 3))
         t_all = np.concatenate([ms.t for _, ms in blocks])
         order = np.argsort(t_all, kind="stable")
         kind = np.concatenate([np.full(len(ms.t), code, dtype=np.int64) for code, ms in blocks])[order]

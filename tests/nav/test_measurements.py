@@ -10,12 +10,12 @@ from hypothesis import strategies as st
 
 from gins import frames
 from gins.nav.measurements import REGISTRY, innovation
-from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DECLINATION, MP_DIRECTION_STD, MP_SIZE
+from gins.nav.measurements.base import MP_AOA, MP_AOA_FULL_PITCH, MP_DECLINATION, MP_DIRECTION_STD, MP_SIZE, Z_WIDTH
 from gins.nav.process import ins
 from gins.nav.state import ins_layout
 
 LAY = ins_layout(15, ("CURRENT", "SPEED_SCALE", "AOA", "HEADING_BIAS"))
-Z = {"heading": [2e-5, -1e-5, -4e-5, 0.0], "tilt": [1.0, -0.5, 9.7, 0.4], "dr_velocity": [0.3, 0.0, 0.0, 0.0],
+Z = {"heading": [2e-5, -1e-5, -4e-5, 0.0], "tilt": [1.0, -0.5, 9.7, 0.4, 0.03], "dr_velocity": [0.3, 0.0, 0.0, 0.0],
      "depth": [-48.0, 0.0, 0.0, 0.0], "gps": [0.3 + 2e-6, 1.5 - 3e-6, 0.0, 0.0],
      "ahrs_heading": [np.radians(37.0), 0.0, 0.0, 0.0]}
 
@@ -42,7 +42,8 @@ def test_H_equals_finite_differences(model, pitch):
     mp[MP_DECLINATION], mp[MP_AOA], mp[MP_AOA_FULL_PITCH] = 0.1, np.radians(3), np.radians(10)
     mp[MP_DIRECTION_STD] = 0.01
     x, n = _state(pitch), LAY.n_err
-    z, Rz = np.array(Z[model]), np.eye(3) * 1e-4
+    z, Rz = np.zeros(Z_WIDTH), np.eye(3) * 1e-4
+    z[:len(Z[model])] = Z[model]
     _, H, dim, _ = innovation(code, x, np.zeros(n), LAY.nom, LAY.err, n, z, Rz, mp)
     Hfd = np.zeros((3, n))
     step = np.full(n, 1e-7)
@@ -80,13 +81,17 @@ def test_heading_innovation_wrapped_after_the_error_estimate():
     assert abs(y[0] - expected) < 1e-9
 
 
+@pytest.mark.parametrize("current", [(0.0, 0.0), (0.2, -0.15)])
 @pytest.mark.parametrize("heading_deg", [90.0, 0.0, 225.0])
-def test_tilt_innovation_of_a_vehicle_moving_along_its_body_x_is_zero(heading_deg):
-    """A level vehicle at 0.5 m/s along its body x, no bias: the simulator's specific force
-    f = C^T ((2 w_ie + w_en) x v + g_up) and the raw rate C^T (w_ie + w_en), the tilt compensated
-    with the rate's w x v (``tilt.body_acceleration``) leaves the Earth's rate's other w_ie x v in
-    z, which the innovation takes out (without it: 2.6e-5 m/s^2 at 45.78 deg heading east, about
-    1/20 of a 5e-4 m/s^2 allowance, and the same sign at every epoch of a leg)."""
+def test_tilt_innovation_of_a_vehicle_moving_along_its_body_x_is_zero(heading_deg, current):
+    """A level vehicle at 0.5 m/s through the water along its body x in a constant current c, no
+    bias: the simulator's specific force f = C^T ((2 w_ie + w_en) x v + g_up) for the velocity over
+    the ground v = C (s, 0, 0) + c, and the raw rate C^T (w_ie + w_en). The tilt compensated with
+    the rate's w x (s, 0, 0) (``tilt.body_acceleration``) leaves the rest of the Coriolis
+    acceleration in z, which the innovation takes out with the filter's own v: the Earth's rate's
+    other w_ie x (s, 0, 0) (2.6e-5 m/s^2 at 45.78 deg heading east, the same sign at every epoch
+    of a leg) and the current's (2 w_ie + w_en) x c (3.6e-5 m/s^2 for c = (0.2, -0.15) m/s: the
+    compensation of (s, 0, 0) alone left it)."""
     from gins import earth
     from gins.nav.measurements.tilt import CODE, body_acceleration
 
@@ -96,7 +101,8 @@ def test_tilt_innovation_of_a_vehicle_moving_along_its_body_x_is_zero(heading_de
     x[lay.n("ATT")] = frames.euler_to_quat(np.radians(heading_deg), 0.0, 0.0)
     x[lay.n("POS")] = lat, np.radians(126.68), h
     C = frames.euler_to_dcm(np.radians(heading_deg), 0.0, 0.0)
-    v = C @ np.array([s, 0.0, 0.0])
+    c = np.array([current[0], current[1], 0.0])
+    v = C @ np.array([s, 0.0, 0.0]) + c
     x[lay.n("VEL")] = v
     w_ie, w_en = earth.earth_rate_n(lat), earth.transport_rate_n(lat, h, v)
     f = C.T @ (np.cross(2 * w_ie + w_en, v) + np.array([0.0, 0.0, earth.gravity(lat, h)]))
@@ -109,12 +115,43 @@ def test_tilt_innovation_of_a_vehicle_moving_along_its_body_x_is_zero(heading_de
 
     a_b, _, fit, speed = body_acceleration(Speed, np.zeros(1), w[None])
     assert fit.all()
-    z = np.r_[f - a_b[0], speed[0]]
+    z = np.r_[f - a_b[0], speed[0], 0.0]
     n = lay.n_err
     y = innovation(CODE, x, np.zeros(n), lay.nom, lay.err, n, z, np.eye(3), np.zeros(MP_SIZE))[0]
     assert np.abs(y[:3]).max() < 1e-9
-    # what the old compensation left: (C^T w_ie) x (s, 0, 0)
-    assert np.abs(np.cross(C.T @ w_ie, [s, 0.0, 0.0])).max() > 1e-5
+    # what the compensation of the water-relative motion alone leaves: the Earth's rate's other
+    # (C^T w_ie) x (s, 0, 0) and the current's C^T ((2 w_ie + w_en) x c)
+    left = np.cross(C.T @ w_ie, [s, 0.0, 0.0]) + C.T @ np.cross(2 * w_ie + w_en, c)
+    assert np.abs(left).max() > 1e-5
+
+
+@pytest.mark.parametrize("lead_s", [0.05, -0.05])
+def test_tilt_window_turned_to_its_stamp_with_the_body_rate_against_the_navigation_frame(lead_s):
+    """A level vehicle at rest with a gyro bias, its tilt window's samples half an IMU interval off
+    the stamp (the magnetometer's stamps off the IMU's grid): ``Tilt.prepare`` turns the mean to
+    the stamp with the raw rate, b_g + C^T w_ie here, where the specific force does not turn at all
+    (it turns with the body's rate against the navigation frame, 0). The innovation takes the
+    difference out: y ~ 0 (without: 1.5e-4 m/s^2, the same sign at every epoch whose window sits
+    on the same side of its stamp; it moved the glider's current by +-0.5 m/s without fixes at a
+    tight allowance, as the magnetometer's stamps moved by +-3 us across the IMU's)."""
+    from gins import earth
+    from gins.nav.measurements.tilt import CODE
+
+    lay = ins_layout(15)
+    lat, h = np.radians(45.78), 150.0
+    x = np.zeros(lay.n_nom)
+    C = frames.euler_to_dcm(np.radians(30.0), np.radians(1.0), np.radians(-2.0))
+    x[lay.n("ATT")] = frames.dcm_to_quat(C[None])[0]
+    x[lay.n("POS")] = lat, np.radians(126.68), h
+    bg = np.array([2e-4, -1.5e-4, 3e-4])
+    x[lay.n("BG")] = bg
+    f = C.T @ np.array([0.0, 0.0, earth.gravity(lat, h)])
+    w_raw = bg + C.T @ earth.earth_rate_n(lat)
+    z = np.r_[f - np.cross(w_raw, f) * lead_s, 0.0, lead_s]
+    n = lay.n_err
+    y = innovation(CODE, x, np.zeros(n), lay.nom, lay.err, n, z, np.eye(3), np.zeros(MP_SIZE))[0]
+    assert np.abs(y[:3]).max() < 1e-8
+    assert np.abs(np.cross(w_raw, f) * lead_s).max() > 1e-4   # what the raw rate's turn leaves
 
 
 def test_tilt_still_known_case():

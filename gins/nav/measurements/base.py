@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-Z_WIDTH = 4          # values per measurement (the widest model's)
+Z_WIDTH = 5          # values per measurement (the widest model's: the tilt's)
 # the run's measurement parameters (indices into mp)
 MP_DECLINATION = 0   # magnetic declination [rad], east positive
 MP_AOA = 1           # angle of attack [rad]: the water-relative velocity is the body x axis turned by it

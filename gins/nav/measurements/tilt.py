@@ -19,9 +19,9 @@ import numpy as np
 from gins.kernels import inline
 from gins.nav.error_model import skew
 from gins.nav.measurements.base import MeasurementModel, Measurements, diag_R
-from gins.nav.mechanization import OMEGA, gravity, quat_to_dcm
+from gins.nav.mechanization import coriolis, coriolis_rate, gravity, quat_to_dcm, rates
 from gins.nav.small import matmul, matvec
-from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS
+from gins.nav.state import ATT, BA, BA_RW, BG, BG_RW, POS, VEL
 from gins.units import G0, NS
 
 CODE = 1
@@ -56,7 +56,9 @@ def still(t: np.ndarray, rate: np.ndarray, max_rate: float, hold_ns: float) -> n
 def innovation(x, dx, ln, le, n, z, Rz, mp):
     C = quat_to_dcm(x[ln[ATT]:ln[ATT] + 4])
     p = ln[POS]
-    g_up = np.array([0.0, 0.0, gravity(x[p], x[p + 2])])
+    lat, h = x[p], x[p + 2]
+    v = x[ln[VEL]:ln[VEL] + 3].copy()
+    g_up = np.array([0.0, 0.0, gravity(lat, h)])
     b = x[ln[BA]:ln[BA] + 3].copy()
     if ln[BA_RW] >= 0:
         b += x[ln[BA_RW]:ln[BA_RW] + 3]
@@ -70,17 +72,49 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         bg += x[ln[BG_RW]:ln[BG_RW] + 3]
     y[1] += bg[2] * s
     y[2] -= bg[1] * s
-    # the raw rate holds the Earth's rate once, the Coriolis acceleration 2 w_ie x v twice: the
-    # other (C^T w_ie) x (s, 0, 0) out of y too (w_ie^n = OMEGA (0, cos L, sin L), ENU)
-    w_ie = matvec(Ct, np.array([0.0, OMEGA * np.cos(x[p]), OMEGA * np.sin(x[p])]))
-    y[1] -= w_ie[2] * s
-    y[2] += w_ie[1] * s
+    # the window's mean was turned to the stamp with the raw rate, f - dt w x f (dt = z[4] [s]): the
+    # specific force turns with the body's rate against the navigation frame, w - b_g - C^T w_in
+    # (f^n is nearly constant there), so dt (b_g + C^T w_in) x f back into y, f = C^T g_up
+    # (raw gyro bias and Earth rate: 1.5e-4 m/s^2 at a half-sample lead of 0.05 s)
+    dt = z[4]
+    f = matvec(Ct, g_up)
+    # the raw rate holds the navigation frame's rate w_in = w_ie + w_en, under the water-relative
+    # motion (s, 0, 0) only: (C^T w_in) x (s, 0, 0) back into y, and the Coriolis and transport-rate
+    # acceleration of the whole velocity over the ground, (2 w_ie + w_en) x v, out of it, v the
+    # filter's own (which carries the current: the compensation alone misses 2 w_ie x c)
+    wie, wen = rates(lat, h, v)
+    w_in = np.empty(3)
+    for i in range(3):   # by element (error_model.lin3)
+        w_in[i] = wie[i] + wen[i]
+    w_b = matvec(Ct, w_in)
+    y[1] += w_b[2] * s
+    y[2] -= w_b[1] * s
+    r = np.empty(3)
+    for i in range(3):
+        r[i] = bg[i] + w_b[i]
+    Sf = skew(f)
+    y += dt * matvec(Sf.T, r)   # dt r x f = dt [f x]^T r
+    a_c = coriolis(lat, h, v)
+    y -= matvec(Ct, a_c)
     H = np.zeros((3, n))
     a = le[ATT]
+    # d/d(phi) of each term (C^T u turns by -C^T [u x] phi): -C^T g_up, (C^T w_in) x (s, 0, 0),
+    # -C^T a_c and the lead's dt r x f
+    s_b = np.array([s, 0.0, 0.0])
     Ha = matmul(Ct, skew(g_up))
+    Hw = matmul(matmul(skew(s_b), Ct), skew(w_in))
+    Hc = matmul(Ct, skew(a_c))
+    Hr = matmul(matmul(skew(r), Ct), skew(g_up))
+    Hf = matmul(matmul(Sf, Ct), skew(w_in))
+    for i in range(3):
+        for k in range(3):
+            Ha[i, k] += Hw[i, k] + Hc[i, k] + dt * (Hf[i, k] - Hr[i, k])
+    # d/d(dv) of -C^T (k x v): -C^T [k x] (k's own dependence on v, w_en's 1/R, left out)
+    Hv = matmul(Ct, skew(coriolis_rate(lat, h, v)))
     for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
         for k in range(3):
             H[i, a + k] = Ha[i, k]
+            H[i, le[VEL] + k] = -Hv[i, k]
     for i in range(3):
         H[i, le[BA] + i] = -1.0
         if le[BA_RW] >= 0:
@@ -90,6 +124,11 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
     if le[BG_RW] >= 0:
         H[1, le[BG_RW] + 2] = s
         H[2, le[BG_RW] + 1] = -s
+    for i in range(3):   # the lead's d/d(db_g) of dt b_g x f: -dt [f x]
+        for k in range(3):
+            H[i, le[BG] + k] -= dt * Sf[i, k]
+            if le[BG_RW] >= 0:
+                H[i, le[BG_RW] + k] -= dt * Sf[i, k]
     return y, H, 3, Rz
 
 
@@ -137,11 +176,12 @@ class Tilt(MeasurementModel):
                     float(aid.get("tilt_hold_s", HOLD_S)) * 1e9)
         # the mean is the specific force at the middle of its samples: turned to the stamp with the
         # window's rate (f(t) = f(t_c) - (t - t_c) w x f), as the filter's attitude is taken at t
-        f_mean = f_mean - np.cross(w_mean, f_mean) * (aiding.imu_window_lead_ns(t) / NS)[:, None]
+        lead = aiding.imu_window_lead_ns(t) / NS
+        f_mean = f_mean - np.cross(w_mean, f_mean) * lead[:, None]
         a_b, var_a, fit, speed = body_acceleration(aiding, t, w_mean)
         allow = np.where(fit, aiding.tilt_model_std, aiding.tilt_dynamic_std)
         var = aiding.accel_white_var(t) + (allow**2)[:, None] + var_a
         if not ok.any():
             return None
-        z = np.column_stack([f_mean - a_b, np.where(fit, speed, 0.0)])
+        z = np.column_stack([f_mean - a_b, np.where(fit, speed, 0.0), lead])
         return Measurements.of(t[ok], z[ok], diag_R(var[ok]))
