@@ -101,6 +101,33 @@ def test_no_fixes_current_keeps_its_prior(dive, prof):
     assert np.all(np.abs(sd / expected - 1) < 0.02)
 
 
+TIGHT = 5e-4   # m/s^2: the compensated tilt allowance that puts the trolley's tilt NIS in its band
+
+
+def test_no_fixes_current_keeps_its_prior_with_a_tight_tilt_allowance(dive, prof):
+    """Without fixes, at the tight tilt allowance, on the bundled dive and two more seeds of its
+    command: the current stays unobservable (its std its prior's, 0.299-0.300 of 0.300 m/s) and its
+    error stays inside it (error / std 0.08-0.13: the estimate stays near 0). Two model errors had
+    made it observable: the tilt's Coriolis acceleration of the water-relative motion only (no H
+    in the velocity, so the INS velocity error's own Coriolis coupling told it: std 0.162 / 0.272),
+    and the window's turn to its stamp with the raw rate (its gyro bias and Earth rate, 1.5e-4
+    m/s^2 of one sign: north errors -0.54 to +0.30 m/s, error / std RMS 0.69 east, 1.39 north)."""
+    from gins.sim import simulate
+
+    ratios = []
+    for lg in (dive, *(align(simulate("glider-sawtooth", duration=3600, imu_rate=10, aiding_rate=1, seed=seed),
+                             estimate=True).log for seed in (6, 7))):
+        r = run_filter(lg, prof, "ekf-rk4", Options(gps="reference", current=True, tilt_model_std=TIGHT))
+        T = (lg["imu"]["t"].iloc[-1] - lg["imu"]["t"].iloc[0]) / NS
+        expected = np.sqrt(CURRENT_STD**2 + CURRENT_RW**2 * T)
+        last = r.nav.iloc[-1]
+        sd = last[["current_e_std", "current_n_std"]].to_numpy(dtype=float)
+        err = last[["current_e", "current_n"]].to_numpy(dtype=float) - np.array(TRUE_CURRENT)
+        assert np.all(np.abs(sd / expected - 1) < 0.02), sd
+        ratios.append(err / sd)
+    assert np.sqrt(np.mean(np.square(ratios))) < 0.25, ratios   # measured 0.11
+
+
 def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
     """Depth 20 m off from t = 1200 s: rejected, then the position covariance is inflated and the
     sensor re-admitted; the solution follows the (shifted) sensor afterwards."""
