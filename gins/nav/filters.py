@@ -525,8 +525,10 @@ def _run_aiding(inp: inputs.FilterInput, prof: dict, opts: Options, su: _Setup) 
 # m/s^2: the tilt's allowance where the speed log compensates the vehicle's acceleration, per
 # filter kind: what the filter's own model leaves out (docs/navigation.md, tilt). ekf and kf-rk4
 # need the 0.03 that absorbs their first-order step's and open loop's errors at 1 Hz; ekf-rk4's
-# measurement is consistent with 6e-4 (tests/nav/test_consistency_estimated.py: tilt NIS 2.987 in
-# its band), which costs accuracy elsewhere (the docs' list): 0.03 until that is resolved
+# measurement is consistent with 5e-4 on the simulated trolley (tests/nav/test_consistency_estimated.py:
+# tilt NIS 2.938 in its band), but a real vehicle's compensated tilt misses far more (the Husky
+# bag: NIS 8.1 at 0.03; at 5e-4, 337 of 396 tilt updates gated, pitch / roll 0.27 / 0.34 ->
+# 0.34 / 0.41 deg): 0.03, a safe value, until a profile gives its own (``[aiding] tilt_model_std``)
 TILT_MODEL_STD = {"ekf-rk4": 0.03, "ekf": 0.03, "kf-rk4": 0.03}
 
 

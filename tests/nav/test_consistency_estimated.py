@@ -5,22 +5,25 @@ The time-averaged NEES (the report's nine terms, forward filter) and each sensor
 their two-sided 95% chi-square bands, for the effective number of independent epochs pooled over
 the runs (``gins.report.metrics.effective_sample_size``: consecutive errors are correlated): the
 heading's inside; the NEES, the tilt's and the DR velocity's bounded, with what keeps each from
-its band (measured: NEES 7.778 [8.495, 9.520], heading 1.038, tilt 0.082, DR velocity 1.006;
+its band (measured: NEES 7.770 [8.495, 9.520], heading 1.037, tilt 0.082, DR velocity 1.006;
 tilt and DR velocity inside their bands is a known failure, marked so). Each run's [mag] is
 calibrated on a tumble of its own seed, the accelerometer's bias taken out of its dip constraint.
 
 The tilt compensates the vehicle's own acceleration (the speed log's rate along x, the turn's
-w x v across, its gyro bias in H, the Coriolis acceleration's second w_ie x v:
-``tilt.body_acceleration``, ``tilt.innovation``) and keeps ekf-rk4's 0.03 m/s^2 allowance
-(``filters.TILT_MODEL_STD``); with the allowance at ``TIGHT`` (5e-4) the tilt and the NEES are
-inside their bands (tilt 2.938 [2.892, 3.109], NEES 8.668 [8.539, 9.473], heading 1.053
-[0.945, 1.056]; DR velocity 0.846). Since the curvature noise went on its own body axis
+w x v across, its gyro bias in H, the Coriolis acceleration of the filter's own velocity over the
+ground with its H in VEL, the window's turn to its stamp with the body's rate against the
+navigation frame: ``tilt.body_acceleration``, ``tilt.innovation``) and keeps ekf-rk4's 0.03 m/s^2
+allowance (``filters.TILT_MODEL_STD``); with the allowance at ``TIGHT`` (5e-4) the tilt and the
+NEES are inside their bands (tilt 2.938 [2.893, 3.109], NEES 8.655 [8.539, 9.473], heading 1.052
+[0.945, 1.056]; DR velocity 0.845; before the velocity's Coriolis and the turn: NEES 8.668,
+heading 1.053, DR 0.846). Since the curvature noise went on its own body axis
 (``engine.interpolation_noise``) a tight allowance no longer costs the accelerometer's x bias
 (ten rectangles: RMS 0.75e-3 m/s^2 at 6e-4, 0.71e-3 at 0.03; it was 2.19e-3 and 1.51e-3), but
-it is not the default: without fixes it lets the INS velocity tell the glider's current
-(docs/navigation.md, tilt), and a real vehicle's tilt errors are not white (Husky: tilt NIS
-8.1 at 0.03). With the curvature noise spread over the three axes the default gave NEES 8.21,
-heading 1.015, tilt 0.105, DR velocity 1.033.
+it is not the default: a real vehicle's compensated tilt misses far more than the simulated
+trolley's (the Husky bag: tilt NIS 8.1 at 0.03; at 5e-4, 337 of 396 tilt updates gated). Without
+fixes it no longer lets the INS velocity tell the glider's current (tests/nav/test_glider.py).
+With the curvature noise spread over the three axes the default gave NEES 8.21, heading 1.015,
+tilt 0.105, DR velocity 1.033.
 
 The DR velocity's shortfall is across the path (``benchmarks/consistency_terms.py``, the legs at
 0.5 m/s): along it y^2/S is 0.86 (the estimated speed noise), across it 0.08 horizontally and
@@ -130,11 +133,11 @@ def runs(all_runs) -> dict:
 
 def test_heading_nis_inside_its_band(runs):
     m, lo, hi = runs["heading"]
-    assert lo <= m <= hi, runs["text"]     # measured 1.038 [0.945, 1.057]
+    assert lo <= m <= hi, runs["text"]     # measured 1.037 [0.945, 1.057]
 
 
 def test_nees_within_a_unit_of_its_band(runs):
-    # measured 7.778 for the band [8.495, 9.520]: below it (conservative), the level attitude and
+    # measured 7.770 for the band [8.495, 9.520]: below it (conservative), the level attitude and
     # velocity terms low (pitch 0.84, roll 0.46, v_e 0.53, v_u 0.33: the tilt's 0.03 allowance
     # and the DR velocity's 1 deg direction noise) while the heading's and the position's are high
     # (1.18; east 1.69); 8.21 with the curvature noise spread over the three axes
@@ -158,16 +161,17 @@ def test_the_tight_allowance_puts_the_tilt_and_the_nees_in_their_bands(all_runs)
     """With the compensated tilt's allowance at ``TIGHT`` its NIS and the NEES are inside their
     bands (the curvature noise kept on its own body axis: spread over the three, 6e-4 did it at
     the cost of the accelerometer's x bias, docs/navigation.md#covariance-prediction); the DR
-    velocity is not (0.846: its across-path components, as at the default)."""
+    velocity is not (0.845: its across-path components, as at the default)."""
     r = all_runs[TIGHT]
     for name in ("tilt", "nees"):
         m, lo, hi = r[name]
-        assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.892, 3.109], NEES 8.668 [8.539, 9.473]
+        assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.893, 3.109], NEES 8.655 [8.539, 9.473]
 
 
-@pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's default 0.03 m/s^2 allowance (5e-4 would do: "
-                   "not the default, docs/navigation.md, tilt); the DR velocity's across-path components (the 1 deg "
-                   "direction noise; the INS velocity's covariance between the 1 Hz updates)")
+@pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's default 0.03 m/s^2 allowance (5e-4 would do here: "
+                   "not the default, a real vehicle needs more, docs/navigation.md, tilt); the DR velocity's "
+                   "across-path components (the 1 deg direction noise; the INS velocity's covariance between the "
+                   "1 Hz updates)")
 def test_tilt_and_dr_velocity_nis_inside_their_bands(runs):
     for name in ("tilt", "dr_velocity"):
         m, lo, hi = runs[name]

@@ -3,13 +3,19 @@
 The bias-corrected specific force at rest is ``C^T g_up + b_a``; a vehicle moving along its body x
 at the logged speed adds its own acceleration (``body_acceleration``: the speed's rate along x,
 the turn's w x v across), which is taken out of z, with the gyro bias that the turn's raw rate
-brought in (z[3] = s), and the Earth's rate that the raw rate holds once where the Coriolis
-acceleration holds it twice: y = z - b_a_est - C_est^T g_up + b_g_est x (s, 0, 0)
-- (C_est^T w_ie) x (s, 0, 0). Used only while |f|
-is close to g and the vehicle is not rotating fast (``still``). R: the accelerometer white noise
-over the window, the compensation's variance from the speed noise, and an allowance:
-``tilt_model_std`` (per filter kind: what its own model leaves out) where the acceleration is
-compensated, ``tilt_dynamic_std`` where it is not (docs/navigation.md, tilt).
+brought in (z[3] = s). The raw rate holds the navigation frame's rate w_in under the water-relative
+motion only, where the specific force holds the Coriolis and transport-rate acceleration of the
+whole velocity over the ground (the filter's own v, which carries the current; H in VEL); and the
+window's mean was turned to its stamp with the raw rate, where the specific force turns with the
+body's rate against the navigation frame (z[4] = the lead dt [s]):
+
+    y = z - b_a - C^T g_up + b_g x s_b + (C^T w_in) x s_b - C^T ((2 w_ie + w_en) x v)
+        + dt (b_g + C^T w_in) x C^T g_up,        s_b = (s, 0, 0).
+
+Used only while |f| is close to g and the vehicle is not rotating fast (``still``). R: the
+accelerometer white noise over the window, the compensation's variance from the speed noise, and
+an allowance: ``tilt_model_std`` (per filter kind: what its own model leaves out) where the
+acceleration is compensated, ``tilt_dynamic_std`` where it is not (docs/navigation.md, tilt).
 """
 
 from __future__ import annotations
