@@ -127,6 +127,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "aoa_std_deg": Key("number", "deg", "prior std of an estimated angle of attack", "positive"),
         "aoa_rw_deg": Key("number", "deg/sqrt(s)", "random walk of an estimated angle of attack", "nonneg"),
     },
+    # the compensated tilt's allowance per filter kind: what that filter's own model leaves out
+    # (gins calibrate aiding --filter KIND writes its kind's)
+    "aiding.tilt_model_std_by_filter": {
+        k: Key("number", "m/s^2", f"the tilt allowance where the speed log compensates the vehicle's acceleration, "
+               f"for the {k} filter (before [aiding] tilt_model_std)", "positive", 100.0)
+        for k in ("ekf-rk4", "ekf", "kf-rk4")
+    },
     "flight": {
         "aoa_deg": Key("number", "deg", "angle of attack (any sign)"),
         "aoa_std_deg": Key("number", "deg", "uncertainty of the angle of attack (flight model)", "nonneg"),

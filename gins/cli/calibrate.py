@@ -1,4 +1,4 @@
-"""``gins calibrate``: sensor calibration commands (allan, mag)."""
+"""``gins calibrate``: sensor calibration commands (allan, mag, aiding)."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ def calibrate() -> None:
     Examples:
       gins calibrate allan bench.mcap -o imu.toml --plot allan.png
       gins calibrate mag tumble.mcap -o imu.toml --lat 45.78 --lon 126.68 --date 2026-06-01
+      gins calibrate aiding run.mcap -p imu.toml -o imu.toml
     """
 
 
@@ -203,3 +204,104 @@ def _read_any(path: str, topics):
 
         return read_dive(path)
     return read_log(path, topics)
+
+
+@calibrate.command("aiding")
+@click.argument("log_path", metavar="LOG", type=click.Path())
+@click.option("-p", "--profile", "profile_path", required=True, type=click.Path(),
+              help="The calibration profile the filter runs with (its [imu] and [mag]).")
+@click.option("-o", "--output", required=True, type=click.Path(),
+              help="Profile TOML to write: PROFILE with the estimated [aiding] keys; an existing one is merged "
+                   "(other sections kept); may name PROFILE itself.")
+@click.option("--filter", "filt", type=click.Choice(["ekf-rk4", "ekf", "kf-rk4"]), default="ekf-rk4",
+              show_default=True, help="The filter whose allowance is estimated (each kind's model leaves out "
+                                      "its own).")
+@click.option("--estimate-offsets/--no-estimate-offsets", default=True, show_default=True,
+              help="A log not aligned yet is aligned first, with its clock offsets estimated (as gins pipeline).")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object (SI units).")
+@topic_option
+@run_command
+def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, as_json, topics) -> None:
+    """Estimate the tilt allowance (and the DR direction noise) from LOG's own innovations.
+
+    Innovation covariance matching (Mehra 1970): over the used compensated tilt
+    updates E[y y^T] = H P- H^T + R_known + a^2 I, so a^2 is the innovations' mean
+    excess over what the filter's model says (weighted 1/S, the three axes' one
+    value, at least 1e-4 m/s^2), the filter re-run at the new value until it moves
+    by less than 5%. The DR velocity's direction noise alike from the excess across
+    the path, written only when well defined. Needs no truth: an IMU, a speed log
+    and the vehicle's aiding. Writes [aiding] tilt_model_std (direction_std_deg)
+    and [provenance.aiding] (the estimates' std, the updates they rest on).
+
+    \b
+    Examples:
+      gins calibrate aiding sample_logs/trolley-rect.mcap -p calibration/estimated.toml -o trolley.toml
+    """
+    import copy
+
+    import numpy as np
+
+    from gins import profile
+    from gins.align import align
+    from gins.calib import aiding
+    from gins.cli.process import check_profile
+    from gins.cli.terminal import Progress
+
+    check_not_input(output, [log_path])
+    prof = profile.load(profile_path)
+    check_profile(prof, profile_path, [filt])
+    lg = read_log(log_path, parse_topics(topics))
+    lg.require(["imu", "speed"], "calibrate aiding")
+    pr = Progress()
+    if "align" in lg.meta:
+        how = "aligned by gins align"
+    else:
+        pr.step(f"aligning {log_path}" + (" (clock offsets estimated)" if estimate_offsets else ""))
+        lg = align(lg, estimate=estimate_offsets, progress=pr.fraction).log
+        pr.done()
+        how = "aligned here, clock offsets estimated" if estimate_offsets else "aligned here, no offsets"
+    pr.step(f"calibrate aiding ({filt})")
+    res = aiding.calibrate(lg, prof, filt, progress=pr.note)
+    pr.done()
+    if not res.converged:
+        log.warning("the tilt allowance did not settle within %d runs (last %.3g m/s^2): written as it stands",
+                    aiding.MAX_ITERATIONS, res.tilt_model_std)
+    update = aiding.profile_section(res, log_path, profile_path, prof, how)
+    same = Path(output).resolve() == Path(profile_path).resolve()
+    base = prof if (same or not Path(output).is_file()) else profile.load(output)
+    if not same and Path(output).is_file():
+        other = {k: v for k, v in base.items() if k not in ("aiding", "provenance", "meta")}
+        mine = {k: v for k, v in prof.items() if k not in ("aiding", "provenance", "meta")}
+        if other != mine:
+            log.warning("%s's sensor sections differ from %s's, with which the allowance was estimated",
+                        output, profile_path)
+    base = copy.deepcopy(base)
+    base.get("provenance", {}).pop("aiding", None)   # this run's record replaces an earlier one whole
+    profile.save(profile.merge(base, update), output,
+                 header=f"gins calibration profile; [aiding] estimated by gins calibrate aiding from {log_path} "
+                        f"with {profile_path}")
+    t, d = res.tilt, res.dr
+    if as_json:
+        click.echo(dumps({"tilt_model_std": res.tilt_model_std, "tilt_model_std_std": t.value_std,
+                          "tilt_excess_var": t.var, "tilt_excess_var_std": t.var_std,
+                          "tilt_excess_var_per_axis": t.per_axis, "tilt_updates": t.n,
+                          "tilt_updates_effective": t.n_effective, "direction_std_deg": res.direction_std_deg,
+                          "direction": res.direction_reason,
+                          "direction_excess_var": d.var if d is not None else None,
+                          "direction_excess_var_std": d.var_std if d is not None else None,
+                          "converged": res.converged, "runs": res.history, "nis": res.nis, "filter": filt,
+                          "output": output}))
+        return
+    ax = ", ".join(f"{a} {np.sqrt(max(v, 0)):.3g}" for a, v in zip("xyz", t.per_axis, strict=True))
+    floor = " (the floor: no excess)" if t.var < aiding.TILT_FLOOR**2 else ""
+    click.echo(f"[aiding.tilt_model_std_by_filter] {filt} = {res.tilt_model_std:.4g} +- {t.value_std:.2g} m/s^2{floor} "
+               f"({t.n} compensated "
+               f"tilt updates, worth {t.n_effective:.0f} independent; per axis {ax}; tilt NIS "
+               f"{res.nis.get('tilt', float('nan')):.3f} of 3; {len(res.history)} runs"
+               + ("" if res.converged else ", NOT settled") + ")")
+    if res.direction_std_deg is not None:
+        click.echo(f"direction_std_deg = {res.direction_std_deg:.4g} +- {d.value_std / aiding.DEG:.2g} deg "
+                   f"({d.n} DR velocity updates)")
+    else:
+        click.echo(f"direction_std_deg not estimated: {res.direction_reason}")
+    click.echo(f"profile written: {output}")

@@ -28,7 +28,7 @@ from gins.errors import InputError
 from gins.io.frame import Frame
 from gins.io.spill import Scratch
 from gins.io.streams import Log
-from gins.nav import dives, engine, heading_aiding, inputs, smoothing, windows
+from gins.nav import dives, engine, heading_aiding, inputs, smoothing, update_terms, windows
 from gins.nav.aiding import AidingData, heading_bias_std, log_date
 from gins.nav.attitude import euler_jacobians
 from gins.nav.consider import Consider, DiveFlight
@@ -89,6 +89,8 @@ class Options:
     recover_after: int = 10             # rejections in a row of one sensor before its blocks inflate
     curvature_noise: bool = True        # the IMU interpolation's missed curvature as model noise
                                         # (engine.interpolation_noise; off only to measure what it buys)
+    keep_updates: tuple[str, ...] = ()  # measurement kinds (e.g. "tilt") whose used updates' terms y,
+                                        # H P- H^T, R the result keeps (NavResult.updates; gins.nav.update_terms)
 
 
 @dataclass
@@ -107,6 +109,7 @@ class NavResult:
     dives: pd.DataFrame | Frame | None = None
     rows: int = 0
     last: pd.Series | dict | None = None
+    updates: dict = field(default_factory=dict)   # {kind: update_terms.UpdateTerms} of Options.keep_updates
 
 
 MIN_GM_T_S = 1.0   # s: a Gauss-Markov bias faster than this is white noise to the filter
@@ -531,12 +534,18 @@ TILT_MODEL_STD = {"ekf-rk4": 0.03, "ekf": 0.03, "kf-rk4": 0.03}
 
 
 def _with_tilt_model(opts: Options, filt: str, aid: dict) -> Options:
-    """``opts`` with ``tilt_model_std`` set: as given; else ``tilt_dynamic_std`` when the option or
-    the profile's ``[aiding]`` gives it (one allowance everywhere); else ``TILT_MODEL_STD[filt]``."""
+    """``opts`` with ``tilt_model_std`` set: as given; else ``tilt_dynamic_std`` when the option
+    gives it (one allowance everywhere); else the profile's ``[aiding.tilt_model_std_by_filter]``
+    value for ``filt`` (``gins calibrate aiding``'s estimate for that filter kind), else its
+    ``[aiding] tilt_model_std``, else its ``tilt_dynamic_std`` (one allowance everywhere); else
+    ``TILT_MODEL_STD[filt]``."""
     if opts.tilt_model_std is not None:
         return opts
     if opts.tilt_dynamic_std is not None:
         return replace(opts, tilt_model_std=float(opts.tilt_dynamic_std))
+    by_filter = aid.get("tilt_model_std_by_filter", {})
+    if filt in by_filter:
+        return replace(opts, tilt_model_std=float(by_filter[filt]))
     if "tilt_model_std" in aid:
         return replace(opts, tilt_model_std=float(aid["tilt_model_std"]))
     if "tilt_dynamic_std" in aid:
@@ -642,10 +651,12 @@ def _run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, s
     closed = FILTERS[filt] != engine.MODE_KF_RK4
     dvs = _segment_dives(view, su)
     t0 = c.t_first
-    record = bool(opts.smooth)
-    rec = smoothing.Records(lay, scratch, closed) if record else None
+    # the engine records each epoch for the smoother, and for the update terms (update_terms)
+    record = bool(opts.smooth) or bool(opts.keep_updates)
+    rec = smoothing.Records(lay, scratch, closed) if opts.smooth else None
     met = scratch.table("outcomes", {"row": np.int64, "kind": np.int64, "nis": np.float64, "acc": np.int8},
-                        index=("row",)) if record else None
+                        index=("row",)) if opts.smooth else None
+    terms = update_terms.Collector(opts.keep_updates, lay.nom, lay.err, mp) if opts.keep_updates else None
     counts, nisw, divg = Counts(), NisWindows(), Divergence(_vmax(view))
     closure = np.full((len(dvs), 2), np.nan)
     closed_dive = np.zeros(len(dvs), dtype=bool)
@@ -668,9 +679,11 @@ def _run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, s
         _closures(dvs, closure, closed_dive, t0, ch)
         if flight is not None:
             flight.feed(cols)
-        if record:
+        if rec is not None:
             rec.add(ch.r0, t_rows, ch.out, ch.cov, ch.dx_out, ch.hist)
             met.append({"row": ch.m_row, "kind": ch.m_kind, "nis": ch.m_nis, "acc": ch.m_acc})
+        if terms is not None:
+            terms.feed(ch)
         if opts.keep_cov:
             covs.append(ch.covs[:, nine][:, :, nine])
         last = cols
@@ -723,7 +736,8 @@ def _run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, s
     if dives_df is not None:
         sink.table("dives", dives_df, meta)
     nav_cov = np.concatenate(covs) if opts.keep_cov else None
-    return NavResult(None, cnt, warnings, nav_cov, meta, None, dives_df, n_rows, last)
+    return NavResult(None, cnt, warnings, nav_cov, meta, None, dives_df, n_rows, last,
+                     terms.result() if terms is not None else {})
 
 
 class _Behind:

@@ -275,6 +275,8 @@ class Chunk:
     m_nis: np.ndarray
     m_acc: np.ndarray
     m_innov: np.ndarray
+    m_z: np.ndarray | None = None   # the measurements' values and prepared covariances (``gins.nav.update_terms``)
+    m_R: np.ndarray | None = None
 
 
 def _chunks_of(k_ep: np.ndarray, a: int, b: int, max_epochs: int) -> list[tuple[int, int]]:
@@ -355,4 +357,4 @@ def _window_chunks(imu, n: int, t0: int, a: int, b: int, tw, m_ns, kind, z, R, m
         m_row[j0 - m0:j1 - m0] = k_m[j0 - p0:j1 - p0] + 1
         m_nis[j0 - m0:j1 - m0], m_acc[j0 - m0:j1 - m0], m_innov[j0 - m0:j1 - m0] = nis, acc, innov
         yield Chunk(r0, b2 + 1, blk["t"][r0 - g0:], out, cov, dx_out, covs, hist, m_ns[m0:m1], t_m[m0:m1],
-                    kind[m0:m1], m_row, m_nis, m_acc, m_innov)
+                    kind[m0:m1], m_row, m_nis, m_acc, m_innov, z[m0:m1], R[m0:m1])

@@ -4,30 +4,35 @@ filter with ``calibration/estimated.toml`` (what ``gins pipeline`` does), over s
 The time-averaged NEES (the report's nine terms, forward filter) and each sensor's NIS against
 their two-sided 95% chi-square bands, for the effective number of independent epochs pooled over
 the runs (``gins.report.metrics.effective_sample_size``: consecutive errors are correlated): the
-heading's inside; the NEES, the tilt's and the DR velocity's bounded, with what keeps each from
-its band (measured: NEES 7.778 [8.495, 9.520], heading 1.038, tilt 0.082, DR velocity 1.006;
-tilt and DR velocity inside their bands is a known failure, marked so). Each run's [mag] is
-calibrated on a tumble of its own seed, the accelerometer's bias taken out of its dip constraint.
+NEES's and the heading's inside; the tilt's and the DR velocity's bounded, with what keeps each from
+its band (measured: NEES 8.637 [8.540, 9.471], heading 1.052 [0.945, 1.056], tilt 2.825 [2.892,
+3.110], DR velocity 0.844; tilt and DR velocity inside their bands is a known failure, marked so).
+Each run's [mag] is calibrated on a tumble of its own seed, the accelerometer's bias taken out of
+its dip constraint.
 
 The tilt compensates the vehicle's own acceleration (the speed log's rate along x, the turn's
 w x v across, its gyro bias in H, the Coriolis acceleration's second w_ie x v:
-``tilt.body_acceleration``, ``tilt.innovation``) and keeps ekf-rk4's 0.03 m/s^2 allowance
-(``filters.TILT_MODEL_STD``); with the allowance at ``TIGHT`` (5e-4) the tilt and the NEES are
-inside their bands (tilt 2.938 [2.892, 3.109], NEES 8.668 [8.539, 9.473], heading 1.053
-[0.945, 1.056]; DR velocity 0.846). Since the curvature noise went on its own body axis
-(``engine.interpolation_noise``) a tight allowance no longer costs the accelerometer's x bias
-(ten rectangles: RMS 0.75e-3 m/s^2 at 6e-4, 0.71e-3 at 0.03; it was 2.19e-3 and 1.51e-3), but
-it is not the default: without fixes it lets the INS velocity tell the glider's current
-(docs/navigation.md, tilt), and a real vehicle's tilt errors are not white (Husky: tilt NIS
-8.1 at 0.03). With the curvature noise spread over the three axes the default gave NEES 8.21,
-heading 1.015, tilt 0.105, DR velocity 1.033.
+``tilt.body_acceleration``, ``tilt.innovation``), with the profile's allowance for ekf-rk4,
+``[aiding.tilt_model_std_by_filter] ekf-rk4`` = 6.04e-4 +- 1.2e-4 m/s^2, estimated from
+sample_logs/trolley-rect.mcap (seed 4) by ``gins calibrate aiding`` (innovation covariance
+matching: calibration/make.sh). Before it the profile had none and the filter kind's 0.03
+(``filters.TILT_MODEL_STD``) gave NEES 7.778 [8.495, 9.520], heading 1.038, tilt 0.082, DR
+velocity 1.006. The one log's estimate is 20% uncertain, where the eight runs' tilt band is
++-3.5% wide: at ``TIGHT`` (5e-4, 0.9 of its std below) the tilt is inside (2.938 [2.892, 3.109],
+NEES 8.659 [8.540, 9.472], heading 1.052; DR velocity 0.846). Since the curvature noise went on its
+own body axis (``engine.interpolation_noise``) a tight allowance no longer costs the
+accelerometer's x bias (ten rectangles: RMS 0.75e-3 m/s^2 at 6e-4, 0.71e-3 at 0.03; it was
+2.19e-3 and 1.51e-3). The estimate is ekf-rk4's only: ekf and kf-rk4 keep their 0.03
+(docs/navigation.md, tilt).
 
 The DR velocity's shortfall is across the path (``benchmarks/consistency_terms.py``, the legs at
 0.5 m/s): along it y^2/S is 0.86 (the estimated speed noise), across it 0.08 horizontally and
 0.05 vertically, the 1 deg direction noise (R 7.6e-5 (m/s)^2 across) against a simulator whose
 vehicles move along their body x exactly. With the simulator's 0.05 deg and the tight allowance
 the two across components are still 0.54 and 0.39 (DR NIS 1.63, NEES 9.74 above its band): the
-filter's INS velocity covariance between the 1 Hz updates exceeds what the velocity does.
+filter's INS velocity covariance between the 1 Hz updates exceeds what the velocity does, and
+``gins calibrate aiding`` finds no direction noise that matches (its across-path excess y^2 -
+H P- H^T is negative: nothing written).
 """
 
 from __future__ import annotations
@@ -100,8 +105,8 @@ def _pooled(nees_runs: list, nis_runs: dict) -> dict:
 @pytest.fixture(scope="module")
 def all_runs() -> dict:
     """The runs' NEES and NIS, pooled: {allowance: {name: (mean, lo, hi)}} with the bands for the
-    effective number of independent epochs, and the text of all; the allowance None (the filter
-    kind's default) and ``TIGHT``, on the same aligned logs."""
+    effective number of independent epochs, and the text of all; the allowance None (the profile's
+    estimate for ekf-rk4) and ``TIGHT``, on the same aligned logs."""
     est = profile.load(ROOT / "calibration" / "estimated.toml")
     acc = {None: ([], {}), TIGHT: ([], {})}
     for seed in SEEDS:
@@ -130,44 +135,44 @@ def runs(all_runs) -> dict:
 
 def test_heading_nis_inside_its_band(runs):
     m, lo, hi = runs["heading"]
-    assert lo <= m <= hi, runs["text"]     # measured 1.038 [0.945, 1.057]
+    assert lo <= m <= hi, runs["text"]     # measured 1.052 [0.945, 1.056]
 
 
-def test_nees_within_a_unit_of_its_band(runs):
-    # measured 7.778 for the band [8.495, 9.520]: below it (conservative), the level attitude and
-    # velocity terms low (pitch 0.84, roll 0.46, v_e 0.53, v_u 0.33: the tilt's 0.03 allowance
-    # and the DR velocity's 1 deg direction noise) while the heading's and the position's are high
-    # (1.18; east 1.69); 8.21 with the curvature noise spread over the three axes
+def test_nees_inside_its_band(runs):
+    # measured 8.637 for the band [8.540, 9.471] with the estimated allowance (6.04e-4); 7.778 for
+    # [8.495, 9.520] at the filter kind's 0.03 before it (the level attitude and velocity terms low:
+    # pitch 0.84, roll 0.46, v_e 0.53, v_u 0.33)
     m, lo, hi = runs["nees"]
-    assert lo - 1.0 < m < hi, runs["text"]
+    assert lo <= m <= hi, runs["text"]
 
 
 def test_tilt_and_dr_velocity_nis_where_measured(runs):
     """What keeps them from their bands (regression bounds, two-sided, about the measured):
-    tilt: the 0.03 m/s^2 allowance (``filters.TILT_MODEL_STD``), far above what is left of the
-    trolley's accelerations once compensated (``TIGHT`` would do: ``test_the_tight_allowance_*``);
-    dr_velocity: the path's dof is the measured speed noise's, the two across it nearly
-    noise-free in the simulator (its vehicles move along their body x exactly) while the default
-    direction noise is a real vehicle's 1 deg of sideslip (``benchmarks/consistency_terms.py``:
+    tilt: the allowance estimated on one 330 s log (6.04e-4 +- 1.2e-4 m/s^2), a little above what
+    these eight runs need (``TIGHT`` does: ``test_the_tight_allowance_*``); 0.082 at the 0.03
+    default before it; dr_velocity: the path's dof is the measured speed noise's, the two across it
+    nearly noise-free in the simulator (its vehicles move along their body x exactly) while the
+    default direction noise is a real vehicle's 1 deg of sideslip (``benchmarks/consistency_terms.py``:
     across the path y^2/S 0.08 horizontally, 0.05 vertically; along it 0.86)."""
-    assert 0.05 < runs["tilt"][0] < 0.12, runs["text"]          # measured 0.082 (band ~[2.9, 3.1])
-    assert 0.85 < runs["dr_velocity"][0] < 1.2, runs["text"]    # measured 1.006 (band ~[2.9, 3.1])
+    m, lo, hi = runs["tilt"]
+    assert lo - 0.15 < m < hi, runs["text"]                      # measured 2.825 [2.892, 3.110]
+    assert 0.7 < runs["dr_velocity"][0] < 1.0, runs["text"]      # measured 0.844 (band ~[2.9, 3.1])
 
 
 def test_the_tight_allowance_puts_the_tilt_and_the_nees_in_their_bands(all_runs):
     """With the compensated tilt's allowance at ``TIGHT`` its NIS and the NEES are inside their
     bands (the curvature noise kept on its own body axis: spread over the three, 6e-4 did it at
     the cost of the accelerometer's x bias, docs/navigation.md#covariance-prediction); the DR
-    velocity is not (0.846: its across-path components, as at the default)."""
+    velocity is not (0.846: its across-path components, as with the profile's allowance)."""
     r = all_runs[TIGHT]
     for name in ("tilt", "nees"):
         m, lo, hi = r[name]
         assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.892, 3.109], NEES 8.668 [8.539, 9.473]
 
 
-@pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's default 0.03 m/s^2 allowance (5e-4 would do: "
-                   "not the default, docs/navigation.md, tilt); the DR velocity's across-path components (the 1 deg "
-                   "direction noise; the INS velocity's covariance between the 1 Hz updates)")
+@pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's allowance estimated on one log (6.04e-4 "
+                   "+- 1.2e-4; 5e-4 would do); the DR velocity's across-path components (the 1 deg direction "
+                   "noise; the INS velocity's covariance between the 1 Hz updates)")
 def test_tilt_and_dr_velocity_nis_inside_their_bands(runs):
     for name in ("tilt", "dr_velocity"):
         m, lo, hi = runs[name]

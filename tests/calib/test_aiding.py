@@ -1,0 +1,297 @@
+"""``gins calibrate aiding``: the tilt allowance (and the DR direction noise) by innovation covariance matching.
+
+- the estimator against an independent filter: a linear-Gaussian random walk measured with a known
+  noise plus an unknown one, its own Kalman filter re-run at each estimate (the iteration the
+  calibration does), over seeds: the unknown variance recovered, the reported std covering the scatter;
+  the DR velocity's across-path direction noise alike;
+- simulated trolley runs (seeds the consistency test does not use): the estimated allowance puts the
+  tilt NIS in its band; the terms it rests on (``gins.nav.update_terms``) give back the kernel's NIS;
+- the CLI end to end on a small log, and bad inputs: exit 2, one line.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from gins import profile
+from gins.align import align
+from gins.calib import aiding
+from gins.io import write_log
+from gins.nav.filters import Options, run_filter
+from gins.nav.state import ATT, N_BLOCKS, VEL
+from gins.nav.update_terms import UpdateTerms
+from gins.report.metrics import effective_sample_size
+from gins.sim import simulate
+from tests.conftest import make_log
+
+ROOT = Path(__file__).resolve().parents[2]
+PROFILE = ROOT / "calibration" / "estimated.toml"
+
+
+# --- the estimator against an independent linear-Gaussian filter
+
+def _random_walk_kf(rng, n: int, q: float, r_known: np.ndarray, extra: float, assumed: float) -> UpdateTerms:
+    """A 3-axis random walk x_k = x_{k-1} + w (var q per axis) measured as z = x + v, v ~ N(0,
+    r_known_k + extra) (r_known (n, 3) known per update, ``extra`` the unknown part), filtered by
+    its Kalman filter assuming R = r_known + assumed: the terms of its updates."""
+    x = np.zeros(3)
+    xh = np.zeros(3)
+    P = np.full(3, 1.0)
+    y, hph, R = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    for k in range(n):
+        x = x + rng.standard_normal(3) * np.sqrt(q)
+        P = P + q
+        z = x + rng.standard_normal(3) * np.sqrt(r_known[k] + extra)
+        Rk = r_known[k] + assumed
+        y[k], hph[k], R[k] = z - xh, P, Rk
+        K = P / (P + Rk)
+        xh = xh + K * (z - xh)
+        P = (1 - K) * P
+    eye = np.eye(3)
+    z4 = np.zeros((n, 4))
+    z4[:, 3] = 0.5    # compensated (``aiding.compensated``)
+    le = np.full(N_BLOCKS, -1)
+    return UpdateTerms(np.arange(n, dtype=float), y, hph[:, :, None] * eye, R[:, :, None] * eye,
+                       np.zeros((n, 3, 3)), z4, np.full(n, np.nan), le)
+
+
+def _iterate(rng_seed: int, n: int, q: float, extra: float) -> aiding.Estimate:
+    """The calibration's iteration on the random walk: re-run at each estimate until it moves < 5%."""
+    a = 0.03
+    for _ in range(aiding.MAX_ITERATIONS):
+        rng = np.random.default_rng(rng_seed)     # the same measurements each run, as a log
+        r_known = np.random.default_rng(rng_seed + 1).uniform(0.5, 2.0, (n, 3)) * 1e-6
+        est = aiding.tilt_match(_random_walk_kf(rng, n, q, r_known, extra, a * a), a)
+        if abs(est.value - a) / a < aiding.TOLERANCE:
+            return est
+        a = est.value
+    raise AssertionError("did not settle")
+
+
+def test_covariance_matching_recovers_an_unknown_noise_of_a_linear_gaussian_filter():
+    """20 seeds of 2,000 updates, the unknown noise (5e-4)^2 beside a known 1e-6 and a process noise
+    of 1e-7: each estimate of a^2 within 3 of its reported stds of the truth, the z-scores' spread
+    that of a standard normal (the std neither too small nor too large), their mean near 0.
+    Measured: mean z -0.13, std of z 0.96, |z| at most 2.1."""
+    truth = 5e-4**2
+    z = []
+    for seed in range(20):
+        est = _iterate(1000 + seed, 2000, 1e-7, truth)
+        z.append((est.var - truth) / est.var_std)
+    z = np.array(z)
+    assert np.abs(z).max() < 3.5, z
+    assert 0.6 < z.std(ddof=1) < 1.5, z          # the reported std covers the scatter, two-sided
+    assert abs(z.mean()) < 3 * 1.0 / np.sqrt(len(z)), z
+
+
+def test_covariance_matching_clips_at_the_floor_when_the_model_covers_the_innovations():
+    """No unknown noise and a filter assuming a large one: the excess is negative, the estimate the
+    floor (never negative, never NaN), and the next run's estimate stays there."""
+    rng = np.random.default_rng(7)
+    r_known = np.full((1000, 3), 1e-6)
+    est = aiding.tilt_match(_random_walk_kf(rng, 1000, 1e-7, r_known, 0.0, 0.03**2), 0.03)
+    assert est.value == aiding.TILT_FLOOR
+    assert est.var < 0
+
+
+def _dr_kf(rng, n: int, s: float, sig_dir: float, assumed_dir: float, q: float = 1e-6) -> UpdateTerms:
+    """A velocity random walk (VEL, 3) measured along a path turning in the horizontal plane at speed
+    s: speed noise 0.01 m/s along, direction noise sig_dir [rad] times s across; its Kalman filter
+    assuming ``assumed_dir``. H = [I, -[v x]] (the ATT columns carry the path, their states fixed)."""
+    le = np.full(N_BLOCKS, -1)
+    le[VEL], le[ATT] = 0, 3
+    x, xh, P = np.zeros(3), np.zeros(3), np.eye(3) * 1e-2
+    y, hph, R, H = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.zeros((n, 3, 6))
+    for k in range(n):
+        psi = 0.01 * k
+        u = np.array([np.sin(psi), np.cos(psi), 0.0])
+        v = u * s
+        along = np.outer(u, u)
+
+        x = x + rng.standard_normal(3) * np.sqrt(q)
+        P = P + np.eye(3) * q
+        z = x + rng.multivariate_normal(np.zeros(3), along * 0.01**2 + (np.eye(3) - along) * (sig_dir * s) ** 2)
+        Rk = along * 0.01**2 + (np.eye(3) - along) * (assumed_dir * s) ** 2 + np.eye(3) * 1e-8
+        S = P + Rk
+        y[k], hph[k], R[k] = z - xh, P, Rk
+        H[k, :, :3] = np.eye(3)
+        H[k, :, 3:] = -np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        K = P @ np.linalg.inv(S)
+        xh = xh + K @ (z - xh)
+        P = (np.eye(3) - K) @ P
+    return UpdateTerms(np.arange(n, dtype=float), y, hph, R, H, np.zeros((n, 4)), np.full(n, np.nan), le)
+
+
+def test_the_direction_noise_is_recovered_across_the_path_and_refused_when_not_there():
+    """Direction noise 1 deg at 0.5 m/s, the filter assuming 0.2 deg: recovered within 3 of its
+    stds (10 seeds, 1,500 updates; measured z-scores within +-2, spread 0.7-1.3); with none in the
+    data the estimate is not well defined (NaN: the profile's value is kept)."""
+    deg = np.pi / 180
+    z = []
+    for seed in range(10):
+        d = 1.0
+        for _ in range(aiding.MAX_ITERATIONS):
+            est = aiding.dr_match(_dr_kf(np.random.default_rng(seed), 1500, 0.5, 1.0 * deg, d * deg), d)
+            if abs(est.value - d) / d < aiding.TOLERANCE:
+                break
+            d = est.value
+        z.append((est.var - deg**2) / est.var_std)
+    z = np.array(z)
+    assert np.abs(z).max() < 3.5, z
+    assert 0.5 < z.std(ddof=1) < 1.6, z
+    none = aiding.dr_match(_dr_kf(np.random.default_rng(3), 1500, 0.5, 0.0, 1.0 * deg), 1.0)
+    assert np.isnan(none.value), none
+
+
+# --- simulated trolley runs
+
+SEEDS = (600, 601, 602, 603)   # the consistency test uses 500-507, the bundled log seed 4
+
+
+@pytest.fixture(scope="module")
+def trolley_runs():
+    est = profile.load(PROFILE)
+    prof = copy.deepcopy(est)
+    prof.get("aiding", {}).pop("tilt_model_std_by_filter", None)   # start from the filter kind's default
+    out = []
+    for seed in SEEDS:
+        al = align(simulate("trolley-rect", seed=seed), estimate=True).log
+        res = aiding.calibrate(al, prof)
+        nav = run_filter(al, prof, "ekf-rk4", Options(tilt_model_std=res.tilt_model_std,
+                                                      keep_updates=("tilt",))).nav
+        out.append((res, nav))
+    return out
+
+
+def test_the_estimated_allowance_puts_the_tilt_nis_in_its_band(trolley_runs):
+    """Each run calibrated on itself, then filtered with its estimate: the tilt NIS pooled over the
+    four runs inside its two-sided 95% band for the effective number of epochs (measured 2.989 for
+    [2.851, 3.153]; at the default 0.03 m/s^2 it is 0.08), each estimate at least the floor and
+    below 1e-3 m/s^2, and settled (measured 3.87e-4, 3.68e-4, 2.68e-4 +- 2.2e-4 and the floor, a
+    run whose excess is -3.2e-8 +- 1.1e-7 (m/s^2)^2; 2-4 runs each). One 330 s log pins the
+    allowance's variance to about 1e-7 (m/s^2)^2: these four and the bundled log's 6.04e-4 agree
+    within it."""
+    nis = [nav["nis_tilt"].to_numpy() for _, nav in trolley_runs]
+    nis = [x[np.isfinite(x)] for x in nis]
+    n_eff = sum(effective_sample_size(x) for x in nis)
+    lo, hi = chi2.ppf([0.025, 0.975], 3 * n_eff) / n_eff
+    m = float(np.mean(np.concatenate(nis)))
+    vals = [r.tilt_model_std for r, _ in trolley_runs]
+    print(f"tilt NIS {m:.3f} [{lo:.3f}, {hi:.3f}]; allowances {vals}; "
+          f"stds {[r.tilt.value_std for r, _ in trolley_runs]}; a^2 {[r.tilt.var for r, _ in trolley_runs]}"
+          f" +- {[r.tilt.var_std for r, _ in trolley_runs]}; runs {[len(r.history) for r, _ in trolley_runs]}")
+    assert lo <= m <= hi, (m, lo, hi, vals)
+    assert all(aiding.TILT_FLOOR <= v < 1e-3 for v in vals), vals
+    assert all(r.converged for r, _ in trolley_runs)
+
+
+def test_the_dr_direction_noise_is_not_defined_on_the_trolley(trolley_runs):
+    """The simulated trolley moves exactly along its body x, and the INS velocity's covariance
+    between the 1 Hz updates exceeds what its across-path innovations do (tests/nav/
+    test_consistency_estimated.py): no direction noise can match them; nothing written."""
+    for res, _ in trolley_runs:
+        assert res.direction_std_deg is None, res.direction_reason
+        assert res.dr is not None and res.dr.var < 0, res.dr
+        assert "not" in res.direction_reason
+
+
+def test_the_recomputed_innovation_covariance_gives_back_the_kernels_nis():
+    """``update_terms``: S = H P- H^T + R from the smoother's records, the epoch's earlier updates
+    applied, against the NIS the kernel computed with its own S: the DR velocity (alone in its epoch)
+    to 1e-3 (measured 6.0e-4 at most, 7.8e-6 in the median), the tilt (after the magnetometer heading
+    of its stamp; H at the epoch's updated state) to 0.6% after the first update and 3e-4 in the
+    median (measured 0.28%, 1.2e-4); the first, 5.6% (measured), where the initial attitude's large
+    correction moves H's linearization point, to 12%."""
+    al = align(simulate("trolley-rect", seed=604, duration=120), estimate=True).log
+    res = run_filter(al, profile.load(PROFILE), "ekf-rk4", Options(keep_updates=("tilt", "dr_velocity")))
+    dr, ti = res.updates["dr_velocity"], res.updates["tilt"]
+    assert len(dr.t) > 80 and len(ti.t) > 100
+    assert np.max(np.abs(dr.recomputed_nis() / dr.nis - 1)) < 1e-3
+    rel = np.abs(ti.recomputed_nis() / ti.nis - 1)
+    assert rel[1:].max() < 6e-3 and np.median(rel) < 3e-4 and rel[0] < 0.12, (rel[:3], rel.max(), np.median(rel))
+
+
+# --- the CLI
+
+@pytest.fixture(scope="module")
+def small_trolley(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("aiding") / "trolley.mcap"
+    write_log(simulate("trolley-rect", seed=605, duration=150), path)
+    return path
+
+
+def test_cli_writes_the_allowance_with_its_provenance_and_keeps_the_input(tmp_path, run, small_trolley):
+    prof = tmp_path / "p.toml"
+    prof.write_bytes(PROFILE.read_bytes())
+    before = prof.read_bytes()
+    out = tmp_path / "out.toml"
+    code, stdout, err = run("calibrate", "aiding", small_trolley, "-p", prof, "-o", out)
+    assert code == 0, err
+    assert prof.read_bytes() == before                      # -p is never written unless -o names it
+    assert "tilt_model_std" in stdout and "profile written" in stdout
+    p = profile.load(out)                                   # a valid profile
+    a = p["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"]
+    pv = p["provenance"]["aiding"]
+    assert 1e-4 <= a < 3e-3, a
+    assert pv["input"] == str(small_trolley) and len(pv["input_sha256"]) == 64
+    assert a == pytest.approx(max(np.sqrt(max(pv["tilt_excess_var"], 0)), aiding.TILT_FLOOR))
+    assert pv["tilt_at_floor"] == (pv["tilt_excess_var"] < aiding.TILT_FLOOR**2)
+    assert pv["tilt_excess_var_std"] > 0 and pv["tilt_updates"] > 100 and pv["converged"] is True
+    # this run's record whole: no key of the profile's earlier [provenance.aiding] left over
+    # (the bundled profile's has a tilt_model_std_std; one at the floor has none: its std is not defined)
+    assert ("tilt_model_std_std" in pv) == (not pv["tilt_at_floor"]), pv
+    assert p["imu"] == profile.load(prof)["imu"] and p["mag"] == profile.load(prof)["mag"]
+    with open(out, "rb") as f:
+        assert "tilt_model_std_by_filter" in tomllib.load(f)["aiding"]
+    # -o naming the profile itself: written over, explicitly
+    code, _, err = run("calibrate", "aiding", small_trolley, "-p", prof, "-o", prof, "--filter", "ekf-rk4")
+    assert code == 0, err
+    assert profile.load(prof)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"] == pytest.approx(a, rel=0.1)
+
+
+def _one_line_error(run, *args) -> str:
+    code, out, err = run(*args)
+    assert code == 2, err
+    assert "Traceback" not in err and out == ""
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("gins: error: "), err
+    return lines[-1]
+
+
+def test_cli_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path, run, small_trolley):
+    out = tmp_path / "out.toml"
+    # no speed stream
+    lg = simulate("trolley-rect", seed=606, duration=60)
+    del lg.streams["speed"]
+    nospeed = tmp_path / "nospeed.mcap"
+    write_log(lg, nospeed)
+    err = _one_line_error(run, "calibrate", "aiding", nospeed, "-p", PROFILE, "-o", out)
+    assert err.startswith(f"gins: error: {nospeed}: ") and "speed" in err, err
+    # too few tilt updates (20 s)
+    short = tmp_path / "short.mcap"
+    write_log(simulate("trolley-rect", seed=607, duration=20), short)
+    err = _one_line_error(run, "calibrate", "aiding", short, "-p", PROFILE, "-o", out)
+    assert err.startswith(f"gins: error: {short}: ") and "tilt updates" in err, err
+    # a profile without the IMU constants, a missing log, an output over the log
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[meta]\nname = 'x'\n")
+    err = _one_line_error(run, "calibrate", "aiding", small_trolley, "-p", bad, "-o", out)
+    assert str(bad) in err and "imu" in err, err
+    err = _one_line_error(run, "calibrate", "aiding", tmp_path / "none.mcap", "-p", PROFILE, "-o", out)
+    assert "none.mcap" in err, err
+    err = _one_line_error(run, "calibrate", "aiding", small_trolley, "-p", PROFILE, "-o", small_trolley)
+    assert "overwrite" in err, err
+    # a log without an IMU
+    lg = make_log(60)
+    del lg.streams["imu"]
+    noimu = tmp_path / "noimu.mcap"
+    write_log(lg, noimu)
+    err = _one_line_error(run, "calibrate", "aiding", noimu, "-p", PROFILE, "-o", out)
+    assert err.startswith(f"gins: error: {noimu}: "), err
+    assert not out.exists()
