@@ -10,17 +10,15 @@ the smoother's records on (``Options(smooth=True)``), and prints
 - for each tilt and DR-velocity update the filter used: its innovation y (as the kernel computed it)
   against its innovation covariance S = H P- H^T + R, component by component: the DR velocity in the
   path frame (along the water-relative direction C u, across it horizontally, across it vertically),
-  the tilt per body axis; the mean of y_i^2 / S_ii, of y_i^2, of S_ii, of R_ii and of the VEL part of
-  H P- H^T, split into epochs with the speed below and above 0.3 m/s (the trolley's start and stop
+  the tilt per body axis; the mean of y_i^2 / S_ii, of y_i^2, of S_ii, of R_ii and of
+  (H P- H^T)_ii, split into epochs with the speed below and above 0.3 m/s (the trolley's start and stop
   against its legs at 0.5 m/s).
 
-P- is the smoother's record of the covariance at the epoch before its first update; a DR-velocity
-update on the trolley is the only measurement of its epoch (the speed log is stamped on the IMU's
-seconds, the magnetometer 8 ms earlier), so its S is exact; a tilt update shares its epoch with the
-magnetometer heading, updated first, so its S uses the covariance before the heading's update (the
-tilt's H has no heading column on a level vehicle). H and R are the measurement model's own
-(``innovation`` called on the epoch's updated state). Run with the engine's ``run_chunk`` wrapped to
-keep its inputs: a diagnostic, nothing of the run changes.
+The terms are the filter's own (``Options.keep_updates``; ``gins.nav.update_terms``, the one home of
+the recomputation, which ``gins calibrate aiding`` matches): P- the smoother's record of the
+covariance before the epoch's first update, the epoch's earlier updates applied (a tilt follows the
+magnetometer heading of its stamp); H and R the measurement model's own (``innovation`` at the
+epoch's updated state). A diagnostic: nothing of the run changes.
 
 Measured (issue 13, session 9; 8 seeds): see ``tests/nav/test_consistency_estimated.py``'s docstring.
 """
@@ -36,10 +34,9 @@ import numpy as np
 
 from gins import profile
 from gins.align import align
-from gins.nav import engine
 from gins.nav.filters import Options, run_filter
-from gins.nav.measurements import DOF, dr_velocity, tilt
-from gins.nav.state import ATT, VEL
+from gins.nav.measurements import DOF
+from gins.nav.update_terms import path_frame
 from gins.report.metrics import effective_sample_size, local_origin, truth_errors
 from gins.sim import simulate
 
@@ -56,57 +53,15 @@ def _test_module():
     return mod
 
 
-class _Capture:
-    """``engine.run_chunk`` wrapped: each chunk's measurements, its model and its results kept."""
-
-    def __init__(self) -> None:
-        self.chunks: list = []
-        self._orig = engine.run_chunk
-
-    def __enter__(self) -> _Capture:
-        orig, chunks = self._orig, self.chunks
-
-        def wrapped(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, *rest):
-            res = orig(t, gyro, accel, g0, k_start, t_m, kind_m, z_m, R_m, model, *rest)
-            chunks.append((t_m.copy(), kind_m.copy(), z_m.copy(), R_m.copy(), model, res))
-            return res
-
-        engine.run_chunk = wrapped
-        return self
-
-    def __exit__(self, *exc) -> None:
-        engine.run_chunk = self._orig
-
-
-def _updates(chunks, code: int, innovation):
-    """(y, S, R, HPH^T of VEL, H, z, le) of each used update of kind ``code``."""
-    rows = []
-    for t_m, kind_m, z_m, R_m, model, res in chunks:
-        ln, le, mp = model[3], model[4], model[11]
-        _, _, _, acc, innov, _, hist, _ = res
-        h_t, h_Pm, h_x = hist[0], hist[2], hist[5]
-        for j in np.flatnonzero((kind_m == code) & (acc > 0)):
-            e = np.flatnonzero(h_t == t_m[j])
-            if len(e) != 1:
-                continue
-            P, x = h_Pm[e[0]], h_x[e[0]]
-            _, H, dim, R = innovation(x, np.zeros(len(P)), ln, le, len(P), z_m[j], np.ascontiguousarray(R_m[j]), mp)
-            H, R = H[:dim], R[:dim, :dim]
-            v = slice(le[VEL], le[VEL] + 3)
-            S, Pv = H @ P @ H.T + R, H[:, v] @ P[v, v] @ H[:, v].T
-            rows.append((innov[j, :dim].copy(), S, R, Pv, H, z_m[j].copy(), le))
-    return rows
+def _rows(u) -> list:
+    """(y, S, R, H P- H^T, H, z, le) of each used update in ``u`` (``update_terms.UpdateTerms``)."""
+    return [(u.y[k], u.S[k], u.R[k], u.HPH[k], u.H[k], u.z[k], u.le) for k in np.flatnonzero(u.used)]
 
 
 def _path_frame(H: np.ndarray, le) -> np.ndarray:
-    """Columns: along the DR velocity's direction (from H_ATT = -[v_w x]), across it horizontally,
-    across it vertically."""
-    Ha = H[:, le[ATT]:le[ATT] + 3]
-    v = np.array([Ha[1, 2], Ha[2, 0], Ha[0, 1]])   # -[v x]: Ha[1, 2] = v_0, Ha[2, 0] = v_1, Ha[0, 1] = v_2
-    u = v / np.linalg.norm(v) if np.linalg.norm(v) > 1e-6 else np.array([1.0, 0.0, 0.0])
-    a1 = np.cross([0.0, 0.0, 1.0], u)
-    a1 /= np.linalg.norm(a1)
-    return np.column_stack([u, a1, np.cross(u, a1)])
+    """Columns: along the DR velocity's direction, across it horizontally, across it vertically
+    (``update_terms.path_frame``)."""
+    return path_frame(H, le)[0]
 
 
 def _table(title: str, rows, names, frame, speed) -> None:
@@ -122,7 +77,7 @@ def _table(title: str, rows, names, frame, speed) -> None:
         print(f"  {key} ({len(g)} updates)")
         for i, nm in enumerate(names):
             print(f"    {nm:9s} y^2/S {m[i]:.3f}   y^2 {m[3 + i]:.2e}   S {m[6 + i]:.2e}   R {m[9 + i]:.2e}"
-                  f"   H_vel P- H_vel^T {m[12 + i]:.2e}")
+                  f"   H P- H^T {m[12 + i]:.2e}")
 
 
 def main() -> None:
@@ -133,7 +88,7 @@ def main() -> None:
     a = ap.parse_args()
     T = _test_module()
     est = profile.load(ROOT / "calibration" / "estimated.toml")
-    opts = Options(smooth=True, tilt_model_std=a.tilt_model_std)
+    opts = Options(smooth=True, tilt_model_std=a.tilt_model_std, keep_updates=("tilt", "dr_velocity"))
     seeds = list(T.SEEDS)[:a.seeds] if a.seeds else list(T.SEEDS)
     nees_runs, nis_runs, terms, tilt_rows, dr_rows = [], {}, {}, [], []
     for seed in seeds:
@@ -143,10 +98,10 @@ def main() -> None:
         if a.direction_std_deg is not None:
             prof = copy.deepcopy(prof)
             prof.setdefault("aiding", {})["direction_std_deg"] = a.direction_std_deg
-        with _Capture() as cap:
-            nav = run_filter(al, prof, "ekf-rk4", opts).forward
-        tilt_rows += _updates(cap.chunks, tilt.CODE, tilt.innovation)
-        dr_rows += _updates(cap.chunks, dr_velocity.CODE, dr_velocity.innovation)
+        res = run_filter(al, prof, "ekf-rk4", opts)
+        nav = res.forward
+        tilt_rows += _rows(res.updates["tilt"])
+        dr_rows += _rows(res.updates["dr_velocity"])
         err = truth_errors(nav, al["truth"], local_origin(al["gps"], nav))
         tt = {e: (err[e].to_numpy() / nav[s].to_numpy()) ** 2 for e, s in T.COLS}
         for k, v in tt.items():

@@ -37,7 +37,11 @@ R_known (R less the direction noise's part) gives sigma_dir^2 = sum e / sum (1 +
 written only where it is well defined: positive by more than ``SIGNIFICANCE`` of its std;
 otherwise the across-path innovations are smaller than the filter's INS velocity covariance alone
 says (H P- H^T > y^2: no direction noise can match them, the shortfall is the covariance's, not
-R's), and the profile's value is kept, the reason recorded.
+R's), and the profile's value is kept, the reason recorded; nor where more than ``MAX_GATED`` of
+those updates were gated (the used ones a censored sample: on the Husky, 8%, the estimate 0.59 deg
+made its DR NIS worse, 9.0 -> 11.4). Only used updates enter either estimate: the share the gate
+rejected is recorded beside it (on the Husky 9% of the tilt's: the allowance matched to the used
+ones leaves the report's tilt NIS, gated updates included, at 7.5).
 
 The estimates' std: the sampling error of a mean over the updates, with the effective number of
 independent updates (``gins.report.metrics.effective_sample_size``: consecutive innovations of a
@@ -64,6 +68,8 @@ MAX_ITERATIONS = 15
 DR_MIN_SPEED = 0.1         # m/s: slower DR updates say nothing of the direction (s^2 scales it)
 SIGNIFICANCE = 2.0         # the direction noise's variance is written when above this many stds
 MIN_UPDATES = 30           # fewer used compensated tilt updates: refused
+MAX_GATED = 0.01           # a larger share of gated updates (the gate's own is 1e-4): the used ones are a
+                           # censored sample of heavy-tailed innovations (the matching's excess a lower bound)
 
 
 @dataclass
@@ -74,6 +80,7 @@ class Estimate:
     var : its variance parameter before the floor (tilt: a^2 [(m/s^2)^2]; DR: sigma_dir^2 [rad^2])
     var_std : the std of ``var`` (sampling error over ``n_effective`` independent updates)
     n, n_effective : updates used, and what they are worth
+    gated : the share of the updates considered that the gate rejected (not in the estimate)
     per_axis : the tilt's a_k^2 per body axis, the DR's across-path excess horizontally, vertically
     """
 
@@ -83,6 +90,7 @@ class Estimate:
     n: int
     n_effective: float
     per_axis: list[float] = field(default_factory=list)
+    gated: float = 0.0
 
     @property
     def value_std(self) -> float:
@@ -106,7 +114,8 @@ def compensated(u: UpdateTerms) -> np.ndarray:
 def tilt_match(u: UpdateTerms, allowance: float) -> Estimate:
     """The tilt allowance a [m/s^2] matching the used compensated tilt updates ``u`` of a run made
     with the allowance ``allowance`` [m/s^2] (their R holds allowance^2 on each axis)."""
-    sel = compensated(u)
+    comp = compensated(u)
+    sel = comp & u.used
     n = int(sel.sum())
     if n < MIN_UPDATES:
         raise InputError(f"{n} compensated tilt updates used (at least {MIN_UPDATES} needed): the log needs a "
@@ -121,7 +130,7 @@ def tilt_match(u: UpdateTerms, allowance: float) -> Estimate:
     a2 = float((w * t).sum() / w.sum())
     resid = (w * (t - a2)).sum(axis=1)      # each update's share of the estimating equation
     return Estimate(float(np.sqrt(max(a2, TILT_FLOOR**2))), a2, _std(resid, w.sum()), n, _ess(resid),
-                    [float(v) for v in a2_axis])
+                    [float(v) for v in a2_axis], float(1 - n / comp.sum()))
 
 
 def _std(resid: np.ndarray, total_weight: float) -> float:
@@ -137,10 +146,14 @@ def dr_match(u: UpdateTerms, direction_std_deg: float) -> Estimate | None:
     ``MIN_UPDATES`` of them. ``value`` is NaN when the estimate is not well defined (see the module)."""
     rows = []
     sig0 = (direction_std_deg * DEG) ** 2
-    for y, HPH, R, H in zip(u.y, u.HPH, u.R, u.H, strict=True):
+    n_gated = 0
+    for y, HPH, R, H, used in zip(u.y, u.HPH, u.R, u.H, u.used, strict=True):
         Q, v = path_frame(H, u.le)
         c = float(v @ v)     # ((1 + k) s)^2: the along-path velocity's square
         if c < DR_MIN_SPEED**2:
+            continue
+        if not used:
+            n_gated += 1
             continue
         yq, Pq, Rq = Q.T @ y, Q.T @ HPH @ Q, Q.T @ R @ Q
         e = yq[1:] ** 2 - np.diag(Pq)[1:] - (np.diag(Rq)[1:] - sig0 * c)
@@ -153,9 +166,10 @@ def dr_match(u: UpdateTerms, direction_std_deg: float) -> Estimate | None:
     s2 = float((w * e).sum() / wc.sum())
     resid = (w * (e - s2 * c[:, None])).sum(axis=1)
     std = _std(resid, float(wc.sum()))
-    ok = s2 > SIGNIFICANCE * std
+    gated = n_gated / (n_gated + len(e))
+    ok = s2 > SIGNIFICANCE * std and gated <= MAX_GATED
     val = float(np.sqrt(s2) / DEG) if ok else float("nan")
-    return Estimate(val, s2, std, len(e), _ess(resid), [float(x) for x in e.mean(axis=0)])
+    return Estimate(val, s2, std, len(e), _ess(resid), [float(x) for x in e.mean(axis=0)], gated)
 
 
 @dataclass
@@ -170,7 +184,8 @@ class Result:
     history: list[dict]
     converged: bool
     filter: str
-    nis: dict                    # the last run's mean NIS per sensor
+    nis: dict                    # the last run's mean NIS per sensor (gated updates included, as a report's)
+    nis_used_tilt: float = float("nan")   # the last run's mean NIS of its used compensated tilt updates
 
 
 def _next(a: float, est: float, bracket: list[float]) -> float:
@@ -227,8 +242,10 @@ def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -
         de = dr_match(res.updates["dr_velocity"], d)
         nis = {c[4:]: float(np.nanmean(res.nav[c])) for c in res.nav.columns
                if c.startswith("nis_") and np.isfinite(res.nav[c]).any()}
+        u = res.updates["tilt"]
         row = {"iteration": it + 1, "tilt_model_std": a, "direction_std_deg": d, "tilt_estimate": te.value,
-               "tilt_estimate_var": te.var, "nis_tilt": nis.get("tilt"), "nis_dr_velocity": nis.get("dr_velocity")}
+               "tilt_estimate_var": te.var, "nis_tilt": nis.get("tilt"), "nis_dr_velocity": nis.get("dr_velocity"),
+               "nis_tilt_used": float(u.nis[compensated(u) & u.used].mean())}
         if de is not None:
             row.update(direction_estimate_deg=de.value, direction_estimate_var=de.var)
         history.append(row)
@@ -249,6 +266,10 @@ def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -
     dir_out = de.value if de is not None and np.isfinite(de.value) else None
     if de is None:
         reason = f"fewer than {MIN_UPDATES} DR velocity updates at {DR_MIN_SPEED} m/s or more"
+    elif dir_out is None and de.gated > MAX_GATED:
+        reason = (f"{de.gated:.1%} of the DR velocity updates at speed were gated (the gate's own share "
+                  f"1e-4): the used ones are a censored sample, their excess ({de.var:.3g} rad^2) a lower bound; "
+                  "the profile's value is kept")
     elif dir_out is None:
         reason = (f"the across-path excess sigma_dir^2 = {de.var:.3g} +- {de.var_std:.2g} rad^2 is not "
                   f"{SIGNIFICANCE:g} std above 0 (horizontal {de.per_axis[0]:.3g}, vertical {de.per_axis[1]:.3g} "
@@ -256,7 +277,9 @@ def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -
                   "innovations, no direction noise matches them; the profile's value is kept")
     else:
         reason = "estimated"
-    return Result(te, de, te.value, dir_out, reason, history, converged, filt, nis)
+    u = res.updates["tilt"]
+    used_nis = float(u.nis[compensated(u) & u.used].mean())
+    return Result(te, de, te.value, dir_out, reason, history, converged, filt, nis, used_nis)
 
 
 def _with(prof: dict, direction_std_deg: float) -> dict:
@@ -292,14 +315,15 @@ def profile_section(res: Result, source: str, profile_path: str, prof: dict, ali
         "tilt_model_std_std": t.value_std, "tilt_excess_var": t.var, "tilt_excess_var_std": t.var_std,
         "tilt_excess_var_per_axis": t.per_axis, "tilt_floor": TILT_FLOOR,
         "tilt_at_floor": bool(t.var < TILT_FLOOR**2),
-        "tilt_updates": t.n, "tilt_updates_effective": t.n_effective,
+        "tilt_updates": t.n, "tilt_updates_effective": t.n_effective, "tilt_gated_share": t.gated,
         "runs": len(res.history), "converged": res.converged,
-        "nis_tilt": res.nis.get("tilt", float("nan")),
+        "nis_tilt": res.nis.get("tilt", float("nan")), "nis_tilt_used": res.nis_used_tilt,
         "direction": res.direction_reason,
     }
     if res.dr is not None:
         prov.update(direction_excess_var=res.dr.var, direction_excess_var_std=res.dr.var_std,
                     direction_updates=res.dr.n, direction_updates_effective=res.dr.n_effective,
+                    direction_gated_share=res.dr.gated,
                     direction_excess_per_component=res.dr.per_axis)
         if res.direction_std_deg is not None:
             prov["direction_std_deg_std"] = float(res.dr.value_std / DEG)

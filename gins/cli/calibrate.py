@@ -218,10 +218,14 @@ def _read_any(path: str, topics):
                                       "its own).")
 @click.option("--estimate-offsets/--no-estimate-offsets", default=True, show_default=True,
               help="A log not aligned yet is aligned first, with its clock offsets estimated (as gins pipeline).")
+@click.option("--gps", "gps", type=click.Choice(["auto", "aid", "reference"]), default="auto", show_default=True,
+              help="GPS fixes aid the filter or only score it (as gins process).")
+@click.option("--heading-aiding", "heading_aiding", type=click.Choice(["auto", "mag", "ahrs", "none"]),
+              default="auto", show_default=True, help="The heading measurement (as gins process).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object (SI units).")
 @topic_option
 @run_command
-def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, as_json, topics) -> None:
+def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, gps, heading_aiding, as_json, topics) -> None:
     """Estimate the tilt allowance (and the DR direction noise) from LOG's own innovations.
 
     Innovation covariance matching (Mehra 1970): over the used compensated tilt
@@ -261,8 +265,14 @@ def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, as_json, 
         pr.done()
         how = "aligned here, clock offsets estimated" if estimate_offsets else "aligned here, no offsets"
     pr.step(f"calibrate aiding ({filt})")
-    res = aiding.calibrate(lg, prof, filt, progress=pr.note)
+    from gins.nav.filters import Options
+
+    res = aiding.calibrate(lg, prof, filt, Options(gps=gps, heading_aiding=heading_aiding), progress=pr.note)
     pr.done()
+    if res.tilt.gated > aiding.MAX_GATED:
+        log.warning("%.1f%% of the compensated tilt updates were gated (the gate's own share 0.01%%): the allowance "
+                    "matches the used ones, a censored sample of heavy-tailed innovations; the gated stay gated",
+                    100 * res.tilt.gated)
     if not res.converged:
         log.warning("the tilt allowance did not settle within %d runs (last %.3g m/s^2): written as it stands",
                     aiding.MAX_ITERATIONS, res.tilt_model_std)
@@ -277,6 +287,11 @@ def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, as_json, 
                         output, profile_path)
     base = copy.deepcopy(base)
     base.get("provenance", {}).pop("aiding", None)   # this run's record replaces an earlier one whole
+    if res.direction_std_deg is None:   # not estimated: the value the runs used, PROFILE's (or none)
+        if "direction_std_deg" in prof.get("aiding", {}):
+            update["aiding"]["direction_std_deg"] = prof["aiding"]["direction_std_deg"]
+        else:
+            base.get("aiding", {}).pop("direction_std_deg", None)
     profile.save(profile.merge(base, update), output,
                  header=f"gins calibration profile; [aiding] estimated by gins calibrate aiding from {log_path} "
                         f"with {profile_path}")
@@ -285,19 +300,21 @@ def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, as_json, 
         click.echo(dumps({"tilt_model_std": res.tilt_model_std, "tilt_model_std_std": t.value_std,
                           "tilt_excess_var": t.var, "tilt_excess_var_std": t.var_std,
                           "tilt_excess_var_per_axis": t.per_axis, "tilt_updates": t.n,
-                          "tilt_updates_effective": t.n_effective, "direction_std_deg": res.direction_std_deg,
+                          "tilt_updates_effective": t.n_effective, "tilt_gated_share": t.gated,
+                          "direction_std_deg": res.direction_std_deg,
                           "direction": res.direction_reason,
                           "direction_excess_var": d.var if d is not None else None,
                           "direction_excess_var_std": d.var_std if d is not None else None,
-                          "converged": res.converged, "runs": res.history, "nis": res.nis, "filter": filt,
+                          "converged": res.converged, "runs": res.history, "nis": res.nis,
+                          "nis_used_tilt": res.nis_used_tilt, "filter": filt,
                           "output": output}))
         return
     ax = ", ".join(f"{a} {np.sqrt(max(v, 0)):.3g}" for a, v in zip("xyz", t.per_axis, strict=True))
     floor = " (the floor: no excess)" if t.var < aiding.TILT_FLOOR**2 else ""
-    click.echo(f"[aiding.tilt_model_std_by_filter] {filt} = {res.tilt_model_std:.4g} +- {t.value_std:.2g} m/s^2{floor} "
-               f"({t.n} compensated "
-               f"tilt updates, worth {t.n_effective:.0f} independent; per axis {ax}; tilt NIS "
-               f"{res.nis.get('tilt', float('nan')):.3f} of 3; {len(res.history)} runs"
+    click.echo(f"[aiding.tilt_model_std_by_filter] {filt} = {res.tilt_model_std:.4g} +- {t.value_std:.2g} "
+               f"m/s^2{floor} ({t.n} compensated tilt updates used, worth {t.n_effective:.0f} independent, "
+               f"{t.gated:.1%} gated; per axis {ax}; last run's tilt NIS {res.nis_used_tilt:.3f} over the used, "
+               f"{res.nis.get('tilt', float('nan')):.3f} with the gated, of 3; {len(res.history)} runs"
                + ("" if res.converged else ", NOT settled") + ")")
     if res.direction_std_deg is not None:
         click.echo(f"direction_std_deg = {res.direction_std_deg:.4g} +- {d.value_std / aiding.DEG:.2g} deg "

@@ -1,9 +1,11 @@
 """Each update's innovation covariance S = H P- H^T + R, term by term, from the smoother's records.
 
+(Gated updates too: they leave P as it was, and their y and S are those the gate judged.)
+
 The engine keeps, per measurement, its innovation y, its NIS and whether it was used; the
 smoother's records keep, per aiding epoch (measurements of one time), the covariance P- before
 the epoch's first update and the nominal state after its last. ``Collector`` turns them, a chunk
-at a time (``gins.nav.windows.Chunk``), into the terms of each used update of the kinds asked
+at a time (``gins.nav.windows.Chunk``), into the terms of each used or gated update of the kinds asked
 for: y, H P- H^T and R, with H and R from the measurement model's own ``innovation`` (at the
 epoch's updated nominal state; a first-order difference from the state the update saw) and P- that
 of the update itself: within an epoch the updates before it (a tilt follows the magnetometer
@@ -29,7 +31,7 @@ from gins.nav.state import ATT
 
 @dataclass
 class UpdateTerms:
-    """The used updates of one measurement kind, in time order (k of them, dimension d).
+    """The updates (used and gated) of one measurement kind, in time order (k of them, dimension d).
 
     t : (k,) [s from the log's first IMU sample]
     y : (k, d) innovations, as the kernel computed them
@@ -39,6 +41,8 @@ class UpdateTerms:
     z : (k, Z_WIDTH) the measurements' values (``gins.nav.measurements.base``)
     nis : (k,) the kernel's NIS (y^T S^-1 y with its own S)
     le : the error state's block offsets
+    used : (k,) bool, the update was used (else gated: rejected by the chi-square gate; its y and S
+        are those it was judged by)
     """
 
     t: np.ndarray
@@ -49,6 +53,16 @@ class UpdateTerms:
     z: np.ndarray
     nis: np.ndarray
     le: np.ndarray
+    used: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.used is None:
+            self.used = np.ones(len(self.t), dtype=bool)
+
+    def select(self, mask: np.ndarray) -> UpdateTerms:
+        """The updates where ``mask`` (k,) holds."""
+        return UpdateTerms(self.t[mask], self.y[mask], self.HPH[mask], self.R[mask], self.H[mask], self.z[mask],
+                           self.nis[mask], self.le, self.used[mask])
 
     @property
     def S(self) -> np.ndarray:
@@ -63,7 +77,7 @@ class UpdateTerms:
 
 
 class Collector:
-    """The terms of the used updates of ``kinds`` (names), fed the engine's chunks in order.
+    """The terms of the used and the gated updates of ``kinds`` (names), fed the engine's chunks in order.
 
     ``ln, le`` the state layout's offsets, ``mp`` the run's measurement parameters (kf-rk4's open
     loop: H at the free INS's state, as its kernel takes it)."""
@@ -76,11 +90,11 @@ class Collector:
         self.skipped_epochs = 0   # epochs left out (a recovery in them)
 
     def feed(self, ch) -> None:
-        """A chunk's used updates of the wanted kinds (``ch.hist`` must hold the smoother's records)."""
+        """A chunk's updates of the wanted kinds (``ch.hist`` must hold the smoother's records)."""
         h_t, h_Pm, h_x = ch.hist[0], ch.hist[2], ch.hist[5]
         if not len(h_t):
             return
-        want = np.isin(ch.m_kind, list(self.codes)) & (ch.m_acc > 0)
+        want = np.isin(ch.m_kind, list(self.codes)) & (ch.m_acc >= 0)
         if not want.any():
             return
         e_of = np.searchsorted(h_t, ch.m_t)
@@ -96,8 +110,8 @@ class Collector:
             x = np.ascontiguousarray(h_x[e], dtype=float)
             n = len(P)
             for j in js:
-                if ch.m_acc[j] <= 0:
-                    continue
+                if ch.m_acc[j] < 0 or (ch.m_acc[j] == 0 and int(ch.m_kind[j]) not in self.codes):
+                    continue   # not met, or gated and not wanted: P unchanged
                 kind = int(ch.m_kind[j])
                 _, H, dim, R = self._innovation(kind, x, np.zeros(n), self.ln, self.le, n,
                                                 np.ascontiguousarray(ch.m_z[j], dtype=float),
@@ -107,7 +121,9 @@ class Collector:
                 HPH = H @ PHt
                 if kind in self.codes:
                     self._rows[self.codes[kind]].append((ch.m_t[j], ch.m_innov[j, :dim].copy(), HPH, R.copy(),
-                                                         H.copy(), ch.m_z[j].copy(), ch.m_nis[j]))
+                                                         H.copy(), ch.m_z[j].copy(), ch.m_nis[j], ch.m_acc[j] > 0))
+                if ch.m_acc[j] == 0:
+                    continue   # gated: P unchanged
                 K = np.linalg.solve(HPH + R, PHt.T).T
                 P = P - K @ (HPH + R) @ K.T
                 P = 0.5 * (P + P.T)
@@ -118,13 +134,13 @@ class Collector:
         for name, rows in self._rows.items():
             d = BY_NAME[name].dof
             if rows:
-                t, y, HPH, R, H, z, nis = (np.array(c) for c in zip(*rows, strict=True))
+                t, y, HPH, R, H, z, nis, used = (np.array(c) for c in zip(*rows, strict=True))
             else:
                 n = int(max(self.le.max(), 0)) + 3
                 t, y, HPH, R, H = np.zeros(0), np.zeros((0, d)), np.zeros((0, d, d)), np.zeros((0, d, d)), \
                     np.zeros((0, d, n))
-                z, nis = np.zeros((0, 4)), np.zeros(0)
-            out[name] = UpdateTerms(t, y, HPH, R, H, z, nis, np.array(self.le))
+                z, nis, used = np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=bool)
+            out[name] = UpdateTerms(t, y, HPH, R, H, z, nis, np.array(self.le), used)
         return out
 
 

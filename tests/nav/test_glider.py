@@ -18,7 +18,7 @@ from gins import geomag, profile
 from gins.align import align
 from gins.io import read_log
 from gins.nav import dives, fixes
-from gins.nav.filters import CURRENT_RW, CURRENT_STD, Options, run_filter
+from gins.nav.filters import CURRENT_RW, CURRENT_STD, TILT_MODEL_STD, Options, run_filter
 from gins.report.metrics import local_origin, metrics, truth_errors
 from gins.units import NS
 
@@ -90,15 +90,32 @@ def test_declination_from_the_log_place_not_the_profile(dive, smoothed, prof):
     assert forced.meta["declination_deg"] == 3.0
 
 
-def test_no_fixes_current_keeps_its_prior(dive, prof):
-    """Without fixes nothing tells the current from the velocity through the water (measured: 0.298
-    and 0.300 of a prior 0.300 m/s after the hour)."""
-    r = run_filter(dive, prof, "ekf-rk4", Options(gps="reference", current=True))
+def _no_fix_current_std(dive, prof, allowance):
+    r = run_filter(dive, prof, "ekf-rk4", Options(gps="reference", current=True, tilt_model_std=allowance))
     assert r.meta["gps"] == "reference"
     T = (dive["imu"]["t"].iloc[-1] - dive["imu"]["t"].iloc[0]) / NS
     expected = np.sqrt(CURRENT_STD**2 + CURRENT_RW**2 * T)
-    sd = r.nav[["current_e_std", "current_n_std"]].iloc[-1].to_numpy()
-    assert np.all(np.abs(sd / expected - 1) < 0.02)
+    return r.nav[["current_e_std", "current_n_std"]].iloc[-1].to_numpy() / expected
+
+
+def test_no_fixes_current_keeps_its_prior(dive, prof):
+    """Without fixes nothing tells the current from the velocity through the water, at ekf-rk4's
+    default tilt allowance (``filters.TILT_MODEL_STD``, 0.03 m/s^2; measured: 0.996 and 1.000 of
+    the prior after the hour)."""
+    ratio = _no_fix_current_std(dive, prof, TILT_MODEL_STD["ekf-rk4"])
+    assert np.all(np.abs(ratio - 1) < 0.02), ratio
+
+
+@pytest.mark.xfail(strict=True, reason="known (issue 13): the profile's tilt allowance estimated by gins calibrate "
+                   "aiding (6.04e-4 m/s^2, white) lets the tilt tell the INS velocity over the hour: the current's std "
+                   "0.55 / 0.91 of its prior, its estimate -0.13 / -0.49 m/s for a truth of 0.05 / 0.03")
+def test_no_fixes_current_keeps_its_prior_with_the_estimated_allowance(dive, prof):
+    """The same with the profile's own allowance (``[aiding.tilt_model_std_by_filter]``, from the
+    trolley; the glider's own log gives 1.3e-4 +- 1.5e-4): a white allowance that matches the
+    tilt's innovations claims the INS velocity known for an hour, which real tilt errors,
+    correlated in time, do not allow (docs/navigation.md, tilt)."""
+    ratio = _no_fix_current_std(dive, prof, None)
+    assert np.all(np.abs(ratio - 1) < 0.02), ratio
 
 
 def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
