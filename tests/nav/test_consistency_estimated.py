@@ -167,7 +167,7 @@ def test_the_tight_allowance_puts_the_tilt_and_the_nees_in_their_bands(all_runs)
     r = all_runs[TIGHT]
     for name in ("tilt", "nees"):
         m, lo, hi = r[name]
-        assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.892, 3.109], NEES 8.668 [8.539, 9.473]
+        assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.892, 3.109], NEES 8.659 [8.540, 9.472]
 
 
 @pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's allowance estimated on one log (6.04e-4 "
