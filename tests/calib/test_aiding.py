@@ -295,3 +295,21 @@ def test_cli_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path, run, sm
     err = _one_line_error(run, "calibrate", "aiding", noimu, "-p", PROFILE, "-o", out)
     assert err.startswith(f"gins: error: {noimu}: "), err
     assert not out.exists()
+
+
+def test_the_allowance_is_read_per_filter_kind():
+    """``[aiding.tilt_model_std_by_filter]`` before ``[aiding] tilt_model_std`` before the kind's
+    default; an option before either (``filters._with_tilt_model``): the estimate for ekf-rk4 leaves
+    ekf and kf-rk4 at their 0.03."""
+    from gins.nav.filters import TILT_MODEL_STD, _with_tilt_model
+
+    by = {"tilt_model_std_by_filter": {"ekf-rk4": 6e-4}}
+    assert _with_tilt_model(Options(), "ekf-rk4", by).tilt_model_std == 6e-4
+    assert _with_tilt_model(Options(), "ekf", by).tilt_model_std == TILT_MODEL_STD["ekf"] == 0.03
+    assert _with_tilt_model(Options(), "kf-rk4", by).tilt_model_std == 0.03
+    both = {**by, "tilt_model_std": 1e-3, "tilt_dynamic_std": 0.05}
+    assert _with_tilt_model(Options(), "ekf-rk4", both).tilt_model_std == 6e-4
+    assert _with_tilt_model(Options(), "ekf", both).tilt_model_std == 1e-3
+    assert _with_tilt_model(Options(tilt_model_std=2e-3), "ekf-rk4", both).tilt_model_std == 2e-3
+    assert _with_tilt_model(Options(tilt_dynamic_std=0.04), "ekf-rk4", both).tilt_model_std == 0.04
+    assert profile.load(PROFILE)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"] == pytest.approx(6.04e-4, rel=0.01)
