@@ -313,3 +313,25 @@ def test_the_allowance_is_read_per_filter_kind():
     assert _with_tilt_model(Options(tilt_model_std=2e-3), "ekf-rk4", both).tilt_model_std == 2e-3
     assert _with_tilt_model(Options(tilt_dynamic_std=0.04), "ekf-rk4", both).tilt_model_std == 0.04
     assert profile.load(PROFILE)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"] == pytest.approx(6.04e-4, rel=0.01)
+
+
+def test_the_update_terms_do_not_depend_on_where_the_log_is_cut():
+    """The terms come a chunk at a time (an epoch never straddles two): cut into windows of 40 IMU
+    intervals and chunks of 7 epochs, the same updates and the same numbers (to 1e-9 relative)."""
+    from gins.io.spill import Scratch
+    from gins.nav import filters, inputs
+    from gins.nav.output import MemorySink
+
+    al = align(simulate("trolley-rect", seed=608, duration=90), estimate=True).log
+    prof = profile.load(PROFILE)
+    opts = Options(keep_updates=("tilt", "dr_velocity", "heading"))
+    out = []
+    for window, max_epochs in ((None, None), (40, 7)):
+        with Scratch() as scratch:
+            out.append(filters.run(inputs.from_log(al), prof, "ekf-rk4", opts, MemorySink(), scratch,
+                                   window=window, max_epochs=max_epochs).updates)
+    for name in ("tilt", "dr_velocity", "heading"):
+        a, b = out[0][name], out[1][name]
+        assert len(a.t) > 50 and np.array_equal(a.t, b.t) and np.array_equal(a.used, b.used), name
+        for x, y in ((a.y, b.y), (a.HPH, b.HPH), (a.R, b.R)):
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-15)
