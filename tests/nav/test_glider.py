@@ -106,14 +106,12 @@ def test_no_fixes_current_keeps_its_prior(dive, prof):
     assert np.all(np.abs(ratio - 1) < 0.02), ratio
 
 
-@pytest.mark.xfail(strict=True, reason="known (issue 13): the profile's tilt allowance estimated by gins calibrate "
-                   "aiding (6.04e-4 m/s^2, white) lets the tilt tell the INS velocity over the hour: the current's std "
-                   "0.55 / 0.91 of its prior, its estimate -0.13 / -0.49 m/s for a truth of 0.05 / 0.03")
 def test_no_fixes_current_keeps_its_prior_with_the_estimated_allowance(dive, prof):
-    """The same with the profile's own allowance (``[aiding.tilt_model_std_by_filter]``, from the
-    trolley; the glider's own log gives 1.3e-4 +- 1.5e-4): a white allowance that matches the
-    tilt's innovations claims the INS velocity known for an hour, which real tilt errors,
-    correlated in time, do not allow (docs/navigation.md, tilt)."""
+    """The same with the profile's own allowance (``[aiding.tilt_model_std_by_filter]``, 6.04e-4
+    m/s^2 from the trolley; measured: 1.000 and 0.996 of the prior after the hour). Before the tilt
+    took the Coriolis acceleration of the whole ground velocity and turned its window with the
+    body's rate against the navigation frame (``tilt.innovation``) this was 0.55 / 0.91, the
+    estimate -0.13 / -0.49 m/s for a truth of 0.05 / 0.03."""
     ratio = _no_fix_current_std(dive, prof, None)
     assert np.all(np.abs(ratio - 1) < 0.02), ratio
 
