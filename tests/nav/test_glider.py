@@ -50,7 +50,7 @@ def test_bundled_dive_acceptance(dive, smoothed):
     assert np.sqrt(np.mean(err["heading"] ** 2)) < 0.05            # measured 0.021 deg
     under = -nav["alt"].to_numpy() > 2.0
     e, n = err["east"].to_numpy()[under], err["north"].to_numpy()[under]
-    assert np.sqrt(np.mean(e**2 + n**2)) < 3.0                      # measured 1.48 m
+    assert np.sqrt(np.mean(e**2 + n**2)) < 3.0                      # measured 1.46 m
     inside = (np.abs(e) <= 3 * nav["lon_std"].to_numpy()[under]) & (np.abs(n) <= 3 * nav["lat_std"].to_numpy()[under])
     assert inside.mean() >= 0.9                                      # measured 1.00
     d = smoothed.dives
@@ -164,8 +164,9 @@ def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
 
 def test_kf_rk4_divergence_is_reported_not_scored(dive, prof, smoothed):
     r = run_filter(dive, prof, "kf-rk4", Options(smooth=True))
-    # measured 1320 s (351 s while a recovery inflated every state its sensor touches)
-    assert r.meta["diverged"] and 150 < r.meta["diverged_at_s"] < 2640
+    # measured 480 s (1320 s before the tilt took the ground velocity's Coriolis acceleration; 351 s
+    # while a recovery inflated every state its sensor touches)
+    assert r.meta["diverged"] and 240 < r.meta["diverged_at_s"] < 960
     nav = r.nav.copy()
     nav.attrs["gins"] = {"meta": r.meta, "dives": r.dives}
     good = smoothed.nav.copy()
