@@ -5,21 +5,22 @@ The time-averaged NEES (the report's nine terms, forward filter) and each sensor
 their two-sided 95% chi-square bands, for the effective number of independent epochs pooled over
 the runs (``gins.report.metrics.effective_sample_size``: consecutive errors are correlated): the
 NEES's and the heading's inside; the tilt's and the DR velocity's bounded, with what keeps each from
-its band (measured: NEES 8.637 [8.540, 9.471], heading 1.052 [0.945, 1.056], tilt 2.825 [2.892,
-3.110], DR velocity 0.844; tilt and DR velocity inside their bands is a known failure, marked so).
+its band (measured: NEES 8.633 [8.540, 9.472], heading 1.052 [0.945, 1.056], tilt 2.825 [2.892,
+3.110], DR velocity 0.843; tilt and DR velocity inside their bands is a known failure, marked so).
 Each run's [mag] is calibrated on a tumble of its own seed, the accelerometer's bias taken out of
 its dip constraint.
 
 The tilt compensates the vehicle's own acceleration (the speed log's rate along x, the turn's
-w x v across, its gyro bias in H, the Coriolis acceleration's second w_ie x v:
-``tilt.body_acceleration``, ``tilt.innovation``), with the profile's allowance for ekf-rk4,
+w x v across, its gyro bias in H, the Coriolis acceleration of the filter's own velocity over the
+ground with its H in VEL, the window's turn to its stamp with the body's rate against the
+navigation frame: ``tilt.body_acceleration``, ``tilt.innovation``), with the profile's allowance for ekf-rk4,
 ``[aiding.tilt_model_std_by_filter] ekf-rk4`` = 6.04e-4 +- 1.2e-4 m/s^2, estimated from
 sample_logs/trolley-rect.mcap (seed 4) by ``gins calibrate aiding`` (innovation covariance
 matching: calibration/make.sh). Before it the profile had none and the filter kind's 0.03
 (``filters.TILT_MODEL_STD``) gave NEES 7.778 [8.495, 9.520], heading 1.038, tilt 0.082, DR
 velocity 1.006. The one log's estimate is 20% uncertain, where the eight runs' tilt band is
-+-3.5% wide: at ``TIGHT`` (5e-4, 0.9 of its std below) the tilt is inside (2.938 [2.892, 3.109],
-NEES 8.659 [8.540, 9.472], heading 1.052; DR velocity 0.846). Since the curvature noise went on its
++-3.5% wide: at ``TIGHT`` (5e-4, 0.9 of its std below) the tilt is inside (2.938 [2.893, 3.109],
+NEES 8.655 [8.539, 9.473], heading 1.052; DR velocity 0.845). Since the curvature noise went on its
 own body axis (``engine.interpolation_noise``) a tight allowance no longer costs the
 accelerometer's x bias (ten rectangles: RMS 0.75e-3 m/s^2 at 6e-4, 0.71e-3 at 0.03; it was
 2.19e-3 and 1.51e-3). The estimate is ekf-rk4's only: ekf and kf-rk4 keep their 0.03
@@ -139,7 +140,7 @@ def test_heading_nis_inside_its_band(runs):
 
 
 def test_nees_inside_its_band(runs):
-    # measured 8.637 for the band [8.540, 9.471] with the estimated allowance (6.04e-4); 7.778 for
+    # measured 8.633 for the band [8.540, 9.472] with the estimated allowance (6.04e-4); 7.778 for
     # [8.495, 9.520] at the filter kind's 0.03 before it (the level attitude and velocity terms low:
     # pitch 0.84, roll 0.46, v_e 0.53, v_u 0.33)
     m, lo, hi = runs["nees"]
@@ -156,18 +157,18 @@ def test_tilt_and_dr_velocity_nis_where_measured(runs):
     across the path y^2/S 0.08 horizontally, 0.05 vertically; along it 0.86)."""
     m, lo, hi = runs["tilt"]
     assert lo - 0.15 < m < hi, runs["text"]                      # measured 2.825 [2.892, 3.110]
-    assert 0.7 < runs["dr_velocity"][0] < 1.0, runs["text"]      # measured 0.844 (band ~[2.9, 3.1])
+    assert 0.7 < runs["dr_velocity"][0] < 1.0, runs["text"]      # measured 0.843 (band ~[2.9, 3.1])
 
 
 def test_the_tight_allowance_puts_the_tilt_and_the_nees_in_their_bands(all_runs):
     """With the compensated tilt's allowance at ``TIGHT`` its NIS and the NEES are inside their
     bands (the curvature noise kept on its own body axis: spread over the three, 6e-4 did it at
     the cost of the accelerometer's x bias, docs/navigation.md#covariance-prediction); the DR
-    velocity is not (0.846: its across-path components, as with the profile's allowance)."""
+    velocity is not (0.845: its across-path components, as with the profile's allowance)."""
     r = all_runs[TIGHT]
     for name in ("tilt", "nees"):
         m, lo, hi = r[name]
-        assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.892, 3.109], NEES 8.659 [8.540, 9.472]
+        assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.893, 3.109], NEES 8.655 [8.539, 9.473]
 
 
 @pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's allowance estimated on one log (6.04e-4 "
