@@ -96,8 +96,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "tilt_dynamic_std": Key("number", "m/s^2", "specific force beyond gravity in the tilt update where the speed "
                                 "log does not compensate the vehicle's acceleration (and everywhere, when given)",
                                 "positive"),
-        "tilt_model_std": Key("number", "m/s^2", "the tilt update's allowance where the speed log compensates the "
-                              "vehicle's acceleration (default per filter kind)", "positive"),
+        "tilt_model_std": Key("axes", "m/s^2", "the tilt update's allowance where the speed log compensates the "
+                              "vehicle's acceleration, one or per body axis (default per filter kind)", "positive"),
         "tilt_max_rate_deg_s": Key("number", "deg/s", "no tilt update while rotating faster (default 30)", "positive"),
         "tilt_hold_s": Key("number", "s", "nor this long before and after (default 0.5)", "nonneg"),
         "gps_std": Key("number", "m", "GPS horizontal position noise", "positive"),
@@ -130,8 +130,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     # the compensated tilt's allowance per filter kind: what that filter's own model leaves out
     # (gins calibrate aiding --filter KIND writes its kind's)
     "aiding.tilt_model_std_by_filter": {
-        k: Key("number", "m/s^2", f"the tilt allowance where the speed log compensates the vehicle's acceleration, "
-               f"for the {k} filter (before [aiding] tilt_model_std)", "positive", 100.0)
+        k: Key("axes", "m/s^2", f"the tilt allowance where the speed log compensates the vehicle's acceleration, "
+               f"one or per body axis, for the {k} filter (before [aiding] tilt_model_std)", "positive", 100.0)
         for k in ("ekf-rk4", "ekf", "kf-rk4")
     },
     "flight": {

@@ -76,26 +76,29 @@ MAX_GATED = 0.01           # a larger share of gated updates (the gate's own is 
 class Estimate:
     """One statistic's covariance matching over one run.
 
-    value : the estimate (tilt: a [m/s^2]; DR: sigma_dir [deg]), after the floor
-    var : its variance parameter before the floor (tilt: a^2 [(m/s^2)^2]; DR: sigma_dir^2 [rad^2])
+    value : the estimate (tilt: a (3,) [m/s^2] per body axis; DR: sigma_dir [deg]), after the floor
+    var : its variance parameter before the floor (tilt: a^2 (3,) [(m/s^2)^2]; DR: sigma_dir^2 [rad^2])
     var_std : the std of ``var`` (sampling error over ``n_effective`` independent updates)
-    n, n_effective : updates used, and what they are worth
+    n, n_effective : updates used, and what they are worth (tilt: per axis)
     gated : the share of the updates considered that the gate rejected (not in the estimate)
-    per_axis : the tilt's a_k^2 per body axis, the DR's across-path excess horizontally, vertically
+    per_axis : the DR's across-path excess horizontally, vertically [(m/s)^2 per update]
     """
 
-    value: float
-    var: float
-    var_std: float
+    value: np.ndarray | float
+    var: np.ndarray | float
+    var_std: np.ndarray | float
     n: int
-    n_effective: float
+    n_effective: np.ndarray | float
     per_axis: list[float] = field(default_factory=list)
     gated: float = 0.0
 
     @property
-    def value_std(self) -> float:
-        """The std of ``value`` (delta method: var_std / (2 value)), in ``value``'s unit."""
-        return float(self.var_std / (2 * np.sqrt(max(self.var, 0.0)))) if self.var > 0 else float("inf")
+    def value_std(self) -> np.ndarray | float:
+        """The std of ``value`` (delta method: var_std / (2 value)), in ``value``'s unit; inf where
+        ``var`` is not positive (at the floor the std is not defined)."""
+        var = np.asarray(self.var, dtype=float)
+        out = np.where(var > 0, np.asarray(self.var_std) / (2 * np.sqrt(np.maximum(var, 1e-300))), np.inf)
+        return out if out.ndim else float(out)
 
 
 def _ess(x: np.ndarray) -> float:
@@ -111,26 +114,33 @@ def compensated(u: UpdateTerms) -> np.ndarray:
     return u.z[:, 3] != 0.0
 
 
-def tilt_match(u: UpdateTerms, allowance: float) -> Estimate:
-    """The tilt allowance a [m/s^2] matching the used compensated tilt updates ``u`` of a run made
-    with the allowance ``allowance`` [m/s^2] (their R holds allowance^2 on each axis)."""
-    comp = compensated(u)
-    sel = comp & u.used
-    n = int(sel.sum())
+def tilt_match(u: UpdateTerms | list[UpdateTerms], allowance) -> Estimate:
+    """The tilt allowance a (3,) [m/s^2] per body axis matching the used compensated tilt updates
+    ``u`` of one run or several (logs of one vehicle, pooled) made with the allowance ``allowance``
+    [m/s^2] (one number or per axis: their R holds allowance_k^2 on axis k)."""
+    runs = [u] if isinstance(u, UpdateTerms) else list(u)
+    a0 = np.broadcast_to(np.asarray(allowance, dtype=float), (3,))
+    t_parts, w_parts = [], []
+    n_comp = 0
+    for v in runs:
+        comp = compensated(v)
+        sel = comp & v.used
+        n_comp += int(comp.sum())
+        S = np.diagonal(v.S[sel], axis1=1, axis2=2)
+        hph = np.diagonal(v.HPH[sel], axis1=1, axis2=2)
+        r_known = np.diagonal(v.R[sel], axis1=1, axis2=2) - a0**2
+        t_parts.append(v.y[sel] ** 2 - hph - r_known)    # (n, 3) the excess per update and axis
+        w_parts.append(1.0 / S)                          # normalized: at the fixed point mean(y_k^2 / S_kk) = 1
+    t, w = np.concatenate(t_parts), np.concatenate(w_parts)
+    n = len(t)
     if n < MIN_UPDATES:
         raise InputError(f"{n} compensated tilt updates used (at least {MIN_UPDATES} needed): the log needs a "
                          "speed stream and the vehicle near 1 g most of the time")
-    y2 = u.y[sel] ** 2
-    S = np.diagonal(u.S[sel], axis1=1, axis2=2)
-    hph = np.diagonal(u.HPH[sel], axis1=1, axis2=2)
-    r_known = np.diagonal(u.R[sel], axis1=1, axis2=2) - allowance**2
-    t = y2 - hph - r_known                  # (n, 3) the excess per update and axis
-    w = 1.0 / S                             # normalized: at the fixed point mean(y_k^2 / S_kk) = 1
-    a2_axis = (w * t).sum(axis=0) / w.sum(axis=0)
-    a2 = float((w * t).sum() / w.sum())
-    resid = (w * (t - a2)).sum(axis=1)      # each update's share of the estimating equation
-    return Estimate(float(np.sqrt(max(a2, TILT_FLOOR**2))), a2, _std(resid, w.sum()), n, _ess(resid),
-                    [float(v) for v in a2_axis], float(1 - n / comp.sum()))
+    a2 = (w * t).sum(axis=0) / w.sum(axis=0)
+    resid = w * (t - a2)                    # each update's share of each axis's estimating equation
+    std = np.array([_std(resid[:, k], w[:, k].sum()) for k in range(3)])
+    ess = np.array([_ess(resid[:, k]) for k in range(3)])
+    return Estimate(np.sqrt(np.maximum(a2, TILT_FLOOR**2)), a2, std, n, ess, [], float(1 - n / n_comp))
 
 
 def _std(resid: np.ndarray, total_weight: float) -> float:
@@ -140,15 +150,19 @@ def _std(resid: np.ndarray, total_weight: float) -> float:
     return float(np.sqrt(n * np.var(resid, ddof=1) * n / _ess(resid)) / total_weight)
 
 
-def dr_match(u: UpdateTerms, direction_std_deg: float) -> Estimate | None:
-    """The DR velocity's direction noise sigma_dir [deg] matching its used updates ``u`` at speeds of
-    at least ``DR_MIN_SPEED`` in a run made with ``direction_std_deg``; None with fewer than
-    ``MIN_UPDATES`` of them. ``value`` is NaN when the estimate is not well defined (see the module)."""
+def dr_match(u: UpdateTerms | list[UpdateTerms], direction_std_deg: float) -> Estimate | None:
+    """The DR velocity's direction noise sigma_dir [deg] matching its used updates ``u`` (one run or
+    several, pooled) at speeds of at least ``DR_MIN_SPEED`` in runs made with ``direction_std_deg``;
+    None with fewer than ``MIN_UPDATES`` of them. ``value`` is NaN when the estimate is not well
+    defined (see the module)."""
+    runs = [u] if isinstance(u, UpdateTerms) else list(u)
     rows = []
     sig0 = (direction_std_deg * DEG) ** 2
     n_gated = 0
-    for y, HPH, R, H, used in zip(u.y, u.HPH, u.R, u.H, u.used, strict=True):
-        Q, v = path_frame(H, u.le)
+    terms = ((y, HPH, R, H, used, v.le) for v in runs for y, HPH, R, H, used in zip(v.y, v.HPH, v.R, v.H, v.used,
+                                                                                   strict=True))
+    for y, HPH, R, H, used, le in terms:
+        Q, v = path_frame(H, le)
         c = float(v @ v)     # ((1 + k) s)^2: the along-path velocity's square
         if c < DR_MIN_SPEED**2:
             continue
@@ -178,88 +192,113 @@ class Result:
 
     tilt: Estimate
     dr: Estimate | None
-    tilt_model_std: float        # m/s^2, the value to write
+    tilt_model_std: list[float]  # m/s^2 per body axis (x, y, z), the value to write
     direction_std_deg: float | None   # deg, the value to write (None: not well defined, the profile's kept)
     direction_reason: str
     history: list[dict]
     converged: bool
     filter: str
-    nis: dict                    # the last run's mean NIS per sensor (gated updates included, as a report's)
-    nis_used_tilt: float = float("nan")   # the last run's mean NIS of its used compensated tilt updates
+    nis: dict                    # the last runs' mean NIS per sensor (gated updates included, as a report's)
+    nis_used_tilt: float = float("nan")   # the last runs' mean NIS of their used compensated tilt updates
+    nis_used_tilt_axis: list[float] = field(default_factory=list)   # its y_k^2 / S_kk per body axis
 
 
-def _next(a: float, est: float, bracket: list[float]) -> float:
-    """The next value after a run at ``a`` whose estimate is ``est``: the estimate itself (the
-    fixed-point step), kept inside the bracket [lo, hi] of the fixed point the runs so far have
-    shown (a run whose estimate is above its value lies below the fixed point, and the other way
-    round: ``bracket`` is updated in place); a step leaving it takes the bracket's geometric middle."""
-    if est > a:
-        bracket[0] = max(bracket[0], a)
-    else:
-        bracket[1] = min(bracket[1], a)
-    lo, hi = bracket
-    if lo < est < hi or not (np.isfinite(hi) and lo > 0):
-        return est
-    return float(np.sqrt(lo * hi))
+def _next(a: float, est: float, step: list[float]) -> float:
+    """The next value after a run at ``a`` whose estimate is ``est``, towards the fixed point of
+    est(a) = a: a + lam (est - a), the damping lam (``step`` [previous est - a, lam], updated in
+    place) halved each time est - a changes sign. The plain step (lam = 1) oscillates where the
+    estimate falls faster than the value rises (on a 150 s trolley run the across axis went 7.5e-4,
+    2.0e-4, 7.3e-4, ... for 15 runs); a bracket of the runs either side of the fixed point goes
+    stale when the other axes' values move it (the Husky's across axis stuck at 0.030 beside an
+    estimate of 0.032). The result stays positive (lam <= 1)."""
+    g = est - a
+    if g * step[0] < 0:
+        step[1] *= 0.5
+    step[0] = g
+    return float(a + step[1] * g)
+
+
+def _pooled_nis(runs) -> dict:
+    """The runs' mean NIS per sensor over all their epochs (gated updates included)."""
+    out: dict = {}
+    for r in runs:
+        for c in r.nav.columns:
+            v = r.nav[c].to_numpy()
+            if c.startswith("nis_") and np.isfinite(v).any():
+                out.setdefault(c[4:], []).append(v[np.isfinite(v)])
+    return {k: float(np.concatenate(v).mean()) for k, v in out.items()}
+
+
+def _used_tilt(runs) -> np.ndarray:
+    """y_k^2 / S_kk (n, 3) of the runs' used compensated tilt updates."""
+    rows = []
+    for r in runs:
+        u = r.updates["tilt"]
+        sel = compensated(u) & u.used
+        rows.append(u.y[sel] ** 2 / np.diagonal(u.S[sel], axis1=1, axis2=2))
+    return np.concatenate(rows)
 
 
 def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -> Result:
-    """Estimate ``[aiding] tilt_model_std`` (and ``direction_std_deg`` where well defined) for the
-    aligned log ``lg`` with the profile ``prof`` by innovation covariance matching, re-running
-    ``filt`` until the estimates move by less than ``TOLERANCE``.
+    """Estimate ``[aiding] tilt_model_std`` per body axis (and ``direction_std_deg`` where well
+    defined) for the aligned log ``lg`` (or a list of logs of one vehicle, their updates pooled)
+    with the profile ``prof`` by innovation covariance matching, re-running ``filt`` until the
+    estimates move by less than ``TOLERANCE``.
 
     ``opts``: the filter's ``Options`` (its tilt allowance and keep_updates are set here);
     ``progress(text)``, when given, is called after each run with a line saying where it stands.
     Raises ``InputError`` for a log the estimate cannot be made from (no speed, too few tilt
     updates)."""
-    from gins.nav.filters import Options, run_filter
+    from gins.nav.filters import DIRECTION_STD_DEG, FILTERS, Options, _with_tilt_model, run_filter
 
-    if "speed" not in lg or "speed" not in lg["speed"].columns or not len(lg["speed"]):
-        raise InputError(f"{lg.source}: no speed stream: the tilt allowance is that of the compensated tilt, "
-                         "which needs the speed log")
-    if "imu" not in lg:
-        raise InputError(f"{lg.source}: no imu stream")
-    from gins.nav.filters import DIRECTION_STD_DEG, FILTERS, _with_tilt_model
-
+    logs = list(lg) if isinstance(lg, list | tuple) else [lg]
+    for one in logs:
+        if "speed" not in one or "speed" not in one["speed"].columns or not len(one["speed"]):
+            raise InputError(f"{one.source}: no speed stream: the tilt allowance is that of the compensated tilt, "
+                             "which needs the speed log")
+        if "imu" not in one:
+            raise InputError(f"{one.source}: no imu stream")
     if filt not in FILTERS:
         raise InputError(f"unknown filter {filt!r} ({', '.join(FILTERS)})")
     opts = opts or Options()
     aid = prof.get("aiding", {})
-    a = float(_with_tilt_model(opts, filt, aid).tilt_model_std)    # where the run would start: the profile's
+    a = np.array(_with_tilt_model(opts, filt, aid).tilt_model_std)   # where the runs would start: the profile's
     d = float(aid.get("direction_std_deg", DIRECTION_STD_DEG))
     history: list[dict] = []
-    a_br = [0.0, float("inf")]
-    d_br = [0.0, float("inf")]
+    a_br = [[0.0, 1.0] for _ in range(3)]
+    d_br = [0.0, 1.0]
     converged = False
+    names = ", ".join(str(one.source) for one in logs)
     for it in range(MAX_ITERATIONS):
         p = _with(prof, d)
-        res = run_filter(lg, p, filt, replace(opts, tilt_model_std=a, keep_updates=("tilt", "dr_velocity"),
-                                              smooth=False))
+        run_opts = replace(opts, tilt_model_std=tuple(float(x) for x in a), keep_updates=("tilt", "dr_velocity"),
+                           smooth=False)
+        runs = [run_filter(one, p, filt, run_opts) for one in logs]
         try:
-            te = tilt_match(res.updates["tilt"], a)
+            te = tilt_match([r.updates["tilt"] for r in runs], a)
         except InputError as exc:
-            raise InputError(f"{lg.source}: {exc}") from None
-        de = dr_match(res.updates["dr_velocity"], d)
-        nis = {c[4:]: float(np.nanmean(res.nav[c])) for c in res.nav.columns
-               if c.startswith("nis_") and np.isfinite(res.nav[c]).any()}
-        u = res.updates["tilt"]
-        row = {"iteration": it + 1, "tilt_model_std": a, "direction_std_deg": d, "tilt_estimate": te.value,
-               "tilt_estimate_var": te.var, "nis_tilt": nis.get("tilt"), "nis_dr_velocity": nis.get("dr_velocity"),
-               "nis_tilt_used": float(u.nis[compensated(u) & u.used].mean())}
+            raise InputError(f"{names}: {exc}") from None
+        de = dr_match([r.updates["dr_velocity"] for r in runs], d)
+        nis = _pooled_nis(runs)
+        used = _used_tilt(runs)
+        row = {"iteration": it + 1, "tilt_model_std": a.tolist(), "direction_std_deg": d,
+               "tilt_estimate": te.value.tolist(), "tilt_estimate_var": te.var.tolist(),
+               "nis_tilt": nis.get("tilt"), "nis_dr_velocity": nis.get("dr_velocity"),
+               "nis_tilt_used": float(used.sum(axis=1).mean())}
         if de is not None:
             row.update(direction_estimate_deg=de.value, direction_estimate_var=de.var)
         history.append(row)
         if progress is not None:
-            progress(f"run {it + 1}: tilt_model_std {a:.3g} m/s^2 -> {te.value:.3g} "
+            progress(f"run {it + 1}: tilt_model_std {_axes_text(a)} m/s^2 -> {_axes_text(te.value)} "
                      f"(tilt NIS {nis.get('tilt', np.nan):.3f})"
                      + (f"; direction_std_deg {d:.3g} -> {de.value:.3g}" if de is not None else ""))
-        new_a = _next(a, te.value, a_br)
+        new_a = np.array([_next(a[k], te.value[k], a_br[k]) for k in range(3)])
         new_d = d
         if de is not None and np.isfinite(de.value):
             new_d = _next(d, de.value, d_br)
-        moved = abs(te.value - a) / a < TOLERANCE and (
+        settled = bool(np.all(np.abs(te.value - a) / a < TOLERANCE)) and (
             de is None or not np.isfinite(de.value) or abs(de.value - d) / d < TOLERANCE)
-        if moved:
+        if settled:
             converged = True
             break
         a, d = new_a, new_d
@@ -277,9 +316,13 @@ def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -
                   "innovations, no direction noise matches them; the profile's value is kept")
     else:
         reason = "estimated"
-    u = res.updates["tilt"]
-    used_nis = float(u.nis[compensated(u) & u.used].mean())
-    return Result(te, de, te.value, dir_out, reason, history, converged, filt, nis, used_nis)
+    return Result(te, de, [float(x) for x in te.value], dir_out, reason, history, converged, filt, nis,
+                  float(used.sum(axis=1).mean()), [float(x) for x in used.mean(axis=0)])
+
+
+def _axes_text(a) -> str:
+    """Three per-axis values, short: "x 0.0024, y 0.00087, z 0.000165"."""
+    return ", ".join(f"{k} {v:.3g}" for k, v in zip("xyz", np.asarray(a, dtype=float), strict=True))
 
 
 def _with(prof: dict, direction_std_deg: float) -> dict:
@@ -291,35 +334,45 @@ def _with(prof: dict, direction_std_deg: float) -> dict:
     return p
 
 
-def profile_section(res: Result, source: str, profile_path: str, prof: dict, aligned: str) -> dict:
-    """The profile sections ``calibrate aiding`` writes: ``[aiding] tilt_model_std`` (and
-    ``direction_std_deg`` where well defined) and ``[provenance.aiding]``: the input log and the
-    profile run with (path, SHA-256, content digest), the filter, how the log was aligned, each
-    estimate's std and effective number of updates, the axes' own values and the runs."""
+def profile_section(res: Result, sources, profile_path: str, prof: dict, aligned: str) -> dict:
+    """The profile sections ``calibrate aiding`` writes: ``[aiding.tilt_model_std_by_filter]`` for
+    the filter kind run, per body axis (and ``[aiding] direction_std_deg`` where well defined), and
+    ``[provenance.aiding]``: the input logs (``sources``: one path or several) and the profile run
+    with (path, SHA-256, content digest), the filter, how the logs were aligned, each estimate's
+    std and effective number of updates (per axis; an axis at the floor has none) and the runs."""
     import datetime as dt
 
     from gins import __version__
     from gins import profile as profiles
     from gins.calib.imu_noise import file_sha256
 
+    paths = [str(x) for x in ([sources] if isinstance(sources, str | bytes) or not hasattr(sources, "__iter__")
+                              else sources)]
     aid: dict = {"tilt_model_std_by_filter": {res.filter: res.tilt_model_std}}
     if res.direction_std_deg is not None:
         aid["direction_std_deg"] = res.direction_std_deg
     t = res.tilt
+    floor = np.asarray(t.var) < TILT_FLOOR**2
+    vstd = np.asarray(t.value_std)
     prov = {
-        "input": str(source), "input_sha256": file_sha256(source) or "",
+        "input": paths[0] if len(paths) == 1 else paths,
+        "input_sha256": (file_sha256(paths[0]) or "") if len(paths) == 1 else [file_sha256(x) or "" for x in paths],
         "profile": str(profile_path), "profile_digest": profiles.digest(prof),
         "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "tool": f"gins {__version__} calibrate aiding", "filter": res.filter, "aligned": aligned,
-        "method": "innovation covariance matching (Mehra 1970), weights 1/S, iterated",
-        "tilt_model_std_std": t.value_std, "tilt_excess_var": t.var, "tilt_excess_var_std": t.var_std,
-        "tilt_excess_var_per_axis": t.per_axis, "tilt_floor": TILT_FLOOR,
-        "tilt_at_floor": bool(t.var < TILT_FLOOR**2),
-        "tilt_updates": t.n, "tilt_updates_effective": t.n_effective, "tilt_gated_share": t.gated,
+        "method": "innovation covariance matching (Mehra 1970) per body axis, weights 1/S, iterated",
+        "tilt_model_std_std": {k: float(v) for k, v, f in zip("xyz", vstd, floor, strict=True) if not f},
+        "tilt_excess_var": [float(v) for v in t.var], "tilt_excess_var_std": [float(v) for v in t.var_std],
+        "tilt_floor": TILT_FLOOR, "tilt_at_floor": [bool(f) for f in floor],
+        "tilt_updates": t.n, "tilt_updates_effective": [float(v) for v in t.n_effective],
+        "tilt_gated_share": t.gated,
         "runs": len(res.history), "converged": res.converged,
         "nis_tilt": res.nis.get("tilt", float("nan")), "nis_tilt_used": res.nis_used_tilt,
+        "nis_tilt_used_per_axis": res.nis_used_tilt_axis,
         "direction": res.direction_reason,
     }
+    if not prov["tilt_model_std_std"]:
+        del prov["tilt_model_std_std"]
     if res.dr is not None:
         prov.update(direction_excess_var=res.dr.var, direction_excess_var_std=res.dr.var_std,
                     direction_updates=res.dr.n, direction_updates_effective=res.dr.n_effective,

@@ -207,7 +207,7 @@ def _read_any(path: str, topics):
 
 
 @calibrate.command("aiding")
-@click.argument("log_path", metavar="LOG", type=click.Path())
+@click.argument("log_paths", metavar="LOG...", nargs=-1, required=True, type=click.Path())
 @click.option("-p", "--profile", "profile_path", required=True, type=click.Path(),
               help="The calibration profile the filter runs with (its [imu] and [mag]).")
 @click.option("-o", "--output", required=True, type=click.Path(),
@@ -225,21 +225,24 @@ def _read_any(path: str, topics):
 @click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object (SI units).")
 @topic_option
 @run_command
-def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, gps, heading_aiding, as_json, topics) -> None:
-    """Estimate the tilt allowance (and the DR direction noise) from LOG's own innovations.
+def aiding_cmd(log_paths, profile_path, output, filt, estimate_offsets, gps, heading_aiding, as_json,
+               topics) -> None:
+    """Estimate the tilt allowance (and the DR direction noise) from the logs' own innovations.
 
     Innovation covariance matching (Mehra 1970): over the used compensated tilt
-    updates E[y y^T] = H P- H^T + R_known + a^2 I, so a^2 is the innovations' mean
-    excess over what the filter's model says (weighted 1/S, the three axes' one
-    value, at least 1e-4 m/s^2), the filter re-run at the new value until it moves
-    by less than 5%. The DR velocity's direction noise alike from the excess across
-    the path, written only when well defined. Needs no truth: an IMU, a speed log
-    and the vehicle's aiding. Writes [aiding] tilt_model_std (direction_std_deg)
+    updates E[y y^T] = H P- H^T + R_known + diag(a^2), so a_k^2 is the innovations'
+    mean excess on body axis k over what the filter's model says (weighted 1/S, at
+    least 1e-4 m/s^2), the filter re-run at the new values until they move by less
+    than 5%. Several LOGs of one vehicle are pooled (each run on its own). The DR
+    velocity's direction noise alike from the excess across the path, written only
+    when well defined. Needs no truth: an IMU, a speed log and the vehicle's aiding.
+    Writes [aiding.tilt_model_std_by_filter] (x, y, z; [aiding] direction_std_deg)
     and [provenance.aiding] (the estimates' std, the updates they rest on).
 
     \b
     Examples:
       gins calibrate aiding sample_logs/trolley-rect.mcap -p calibration/estimated.toml -o trolley.toml
+      gins calibrate aiding run1.mcap run2.mcap -p vehicle.toml -o vehicle.toml
     """
     import copy
 
@@ -251,32 +254,36 @@ def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, gps, head
     from gins.cli.process import check_profile
     from gins.cli.terminal import Progress
 
-    check_not_input(output, [log_path])
+    check_not_input(output, list(log_paths))
     prof = profile.load(profile_path)
     check_profile(prof, profile_path, [filt])
-    lg = read_log(log_path, parse_topics(topics))
-    lg.require(["imu", "speed"], "calibrate aiding")
     pr = Progress()
-    if "align" in lg.meta:
-        how = "aligned by gins align"
-    else:
-        pr.step(f"aligning {log_path}" + (" (clock offsets estimated)" if estimate_offsets else ""))
-        lg = align(lg, estimate=estimate_offsets, progress=pr.fraction).log
-        pr.done()
-        how = "aligned here, clock offsets estimated" if estimate_offsets else "aligned here, no offsets"
-    pr.step(f"calibrate aiding ({filt})")
+    logs, hows = [], []
+    for log_path in log_paths:
+        lg = read_log(log_path, parse_topics(topics))
+        lg.require(["imu", "speed"], "calibrate aiding")
+        if "align" in lg.meta:
+            hows.append("aligned by gins align")
+        else:
+            pr.step(f"aligning {log_path}" + (" (clock offsets estimated)" if estimate_offsets else ""))
+            lg = align(lg, estimate=estimate_offsets, progress=pr.fraction).log
+            pr.done()
+            hows.append("aligned here, clock offsets estimated" if estimate_offsets else "aligned here, no offsets")
+        logs.append(lg)
+    how = hows[0] if len(set(hows)) == 1 else "; ".join(f"{p}: {h}" for p, h in zip(log_paths, hows, strict=True))
+    pr.step(f"calibrate aiding ({filt}" + (f", {len(logs)} logs pooled)" if len(logs) > 1 else ")"))
     from gins.nav.filters import Options
 
-    res = aiding.calibrate(lg, prof, filt, Options(gps=gps, heading_aiding=heading_aiding), progress=pr.note)
+    res = aiding.calibrate(logs, prof, filt, Options(gps=gps, heading_aiding=heading_aiding), progress=pr.note)
     pr.done()
     if res.tilt.gated > aiding.MAX_GATED:
         log.warning("%.1f%% of the compensated tilt updates were gated (the gate's own share 0.01%%): the allowance "
                     "matches the used ones, a censored sample of heavy-tailed innovations; the gated stay gated",
                     100 * res.tilt.gated)
     if not res.converged:
-        log.warning("the tilt allowance did not settle within %d runs (last %.3g m/s^2): written as it stands",
-                    aiding.MAX_ITERATIONS, res.tilt_model_std)
-    update = aiding.profile_section(res, log_path, profile_path, prof, how)
+        log.warning("the tilt allowance did not settle within %d runs (last %s m/s^2): written as it stands",
+                    aiding.MAX_ITERATIONS, aiding._axes_text(res.tilt_model_std))
+    update = aiding.profile_section(res, list(log_paths), profile_path, prof, how)
     same = Path(output).resolve() == Path(profile_path).resolve()
     base = prof if (same or not Path(output).is_file()) else profile.load(output)
     if not same and Path(output).is_file():
@@ -293,27 +300,28 @@ def aiding_cmd(log_path, profile_path, output, filt, estimate_offsets, gps, head
         else:
             base.get("aiding", {}).pop("direction_std_deg", None)
     profile.save(profile.merge(base, update), output,
-                 header=f"gins calibration profile; [aiding] estimated by gins calibrate aiding from {log_path} "
-                        f"with {profile_path}")
+                 header=f"gins calibration profile; [aiding] estimated by gins calibrate aiding from "
+                        f"{' '.join(log_paths)} with {profile_path}")
     t, d = res.tilt, res.dr
+    vstd = [float(v) if np.isfinite(v) else None for v in np.asarray(t.value_std)]
     if as_json:
-        click.echo(dumps({"tilt_model_std": res.tilt_model_std, "tilt_model_std_std": t.value_std,
-                          "tilt_excess_var": t.var, "tilt_excess_var_std": t.var_std,
-                          "tilt_excess_var_per_axis": t.per_axis, "tilt_updates": t.n,
-                          "tilt_updates_effective": t.n_effective, "tilt_gated_share": t.gated,
+        click.echo(dumps({"tilt_model_std": res.tilt_model_std, "tilt_model_std_std": vstd,
+                          "tilt_excess_var": [float(v) for v in t.var],
+                          "tilt_excess_var_std": [float(v) for v in t.var_std], "tilt_updates": t.n,
+                          "tilt_updates_effective": [float(v) for v in t.n_effective], "tilt_gated_share": t.gated,
                           "direction_std_deg": res.direction_std_deg,
                           "direction": res.direction_reason,
                           "direction_excess_var": d.var if d is not None else None,
                           "direction_excess_var_std": d.var_std if d is not None else None,
                           "converged": res.converged, "runs": res.history, "nis": res.nis,
-                          "nis_used_tilt": res.nis_used_tilt, "filter": filt,
-                          "output": output}))
+                          "nis_used_tilt": res.nis_used_tilt, "nis_used_tilt_per_axis": res.nis_used_tilt_axis,
+                          "filter": filt, "output": output}))
         return
-    ax = ", ".join(f"{a} {np.sqrt(max(v, 0)):.3g}" for a, v in zip("xyz", t.per_axis, strict=True))
-    floor = " (the floor: no excess)" if t.var < aiding.TILT_FLOOR**2 else ""
-    click.echo(f"[aiding.tilt_model_std_by_filter] {filt} = {res.tilt_model_std:.4g} +- {t.value_std:.2g} "
-               f"m/s^2{floor} ({t.n} compensated tilt updates used, worth {t.n_effective:.0f} independent, "
-               f"{t.gated:.1%} gated; per axis {ax}; last run's tilt NIS {res.nis_used_tilt:.3f} over the used, "
+    ax = ", ".join(f"{k} {v:.3g}" + (" (the floor)" if s is None else f" +- {s:.2g}")
+                   for k, v, s in zip("xyz", res.tilt_model_std, vstd, strict=True))
+    per = ", ".join(f"{k} {v:.3f}" for k, v in zip("xyz", res.nis_used_tilt_axis, strict=True))
+    click.echo(f"[aiding.tilt_model_std_by_filter] {filt} = [{ax}] m/s^2 ({t.n} compensated tilt updates used, "
+               f"{t.gated:.1%} gated; last runs' tilt NIS {res.nis_used_tilt:.3f} over the used (per axis {per}), "
                f"{res.nis.get('tilt', float('nan')):.3f} with the gated, of 3; {len(res.history)} runs"
                + ("" if res.converged else ", NOT settled") + ")")
     if res.direction_std_deg is not None:

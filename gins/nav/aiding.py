@@ -134,12 +134,12 @@ class AidingData:
         return self._level(self.opts.tilt_dynamic_std, "tilt_dynamic_std", TILT_DYNAMIC_STD)
 
     @property
-    def tilt_model_std(self) -> float:
-        """The tilt's allowance [m/s^2] where the speed log compensates the vehicle's acceleration:
-        the filter's own model error (``filters.TILT_MODEL_STD``, set per filter kind by the run);
-        ``tilt_dynamic_std`` when the run has not set it."""
+    def tilt_model_std(self) -> np.ndarray:
+        """The tilt's allowance (3,) [m/s^2] per body axis (x, y, z) where the speed log compensates
+        the vehicle's acceleration: the filter's own model error (``filters.TILT_MODEL_STD``, set per
+        filter kind by the run, or the profile's); ``tilt_dynamic_std`` when the run has not set it."""
         v = self.opts.tilt_model_std
-        return float(v) if v is not None else self.tilt_dynamic_std
+        return np.broadcast_to(np.asarray(v if v is not None else self.tilt_dynamic_std, dtype=float), (3,)).copy()
 
     # --- derived series
     @functools.cache  # noqa: B019 - one AidingData per run

@@ -64,8 +64,9 @@ class Options:
     heading_std_deg: float | None = None
     heading_aiding: str = "auto"        # mag | ahrs | none | auto (gins.nav.heading_aiding)
     tilt_dynamic_std: float | None = None   # m/s^2 allowance for vehicle accelerations (every tilt epoch)
-    tilt_model_std: float | None = None     # m/s^2 allowance where the speed log compensates them; None: per
-                                            # filter kind (TILT_MODEL_STD), unless tilt_dynamic_std is given
+    tilt_model_std: float | tuple | None = None   # m/s^2 allowance where the speed log compensates them, one
+                                            # or per body axis (x, y, z); None: per filter kind
+                                            # (TILT_MODEL_STD), unless tilt_dynamic_std is given
     speed_std: float | None = None
     depth_std: float | None = None
     init_lat: float | None = None
@@ -542,17 +543,24 @@ def _with_tilt_model(opts: Options, filt: str, aid: dict) -> Options:
     ``[aiding] tilt_model_std``, else its ``tilt_dynamic_std`` (one allowance everywhere); else
     ``TILT_MODEL_STD[filt]``."""
     if opts.tilt_model_std is not None:
-        return opts
-    if opts.tilt_dynamic_std is not None:
-        return replace(opts, tilt_model_std=float(opts.tilt_dynamic_std))
-    by_filter = aid.get("tilt_model_std_by_filter", {})
-    if filt in by_filter:
-        return replace(opts, tilt_model_std=float(by_filter[filt]))
-    if "tilt_model_std" in aid:
-        return replace(opts, tilt_model_std=float(aid["tilt_model_std"]))
-    if "tilt_dynamic_std" in aid:
-        return replace(opts, tilt_model_std=float(aid["tilt_dynamic_std"]))
-    return replace(opts, tilt_model_std=TILT_MODEL_STD[filt])
+        v = opts.tilt_model_std
+    elif opts.tilt_dynamic_std is not None:
+        v = opts.tilt_dynamic_std
+    elif filt in aid.get("tilt_model_std_by_filter", {}):
+        v = aid["tilt_model_std_by_filter"][filt]
+    elif "tilt_model_std" in aid:
+        v = aid["tilt_model_std"]
+    elif "tilt_dynamic_std" in aid:
+        v = aid["tilt_dynamic_std"]
+    else:
+        v = TILT_MODEL_STD[filt]
+    return replace(opts, tilt_model_std=tilt_axes(v))
+
+
+def tilt_axes(v) -> tuple[float, float, float]:
+    """A tilt allowance [m/s^2] given as one number or per body axis (x, y, z) as three."""
+    a = np.broadcast_to(np.asarray(v, dtype=float), (3,))
+    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 def _with_log_noise(opts: Options, lg: Log, aid: dict) -> tuple[Options, dict]:
@@ -721,7 +729,7 @@ def _run(inp: inputs.FilterInput, prof: dict, filt: str, opts: Options | None, s
             "aoa_deg": float(mp[MP_AOA] / DEG),
             "noise": {"heading_std_deg": heading_std / DEG, "speed_std": run_aid.speed_std,
                       "depth_std": run_aid.depth_std, "tilt_dynamic_std": run_aid.tilt_dynamic_std,
-                      "tilt_model_std": run_aid.tilt_model_std,
+                      "tilt_model_std": [float(a) for a in run_aid.tilt_model_std],
                       "from": noise_from,
                       **({"heading_bias_std_deg": su.heading_bias_std / DEG}
                          if lay.has("HEADING_BIAS") else {})}}

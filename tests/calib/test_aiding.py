@@ -36,10 +36,11 @@ PROFILE = ROOT / "calibration" / "estimated.toml"
 
 # --- the estimator against an independent linear-Gaussian filter
 
-def _random_walk_kf(rng, n: int, q: float, r_known: np.ndarray, extra: float, assumed: float) -> UpdateTerms:
+def _random_walk_kf(rng, n: int, q: float, r_known: np.ndarray, extra, assumed) -> UpdateTerms:
     """A 3-axis random walk x_k = x_{k-1} + w (var q per axis) measured as z = x + v, v ~ N(0,
-    r_known_k + extra) (r_known (n, 3) known per update, ``extra`` the unknown part), filtered by
-    its Kalman filter assuming R = r_known + assumed: the terms of its updates."""
+    r_known_k + extra) (r_known (n, 3) known per update, ``extra`` the unknown part, one or per
+    axis), filtered by its Kalman filter assuming R = r_known + assumed (one or per axis): the
+    terms of its updates."""
     x = np.zeros(3)
     xh = np.zeros(3)
     P = np.full(3, 1.0)
@@ -54,40 +55,60 @@ def _random_walk_kf(rng, n: int, q: float, r_known: np.ndarray, extra: float, as
         xh = xh + K * (z - xh)
         P = (1 - K) * P
     eye = np.eye(3)
-    z4 = np.zeros((n, 4))
+    z4 = np.zeros((n, 5))
     z4[:, 3] = 0.5    # compensated (``aiding.compensated``)
     le = np.full(N_BLOCKS, -1)
     return UpdateTerms(np.arange(n, dtype=float), y, hph[:, :, None] * eye, R[:, :, None] * eye,
                        np.zeros((n, 3, 3)), z4, np.full(n, np.nan), le)
 
 
-def _iterate(rng_seed: int, n: int, q: float, extra: float) -> aiding.Estimate:
-    """The calibration's iteration on the random walk: re-run at each estimate until it moves < 5%."""
-    a = 0.03
+def _iterate(rng_seed: int, n: int, q: float, extra: np.ndarray) -> aiding.Estimate:
+    """The calibration's iteration on the random walk: re-run at each estimate until every axis's
+    moves < 5%."""
+    a = np.full(3, 0.03)
     for _ in range(aiding.MAX_ITERATIONS):
         rng = np.random.default_rng(rng_seed)     # the same measurements each run, as a log
         r_known = np.random.default_rng(rng_seed + 1).uniform(0.5, 2.0, (n, 3)) * 1e-6
         est = aiding.tilt_match(_random_walk_kf(rng, n, q, r_known, extra, a * a), a)
-        if abs(est.value - a) / a < aiding.TOLERANCE:
+        if np.all(np.abs(est.value - a) / a < aiding.TOLERANCE):
             return est
         a = est.value
     raise AssertionError("did not settle")
 
 
+TRUE_AXES = np.array([1e-3, 5e-4, 2.5e-4])   # m/s^2: an unknown noise of its own on each axis
+
+
 def test_covariance_matching_recovers_an_unknown_noise_of_a_linear_gaussian_filter():
-    """20 seeds of 2,000 updates, the unknown noise (5e-4)^2 beside a known 1e-6 and a process noise
-    of 1e-7: each estimate of a^2 within 3 of its reported stds of the truth, the z-scores' spread
-    that of a standard normal (the std neither too small nor too large), their mean near 0.
-    Measured: mean z -0.13, std of z 0.96, |z| at most 2.1."""
-    truth = 5e-4**2
+    """20 seeds of 2,000 updates, an unknown noise of its own per axis ((1e-3, 5e-4, 2.5e-4)^2)
+    beside a known 1e-6 and a process noise of 1e-7: each axis's estimate of a_k^2 within 3.5 of its
+    reported stds of the truth, the 60 z-scores' spread that of a standard normal (the std neither
+    too small nor too large), their mean near 0. Measured: mean z -0.24, std of z 0.94, |z| at most
+    2.5."""
+    truth = TRUE_AXES**2
     z = []
     for seed in range(20):
         est = _iterate(1000 + seed, 2000, 1e-7, truth)
-        z.append((est.var - truth) / est.var_std)
+        z.extend((est.var - truth) / est.var_std)
     z = np.array(z)
     assert np.abs(z).max() < 3.5, z
-    assert 0.6 < z.std(ddof=1) < 1.5, z          # the reported std covers the scatter, two-sided
+    assert 0.7 < z.std(ddof=1) < 1.3, z          # the reported std covers the scatter, two-sided
     assert abs(z.mean()) < 3 * 1.0 / np.sqrt(len(z)), z
+
+
+def test_runs_are_pooled_as_one_sample():
+    """Two runs' updates matched together give what their updates matched as one record give (the
+    estimating equation's sums over both), and the pooled estimate lies between the two alone."""
+    r_known = np.full((800, 3), 1e-6)
+    u1 = _random_walk_kf(np.random.default_rng(11), 800, 1e-7, r_known, TRUE_AXES**2, 1e-6)
+    u2 = _random_walk_kf(np.random.default_rng(12), 800, 1e-7, r_known, (2 * TRUE_AXES) ** 2, 1e-6)
+    both = aiding.tilt_match([u1, u2], 1e-3)
+    one = UpdateTerms(*(np.concatenate([getattr(u1, f), getattr(u2, f)]) for f in ("t", "y", "HPH", "R", "H", "z",
+                                                                                   "nis")), u1.le)
+    np.testing.assert_allclose(both.var, aiding.tilt_match(one, 1e-3).var, rtol=1e-12)
+    a1, a2 = aiding.tilt_match(u1, 1e-3).var, aiding.tilt_match(u2, 1e-3).var
+    assert np.all((np.minimum(a1, a2) < both.var) & (both.var < np.maximum(a1, a2))), (a1, a2, both.var)
+    assert both.n == 1600
 
 
 def test_covariance_matching_clips_at_the_floor_when_the_model_covers_the_innovations():
@@ -96,8 +117,9 @@ def test_covariance_matching_clips_at_the_floor_when_the_model_covers_the_innova
     rng = np.random.default_rng(7)
     r_known = np.full((1000, 3), 1e-6)
     est = aiding.tilt_match(_random_walk_kf(rng, 1000, 1e-7, r_known, 0.0, 0.03**2), 0.03)
-    assert est.value == aiding.TILT_FLOOR
-    assert est.var < 0
+    assert np.all(est.value == aiding.TILT_FLOOR)
+    assert np.all(est.var < 0)
+    assert np.all(np.isinf(est.value_std))        # no std at the floor
 
 
 def _dr_kf(rng, n: int, s: float, sig_dir: float, assumed_dir: float, q: float = 1e-6) -> UpdateTerms:
@@ -125,7 +147,7 @@ def _dr_kf(rng, n: int, s: float, sig_dir: float, assumed_dir: float, q: float =
         K = P @ np.linalg.inv(S)
         xh = xh + K @ (z - xh)
         P = (np.eye(3) - K) @ P
-    return UpdateTerms(np.arange(n, dtype=float), y, hph, R, H, np.zeros((n, 4)), np.full(n, np.nan), le)
+    return UpdateTerms(np.arange(n, dtype=float), y, hph, R, H, np.zeros((n, 5)), np.full(n, np.nan), le)
 
 
 def test_the_direction_noise_is_recovered_across_the_path_and_refused_when_not_there():
@@ -171,12 +193,12 @@ def trolley_runs():
 
 def test_the_estimated_allowance_puts_the_tilt_nis_in_its_band(trolley_runs):
     """Each run calibrated on itself, then filtered with its estimate: the tilt NIS pooled over the
-    four runs inside its two-sided 95% band for the effective number of epochs (measured 2.989 for
-    [2.851, 3.153]; at the default 0.03 m/s^2 it is 0.08), each estimate at least the floor and
-    below 1e-3 m/s^2, and settled (measured 3.87e-4, 3.68e-4, 2.68e-4 +- 2.2e-4 and the floor, a
-    run whose excess is -3.2e-8 +- 1.1e-7 (m/s^2)^2; 2-4 runs each). One 330 s log pins the
-    allowance's variance to about 1e-7 (m/s^2)^2: these four and the bundled log's 6.04e-4 agree
-    within it."""
+    four runs inside its two-sided 95% band for the effective number of epochs (measured 2.958 for
+    [2.851, 3.152]; at the default 0.03 m/s^2 it is 0.08), each axis's estimate at least the floor
+    and below 4.5e-3 m/s^2, and settled (measured, x / y / z: 2.1e-3 / 6.4e-4 / floor, 1.2e-3 /
+    5.5e-4 / floor, floor / 6.0e-4 / 1.04e-4, 1.3e-3 / floor / floor). One 330 s
+    log pins the along-path axis only to about 2e-3 m/s^2 (its excess rests on the start, the stop
+    and four corners), the across one to 3e-4."""
     nis = [nav["nis_tilt"].to_numpy() for _, nav in trolley_runs]
     nis = [x[np.isfinite(x)] for x in nis]
     n_eff = sum(effective_sample_size(x) for x in nis)
@@ -187,7 +209,7 @@ def test_the_estimated_allowance_puts_the_tilt_nis_in_its_band(trolley_runs):
           f"stds {[r.tilt.value_std for r, _ in trolley_runs]}; a^2 {[r.tilt.var for r, _ in trolley_runs]}"
           f" +- {[r.tilt.var_std for r, _ in trolley_runs]}; runs {[len(r.history) for r, _ in trolley_runs]}")
     assert lo <= m <= hi, (m, lo, hi, vals)
-    assert all(aiding.TILT_FLOOR <= v < 1e-3 for v in vals), vals
+    assert all(aiding.TILT_FLOOR <= v < 4.5e-3 for a in vals for v in a), vals
     assert all(r.converged for r, _ in trolley_runs)
 
 
@@ -236,23 +258,29 @@ def test_cli_writes_the_allowance_with_its_provenance_and_keeps_the_input(tmp_pa
     assert prof.read_bytes() == before                      # -p is never written unless -o names it
     assert "tilt_model_std" in stdout and "profile written" in stdout
     p = profile.load(out)                                   # a valid profile
-    a = p["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"]
+    a = np.array(p["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"])
     pv = p["provenance"]["aiding"]
-    assert 1e-4 <= a < 3e-3, a
+    assert a.shape == (3,) and np.all((1e-4 <= a) & (a < 5e-3)), a
     assert pv["input"] == str(small_trolley) and len(pv["input_sha256"]) == 64
-    assert a == pytest.approx(max(np.sqrt(max(pv["tilt_excess_var"], 0)), aiding.TILT_FLOOR))
-    assert pv["tilt_at_floor"] == (pv["tilt_excess_var"] < aiding.TILT_FLOOR**2)
-    assert pv["tilt_excess_var_std"] > 0 and pv["tilt_updates"] > 100 and pv["converged"] is True
-    # this run's record whole: no key of the profile's earlier [provenance.aiding] left over
-    # (the bundled profile's has a tilt_model_std_std; one at the floor has none: its std is not defined)
-    assert ("tilt_model_std_std" in pv) == (not pv["tilt_at_floor"]), pv
+    var = np.array(pv["tilt_excess_var"])
+    np.testing.assert_allclose(a, np.sqrt(np.maximum(var, aiding.TILT_FLOOR**2)))
+    assert pv["tilt_at_floor"] == list(var < aiding.TILT_FLOOR**2)
+    assert np.all(np.array(pv["tilt_excess_var_std"]) > 0) and pv["tilt_updates"] > 100 and pv["converged"] is True
+    # this run's record whole: no key of the profile's earlier [provenance.aiding] left over (an axis
+    # at the floor has no std: the bundled profile's has one for x and y, not z)
+    assert sorted(pv.get("tilt_model_std_std", {})) == [k for k, f in zip("xyz", pv["tilt_at_floor"],
+                                                                              strict=True) if not f], pv
     assert p["imu"] == profile.load(prof)["imu"] and p["mag"] == profile.load(prof)["mag"]
     with open(out, "rb") as f:
         assert "tilt_model_std_by_filter" in tomllib.load(f)["aiding"]
     # -o naming the profile itself: written over, explicitly
     code, _, err = run("calibrate", "aiding", small_trolley, "-p", prof, "-o", prof, "--filter", "ekf-rk4")
     assert code == 0, err
-    assert profile.load(prof)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"] == pytest.approx(a, rel=0.1)
+    np.testing.assert_allclose(profile.load(prof)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"], a, rtol=0.1)
+    # two logs pooled: both named in the provenance
+    code, _, err = run("calibrate", "aiding", small_trolley, small_trolley, "-p", PROFILE, "-o", tmp_path / "two.toml")
+    assert code == 0, err
+    assert profile.load(tmp_path / "two.toml")["provenance"]["aiding"]["input"] == [str(small_trolley)] * 2
 
 
 def _one_line_error(run, *args) -> str:
@@ -303,16 +331,20 @@ def test_the_allowance_is_read_per_filter_kind():
     ekf and kf-rk4 at their 0.03."""
     from gins.nav.filters import TILT_MODEL_STD, _with_tilt_model
 
-    by = {"tilt_model_std_by_filter": {"ekf-rk4": 6e-4}}
-    assert _with_tilt_model(Options(), "ekf-rk4", by).tilt_model_std == 6e-4
-    assert _with_tilt_model(Options(), "ekf", by).tilt_model_std == TILT_MODEL_STD["ekf"] == 0.03
-    assert _with_tilt_model(Options(), "kf-rk4", by).tilt_model_std == 0.03
+    def axes(opts, filt, aid):
+        return _with_tilt_model(opts, filt, aid).tilt_model_std
+
+    by = {"tilt_model_std_by_filter": {"ekf-rk4": [2e-3, 8e-4, 1e-4]}}
+    assert axes(Options(), "ekf-rk4", by) == (2e-3, 8e-4, 1e-4)
+    assert axes(Options(), "ekf", by) == (TILT_MODEL_STD["ekf"],) * 3 == (0.03,) * 3
+    assert axes(Options(), "kf-rk4", by) == (0.03,) * 3
     both = {**by, "tilt_model_std": 1e-3, "tilt_dynamic_std": 0.05}
-    assert _with_tilt_model(Options(), "ekf-rk4", both).tilt_model_std == 6e-4
-    assert _with_tilt_model(Options(), "ekf", both).tilt_model_std == 1e-3
-    assert _with_tilt_model(Options(tilt_model_std=2e-3), "ekf-rk4", both).tilt_model_std == 2e-3
-    assert _with_tilt_model(Options(tilt_dynamic_std=0.04), "ekf-rk4", both).tilt_model_std == 0.04
-    assert profile.load(PROFILE)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"] == pytest.approx(6.04e-4, rel=0.01)
+    assert axes(Options(), "ekf-rk4", both) == (2e-3, 8e-4, 1e-4)
+    assert axes(Options(), "ekf", both) == (1e-3,) * 3
+    assert axes(Options(tilt_model_std=2e-3), "ekf-rk4", both) == (2e-3,) * 3
+    assert axes(Options(tilt_dynamic_std=0.04), "ekf-rk4", both) == (0.04,) * 3
+    np.testing.assert_allclose(profile.load(PROFILE)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"],
+                               [2.25e-3, 8.23e-4, 1e-4], rtol=0.01)
 
 
 def test_the_update_terms_do_not_depend_on_where_the_log_is_cut():

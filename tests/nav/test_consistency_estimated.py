@@ -4,27 +4,28 @@ filter with ``calibration/estimated.toml`` (what ``gins pipeline`` does), over s
 The time-averaged NEES (the report's nine terms, forward filter) and each sensor's NIS against
 their two-sided 95% chi-square bands, for the effective number of independent epochs pooled over
 the runs (``gins.report.metrics.effective_sample_size``: consecutive errors are correlated): the
-NEES's and the heading's inside; the tilt's and the DR velocity's bounded, with what keeps each from
-its band (measured: NEES 8.633 [8.540, 9.472], heading 1.052 [0.945, 1.056], tilt 2.825 [2.892,
-3.110], DR velocity 0.843; tilt and DR velocity inside their bands is a known failure, marked so).
-Each run's [mag] is calibrated on a tumble of its own seed, the accelerometer's bias taken out of
-its dip constraint.
+NEES's, the heading's and the tilt's inside; the DR velocity's bounded, with what keeps it from its
+band (measured: NEES 8.598 [8.532, 9.480], heading 1.051 [0.945, 1.056], tilt 2.906 [2.892, 3.110],
+DR velocity 0.841; the DR velocity inside its band is a known failure, marked so). Each run's [mag]
+is calibrated on a tumble of its own seed, the accelerometer's bias taken out of its dip constraint.
 
 The tilt compensates the vehicle's own acceleration (the speed log's rate along x, the turn's
 w x v across, its gyro bias in H, the Coriolis acceleration of the filter's own velocity over the
 ground with its H in VEL, the window's turn to its stamp with the body's rate against the
-navigation frame: ``tilt.body_acceleration``, ``tilt.innovation``), with the profile's allowance for ekf-rk4,
-``[aiding.tilt_model_std_by_filter] ekf-rk4`` = 6.04e-4 +- 1.2e-4 m/s^2, estimated from
-sample_logs/trolley-rect.mcap (seed 4) by ``gins calibrate aiding`` (innovation covariance
-matching: calibration/make.sh). Before it the profile had none and the filter kind's 0.03
-(``filters.TILT_MODEL_STD``) gave NEES 7.778 [8.495, 9.520], heading 1.038, tilt 0.082, DR
-velocity 1.006. The one log's estimate is 20% uncertain, where the eight runs' tilt band is
-+-3.5% wide: at ``TIGHT`` (5e-4, 0.9 of its std below) the tilt is inside (2.938 [2.893, 3.109],
-NEES 8.655 [8.539, 9.473], heading 1.052; DR velocity 0.845). Since the curvature noise went on its
-own body axis (``engine.interpolation_noise``) a tight allowance no longer costs the
-accelerometer's x bias (ten rectangles: RMS 0.75e-3 m/s^2 at 6e-4, 0.71e-3 at 0.03; it was
-2.19e-3 and 1.51e-3). The estimate is ekf-rk4's only: ekf and kf-rk4 keep their 0.03
-(docs/navigation.md, tilt).
+navigation frame: ``tilt.body_acceleration``, ``tilt.innovation``), with the profile's allowance
+for ekf-rk4 per body axis, ``[aiding.tilt_model_std_by_filter] ekf-rk4`` = (2.25e-3 +- 1.0e-3,
+8.2e-4 +- 1.8e-4, the floor 1e-4) m/s^2, estimated from the two bundled trolley runs
+(sample_logs/trolley-rect.mcap seed 4, trolley-line.mcap seed 3, pooled) by ``gins calibrate
+aiding`` (innovation covariance matching: calibration/make.sh). Before it the profile had none and
+the filter kind's 0.03 (``filters.TILT_MODEL_STD``) gave NEES 7.770 [8.495, 9.520], heading 1.037,
+tilt 0.082, DR velocity 1.006; one value for the three axes estimated from trolley-rect alone
+(6.04e-4 +- 1.2e-4) gave tilt 2.825, just below its band, the along-path axis (the speed rate's
+compensation) under-allowed and the vertical over-allowed. At ``TIGHT`` (5e-4 on every axis) the
+tilt is inside too (2.938 [2.893, 3.109], NEES 8.655 [8.539, 9.473], heading 1.052; DR velocity
+0.845). Since the curvature noise went on its own body axis (``engine.interpolation_noise``) a
+tight allowance no longer costs the accelerometer's x bias (ten rectangles: RMS 0.75e-3 m/s^2 at
+6e-4, 0.71e-3 at 0.03; it was 2.19e-3 and 1.51e-3). The estimate is ekf-rk4's only: ekf and
+kf-rk4 keep their 0.03 (docs/navigation.md, tilt).
 
 The DR velocity's shortfall is across the path (``benchmarks/consistency_terms.py``, the legs at
 0.5 m/s): along it y^2/S is 0.86 (the estimated speed noise), across it 0.08 horizontally and
@@ -140,24 +141,29 @@ def test_heading_nis_inside_its_band(runs):
 
 
 def test_nees_inside_its_band(runs):
-    # measured 8.633 for the band [8.540, 9.472] with the estimated allowance (6.04e-4); 7.778 for
-    # [8.495, 9.520] at the filter kind's 0.03 before it (the level attitude and velocity terms low:
-    # pitch 0.84, roll 0.46, v_e 0.53, v_u 0.33)
+    # measured 8.598 for the band [8.532, 9.480] with the estimated allowance; 7.770 for [8.495,
+    # 9.520] at the filter kind's 0.03 before it (the level attitude and velocity terms low: pitch
+    # 0.84, roll 0.46, v_e 0.53, v_u 0.33)
     m, lo, hi = runs["nees"]
     assert lo <= m <= hi, runs["text"]
 
 
-def test_tilt_and_dr_velocity_nis_where_measured(runs):
-    """What keeps them from their bands (regression bounds, two-sided, about the measured):
-    tilt: the allowance estimated on one 330 s log (6.04e-4 +- 1.2e-4 m/s^2), a little above what
-    these eight runs need (``TIGHT`` does: ``test_the_tight_allowance_*``); 0.082 at the 0.03
-    default before it; dr_velocity: the path's dof is the measured speed noise's, the two across it
-    nearly noise-free in the simulator (its vehicles move along their body x exactly) while the
-    default direction noise is a real vehicle's 1 deg of sideslip (``benchmarks/consistency_terms.py``:
-    across the path y^2/S 0.08 horizontally, 0.05 vertically; along it 0.86)."""
+def test_tilt_nis_inside_its_band(runs):
+    # measured 2.906 for [2.892, 3.110] with the profile's allowance per body axis; 0.082 at the
+    # filter kind's 0.03, 2.825 with one value for the three axes
     m, lo, hi = runs["tilt"]
-    assert lo - 0.15 < m < hi, runs["text"]                      # measured 2.825 [2.892, 3.110]
-    assert 0.7 < runs["dr_velocity"][0] < 1.0, runs["text"]      # measured 0.843 (band ~[2.9, 3.1])
+    assert lo <= m <= hi, runs["text"]
+
+
+def test_dr_velocity_nis_where_measured(runs):
+    """What keeps it from its band (a regression bound, two-sided, about the measured): the path's
+    dof is the measured speed noise's, the two across it nearly noise-free in the simulator (its
+    vehicles move along their body x exactly) while the default direction noise is a real vehicle's
+    1 deg of sideslip (``benchmarks/consistency_terms.py``: across the path y^2/S 0.08
+    horizontally, 0.05 vertically; along it 0.86), and the INS velocity's covariance between the 1 Hz
+    updates alone exceeds the across-path innovations (``gins calibrate aiding`` finds no direction
+    noise that matches them)."""
+    assert 0.7 < runs["dr_velocity"][0] < 1.0, runs["text"]      # measured 0.841 (band ~[2.9, 3.1])
 
 
 def test_the_tight_allowance_puts_the_tilt_and_the_nees_in_their_bands(all_runs):
@@ -171,10 +177,9 @@ def test_the_tight_allowance_puts_the_tilt_and_the_nees_in_their_bands(all_runs)
         assert lo <= m <= hi, r["text"]    # measured tilt 2.938 [2.893, 3.109], NEES 8.655 [8.539, 9.473]
 
 
-@pytest.mark.xfail(strict=True, reason="known (issue 13): the tilt's allowance estimated on one log (6.04e-4 "
-                   "+- 1.2e-4; 5e-4 would do); the DR velocity's across-path components (the 1 deg direction "
-                   "noise; the INS velocity's covariance between the 1 Hz updates)")
-def test_tilt_and_dr_velocity_nis_inside_their_bands(runs):
-    for name in ("tilt", "dr_velocity"):
-        m, lo, hi = runs[name]
-        assert lo <= m <= hi, runs["text"]
+@pytest.mark.xfail(strict=True, reason="known (issue 13): the DR velocity's across-path components (the 1 deg "
+                   "direction noise; the INS velocity's covariance between the 1 Hz updates exceeds what the "
+                   "across-path innovations do)")
+def test_dr_velocity_nis_inside_its_band(runs):
+    m, lo, hi = runs["dr_velocity"]
+    assert lo <= m <= hi, runs["text"]

@@ -185,8 +185,8 @@ class Tilt(MeasurementModel):
         lead = aiding.imu_window_lead_ns(t) / NS
         f_mean = f_mean - np.cross(w_mean, f_mean) * lead[:, None]
         a_b, var_a, fit, speed = body_acceleration(aiding, t, w_mean)
-        allow = np.where(fit, aiding.tilt_model_std, aiding.tilt_dynamic_std)
-        var = aiding.accel_white_var(t) + (allow**2)[:, None] + var_a
+        allow = np.where(fit[:, None], aiding.tilt_model_std[None, :], aiding.tilt_dynamic_std)   # (k, 3) per body axis
+        var = aiding.accel_white_var(t) + allow**2 + var_a
         if not ok.any():
             return None
         z = np.column_stack([f_mean - a_b, np.where(fit, speed, 0.0), lead])
