@@ -3,32 +3,29 @@
 ``gins calibrate aiding``'s library: ``calibrate`` runs the filter and matches, ``profile_section``
 makes what is written: ``[aiding.tilt_model_std_by_filter]`` for the filter kind run (the
 allowance is what that kind's own model leaves out: ekf and kf-rk4 need 0.03 m/s^2 where ekf-rk4
-needs 6e-4 on the trolley, docs/navigation.md, tilt), ``[aiding] direction_std_deg`` where it is
+needs (2.3e-3, 8e-4, 1e-4) on the trolley, docs/navigation.md, tilt), ``[aiding] direction_std_deg`` where it is
 well defined, and ``[provenance.aiding]``.
 
 Innovation covariance matching (Mehra 1970; Mohamed and Schwarz 1999, "Adaptive Kalman filtering
 for INS/GPS"): for a filter whose model is right, an update's innovation has the covariance
 E[y y^T] = H P- H^T + R. The compensated tilt's R is what the model knows (the accelerometer's
 white noise over the window, the compensation's variance from the speed noise) plus the allowance
-a^2 I for what it leaves out (``[aiding] tilt_model_std``, docs/navigation.md, tilt), so over the
-run's used compensated tilt updates i and the body axes k
+diag(a_k^2) per body axis for what it leaves out (``[aiding] tilt_model_std``, docs/navigation.md,
+tilt), so over the used compensated tilt updates i of the runs (one log, or several of one vehicle
+pooled) on each body axis k
 
-    a_k^2 = mean_i( y_ik^2 - (H P- H^T)_i,kk - R_known_i,kk ),   a^2 = mean_k a_k^2,
+    a_k^2 = sum_i w_ik (y_ik^2 - (H P- H^T)_i,kk - R_known_i,kk) / sum_i w_ik,   w_ik = 1 / S_i,kk,
 
-one value (the three axes' mean: the allowance is one number in the profile and in the model, and
-the axes' own values are recorded in the provenance), at least ``TILT_FLOOR`` (the excess can be
-negative: then the model's own terms already cover the innovations, and the floor, far below the
-accelerometer's white noise in any window, stands for "no allowance"). Each term is weighted by
-1/S_kk (S = H P- H^T + R of the run), a^2 = sum w (y^2 - H P- H^T - R_known) / sum w: at the
-fixed point the mean of y_k^2 / S_kk over the updates and axes is 1, the diagonal of the NIS
-matched, every update and axis counted on its own scale as the NIS counts it. (Weights 1/S^2, the
-Gaussian maximum likelihood of one common variance, lean on the best-determined axis: on
-sample_logs/trolley-rect.mcap its vertical, 3.4e-4 m/s^2 and a tilt NIS of 3.29, where 1/S gives
-6.1e-4 and 3.0; the axes' own values are 2.5e-3, 1.1e-3 and 1.6e-4: along the path the speed
-rate's compensation, across it the turn's, vertically what is left.) P- depends on the
-allowance: the filter is re-run at the new value until it moves by less than ``TOLERANCE``
-(``MAX_ITERATIONS`` runs at most; a step is kept inside the bracket of the fixed point the runs
-have shown, ``_next``; on the trolley the estimate hardly depends on the run's value: three runs).
+at least ``TILT_FLOOR`` (the excess can be negative: then the model's own terms already cover the
+innovations, and the floor, far below the accelerometer's white noise in any window, stands for
+"no allowance"). At the fixed point the mean of y_k^2 / S_kk over the updates is 1 on each axis,
+every update counted on its own scale as the NIS counts it (weights 1/S^2, the Gaussian maximum
+likelihood of one common variance, lean on the best-determined updates). Per axis, because the
+axes miss different things: on the bundled trolley runs 2.25e-3 m/s^2 along the path (the speed
+rate's compensation), 8.2e-4 across it (the turn's), nothing vertically; one value for the three
+(6.04e-4 from trolley-rect) put the consistency test's tilt NIS below its band. P- depends on the
+allowance: the filter is re-run at the new values until they move by less than ``TOLERANCE``
+(``MAX_ITERATIONS`` runs at most; a damped step, ``_next``).
 
 The DR velocity's direction noise (``[aiding] direction_std_deg``) enters its R across the path
 as sigma_dir^2 (1 + k)^2 s^2 (``gins.nav.measurements.dr_velocity``): over its used updates at
