@@ -16,10 +16,32 @@ from gins.nav.filters import Options
     ({}, {"tilt_dynamic_std": 0.05}, 0.05),
 ])
 def test_precedence(given, aid, want):
-    assert filters._with_tilt_model(Options(**given), "ekf-rk4", aid).tilt_model_std == want
+    assert filters._with_tilt_model(Options(**given), "ekf-rk4", aid).tilt_model_std == (want,) * 3
+
+
+def test_per_axis_allowance_reaches_each_axis_of_r():
+    """Three values are the body axes' (x, y, z) allowances: each compensated tilt update's R gets
+    each on its own axis (R_kk minus a one-value run's is a_k^2 - a^2, to rounding)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from gins import profile
+    from gins.align import align
+    from gins.nav.filters import run_filter
+    from gins.sim import simulate
+
+    prof = profile.load(Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml")
+    al = align(simulate("trolley-rect", seed=3, duration=60)).log
+    one, axes = 1e-3, (3e-3, 2e-3, 5e-4)
+    R = {v: run_filter(al, prof, "ekf-rk4", Options(tilt_model_std=v, keep_updates=("tilt",), smooth=False))
+         .updates["tilt"].R for v in (one, axes)}
+    d = np.diagonal(R[axes], axis1=1, axis2=2) - np.diagonal(R[one], axis1=1, axis2=2)
+    assert len(d) > 40
+    np.testing.assert_allclose(d, np.broadcast_to(np.array(axes) ** 2 - one**2, d.shape), rtol=1e-6, atol=1e-15)
 
 
 def test_filter_kind_default(monkeypatch):
     monkeypatch.setitem(filters.TILT_MODEL_STD, "ekf", 0.007)
-    assert filters._with_tilt_model(Options(), "ekf", {}).tilt_model_std == 0.007
-    assert filters._with_tilt_model(Options(), "ekf-rk4", {}).tilt_model_std == filters.TILT_MODEL_STD["ekf-rk4"]
+    assert filters._with_tilt_model(Options(), "ekf", {}).tilt_model_std == (0.007,) * 3
+    assert filters._with_tilt_model(Options(), "ekf-rk4", {}).tilt_model_std == (filters.TILT_MODEL_STD["ekf-rk4"],) * 3
