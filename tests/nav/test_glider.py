@@ -50,7 +50,7 @@ def test_bundled_dive_acceptance(dive, smoothed):
     assert np.sqrt(np.mean(err["heading"] ** 2)) < 0.05            # measured 0.021 deg
     under = -nav["alt"].to_numpy() > 2.0
     e, n = err["east"].to_numpy()[under], err["north"].to_numpy()[under]
-    assert np.sqrt(np.mean(e**2 + n**2)) < 3.0                      # measured 1.46 m
+    assert np.sqrt(np.mean(e**2 + n**2)) < 3.0                      # measured 1.45 m
     inside = (np.abs(e) <= 3 * nav["lon_std"].to_numpy()[under]) & (np.abs(n) <= 3 * nav["lat_std"].to_numpy()[under])
     assert inside.mean() >= 0.9                                      # measured 1.00
     d = smoothed.dives
