@@ -55,8 +55,16 @@ def test_H_equals_finite_differences(model, pitch):
         yp = innovation(code, xp, np.zeros(n), LAY.nom, LAY.err, n, z, Rz, mp)[0]
         ym = innovation(code, xm, np.zeros(n), LAY.nom, LAY.err, n, z, Rz, mp)[0]
         Hfd[:, j] = (yp - ym) / (2 * step[j])
-    scale = max(np.abs(H[:dim]).max(), 1e-3)
-    assert np.abs(H[:dim] - Hfd[:dim]).max() <= 1e-5 * scale
+    # per element, not relative to the largest: the tilt's attitude columns hold terms of 2e-5 (the
+    # Earth rate's and the Coriolis acceleration's turn, the lead's) beside g's 7.5, which a bound of
+    # 1e-5 of the largest entry could not see. Measured |H - Hfd|: 6e-9 (ATT), 6e-8 (the tilt's VEL:
+    # w_en's own dependence on v, left out), 3e-6 in POS (the GPS's 1e-2 m step; the tilt's gravity
+    # height gradient, 3.1e-6 m/s^2 per m, left out of its H).
+    err = np.abs(H[:dim] - Hfd[:dim])
+    pos = np.zeros(n, dtype=bool)
+    pos[LAY.e("POS")] = True
+    assert err[:, ~pos].max() <= 1.5e-7
+    assert err[:, pos].max() <= 6e-6
 
 
 def test_heading_innovation_wrapped_after_the_error_estimate():
