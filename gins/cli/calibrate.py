@@ -9,7 +9,7 @@ import click
 
 from gins.cli.common import dumps, parse_topics, run_command, topic_option
 from gins.io import read_columns, read_log
-from gins.io.atomic import check_not_input
+from gins.io.atomic import check_file_output, check_not_input
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +64,7 @@ def allan(log_path, output, plot, as_json, taus_per_decade, skip, stream, segmen
     from gins.calib import imu_noise
 
     check_not_input(output, [log_path])
+    check_file_output(output)
     # only the IMU stream is decoded, into numpy columns (no DataFrame)
     lg, columns = read_columns(log_path, parse_topics(topics), streams=[stream])
     if stream not in columns or len(columns[stream]["t"]) == 0:   # the error names the streams the log has
@@ -125,6 +126,7 @@ def mag_cmd(logs, output, plot, as_json, field_norm, lat, lon, date, validate_lo
     from gins.calib import mag, mag_log
 
     check_not_input(output, [*logs, *validate_logs])
+    check_file_output(output)
     lgs = [_read_any(p, parse_topics(topics)) for p in logs]
     base = profile.load(output) if Path(output).is_file() else {}
     mount = base.get("mag", {}).get("mount", "flu")
@@ -255,8 +257,12 @@ def aiding_cmd(log_paths, profile_path, output, filt, estimate_offsets, gps, hea
     from gins.cli.terminal import Progress
 
     check_not_input(output, list(log_paths))
+    check_file_output(output)
     prof = profile.load(profile_path)
     check_profile(prof, profile_path, [filt])
+    same = Path(output).resolve() == Path(profile_path).resolve()
+    # an existing output is merged into: read (and so checked) before the runs, not after them
+    existing = profile.load(output) if not same and Path(output).is_file() else None
     pr = Progress()
     logs, hows = [], []
     for log_path in log_paths:
@@ -284,9 +290,8 @@ def aiding_cmd(log_paths, profile_path, output, filt, estimate_offsets, gps, hea
         log.warning("the tilt allowance did not settle within %d runs (last %s m/s^2): written as it stands",
                     aiding.MAX_ITERATIONS, aiding._axes_text(res.tilt_model_std))
     update = aiding.profile_section(res, list(log_paths), profile_path, prof, how)
-    same = Path(output).resolve() == Path(profile_path).resolve()
-    base = prof if (same or not Path(output).is_file()) else profile.load(output)
-    if not same and Path(output).is_file():
+    base = prof if existing is None else existing
+    if existing is not None:
         other = {k: v for k, v in base.items() if k not in ("aiding", "provenance", "meta")}
         mine = {k: v for k, v in prof.items() if k not in ("aiding", "provenance", "meta")}
         if other != mine:

@@ -33,6 +33,13 @@ def check_not_input(output: str | os.PathLike, inputs: Iterable[str | os.PathLik
             raise InputError(f"output {output} would overwrite the input {i}; choose another path")
 
 
+def check_file_output(output: str | os.PathLike) -> None:
+    """Refuse an output file path that names a folder (found before any work, not at the final
+    rename, where the error would name the temporary beside it)."""
+    if _is_dir(Path(output)):
+        raise InputError(f"output {output} is a folder; give a file path")
+
+
 def _is_dir(p: Path) -> bool:
     """``p.is_dir()``, False for a name the system refuses (too long: an OSError from pathlib)."""
     try:

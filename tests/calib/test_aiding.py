@@ -325,6 +325,24 @@ def test_cli_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path, run, sm
     assert not out.exists()
 
 
+def test_cli_refuses_an_output_it_cannot_write_before_running(tmp_path, run, small_trolley):
+    """-o naming a folder, or an existing file that is not a profile: refused up front, the error
+    naming the output (before: the filter ran, then "<folder>/../.name.<tag>.tmp: Is a directory"
+    named a temporary, or the whole calibration ran before the output's TOML error)."""
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    code, _, err = run("calibrate", "aiding", small_trolley, "-p", PROFILE, "-o", folder)
+    assert code == 2 and "run 1" not in err, err
+    assert err.strip().splitlines()[-1] == f"gins: error: output {folder} is a folder; give a file path", err
+    junk = tmp_path / "notes.toml"
+    junk.write_text("this is not toml = = \n")
+    before = junk.read_bytes()
+    code, _, err = run("calibrate", "aiding", small_trolley, "-p", PROFILE, "-o", junk)
+    assert code == 2 and "run 1" not in err, err
+    assert err.strip().splitlines()[-1].startswith(f"gins: error: {junk}: not a valid TOML profile"), err
+    assert junk.read_bytes() == before and list(folder.iterdir()) == []
+
+
 def test_the_allowance_is_read_per_filter_kind():
     """``[aiding.tilt_model_std_by_filter]`` before ``[aiding] tilt_model_std`` before the kind's
     default; an option before either (``filters._with_tilt_model``): the estimate for ekf-rk4 leaves
