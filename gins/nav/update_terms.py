@@ -26,7 +26,8 @@ import numpy as np
 
 from gins import kernels
 from gins.nav.measurements import BY_NAME, innovation
-from gins.nav.state import ATT
+from gins.nav.measurements.base import Z_WIDTH
+from gins.nav.state import ATT, ERR_DIM
 
 
 @dataclass
@@ -136,10 +137,10 @@ class Collector:
             if rows:
                 t, y, HPH, R, H, z, nis, used = (np.array(c) for c in zip(*rows, strict=True))
             else:
-                n = int(max(self.le.max(), 0)) + 3
+                n = int(max((self.le + ERR_DIM)[self.le >= 0].max(initial=0), 0))   # the error state's size
                 t, y, HPH, R, H = np.zeros(0), np.zeros((0, d)), np.zeros((0, d, d)), np.zeros((0, d, d)), \
                     np.zeros((0, d, n))
-                z, nis, used = np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=bool)
+                z, nis, used = np.zeros((0, Z_WIDTH)), np.zeros(0), np.zeros(0, dtype=bool)
             out[name] = UpdateTerms(t, y, HPH, R, H, z, nis, np.array(self.le), used)
         return out
 

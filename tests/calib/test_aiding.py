@@ -385,3 +385,20 @@ def test_the_update_terms_do_not_depend_on_where_the_log_is_cut():
         assert len(a.t) > 50 and np.array_equal(a.t, b.t) and np.array_equal(a.used, b.used), name
         for x, y in ((a.y, b.y), (a.HPH, b.HPH), (a.R, b.R)):
             np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-15)
+
+
+def test_update_terms_of_a_kind_without_updates_have_the_full_shapes():
+    """A kind asked for that has no update in the run: empty terms shaped as a full one's (z of
+    Z_WIDTH values, H over the whole error state), so that a caller's ``z[:, 4]`` or ``H[..., le[X]]``
+    selects nothing rather than raising (before: z (0, 4), H over le.max() + 3)."""
+    from gins.nav.measurements import BY_NAME
+    from gins.nav.measurements.base import MP_SIZE, Z_WIDTH
+    from gins.nav.state import ins_layout
+    from gins.nav.update_terms import Collector
+
+    lay = ins_layout(15, ("CURRENT", "SPEED_SCALE", "AOA", "HEADING_BIAS"))
+    u = Collector(("tilt", "gps"), lay.nom, lay.err, np.zeros(MP_SIZE)).result()
+    for name in ("tilt", "gps"):
+        d = BY_NAME[name].dof
+        assert u[name].z.shape == (0, Z_WIDTH) and u[name].H.shape == (0, d, lay.n_err), name
+        assert not aiding.compensated(u[name]).any()
