@@ -36,19 +36,26 @@ PROFILE = ROOT / "calibration" / "estimated.toml"
 
 # --- the estimator against an independent linear-Gaussian filter
 
-def _random_walk_kf(rng, n: int, q: float, r_known: np.ndarray, extra, assumed) -> UpdateTerms:
+def _random_walk_kf(rng, n: int, q: float, r_known: np.ndarray, extra, assumed, rho: float = 0.0,
+                    p0: float = 1.0) -> UpdateTerms:
     """A 3-axis random walk x_k = x_{k-1} + w (var q per axis) measured as z = x + v, v ~ N(0,
     r_known_k + extra) (r_known (n, 3) known per update, ``extra`` the unknown part, one or per
     axis), filtered by its Kalman filter assuming R = r_known + assumed (one or per axis): the
-    terms of its updates."""
+    terms of its updates. ``rho`` > 0: the unknown part an AR(1) sequence of that lag-one
+    correlation instead (its variance ``extra``); ``p0`` the prior variance."""
     x = np.zeros(3)
     xh = np.zeros(3)
-    P = np.full(3, 1.0)
+    P = np.full(3, p0)
+    e = np.zeros(3)
     y, hph, R = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     for k in range(n):
         x = x + rng.standard_normal(3) * np.sqrt(q)
         P = P + q
-        z = x + rng.standard_normal(3) * np.sqrt(r_known[k] + extra)
+        if rho:
+            e = rho * e + np.sqrt((1 - rho**2) * extra) * rng.standard_normal(3)
+            z = x + rng.standard_normal(3) * np.sqrt(r_known[k]) + e
+        else:
+            z = x + rng.standard_normal(3) * np.sqrt(r_known[k] + extra)
         Rk = r_known[k] + assumed
         y[k], hph[k], R[k] = z - xh, P, Rk
         K = P / (P + Rk)
@@ -109,6 +116,32 @@ def test_runs_are_pooled_as_one_sample():
     a1, a2 = aiding.tilt_match(u1, 1e-3).var, aiding.tilt_match(u2, 1e-3).var
     assert np.all((np.minimum(a1, a2) < both.var) & (both.var < np.maximum(a1, a2))), (a1, a2, both.var)
     assert both.n == 1600
+
+
+def test_the_reported_std_counts_correlated_updates_by_their_effective_number():
+    """The unknown noise an AR(1) sequence (lag-one correlation 0.9: each update worth about a tenth
+    of one), the state known (no process noise, P0 1e-12: nothing absorbs the correlated part) and
+    the known noise small beside it: over 20 seeds the 60 z-scores of the estimated a_k^2 spread as a
+    standard normal's only because the std counts the effective number of updates (measured: z
+    std 1.22, |z| at most 3.4, 249 of 2,000 updates effective; without the effective number the
+    std is 2.8 times too small)."""
+    truth = 5e-4**2
+    z, n_eff = [], []
+    for seed in range(20):
+        a = np.full(3, 0.03)
+        for _ in range(aiding.MAX_ITERATIONS):
+            r_known = np.random.default_rng(seed + 1).uniform(0.5, 2.0, (2000, 3)) * 1e-8
+            est = aiding.tilt_match(_random_walk_kf(np.random.default_rng(seed), 2000, 0.0, r_known, truth, a * a,
+                                                    rho=0.9, p0=1e-12), a)
+            if np.all(np.abs(est.value - a) / a < aiding.TOLERANCE):
+                break
+            a = est.value
+        z.extend((est.var - truth) / est.var_std)
+        n_eff.extend(est.n_effective)
+    z = np.array(z)
+    assert np.abs(z).max() < 5.0, z
+    assert 0.7 < z.std(ddof=1) < 1.8, z
+    assert 120 < np.mean(n_eff) < 500, n_eff
 
 
 def test_covariance_matching_clips_at_the_floor_when_the_model_covers_the_innovations():
