@@ -435,3 +435,25 @@ def test_update_terms_of_a_kind_without_updates_have_the_full_shapes():
         d = BY_NAME[name].dof
         assert u[name].z.shape == (0, Z_WIDTH) and u[name].H.shape == (0, d, lay.n_err), name
         assert not aiding.compensated(u[name]).any()
+
+
+@pytest.mark.parametrize("slope", [-1.0, -2.0, -0.5, 0.5])
+def test_the_damped_iteration_settles_where_plain_fixed_point_steps_would_not(slope):
+    """``aiding._next`` on a run whose estimate moves against its value (est(a) = b + slope (a - b),
+    b = 6e-4, from 0.03, as ``calibrate`` starts it: step [0, 1]): a plain fixed-point step cycles at
+    slope -1 and diverges at -2; the damped one settles within ``MAX_ITERATIONS`` to ``TOLERANCE``
+    (fails with the damping dropped)."""
+    b = 6e-4
+
+    def est(a: float) -> float:
+        return max(b + slope * (a - b), aiding.TILT_FLOOR)
+
+    a, step = 0.03, [0.0, 1.0]
+    for _ in range(aiding.MAX_ITERATIONS):
+        e = est(a)
+        if abs(e - a) / a < aiding.TOLERANCE:
+            break
+        a = aiding._next(a, e, step)
+    else:
+        raise AssertionError(f"did not settle: a {a}, step {step}")
+    assert abs(a - b) / b < 2 * aiding.TOLERANCE, (a, step)
