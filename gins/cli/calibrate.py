@@ -208,6 +208,25 @@ def _read_any(path: str, topics):
     return read_log(path, topics)
 
 
+def _check_distinct(paths) -> None:
+    """Refuse a log given twice (by another path to it, or a byte-identical copy): pooled, its
+    updates would count twice and the estimate's std come out sqrt(2) too small."""
+    from gins.calib.imu_noise import file_sha256
+    from gins.errors import InputError
+
+    seen: dict = {}
+    for p in paths:
+        keys = [("path", Path(p).resolve())]
+        digest = file_sha256(str(p))
+        if digest:
+            keys.append(("sha256", digest))
+        for key in keys:
+            if key in seen:
+                raise InputError(f"{p}: the same log as {seen[key]} given twice (pooled, its updates would count "
+                                 "twice)")
+            seen[key] = p
+
+
 @calibrate.command("aiding")
 @click.argument("log_paths", metavar="LOG...", nargs=-1, required=True, type=click.Path())
 @click.option("-p", "--profile", "profile_path", required=True, type=click.Path(),
@@ -258,6 +277,7 @@ def aiding_cmd(log_paths, profile_path, output, filt, estimate_offsets, gps, hea
 
     check_not_input(output, list(log_paths))
     check_file_output(output)
+    _check_distinct(log_paths)
     prof = profile.load(profile_path)
     check_profile(prof, profile_path, [filt])
     same = Path(output).resolve() == Path(profile_path).resolve()

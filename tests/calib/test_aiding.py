@@ -310,10 +310,12 @@ def test_cli_writes_the_allowance_with_its_provenance_and_keeps_the_input(tmp_pa
     code, _, err = run("calibrate", "aiding", small_trolley, "-p", prof, "-o", prof, "--filter", "ekf-rk4")
     assert code == 0, err
     np.testing.assert_allclose(profile.load(prof)["aiding"]["tilt_model_std_by_filter"]["ekf-rk4"], a, rtol=0.1)
-    # two logs pooled: both named in the provenance
-    code, _, err = run("calibrate", "aiding", small_trolley, small_trolley, "-p", PROFILE, "-o", tmp_path / "two.toml")
+    # two logs pooled: both named in the provenance (two runs: the same log twice is refused)
+    second = tmp_path / "trolley-2.mcap"
+    write_log(simulate("trolley-rect", seed=609, duration=150), second)
+    code, _, err = run("calibrate", "aiding", small_trolley, second, "-p", PROFILE, "-o", tmp_path / "two.toml")
     assert code == 0, err
-    assert profile.load(tmp_path / "two.toml")["provenance"]["aiding"]["input"] == [str(small_trolley)] * 2
+    assert profile.load(tmp_path / "two.toml")["provenance"]["aiding"]["input"] == [str(small_trolley), str(second)]
 
 
 def _one_line_error(run, *args) -> str:
@@ -374,6 +376,20 @@ def test_cli_refuses_an_output_it_cannot_write_before_running(tmp_path, run, sma
     assert code == 2 and "run 1" not in err, err
     assert err.strip().splitlines()[-1].startswith(f"gins: error: {junk}: not a valid TOML profile"), err
     assert junk.read_bytes() == before and list(folder.iterdir()) == []
+
+
+def test_cli_refuses_a_log_given_twice(tmp_path, run, small_trolley):
+    """The same LOG twice (by another path, or a byte-identical copy) would be pooled as twice the
+    updates, its std too small by sqrt(2): refused, one line naming both (before: pooled, 660
+    updates from the 330 of trolley-rect)."""
+    out = tmp_path / "out.toml"
+    copy_ = tmp_path / "copy.mcap"
+    copy_.write_bytes(small_trolley.read_bytes())
+    other = Path(str(small_trolley.parent) + "/../" + small_trolley.parent.name + "/" + small_trolley.name)
+    for second in (other, copy_):
+        err = _one_line_error(run, "calibrate", "aiding", small_trolley, second, "-p", PROFILE, "-o", out)
+        assert f"{second}" in err and f"{small_trolley}" in err and "twice" in err, err
+    assert not out.exists()
 
 
 def test_the_allowance_is_read_per_filter_kind():
