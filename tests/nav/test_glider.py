@@ -122,11 +122,13 @@ TIGHT = 5e-4   # m/s^2: the compensated tilt allowance that puts the trolley's t
 def test_no_fixes_current_keeps_its_prior_with_a_tight_tilt_allowance(dive, prof):
     """Without fixes, at the tight tilt allowance, on the bundled dive and two more seeds of its
     command: the current stays unobservable (its std its prior's, 0.299-0.300 of 0.300 m/s) and its
-    error stays inside it (error / std 0.08-0.13: the estimate stays near 0). Two model errors had
-    made it observable: the tilt's Coriolis acceleration of the water-relative motion only (no H
-    in the velocity, so the INS velocity error's own Coriolis coupling told it: std 0.162 / 0.272),
-    and the window's turn to its stamp with the raw rate (its gyro bias and Earth rate, 1.5e-4
-    m/s^2 of one sign: north errors -0.54 to +0.30 m/s, error / std RMS 0.69 east, 1.39 north)."""
+    error stays inside it (error / std 0.08-0.13: the estimate stays near 0). The tilt's Coriolis
+    acceleration of the water-relative motion only (no H in the velocity, so the INS velocity
+    error's own Coriolis coupling told it) had made it observable: std 0.162 / 0.272, and the
+    window's turn to its stamp with the raw rate (a bias of 1.5e-4 m/s^2 of one sign) then read as
+    current: north errors -0.54 to +0.30 m/s, error / std RMS 0.69 east, 1.39 north. (With the
+    ground velocity's Coriolis in, this test passes without the turn's correction too: the
+    current's error moves by 0.02 m/s at most; ``test_measurements`` guards the turn.)"""
     from gins.sim import simulate
 
     ratios = []
@@ -164,9 +166,10 @@ def test_gating_recovery_readmits_a_shifted_depth_sensor(dive, prof):
 
 def test_kf_rk4_divergence_is_reported_not_scored(dive, prof, smoothed):
     r = run_filter(dive, prof, "kf-rk4", Options(smooth=True))
-    # measured 480 s (1320 s before the tilt took the ground velocity's Coriolis acceleration; 351 s
-    # while a recovery inflated every state its sensor touches)
-    assert r.meta["diverged"] and 240 < r.meta["diverged_at_s"] < 960
+    # measured 480 s (1320 s before the tilt's ground-velocity Coriolis and window turn; 540 s with
+    # the Coriolis's H_VEL left out, 960 s with it for s_b alone; 351 s while a recovery inflated
+    # every state its sensor touches): a threshold event, the window wide
+    assert r.meta["diverged"] and 150 < r.meta["diverged_at_s"] < 2640
     nav = r.nav.copy()
     nav.attrs["gins"] = {"meta": r.meta, "dives": r.dives}
     good = smoothed.nav.copy()

@@ -140,8 +140,9 @@ def test_tilt_window_turned_to_its_stamp_with_the_body_rate_against_the_navigati
     the stamp with the raw rate, b_g + C^T w_ie here, where the specific force does not turn at all
     (it turns with the body's rate against the navigation frame, 0). The innovation takes the
     difference out: y ~ 0 (without: 1.5e-4 m/s^2, the same sign at every epoch whose window sits
-    on the same side of its stamp; it moved the glider's current by +-0.5 m/s without fixes at a
-    tight allowance, as the magnetometer's stamps moved by +-3 us across the IMU's)."""
+    on the same side of its stamp; while the tilt's Coriolis term left the current observable it
+    moved the glider's current by +-0.5 m/s without fixes at a tight allowance, as the
+    magnetometer's stamps moved by +-3 us across the IMU's; since, by 0.02 m/s at most)."""
     from gins import earth
     from gins.nav.measurements.tilt import CODE
 
