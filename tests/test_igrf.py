@@ -1,5 +1,6 @@
-"""gins.igrf against ppigrf: the same field to the bit (it replaces ppigrf's pandas time
-interpolation by np.interp over the same numbers)."""
+"""gins.igrf against ppigrf: the same field to rounding (it replaces ppigrf's pandas time
+interpolation by np.interp over the same numbers; bit-identical to ppigrf 2.1.0, whose 2.2.0
+reorders some arithmetic: 3.6e-12 nT, 4e-15 relative at most over these cases)."""
 
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ def _cases():
     return out
 
 
-def test_field_bit_identical_to_ppigrf():
+def test_field_identical_to_ppigrf_to_rounding():
     for lon, lat, h, d in _cases():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -36,7 +37,8 @@ def test_field_bit_identical_to_ppigrf():
         got = igrf.field_nT(lon, lat, h, d)
         assert got is not None
         for a, b in zip(got, ref, strict=True):
-            assert np.ravel(a)[0] == np.ravel(b)[0], (lon, lat, h, d, np.ravel(a)[0] - np.ravel(b)[0])
+            a, b = np.ravel(a)[0], np.ravel(b)[0]
+            assert abs(a - b) <= 1e-14 * max(abs(b), 1000.0), (lon, lat, h, d, a - b)
 
 
 def test_declination_without_pandas():
