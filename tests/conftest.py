@@ -28,6 +28,18 @@ REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 T0 = 1_700_000_000 * 10**9
 
 
+def one_line_error(run, *args) -> str:
+    """Run the CLI (the ``run`` fixture) on bad input: exit 2, nothing on stdout, no traceback, one
+    ``gins: error:`` line last after any warnings; returns that line."""
+    code, out, err = run(*args)
+    assert code == 2, err
+    assert "Traceback" not in err and out == ""
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("gins: error: "), err
+    assert all(ln.startswith("gins: warning: ") for ln in lines[:-1]), err   # one error line, after any warnings
+    return lines[-1]
+
+
 def make_log(n: int = 50, seed: int = 0) -> Log:
     """A log with every standard stream and one generic stream, random values."""
     rng = np.random.default_rng(seed)

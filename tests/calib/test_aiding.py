@@ -28,7 +28,7 @@ from gins.nav.state import ATT, N_BLOCKS, VEL
 from gins.nav.update_terms import UpdateTerms
 from gins.report.metrics import effective_sample_size
 from gins.sim import simulate
-from tests.conftest import make_log
+from tests.conftest import make_log, one_line_error
 
 ROOT = Path(__file__).resolve().parents[2]
 PROFILE = ROOT / "calibration" / "estimated.toml"
@@ -318,15 +318,6 @@ def test_cli_writes_the_allowance_with_its_provenance_and_keeps_the_input(tmp_pa
     assert profile.load(tmp_path / "two.toml")["provenance"]["aiding"]["input"] == [str(small_trolley), str(second)]
 
 
-def _one_line_error(run, *args) -> str:
-    code, out, err = run(*args)
-    assert code == 2, err
-    assert "Traceback" not in err and out == ""
-    lines = err.strip().splitlines()
-    assert lines[-1].startswith("gins: error: "), err
-    return lines[-1]
-
-
 def test_cli_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path, run, small_trolley):
     out = tmp_path / "out.toml"
     # no speed stream
@@ -334,28 +325,28 @@ def test_cli_bad_inputs_exit_2_with_one_line_and_write_nothing(tmp_path, run, sm
     del lg.streams["speed"]
     nospeed = tmp_path / "nospeed.mcap"
     write_log(lg, nospeed)
-    err = _one_line_error(run, "calibrate", "aiding", nospeed, "-p", PROFILE, "-o", out)
+    err = one_line_error(run, "calibrate", "aiding", nospeed, "-p", PROFILE, "-o", out)
     assert err.startswith(f"gins: error: {nospeed}: ") and "speed" in err, err
     # too few tilt updates (20 s)
     short = tmp_path / "short.mcap"
     write_log(simulate("trolley-rect", seed=607, duration=20), short)
-    err = _one_line_error(run, "calibrate", "aiding", short, "-p", PROFILE, "-o", out)
+    err = one_line_error(run, "calibrate", "aiding", short, "-p", PROFILE, "-o", out)
     assert err.startswith(f"gins: error: {short}: ") and "tilt updates" in err, err
     # a profile without the IMU constants, a missing log, an output over the log
     bad = tmp_path / "bad.toml"
     bad.write_text("[meta]\nname = 'x'\n")
-    err = _one_line_error(run, "calibrate", "aiding", small_trolley, "-p", bad, "-o", out)
+    err = one_line_error(run, "calibrate", "aiding", small_trolley, "-p", bad, "-o", out)
     assert str(bad) in err and "imu" in err, err
-    err = _one_line_error(run, "calibrate", "aiding", tmp_path / "none.mcap", "-p", PROFILE, "-o", out)
+    err = one_line_error(run, "calibrate", "aiding", tmp_path / "none.mcap", "-p", PROFILE, "-o", out)
     assert "none.mcap" in err, err
-    err = _one_line_error(run, "calibrate", "aiding", small_trolley, "-p", PROFILE, "-o", small_trolley)
+    err = one_line_error(run, "calibrate", "aiding", small_trolley, "-p", PROFILE, "-o", small_trolley)
     assert "overwrite" in err, err
     # a log without an IMU
     lg = make_log(60)
     del lg.streams["imu"]
     noimu = tmp_path / "noimu.mcap"
     write_log(lg, noimu)
-    err = _one_line_error(run, "calibrate", "aiding", noimu, "-p", PROFILE, "-o", out)
+    err = one_line_error(run, "calibrate", "aiding", noimu, "-p", PROFILE, "-o", out)
     assert err.startswith(f"gins: error: {noimu}: "), err
     assert not out.exists()
 
@@ -387,7 +378,7 @@ def test_cli_refuses_a_log_given_twice(tmp_path, run, small_trolley):
     copy_.write_bytes(small_trolley.read_bytes())
     other = Path(str(small_trolley.parent) + "/../" + small_trolley.parent.name + "/" + small_trolley.name)
     for second in (other, copy_):
-        err = _one_line_error(run, "calibrate", "aiding", small_trolley, second, "-p", PROFILE, "-o", out)
+        err = one_line_error(run, "calibrate", "aiding", small_trolley, second, "-p", PROFILE, "-o", out)
         assert f"{second}" in err and f"{small_trolley}" in err and "twice" in err, err
     assert not out.exists()
 

@@ -5,20 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from gins.io import write_log
-from tests.conftest import make_log
+from tests.conftest import make_log, one_line_error
 
 ROOT = Path(__file__).resolve().parents[2]
 PROFILE = ROOT / "calibration" / "estimated.toml"
-
-
-def _one_line_error(run, *args) -> str:
-    code, out, err = run(*args)
-    assert code == 2, err
-    assert "Traceback" not in err and out == ""
-    lines = err.strip().splitlines()
-    assert lines[-1].startswith("gins: error: "), err
-    assert all(ln.startswith("gins: warning: ") for ln in lines[:-1]), err   # one error line, after any warnings
-    return lines[-1]
 
 
 def test_process_without_an_imu_names_the_file(tmp_path, run):
@@ -29,7 +19,7 @@ def test_process_without_an_imu_names_the_file(tmp_path, run):
         del lg.streams[name]
     src = tmp_path / "noimu.mcap"
     write_log(lg, src)
-    err = _one_line_error(run, "process", src, "-p", PROFILE, "-o", tmp_path / "nav", "--filter", "ekf-rk4")
+    err = one_line_error(run, "process", src, "-p", PROFILE, "-o", tmp_path / "nav", "--filter", "ekf-rk4")
     assert err.startswith(f"gins: error: {src}: "), err
     assert "needs stream(s) imu" in err
     assert not (tmp_path / "nav").exists()
@@ -40,13 +30,13 @@ def test_calibrate_allan_without_the_stream_names_the_file(tmp_path, run):
     del lg.streams["imu"]
     src = tmp_path / "noimu.mcap"
     write_log(lg, src)
-    err = _one_line_error(run, "calibrate", "allan", src, "-o", tmp_path / "p.toml")
+    err = one_line_error(run, "calibrate", "allan", src, "-o", tmp_path / "p.toml")
     assert err.startswith(f"gins: error: {src}: "), err
 
 
 def test_simulate_to_a_parquet_file_names_it(tmp_path, run):
     out = tmp_path / "x.parquet"
-    err = _one_line_error(run, "simulate", "trolley-line", "-o", out, "--duration", "5")
+    err = one_line_error(run, "simulate", "trolley-line", "-o", out, "--duration", "5")
     assert err.startswith(f"gins: error: {out}: "), err
     assert not out.exists()
 
