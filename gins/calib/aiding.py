@@ -286,7 +286,7 @@ def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -
             row.update(direction_estimate_deg=de.value, direction_estimate_var=de.var)
         history.append(row)
         if progress is not None:
-            progress(f"run {it + 1}: tilt_model_std {_axes_text(a)} m/s^2 -> {_axes_text(te.value)} "
+            progress(f"run {it + 1}: tilt_model_std {axes_text(a)} m/s^2 -> {axes_text(te.value)} "
                      f"(tilt NIS {nis.get('tilt', np.nan):.3f})"
                      + (f"; direction_std_deg {d:.3g} -> {de.value:.3g}" if de is not None else ""))
         new_a = np.array([_next(a[k], te.value[k], a_br[k]) for k in range(3)])
@@ -317,7 +317,7 @@ def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -
                   float(used.sum(axis=1).mean()), [float(x) for x in used.mean(axis=0)])
 
 
-def _axes_text(a) -> str:
+def axes_text(a) -> str:
     """Three per-axis values, short: "x 0.0024, y 0.00087, z 0.000165"."""
     return ", ".join(f"{k} {v:.3g}" for k, v in zip("xyz", np.asarray(a, dtype=float), strict=True))
 

@@ -308,7 +308,7 @@ def aiding_cmd(log_paths, profile_path, output, filt, estimate_offsets, gps, hea
                     100 * res.tilt.gated)
     if not res.converged:
         log.warning("the tilt allowance did not settle within %d runs (last %s m/s^2): written as it stands",
-                    aiding.MAX_ITERATIONS, aiding._axes_text(res.tilt_model_std))
+                    aiding.MAX_ITERATIONS, aiding.axes_text(res.tilt_model_std))
     update = aiding.profile_section(res, list(log_paths), profile_path, prof, how)
     base = prof if existing is None else existing
     if existing is not None:
