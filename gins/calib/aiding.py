@@ -317,6 +317,13 @@ def calibrate(lg, prof: dict, filt: str = "ekf-rk4", opts=None, progress=None) -
                   float(used.sum(axis=1).mean()), [float(x) for x in used.mean(axis=0)])
 
 
+def tilt_std(est: Estimate) -> np.ndarray:
+    """The std (3,) [m/s^2] of a tilt estimate's per-axis value; inf on an axis at the floor (its
+    excess variance below ``TILT_FLOOR``^2, negative or not: the value written is the floor, whose
+    std is not defined). One rule for the CLI's text and JSON and the provenance."""
+    return np.where(np.asarray(est.var) < TILT_FLOOR**2, np.inf, np.asarray(est.value_std, dtype=float))
+
+
 def axes_text(a) -> str:
     """Three per-axis values, short: "x 0.0024, y 0.00087, z 0.000165"."""
     return ", ".join(f"{k} {v:.3g}" for k, v in zip("xyz", np.asarray(a, dtype=float), strict=True))
@@ -349,8 +356,8 @@ def profile_section(res: Result, sources, profile_path: str, prof: dict, aligned
     if res.direction_std_deg is not None:
         aid["direction_std_deg"] = res.direction_std_deg
     t = res.tilt
-    floor = np.asarray(t.var) < TILT_FLOOR**2
-    vstd = np.asarray(t.value_std)
+    vstd = tilt_std(t)
+    floor = ~np.isfinite(vstd)
     prov = {
         "input": paths[0] if len(paths) == 1 else paths,
         "input_sha256": (file_sha256(paths[0]) or "") if len(paths) == 1 else [file_sha256(x) or "" for x in paths],

@@ -328,7 +328,7 @@ def aiding_cmd(log_paths, profile_path, output, filt, estimate_offsets, gps, hea
                  header=f"gins calibration profile; [aiding] estimated by gins calibrate aiding from "
                         f"{' '.join(log_paths)} with {profile_path}")
     t, d = res.tilt, res.dr
-    vstd = [float(v) if np.isfinite(v) else None for v in np.asarray(t.value_std)]
+    vstd = [float(v) if np.isfinite(v) else None for v in aiding.tilt_std(t)]
     if as_json:
         click.echo(dumps({"tilt_model_std": res.tilt_model_std, "tilt_model_std_std": vstd,
                           "tilt_excess_var": [float(v) for v in t.var],

@@ -464,3 +464,29 @@ def test_the_damped_iteration_settles_where_plain_fixed_point_steps_would_not(sl
     else:
         raise AssertionError(f"did not settle: a {a}, step {step}")
     assert abs(a - b) / b < 2 * aiding.TOLERANCE, (a, step)
+
+
+def test_an_axis_below_the_floor_has_no_std_in_text_json_or_provenance(tmp_path, run, small_trolley, monkeypatch):
+    """An axis whose excess is positive but below the floor's variance (written as the floor) is "at
+    the floor" everywhere: the text says so, the JSON's std is null and the provenance has none, as
+    for a negative excess (before: the text and JSON gave the delta method's std of sqrt(var) beside
+    the floor's value while the provenance said at the floor)."""
+    var = np.array([4e-6, -1e-8, 0.25 * aiding.TILT_FLOOR**2])    # x estimated, y negative, z below the floor
+    est = aiding.Estimate(np.sqrt(np.maximum(var, aiding.TILT_FLOOR**2)), var, np.full(3, 1e-8), 300,
+                          np.full(3, 300.0))
+    res = aiding.Result(est, None, [float(x) for x in est.value], None, "none", [{"iteration": 1}], True, "ekf-rk4",
+                        {"tilt": 3.0}, 3.0, [1.0, 1.0, 1.0])
+    monkeypatch.setattr(aiding, "calibrate", lambda *a, **k: res)
+    code, stdout, err = run("calibrate", "aiding", small_trolley, "-p", PROFILE, "-o", tmp_path / "t.toml")
+    assert code == 0, err
+    assert "y 0.0001 (the floor)" in stdout and "z 0.0001 (the floor)" in stdout, stdout
+    assert "x 0.002 +- " in stdout, stdout
+    pv = profile.load(tmp_path / "t.toml")["provenance"]["aiding"]
+    assert pv["tilt_at_floor"] == [False, True, True]
+    assert sorted(pv["tilt_model_std_std"]) == ["x"]
+    code, stdout, err = run("calibrate", "aiding", small_trolley, "-p", PROFILE, "-o", tmp_path / "j.toml", "--json")
+    assert code == 0, err
+    import json
+
+    std = json.loads(stdout)["tilt_model_std_std"]
+    assert std[0] is not None and std[1] is None and std[2] is None, std
