@@ -118,6 +118,21 @@ def test_runs_are_pooled_as_one_sample():
     assert both.n == 1600
 
 
+
+def test_the_weights_are_one_over_s_so_the_fixed_point_has_nis_one_per_axis():
+    """The weights 1/S_kk (the module's): the estimate's excess over the run's allowance is the
+    updates' mean y_k^2 / S_kk - 1 over their mean 1 / S_kk, on each axis and over pooled runs, so
+    the fixed point (estimate = allowance) is where each axis's mean y_k^2 / S_kk is 1 (weights
+    1/S^2, the Gaussian maximum likelihood, leave it off 1; to rounding here: 1e-12)."""
+    r_known = np.random.default_rng(5).uniform(0.5, 2.0, (600, 3)) * 1e-6
+    a0 = np.array([2e-3, 1e-3, 5e-4])
+    runs = [_random_walk_kf(np.random.default_rng(s), 600, 1e-7, r_known, TRUE_AXES**2, a0**2) for s in (21, 22)]
+    est = aiding.tilt_match(runs, a0)
+    S = np.concatenate([np.diagonal(u.HPH + u.R, axis1=1, axis2=2) for u in runs])
+    y = np.concatenate([u.y for u in runs])
+    np.testing.assert_allclose((y**2 / S).mean(axis=0) - 1, (est.var - a0**2) * (1 / S).mean(axis=0), rtol=1e-9,
+                               atol=1e-12)
+
 def test_the_reported_std_counts_correlated_updates_by_their_effective_number():
     """The unknown noise an AR(1) sequence (lag-one correlation 0.9: each update worth about a tenth
     of one), the state known (no process noise, P0 1e-12: nothing absorbs the correlated part) and
