@@ -105,17 +105,18 @@ def test_covariance_matching_recovers_an_unknown_noise_of_a_linear_gaussian_filt
 
 def test_runs_are_pooled_as_one_sample():
     """Two runs' updates matched together give what their updates matched as one record give (the
-    estimating equation's sums over both), and the pooled estimate lies between the two alone."""
-    r_known = np.full((800, 3), 1e-6)
-    u1 = _random_walk_kf(np.random.default_rng(11), 800, 1e-7, r_known, TRUE_AXES**2, 1e-6)
-    u2 = _random_walk_kf(np.random.default_rng(12), 800, 1e-7, r_known, (2 * TRUE_AXES) ** 2, 1e-6)
+    estimating equation's sums over both), and the pooled estimate lies between the two alone. The
+    runs differ in length and in their known noise (so in S): two runs alike would let a mean of
+    the runs' own estimates, or weights normalized per run, pass as pooling."""
+    u1 = _random_walk_kf(np.random.default_rng(11), 800, 1e-7, np.full((800, 3), 1e-6), TRUE_AXES**2, 1e-6)
+    u2 = _random_walk_kf(np.random.default_rng(12), 500, 1e-7, np.full((500, 3), 3e-6), (2 * TRUE_AXES) ** 2, 1e-6)
     both = aiding.tilt_match([u1, u2], 1e-3)
     one = UpdateTerms(*(np.concatenate([getattr(u1, f), getattr(u2, f)]) for f in ("t", "y", "HPH", "R", "H", "z",
                                                                                    "nis")), u1.le)
     np.testing.assert_allclose(both.var, aiding.tilt_match(one, 1e-3).var, rtol=1e-12)
     a1, a2 = aiding.tilt_match(u1, 1e-3).var, aiding.tilt_match(u2, 1e-3).var
     assert np.all((np.minimum(a1, a2) < both.var) & (both.var < np.maximum(a1, a2))), (a1, a2, both.var)
-    assert both.n == 1600
+    assert both.n == 1300
 
 
 
