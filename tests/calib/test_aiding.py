@@ -103,6 +103,30 @@ def test_covariance_matching_recovers_an_unknown_noise_of_a_linear_gaussian_filt
     assert abs(z.mean()) < 3 * 1.0 / np.sqrt(len(z)), z
 
 
+
+def test_each_axis_has_its_own_std():
+    """The known noise different per axis (x1, x4, x0.25 of the test above's): each axis's 20
+    z-scores spread as a standard normal's on their own (measured: std 0.88, 0.86, 0.71, |z| at
+    most 1.7); with one axis's std for all three (x's) they spread 1.76 on y and 0.17 on z, which
+    the spread over the 60 together did not show (the axes' stds alike above)."""
+    scale = np.array([1.0, 4.0, 0.25])
+    truth = TRUE_AXES**2
+    z = []
+    for seed in range(20):
+        a = np.full(3, 0.03)
+        for _ in range(aiding.MAX_ITERATIONS):
+            r_known = np.random.default_rng(seed + 2001).uniform(0.5, 2.0, (2000, 3)) * 1e-6 * scale
+            est = aiding.tilt_match(_random_walk_kf(np.random.default_rng(seed + 2000), 2000, 1e-7, r_known, truth,
+                                                    a * a), a)
+            if np.all(np.abs(est.value - a) / a < aiding.TOLERANCE):
+                break
+            a = est.value
+        else:
+            raise AssertionError(f"seed {seed} did not settle")
+        z.append((est.var - truth) / est.var_std)
+    sd = np.array(z).std(axis=0, ddof=1)
+    assert np.all((0.45 < sd) & (sd < 1.5)), sd
+
 def test_runs_are_pooled_as_one_sample():
     """Two runs' updates matched together give what their updates matched as one record give (the
     estimating equation's sums over both), and the pooled estimate lies between the two alone. The
