@@ -21,7 +21,9 @@ def test_precedence(given, aid, want):
 
 def test_per_axis_allowance_reaches_each_axis_of_r():
     """Three values are the body axes' (x, y, z) allowances: each compensated tilt update's R gets
-    each on its own axis (R_kk minus a one-value run's is a_k^2 - a^2, to rounding)."""
+    each on its own axis (R_kk minus a one-value run's is a_k^2 - a^2, to rounding); an update the
+    speed log does not compensate has neither (before, the test's updates were all compensated: the
+    allowance put on every update passed it)."""
     from pathlib import Path
 
     import numpy as np
@@ -33,12 +35,19 @@ def test_per_axis_allowance_reaches_each_axis_of_r():
 
     prof = profile.load(Path(__file__).resolve().parents[2] / "calibration" / "estimated.toml")
     al = align(simulate("trolley-rect", seed=3, duration=60)).log
+    t = al["speed"]["t"].to_numpy()
+    # no speed from 20 s to 35 s: those tilt updates are not compensated, and take tilt_dynamic_std (both runs)
+    al.streams["speed"] = al["speed"][(t < t[0] + 20e9) | (t > t[0] + 35e9)].reset_index(drop=True)
     one, axes = 1e-3, (3e-3, 2e-3, 5e-4)
-    R = {v: run_filter(al, prof, "ekf-rk4", Options(tilt_model_std=v, keep_updates=("tilt",), smooth=False))
-         .updates["tilt"].R for v in (one, axes)}
-    d = np.diagonal(R[axes], axis1=1, axis2=2) - np.diagonal(R[one], axis1=1, axis2=2)
-    assert len(d) > 40
-    np.testing.assert_allclose(d, np.broadcast_to(np.array(axes) ** 2 - one**2, d.shape), rtol=1e-6, atol=1e-15)
+    u = {v: run_filter(al, prof, "ekf-rk4", Options(tilt_model_std=v, keep_updates=("tilt",), smooth=False))
+         .updates["tilt"] for v in (one, axes)}
+    d = np.diagonal(u[axes].R, axis1=1, axis2=2) - np.diagonal(u[one].R, axis1=1, axis2=2)
+    comp = u[axes].z[:, 3] != 0
+    assert comp.sum() > 30 and (~comp).sum() > 10, comp      # measured: 44 of 60 compensated
+    assert np.isfinite(u[axes].R).all()
+    np.testing.assert_allclose(d[comp], np.broadcast_to(np.array(axes) ** 2 - one**2, d[comp].shape), rtol=1e-6,
+                               atol=1e-15)
+    np.testing.assert_array_equal(d[~comp], 0.0)
 
 
 def test_filter_kind_default(monkeypatch):
