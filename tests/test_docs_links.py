@@ -68,3 +68,13 @@ def test_the_profile_schema_page_is_the_schema():
     from gins.profile import schema_table
 
     assert schema_table() in (ROOT / "docs" / "profiles.md").read_text()
+
+
+def test_docs_math_has_no_escape_eaten_by_a_string():
+    """No tab or other control character inside the README's and docs' text (outside code blocks):
+    a backslash escape turned into one where the text went through a string (``\\text`` written as
+    tab + "ext": docs/navigation.md's tilt allowance formula rendered broken)."""
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    bad = [f"{f.relative_to(ROOT)}: {line.strip()[:80]!r}" for f in files for line in _text(f).splitlines()
+           if re.search(r"[\x00-\x09\x0b-\x1f]", line)]
+    assert not bad, "\n".join(bad)
