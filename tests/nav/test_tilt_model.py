@@ -54,3 +54,29 @@ def test_filter_kind_default(monkeypatch):
     monkeypatch.setitem(filters.TILT_MODEL_STD, "ekf", 0.007)
     assert filters._with_tilt_model(Options(), "ekf", {}).tilt_model_std == (0.007,) * 3
     assert filters._with_tilt_model(Options(), "ekf-rk4", {}).tilt_model_std == (filters.TILT_MODEL_STD["ekf-rk4"],) * 3
+
+
+def test_body_acceleration_without_a_speed_fit_warns_of_nothing():
+    """Where the speed log gives no fit (a gap) its variances are infinite: a rotation rate of 0 there
+    made 0 x inf (NaN, a RuntimeWarning) inside the branch np.where discards. The variance counted
+    instead is the centripetal term itself (0 here), finite."""
+    import warnings
+
+    import numpy as np
+
+    from gins.nav.measurements.tilt import body_acceleration
+
+    class _Aiding:
+        def speed_fit(self, t):
+            k = len(t)
+            fit = np.arange(k) < 2
+            inf = np.where(fit, 1e-4, np.inf)
+            return np.full(k, 0.5), np.zeros(k), inf, inf
+
+    t = np.arange(4) * 1e9
+    w = np.zeros((4, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _, var, fit, _ = body_acceleration(_Aiding(), t, w)
+    assert list(fit) == [True, True, False, False]
+    assert np.all(np.isfinite(var)) and np.all(var[2:] == 0.0)

@@ -161,6 +161,7 @@ def body_acceleration(aiding, t: np.ndarray, w_mean: np.ndarray):
     a[:, 0] = np.where(fit, ds, 0.0)
     a[:, 1] = np.where(fit, w_mean[:, 2] * s, 0.0)
     a[:, 2] = np.where(fit, -w_mean[:, 1] * s, 0.0)
+    var_s = np.where(fit, var_s, 0.0)     # inf without a fit: 0 x inf in the branch np.where discards
     var[:, 0] = np.where(fit, var_ds, 0.0)
     var[:, 1] = np.where(fit, w_mean[:, 2] ** 2 * var_s, (w_mean[:, 2] * s) ** 2)
     var[:, 2] = np.where(fit, w_mean[:, 1] ** 2 * var_s, (w_mean[:, 1] * s) ** 2)
