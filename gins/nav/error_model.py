@@ -99,7 +99,7 @@ def system_matrix(xc, accel, T_a, T_g, le, n):
     rn, _ = radii(lat)
     wie, wen = rates(lat, h, v)
     f_b = np.empty(3)
-    w2 = coriolis_rate(lat, h, v)   # 2 w_ie + w_en
+    w2 = coriolis_rate(wie, wen)   # 2 w_ie + w_en
     w1 = np.empty(3)   # w_ie + w_en
     for i in range(3):   # by element, as ``lin3``
         f_b[i] = accel[i] - xc[C_BA + i]

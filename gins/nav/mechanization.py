@@ -66,12 +66,11 @@ def rates(lat, h, v):
 
 
 @jit
-def coriolis_rate(lat, h, v):
-    """2 omega_ie^n + omega_en^n [rad/s] in ENU at (lat [rad], h [m]) for the velocity v (3,) over the
-    ground [m/s]: the rate whose cross product with v is the Coriolis and transport-rate
-    acceleration of the velocity ODE (``derivative_into`` writes the same in scalars, the hot
-    loop's), the home of the formula for every other use (the error model, the tilt)."""
-    wie, wen = rates(lat, h, v)
+def coriolis_rate(wie, wen):
+    """2 omega_ie^n + omega_en^n [rad/s] in ENU from ``rates``' (wie, wen) of the velocity over the
+    ground: the rate whose cross product with v is the Coriolis and transport-rate acceleration of
+    the velocity ODE (``derivative_into`` writes the same in scalars, the hot loop's), the home of
+    the formula for every other use (the error model, the tilt), which have the rates at hand."""
     k = np.empty(3)
     for i in range(3):   # by element (error_model.lin3)
         k[i] = 2.0 * wie[i] + wen[i]
@@ -79,10 +78,9 @@ def coriolis_rate(lat, h, v):
 
 
 @jit
-def coriolis(lat, h, v):
-    """(2 omega_ie^n + omega_en^n) x v [m/s^2] in ENU: the Coriolis and transport-rate acceleration of
-    the velocity v (3,) over the ground [m/s] at (lat [rad], h [m])."""
-    k = coriolis_rate(lat, h, v)
+def coriolis(k, v):
+    """k x v [m/s^2]: with k = ``coriolis_rate`` the Coriolis and transport-rate acceleration of the
+    velocity v (3,) over the ground [m/s], ENU."""
     return np.array([k[1] * v[2] - k[2] * v[1], k[2] * v[0] - k[0] * v[2], k[0] * v[1] - k[1] * v[0]])
 
 

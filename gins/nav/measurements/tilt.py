@@ -100,7 +100,8 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         r[i] = bg[i] + w_b[i]
     Sf = skew(f)
     y += dt * matvec(Sf.T, r)   # dt r x f = dt [f x]^T r
-    a_c = coriolis(lat, h, v)
+    k_c = coriolis_rate(wie, wen)
+    a_c = coriolis(k_c, v)
     y -= matvec(Ct, a_c)
     H = np.zeros((3, n))
     a = le[ATT]
@@ -116,7 +117,7 @@ def innovation(x, dx, ln, le, n, z, Rz, mp):
         for k in range(3):
             Ha[i, k] += Hw[i, k] + Hc[i, k] + dt * (Hf[i, k] - Hr[i, k])
     # d/d(dv) of -C^T (k x v): -C^T [k x] (k's own dependence on v, w_en's 1/R, left out)
-    Hv = matmul(Ct, skew(coriolis_rate(lat, h, v)))
+    Hv = matmul(Ct, skew(k_c))
     for i in range(3):   # by element: a slice assignment compiles a shape check (``process.ins.core_into``)
         for k in range(3):
             H[i, a + k] = Ha[i, k]
